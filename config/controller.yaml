@@ -1,0 +1,41 @@
+# ibvs_rcm_controller (lapcam_nodes/ibvs_rcm_controller.py). Use with robot.yaml and camera.yaml.
+/**:
+  ros__parameters:
+    rate_hz: 100.0
+    mode: baseline               # baseline: keep the tool tip at the image centre (reactive IBVS);
+                                 # predictor: execute DirectionCommand from the predictor / voice
+    # Staleness: past these ages (s, node clock) the controller holds (zero velocity).
+    joint_state_timeout: 0.1
+    image_timeout: 0.3           # camera_info of each frame
+    tool_timeout: 0.3
+    direction_timeout: 0.5       # TTL of a predictor command that carries ttl = 0
+    voice_timeout: 2.0           # TTL of a voice command that carries ttl = 0
+    min_tool_confidence: 0.3     # below it the tool counts as not visible
+    z_d: 0.08                    # m, feature depth in J_int when the tracker gives none
+    feature_deadband_px: 8.0     # baseline: no lateral motion while |f - centre| is inside it
+    s_u: 40.0                    # px shift of f_d per lateral direction step (Appendix B)
+    s_v: 40.0
+    s_z_mm: 5.0                  # mm of insertion change per depth step
+    lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
+    rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
+    # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, damping of J#.
+    k_f: [1.5, 1.5]
+    k_rcm: [5.0, 5.0, 5.0]
+    k_lambda: 1.0
+    damping: 1.0e-4
+    # Output in ros2_control's forward-command convention.
+    command_interface: velocity  # velocity: joint velocities; position: integrated positions
+    command_topic: /velocity_controller/commands
+    # Safety limits: all enforced by the QP filter (lapcam_nodes/core/safety_filter.py).
+    limits:
+      velocity_scale: 0.5        # of the URDF joint velocity limits
+      q_margin: 0.05             # rad kept from each joint limit
+      qddot_max: 2.0             # rad/s^2
+      v_tip_max: 0.05            # m/s, scope tip speed
+      lam_min: 0.2               # penetration ratio range
+      lam_max: 0.9
+      lam_dot_max: 0.2           # 1/s
+      rcm_tolerance: 0.005       # m; the filter refuses to move past it
+      # No-go region as half-spaces n . p_tip <= b, flattened [nx, ny, nz, b, ...]:
+      # keep the scope tip at least 15 mm above the tissue plane (z = -0.085).
+      workspace: [0.0, 0.0, -1.0, 0.07]

@@ -1,0 +1,271 @@
+"""The controller's decision logic around the IBVS-RCM law and the QP filter.
+
+Everything that decides *whether* and *toward what* the scope moves lives here,
+ROS-free, so it is tested without DDS: input validation, staleness, the e-stop
+latch, the RCM-error fault, arbitration between command sources, and the mapping
+of discrete directions to setpoint shifts (Appendix B). The node only feeds it
+timestamps and messages and publishes what it returns.
+
+Arbitration, highest first: e-stop (latched) > RCM fault (latched) > cleaning
+sequence > voice stop > voice direction > predictor direction > reactive baseline
+(when selected) > hold. Stale or invalid input means hold (zero joint velocity).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_jacobian, rcm_point
+from lapcam_nodes.core.kinematics import ScopeKinematics
+from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits
+
+MODE_HOLD, MODE_TRACKING, MODE_ESTOP, MODE_CLEANING, MODE_FAULT = range(5)
+
+
+@dataclass
+class ControllerParams:
+    """Defaults are the shipped config (config/controller.yaml documents each)."""
+
+    rate_hz: float = 100.0
+    mode: str = "baseline"             # "baseline": follow the tool; "predictor": direction commands
+    joint_state_timeout: float = 0.1   # s
+    image_timeout: float = 0.3         # s, camera_info/image freshness
+    tool_timeout: float = 0.3          # s, tool observation freshness
+    direction_timeout: float = 0.5     # s, default TTL of a predictor command
+    voice_timeout: float = 2.0         # s, default TTL of a voice direction
+    min_tool_confidence: float = 0.3
+    z_d: float = 0.08                  # m, depth used in J_int when the tracker gives none
+    feature_deadband_px: float = 8.0   # baseline: no lateral motion inside this radius
+    s_u: float = 40.0                  # px per direction step
+    s_v: float = 40.0
+    s_z_mm: float = 5.0                # mm of insertion per depth step
+    lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
+    rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
+    gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
+    limits: SafetyLimits = field(default_factory=SafetyLimits)
+
+
+@dataclass
+class Direction:
+    du: int
+    dv: int
+    dz: int
+    source: str
+    received: float                    # node time (s)
+    ttl: float
+    strategy: str = ""
+
+    def fresh(self, t: float) -> bool:
+        return 0.0 <= t - self.received <= self.ttl
+
+
+@dataclass
+class ToolSample:
+    visible: bool
+    u: float
+    v: float
+    confidence: float
+    depth: float
+    received: float
+
+
+@dataclass
+class Output:
+    """One cycle's decision: the command plus everything ControllerStatus reports."""
+
+    qdot: np.ndarray
+    mode: int
+    reason: str
+    source: str
+    feature: tuple[float, float] = (math.nan, math.nan)
+    feature_desired: tuple[float, float] = (math.nan, math.nan)
+    lam: float = math.nan
+    lam_d: float = math.nan
+    rcm_error_mm: float = math.nan
+    tip_speed: float = 0.0
+    compute_ms: float = 0.0
+    qp_ok: bool = True
+    qp_max_violation: float = 0.0
+
+
+def _finite(*xs) -> bool:
+    return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
+
+
+def _valid_direction(*ds) -> bool:
+    return all(isinstance(d, (int, np.integer)) and int(d) in (-1, 0, 1) for d in ds)
+
+
+class ControllerCore:
+    """Feed inputs with `set_*`, call `step(t)` at the control rate."""
+
+    def __init__(self, params: ControllerParams, kinematics: ScopeKinematics, K: np.ndarray,
+                 image_size: tuple[int, int], trocar: np.ndarray, scope_length: float,
+                 lambda_initial: float):
+        self.p = params
+        self.kin = kinematics
+        self.K = np.asarray(K, dtype=float)
+        self.width, self.height = image_size
+        self.trocar = np.asarray(trocar, dtype=float)
+        self.L = float(scope_length)
+        self.n = kinematics.n_joints
+        self.law = IbvsRcmLaw(params.gains)
+        self.filter = QpSafetyFilter(self.n, params.limits, 1.0 / params.rate_hz)
+        self.lambda_home = float(lambda_initial)
+        self.lam_d_baseline = (params.lambda_desired if math.isfinite(params.lambda_desired)
+                               else self.lambda_home)
+        self.q: np.ndarray | None = None
+        self.q_received = -math.inf
+        self.image_received = -math.inf
+        self.tool: ToolSample | None = None
+        self.predictor: Direction | None = None
+        self.voice: Direction | None = None
+        self.voice_stop = False
+        self.cleaning_lambda: float | None = None
+        self.estop = False
+        self.fault = ""
+        self.qdot_prev = np.zeros(self.n)
+        self.rejections: list[str] = []   # drained by the node into its log
+
+    # ----- inputs -------------------------------------------------------------
+    def _reject(self, why: str) -> bool:
+        self.rejections.append(why)
+        return False
+
+    def set_joint_state(self, t: float, names: list[str], q) -> bool:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,) or not _finite(q):
+            return self._reject(f"joint_states rejected: need {self.n} finite positions, got {q.tolist()}")
+        lo, hi = self.kin.lower, self.kin.upper
+        if np.any(q < lo - 0.05) or np.any(q > hi + 0.05):
+            return self._reject("joint_states rejected: position outside the joint range")
+        self.q, self.q_received = q, t
+        return True
+
+    def set_image(self, t: float, width: int, height: int) -> bool:
+        if (width, height) != (self.width, self.height):
+            return self._reject(f"image rejected: {width}x{height}, expected {self.width}x{self.height}")
+        self.image_received = t
+        return True
+
+    def set_tool(self, t: float, visible: bool, u: float, v: float, confidence: float,
+                 depth: float = math.nan) -> bool:
+        if visible:
+            if not _finite(u, v, confidence):
+                return self._reject("tool observation rejected: non-finite pixel or confidence")
+            if not (0.0 <= u <= self.width and 0.0 <= v <= self.height):
+                return self._reject(f"tool observation rejected: pixel ({u:.1f}, {v:.1f}) outside the image")
+            if not 0.0 <= confidence <= 1.0:
+                return self._reject(f"tool observation rejected: confidence {confidence} outside [0, 1]")
+            if math.isfinite(depth) and not 0.005 <= depth <= 0.5:
+                return self._reject(f"tool observation rejected: depth {depth} m out of range")
+        self.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth), t)
+        return True
+
+    def set_direction(self, t: float, du, dv, dz, source: str, ttl: float = 0.0,
+                      strategy: str = "") -> bool:
+        if not _valid_direction(du, dv, dz):
+            return self._reject(f"direction rejected: ({du}, {dv}, {dz}) not in {{-1, 0, +1}}")
+        if not _finite(ttl) or ttl < 0.0 or ttl > 30.0:
+            return self._reject(f"direction rejected: ttl {ttl} s")
+        if source == "voice":
+            self.voice = Direction(int(du), int(dv), int(dz), source, t, ttl or self.p.voice_timeout, strategy)
+        else:
+            self.predictor = Direction(int(du), int(dv), int(dz), source, t, ttl or self.p.direction_timeout,
+                                       strategy)
+        return True
+
+    def set_voice_stop(self, stop: bool) -> None:
+        self.voice_stop = bool(stop)
+        if stop:
+            self.voice = None
+
+    def set_cleaning(self, lambda_target: float | None) -> bool:
+        """While a cleaning sequence runs, the controller only servos lambda (under the RCM)."""
+        if lambda_target is not None and (not _finite(lambda_target) or not 0.0 < lambda_target < 1.0):
+            return self._reject(f"cleaning target rejected: lambda {lambda_target}")
+        self.cleaning_lambda = lambda_target
+        return True
+
+    def trigger_estop(self) -> None:
+        self.estop = True
+
+    def reset(self) -> str:
+        """Explicit reset: clears the e-stop latch and an RCM fault."""
+        was = "e-stop" if self.estop else (f"fault ({self.fault})" if self.fault else "nothing")
+        self.estop, self.fault = False, ""
+        return f"reset {was}"
+
+    # ----- one control cycle ---------------------------------------------------
+    def _hold(self, mode: int, reason: str, **kw) -> Output:
+        self.qdot_prev = np.zeros(self.n)
+        return Output(np.zeros(self.n), mode, reason, "none", **kw)
+
+    def shaft_lambda(self) -> float:
+        """Penetration ratio: where the shaft passes closest to the trocar."""
+        axis = self.kin.p_tip - self.kin.p_base
+        return float(np.dot(self.trocar - self.kin.p_base, axis) / np.dot(axis, axis))
+
+    def step(self, t: float) -> Output:
+        if self.estop:
+            return self._hold(MODE_ESTOP, "e-stop latched: reset required")
+        if self.fault:
+            return self._hold(MODE_FAULT, f"fault latched: {self.fault}; reset required")
+        if self.q is None or t - self.q_received > self.p.joint_state_timeout:
+            return self._hold(MODE_HOLD, "joint_states stale")
+        if t - self.image_received > self.p.image_timeout:
+            return self._hold(MODE_HOLD, "image stale")
+
+        self.kin.update(self.q)
+        lam = self.shaft_lambda()
+        p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
+        rcm_mm = 1000.0 * float(np.linalg.norm(p_rcm - self.trocar))
+        if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
+            self.fault = f"RCM error {rcm_mm:.2f} mm > {self.p.rcm_fault_mm} mm"
+            return self._hold(MODE_FAULT, self.fault, lam=lam, rcm_error_mm=rcm_mm)
+
+        centre = np.array([self.width / 2.0, self.height / 2.0])
+        tool_ok = (self.tool is not None and t - self.tool.received <= self.p.tool_timeout
+                   and self.tool.visible and self.tool.confidence >= self.p.min_tool_confidence)
+        f = np.array([self.tool.u, self.tool.v]) if tool_ok else centre
+        z_d = self.tool.depth if tool_ok and math.isfinite(self.tool.depth) else self.p.z_d
+        info = dict(lam=lam, rcm_error_mm=rcm_mm, feature=tuple(f))
+
+        # Arbitration: pick f_d and lambda_d, or hold.
+        if self.cleaning_lambda is not None:
+            source, f_d, lam_d, mode = "cleaning", f, self.cleaning_lambda, MODE_CLEANING
+        elif self.voice_stop:
+            return self._hold(MODE_HOLD, "voice stop: say 'resume'", **info)
+        else:
+            cmd = next((d for d in (self.voice, self.predictor) if d is not None and d.fresh(t)), None)
+            if cmd is not None:
+                # d is camera motion (+u: view moves right), so the feature must move the other way.
+                f_d = f - np.array([self.p.s_u * cmd.du, self.p.s_v * cmd.dv])
+                lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
+                source, mode = cmd.source, MODE_TRACKING
+            elif self.p.mode == "baseline":
+                if not tool_ok:
+                    why = "tool stale" if self.tool is not None and self.tool.visible else "tool not visible"
+                    return self._hold(MODE_HOLD, why, **info)
+                f_d, lam_d, source, mode = centre, self.lam_d_baseline, "baseline", MODE_TRACKING
+                if np.linalg.norm(f - f_d) < self.p.feature_deadband_px:
+                    f_d = f
+            else:
+                return self._hold(MODE_HOLD, "no fresh direction command", **info)
+
+        out = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar)
+        x_ref = np.concatenate([out.qdot, [out.lam_dot]])
+        J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
+        res = self.filter.filter(x_ref=x_ref, q=self.q, qdot_prev=self.qdot_prev, lam=lam,
+                                 J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
+                                 J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
+        if not res.ok:
+            return self._hold(MODE_HOLD, f"safety filter: {res.status}", feature_desired=tuple(f_d),
+                              lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
+        qdot = res.x[: self.n]
+        self.qdot_prev = qdot
+        return Output(qdot, mode, "", source, feature_desired=tuple(f_d), lam_d=lam_d,
+                      tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,
+                      qp_max_violation=res.max_violation, **info)

@@ -1,0 +1,131 @@
+"""IBVS with the RCM constraint (Appendix B of the paper), ROS-free.
+
+The law, for x = [qdot; lam_dot] (n + 1 unknowns):
+
+    x = J# diag(K_f, K_rcm) e_t + (I - J# J) omega
+    e_t = [f_d - f ; p_trocar - p_rcm]                       (pixels; metres)
+    J   = [[J_v, 0] ; J_rcm]                                 (5 x (n+1))
+    J_v = diag(fx, fy) J_int(x_d, y_d, z_d) J_cam            (pixel velocity per qdot)
+    omega = (0, ..., 0, k_lambda (lam_d - lam))              (penetration regulation)
+
+Signs: J_int is the interaction matrix of a static point seen by a moving camera
+(fdot = J_int xi_c), so J x ~= K e makes fdot ~= K_f (f_d - f): the feature moves
+toward f_d. The tests check this in closed loop.
+
+Motion limits are NOT enforced here: the QP safety filter (safety_filter.py) is the
+one place that does that. This module only produces the reference command.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def interaction_matrix(x: float, y: float, z: float) -> np.ndarray:
+    """J_int (2x6) of a point at normalised image coordinates (x, y) and depth z.
+
+    Velocity order is v then omega (camera twist in the camera frame), as in the paper.
+    """
+    iz = 1.0 / z
+    return np.array([
+        [-iz, 0.0, x * iz, x * y, -(1.0 + x * x), y],
+        [0.0, -iz, y * iz, 1.0 + y * y, -x * y, -x],
+    ])
+
+
+def pixel_to_normalized(f, K) -> np.ndarray:
+    """K^-1 [u, v, 1]: normalised coordinates (x, y) of pixel(s) f, shape (2,) or (N, 2)."""
+    f = np.asarray(f, dtype=float)
+    K = np.asarray(K, dtype=float)
+    fx, s, cx = K[0]
+    fy, cy = K[1, 1], K[1, 2]
+    y = (f[..., 1] - cy) / fy
+    x = (f[..., 0] - cx - s * y) / fx
+    return np.stack([x, y], axis=-1)
+
+
+def rcm_point(p_i, p_ip1, lam: float) -> np.ndarray:
+    """p_rcm = p_i + lam (p_{i+1} - p_i): the point of the shaft meant to sit in the trocar."""
+    p_i = np.asarray(p_i, dtype=float)
+    return p_i + lam * (np.asarray(p_ip1, dtype=float) - p_i)
+
+
+def rcm_jacobian(J_i, J_ip1, p_i, p_ip1, lam: float) -> np.ndarray:
+    """J_rcm (3 x (n+1)) = [J_i + lam (J_{i+1} - J_i), p_{i+1} - p_i]; p_rcm_dot = J_rcm [qdot; lam_dot]."""
+    J_i = np.asarray(J_i, dtype=float)
+    out = np.empty((3, J_i.shape[1] + 1))
+    out[:, :-1] = J_i + lam * (np.asarray(J_ip1, dtype=float) - J_i)
+    out[:, -1] = np.asarray(p_ip1, dtype=float) - np.asarray(p_i, dtype=float)
+    return out
+
+
+def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least-squares inverse V diag(s / (s^2 + damping)) U^T (damping = mu^2).
+
+    Why: exactly the pseudo-inverse for singular values well above sqrt(damping),
+    while near a singularity the gain of a vanishing direction goes to zero instead
+    of blowing up; ||J#|| <= 1 / (2 sqrt(damping)) always.
+    """
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    return (Vt.T * (s / (s * s + damping))) @ U.T
+
+
+@dataclass
+class IbvsRcmGains:
+    k_f: tuple[float, float] = (2.0, 2.0)             # 1/s, pixel error gains (K_f diagonal)
+    k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
+    k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
+    damping: float = 1e-4                             # mu^2 of the damped pseudo-inverse (task-scaled J)
+
+
+@dataclass
+class LawOutput:
+    qdot: np.ndarray   # (n,) rad/s
+    lam_dot: float     # 1/s
+    J: np.ndarray      # (5, n+1) augmented Jacobian [[J_v, 0]; J_rcm] (pixel rows in px)
+    e_t: np.ndarray    # (5,) [f_d - f (px); p_trocar - p_rcm (m)]
+
+
+class IbvsRcmLaw:
+    """[qdot; lam_dot] = J# diag(K_f, K_rcm) e_t + (I - J# J) omega.
+
+    The pseudo-inverse is taken of the task-scaled Jacobian W J with
+    W = diag(1/fx, 1/fy, 1, 1, 1) (pixel rows in normalised image units, so both tasks
+    have comparable magnitudes), J# = (W J)#_damped W. Away from singularities this
+    is exactly J's pseudo-inverse (row scaling does not change the minimum-norm
+    solution of a full-row-rank system); the scaling only makes `damping` mean the
+    same thing for both tasks.
+    """
+
+    def __init__(self, gains: IbvsRcmGains | None = None):
+        self.gains = gains if gains is not None else IbvsRcmGains()
+
+    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar) -> LawOutput:
+        """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam)."""
+        g = self.gains
+        K = np.asarray(K, dtype=float)
+        f = np.asarray(f, dtype=float)
+        f_d = np.asarray(f_d, dtype=float)
+        n = kin.J_cam.shape[1]
+
+        x_d, y_d = pixel_to_normalized(f_d, K)
+        J_v = K[:2, :2] @ interaction_matrix(x_d, y_d, z_d) @ kin.J_cam  # pixel velocity per qdot
+        J = np.zeros((5, n + 1))
+        J[:2, :n] = J_v
+        J[2:] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+
+        e_t = np.empty(5)
+        e_t[:2] = f_d - f
+        e_t[2:] = np.asarray(p_trocar, dtype=float) - rcm_point(kin.p_base, kin.p_tip, lam)
+
+        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0])
+        J_pinv = damped_pinv(w[:, None] * J, g.damping) * w  # (n+1, 5)
+        gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
+        x = J_pinv @ (gains * e_t)
+        # Null-space term: omega only has a lambda component, so (I - J# J) omega
+        # = omega_lam * (e_last - J# J[:, -1]).
+        omega_lam = g.k_lambda * (lam_d - lam)
+        x -= omega_lam * (J_pinv @ J[:, -1])
+        x[-1] += omega_lam
+        return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J, e_t=e_t)

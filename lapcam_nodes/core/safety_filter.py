@@ -1,0 +1,394 @@
+"""QP safety filter: the ONE place where motion limits are enforced.
+
+Every cycle the IBVS-RCM law proposes x_ref = [qdot; lam_dot]; the filter returns
+the command nearest to it (weighted least squares) that satisfies all limits:
+
+    minimise    (x - x_ref)^T W (x - x_ref)
+    subject to  joint velocity      |qdot_j| <= qdot_max_j
+                joint position      q + dt qdot within [lower + margin, upper - margin]
+                joint acceleration  |qdot - qdot_prev| <= qddot_max dt
+                penetration         lam + dt lam_dot within [lam_min, lam_max], |lam_dot| <= lam_dot_max
+                tip speed           |(J_tip qdot)_k| <= v_tip / sqrt(3) per axis (=> ||J_tip qdot|| <= v_tip)
+                workspace           n . (p_tip + dt J_tip qdot) <= b for each half-space (n, b)
+                RCM (equality)      J_rcm x = k_rcm (p_trocar - p_rcm)
+
+Recoverable limits: when the state is already beyond a position-type limit (joint
+in its margin, lambda outside its box, tip inside a no-go half-space) the
+constraint becomes "do not go deeper" (the bound is relaxed to allow zero motion
+toward the violation), e.g. the joint lower bound on qdot is
+min((lower + margin - q) / dt, 0). Without that, a state that starts inside the
+margin would make every problem infeasible and the arm could never move out.
+
+The solver is OSQP (1.x API) set up once with a fixed sparsity pattern and
+updated every cycle (q, l, u, Px, Ax) with warm start; its answer is then checked
+independently (`check`, computed from the limits and the state, not from the QP
+matrices). Any failure (invalid input, infeasible, solver status, check above
+tolerance) returns the hold command with ok=False and the reason in `status`.
+
+Hold command (documented choice): zero velocity when zero is reachable within
+the acceleration bound, otherwise the decelerating command nearest to zero,
+qdot_j = clip(0, qdot_prev_j - a dt, qdot_prev_j + a dt), so the fallback itself
+respects the acceleration limit. The only exception is a joint that would cross
+its hard (URDF) position limit during the step: it is clipped to stop at the
+limit, the least acceleration violation that keeps the joint in range (the
+margin exists to give room to brake). The hold never starts a motion in a new
+direction and never exceeds |qdot_prev|. lam_dot is 0 in the hold (lambda is a
+model variable with no inertia).
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_URDF = REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"
+_INF = 1e30  # OSQP's infinity
+
+
+def urdf_joint_limits(urdf_path: str | Path = DEFAULT_URDF,
+                      joint_names: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, velocity) of the named (default: all non-fixed) joints of a URDF.
+
+    Plain XML parsing so that SafetyLimits() has URDF defaults without building a
+    Pinocchio model.
+    """
+    path = Path(urdf_path)
+    if not path.is_absolute() and not path.exists():
+        path = REPO_ROOT / path
+    joints = {}
+    order = []
+    for j in ET.parse(path).getroot().iter("joint"):
+        if j.get("type") in ("fixed", "floating", "planar"):
+            continue
+        lim = j.find("limit")
+        if lim is None:
+            raise ValueError(f"joint {j.get('name')} has no <limit>")
+        joints[j.get("name")] = (float(lim.get("lower", "-inf")), float(lim.get("upper", "inf")),
+                                 float(lim.get("velocity", "inf")))
+        order.append(j.get("name"))
+    names = list(joint_names) if joint_names is not None else order
+    arr = np.array([joints[nm] for nm in names])
+    return arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+
+
+@dataclass
+class SafetyLimits:
+    """Motion limits. Joint arrays left as None are read from `urdf_path`
+    (qdot_max = velocity_scale * URDF velocity limit)."""
+
+    q_lower: np.ndarray | None = None        # rad, hard joint limits
+    q_upper: np.ndarray | None = None        # rad
+    qdot_max: np.ndarray | None = None       # rad/s per joint
+    velocity_scale: float = 0.5              # applied to the URDF velocity when qdot_max is None
+    q_margin: float = 0.05                   # rad kept from each hard limit
+    qddot_max: float | np.ndarray = 2.0      # rad/s^2 (scalar or per joint)
+    v_tip_max: float = 0.05                  # m/s, scope tip speed
+    lam_min: float = 0.2
+    lam_max: float = 0.9
+    lam_dot_max: float = 0.2                 # 1/s (0.2 * 0.38 m = 76 mm/s along the shaft)
+    workspace: list = field(default_factory=list)  # [(n (3,), b)]: n . p_tip <= b (allowed side)
+    k_rcm: float | tuple = 5.0               # 1/s, first-order RCM correction (match the law's K_rcm)
+    rcm_tolerance: float = 0.005             # m: past this RCM error the filter holds (model not trusted)
+    check_tolerance: float = 1e-6            # scaled by (1 + ||x||_inf)
+    urdf_path: str = str(DEFAULT_URDF)
+    joint_names: tuple | None = None         # joints read from the URDF (None: all, in file order)
+
+    def __post_init__(self):
+        if self.q_lower is None or self.q_upper is None or self.qdot_max is None:
+            lo, hi, vel = urdf_joint_limits(self.urdf_path, self.joint_names)
+            if self.q_lower is None:
+                self.q_lower = lo
+            if self.q_upper is None:
+                self.q_upper = hi
+            if self.qdot_max is None:
+                self.qdot_max = self.velocity_scale * vel
+        self.q_lower = np.asarray(self.q_lower, dtype=float)
+        self.q_upper = np.asarray(self.q_upper, dtype=float)
+        self.qdot_max = np.asarray(self.qdot_max, dtype=float)
+        self.workspace = [(np.asarray(n, dtype=float) / np.linalg.norm(n), float(b) / np.linalg.norm(n))
+                          for n, b in self.workspace]
+
+    @classmethod
+    def from_kinematics(cls, kin, velocity_scale: float = 0.5, **kw) -> "SafetyLimits":
+        """Joint limits from a ScopeKinematics (the model actually in use)."""
+        return cls(q_lower=kin.lower.copy(), q_upper=kin.upper.copy(),
+                   qdot_max=velocity_scale * kin.velocity, velocity_scale=velocity_scale, **kw)
+
+
+@dataclass
+class FilterResult:
+    x: np.ndarray            # (n+1,) [qdot; lam_dot]; the hold command when ok is False
+    ok: bool
+    status: str              # "solved", or why the hold was returned
+    max_violation: float     # of the returned x per `check` (hold included)
+    active: list = field(default_factory=list)  # active inequality constraints, e.g. "qdot_max[2]"
+    iterations: int = 0
+
+
+def _finite(*xs) -> bool:
+    return all(np.all(np.isfinite(x)) for x in xs)
+
+
+class QpSafetyFilter:
+    """x = [qdot; lam_dot] nearest to x_ref under the limits (see module docstring)."""
+
+    def __init__(self, n_joints: int, limits: SafetyLimits | None = None, dt: float = 0.01,
+                 weights: Sequence[float] | None = None, max_iter: int = 4000,
+                 eps: float = 1e-8):
+        self.n = int(n_joints)
+        self.nx = self.n + 1
+        self.limits = limits if limits is not None else SafetyLimits()
+        self.dt = float(dt)
+        L = self.limits
+        for name in ("q_lower", "q_upper", "qdot_max"):
+            if getattr(L, name).shape != (self.n,):
+                raise ValueError(f"SafetyLimits.{name} has shape {getattr(L, name).shape}, need ({self.n},)")
+        self._a_max = np.broadcast_to(np.asarray(L.qddot_max, dtype=float), (self.n,)).copy()
+        self._k_rcm = np.broadcast_to(np.asarray(L.k_rcm, dtype=float), (3,)).copy()
+        self._ws_n = np.array([n for n, _ in L.workspace]).reshape(-1, 3)
+        self._ws_b = np.array([b for _, b in L.workspace], dtype=float)
+        self.n_ws = len(self._ws_b)
+        self.weights = np.ones(self.nx) if weights is None else np.asarray(weights, dtype=float)
+
+        # Row layout of A: [box (nx) | tip speed (3) | workspace (n_ws) | RCM equality (3)]
+        n, nx = self.n, self.nx
+        self._r_tip = nx
+        self._r_ws = nx + 3
+        self._r_rcm = nx + 3 + self.n_ws
+        self.m = self._r_rcm + 3
+        pattern = np.zeros((self.m, nx), dtype=bool)
+        pattern[:nx, :nx] = np.eye(nx, dtype=bool)
+        pattern[self._r_tip:self._r_rcm, :n] = True
+        pattern[self._r_rcm:, :] = True
+        # CSC order of the structural non-zeros: column-major, rows ascending.
+        cols, rows = np.nonzero(pattern.T)
+        self._A_rows, self._A_cols = rows, cols
+        self._A_dense = np.zeros((self.m, nx))
+        self._A_dense[:nx, :nx] = np.eye(nx)
+        A_pat = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.m, nx))
+        A_pat.sort_indices()
+        assert A_pat.nnz == len(rows) and np.array_equal(A_pat.indices, rows)
+        P = sp.csc_matrix(sp.diags(self.weights))  # upper triangle of a diagonal: itself
+        self._l = np.full(self.m, -_INF)
+        self._u = np.full(self.m, _INF)
+        self._l[:nx], self._u[:nx] = -1.0, 1.0
+        self._l[self._r_tip:self._r_ws], self._u[self._r_tip:self._r_ws] = -1.0, 1.0
+        self._l[self._r_rcm:] = self._u[self._r_rcm:] = 0.0  # equality rows are typed at setup
+        self._solver = osqp.OSQP()
+        self._solver.setup(P, np.zeros(nx), A_pat, self._l.copy(), self._u.copy(), verbose=False,
+                           eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=5,
+                           max_iter=max_iter, warm_starting=True, check_termination=5)
+        self._ok_status = osqp.SolverStatus.OSQP_SOLVED
+
+    # ------------------------------------------------------------------ bounds
+    def _box(self, q, qdot_prev, lam):
+        """Per-variable lower/upper bounds and their components (name -> (lo, hi))."""
+        L, dt, n = self.limits, self.dt, self.n
+        comp = {
+            "qdot_max": (-L.qdot_max, L.qdot_max),
+            "q_limits": (np.minimum((L.q_lower + L.q_margin - q) / dt, 0.0),
+                         np.maximum((L.q_upper - L.q_margin - q) / dt, 0.0)),
+            "accel": (qdot_prev - self._a_max * dt, qdot_prev + self._a_max * dt),
+        }
+        lam_comp = {
+            "lam_dot_max": (-L.lam_dot_max, L.lam_dot_max),
+            "lam_box": (min((L.lam_min - lam) / dt, 0.0), max((L.lam_max - lam) / dt, 0.0)),
+        }
+        lo = np.empty(n + 1)
+        hi = np.empty(n + 1)
+        lo[:n] = np.maximum.reduce([c[0] for c in comp.values()])
+        hi[:n] = np.minimum.reduce([c[1] for c in comp.values()])
+        lo[n] = max(c[0] for c in lam_comp.values())
+        hi[n] = min(c[1] for c in lam_comp.values())
+        return lo, hi, comp, lam_comp
+
+    def _ws_upper(self, p_tip):
+        """Upper bound of n . (J_tip qdot) per half-space (relaxed when already inside the no-go side)."""
+        return np.maximum(self._ws_b - self._ws_n @ p_tip, 0.0) / self.dt
+
+    # ------------------------------------------------------------------ check
+    def check(self, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip) -> dict:
+        """Violation (>= 0, in the constraint's own units) of every constraint group at x.
+
+        Computed from the limits and the state directly (not from the QP matrices), so
+        it is an independent check of the solver's answer.
+        """
+        L, dt, n = self.limits, self.dt, self.n
+        x = np.asarray(x, dtype=float)
+        qd, ld = x[:n], x[n]
+        q = np.asarray(q, dtype=float)
+        q_next = q + dt * qd
+        lo_q = np.minimum(L.q_lower + L.q_margin, q)
+        hi_q = np.maximum(L.q_upper - L.q_margin, q)
+        lam_next = lam + dt * ld
+        v_tip = np.asarray(J_tip) @ qd
+        vb = L.v_tip_max / math.sqrt(3.0)
+        out = {
+            "qdot_max": float(np.max(np.abs(qd) - L.qdot_max, initial=0.0)),
+            "q_limits": float(max(np.max(lo_q - q_next, initial=0.0), np.max(q_next - hi_q, initial=0.0)) / dt),
+            "accel": float(np.max(np.abs(qd - np.asarray(qdot_prev)) - self._a_max * dt, initial=0.0)),
+            "lam_dot_max": max(abs(ld) - L.lam_dot_max, 0.0),
+            "lam_box": max(min(L.lam_min, lam) - lam_next, lam_next - max(L.lam_max, lam), 0.0) / dt,
+            "tip_speed": float(np.max(np.abs(v_tip) - vb, initial=0.0)),
+        }
+        ws = 0.0
+        p_next = np.asarray(p_tip) + dt * v_tip
+        for nrm, b in self.limits.workspace:
+            ws = max(ws, (float(nrm @ p_next) - max(b, float(nrm @ p_tip))) / dt)
+        out["workspace"] = ws
+        rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
+        out["rcm"] = float(np.max(np.abs(np.asarray(J_rcm) @ x - rhs)))
+        return out
+
+    # ------------------------------------------------------------------ hold
+    def hold_command(self, q, qdot_prev) -> np.ndarray:
+        """The fallback command (module docstring): stop, or decelerate as fast as allowed."""
+        L, dt, n = self.limits, self.dt, self.n
+        x = np.zeros(self.nx)
+        qdot_prev = np.asarray(qdot_prev, dtype=float)
+        if qdot_prev.shape != (n,) or not _finite(qdot_prev):
+            return x
+        a = self._a_max * dt
+        h = np.clip(0.0, qdot_prev - a, qdot_prev + a)
+        q = np.asarray(q, dtype=float)
+        if q.shape == (n,) and _finite(q):
+            h = np.clip(h, np.minimum((L.q_lower - q) / dt, 0.0), np.maximum((L.q_upper - q) / dt, 0.0))
+        x[:n] = h
+        return x
+
+    def _hold(self, status, q, qdot_prev, state=None) -> FilterResult:
+        x = self.hold_command(q, qdot_prev)
+        viol = math.inf
+        if state is not None:
+            try:
+                viol = max(self.check(x, *state).values())
+            except (ValueError, TypeError):
+                pass
+        # A failed solve leaves a useless iterate behind: restart the next one cold.
+        self._solver.warm_start(x=np.zeros(self.nx), y=np.zeros(self.m))
+        return FilterResult(x=x, ok=False, status=status, max_violation=viol)
+
+    # ------------------------------------------------------------------ solve
+    def filter(self, x_ref, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip,
+               weights=None) -> FilterResult:
+        """One cycle. All arrays in world/joint units; returns the filtered [qdot; lam_dot]."""
+        n, nx = self.n, self.nx
+        try:
+            x_ref = np.asarray(x_ref, dtype=float)
+            q = np.asarray(q, dtype=float)
+            qdot_prev = np.asarray(qdot_prev, dtype=float)
+            lam = float(lam)
+            J_rcm = np.asarray(J_rcm, dtype=float)
+            p_rcm = np.asarray(p_rcm, dtype=float)
+            p_trocar = np.asarray(p_trocar, dtype=float)
+            J_tip = np.asarray(J_tip, dtype=float)
+            p_tip = np.asarray(p_tip, dtype=float)
+            w = self.weights if weights is None else np.asarray(weights, dtype=float)
+        except (TypeError, ValueError) as e:
+            return self._hold(f"invalid input: {e}", q, qdot_prev)
+        shapes = {"x_ref": (x_ref, (nx,)), "q": (q, (n,)), "qdot_prev": (qdot_prev, (n,)),
+                  "J_rcm": (J_rcm, (3, nx)), "p_rcm": (p_rcm, (3,)), "p_trocar": (p_trocar, (3,)),
+                  "J_tip": (J_tip, (3, n)), "p_tip": (p_tip, (3,)), "weights": (w, (nx,))}
+        for name, (arr, shape) in shapes.items():
+            if arr.shape != shape:
+                return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
+            if not _finite(arr):
+                return self._hold(f"invalid input: {name} is not finite", q, qdot_prev)
+        if not math.isfinite(lam):
+            return self._hold("invalid input: lam is not finite", q, qdot_prev)
+        if np.any(w <= 0):
+            return self._hold("invalid input: weights must be > 0", q, qdot_prev)
+        state = (q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip)
+
+        rcm_err = p_trocar - p_rcm
+        if float(np.linalg.norm(rcm_err)) > self.limits.rcm_tolerance:
+            return self._hold(f"RCM error {1e3 * np.linalg.norm(rcm_err):.2f} mm above tolerance "
+                              f"{1e3 * self.limits.rcm_tolerance:.2f} mm", q, qdot_prev, state)
+
+        lo, hi, comp, lam_comp = self._box(q, qdot_prev, lam)
+        gap = lo - hi
+        bad = np.nonzero(gap > 1e-12)[0]
+        if bad.size:
+            j = int(bad[0])
+            if j < n:
+                lo_name = max(comp, key=lambda k: comp[k][0][j])
+                hi_name = min(comp, key=lambda k: comp[k][1][j])
+            else:
+                lo_name = max(lam_comp, key=lambda k: lam_comp[k][0])
+                hi_name = min(lam_comp, key=lambda k: lam_comp[k][1])
+            return self._hold(f"infeasible: {lo_name} and {hi_name} bounds conflict on variable {j}",
+                              q, qdot_prev, state)
+        tie = gap > 0  # round-off only (<= 1e-12): make the box a point
+        if np.any(tie):
+            mid = 0.5 * (lo + hi)
+            lo, hi = np.where(tie, mid, lo), np.where(tie, mid, hi)
+
+        # ---- fill the QP
+        A = self._A_dense
+        A[self._r_tip:self._r_ws, :n] = J_tip
+        if self.n_ws:
+            A[self._r_ws:self._r_rcm, :n] = self._ws_n @ J_tip
+        A[self._r_rcm:, :] = J_rcm
+        l, u = self._l, self._u
+        l[:nx], u[:nx] = lo, hi
+        vb = self.limits.v_tip_max / math.sqrt(3.0)
+        l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -vb, vb
+        if self.n_ws:
+            u[self._r_ws:self._r_rcm] = self._ws_upper(p_tip)
+        l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
+        s = self._solver
+        if weights is not None and not np.array_equal(w, self.weights):
+            self.weights = w.copy()
+            s.update(Px=self.weights)
+        s.update(q=-self.weights * x_ref, l=l, u=u, Ax=A[self._A_rows, self._A_cols])
+        res = s.solve()
+        info = res.info
+        if info.status_val != self._ok_status:
+            return self._hold(f"QP {info.status}", q, qdot_prev, state)
+        x = np.array(res.x)
+        if not _finite(x):
+            return self._hold("QP returned a non-finite solution", q, qdot_prev, state)
+        viol = self.check(x, *state)
+        max_v = max(viol.values())
+        tol = self.limits.check_tolerance * (1.0 + float(np.max(np.abs(x))))
+        if max_v > tol:
+            worst = max(viol, key=viol.get)
+            return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
+                              q, qdot_prev, state)
+        return FilterResult(x=x, ok=True, status="solved", max_violation=max_v,
+                            active=self._active(x, lo, hi, comp, lam_comp, J_tip, p_tip),
+                            iterations=int(info.iter))
+
+    def _active(self, x, lo, hi, comp, lam_comp, J_tip, p_tip) -> list:
+        """Names of the inequality constraints at their bound (tolerance 1e-7 relative)."""
+        n, names = self.n, []
+        tol = 1e-7
+
+        def at(val, bound):
+            return abs(val - bound) <= tol * (1.0 + abs(bound))
+
+        for j in range(n):
+            for name, (cl, ch) in comp.items():
+                if at(x[j], cl[j]) and at(cl[j], lo[j]) or at(x[j], ch[j]) and at(ch[j], hi[j]):
+                    names.append(f"{name}[{j}]")
+        for name, (cl, ch) in lam_comp.items():
+            if at(x[n], cl) and at(cl, lo[n]) or at(x[n], ch) and at(ch, hi[n]):
+                names.append(name)
+        v_tip = J_tip @ x[:n]
+        vb = self.limits.v_tip_max / math.sqrt(3.0)
+        for k, axis in enumerate("xyz"):
+            if at(abs(v_tip[k]), vb):
+                names.append(f"tip_speed[{axis}]")
+        if self.n_ws:
+            ub = self._ws_upper(p_tip)
+            for k, val in enumerate(self._ws_n @ v_tip):
+                if at(val, ub[k]):
+                    names.append(f"workspace[{k}]")
+        return names

@@ -1,0 +1,428 @@
+"""Classical instrument-tip tracker (no learning, no rclpy).
+
+Why this cue: laparoscopic tissue is red/pink/yellow (red channel well above blue),
+while instruments are grey, black or silver, so they have almost no red-minus-blue
+chroma, and under surgical smoke (a whitish, slightly bluish haze) they even turn
+bluish while tissue stays reddish.  The per-pixel "redness" used here is
+
+    rn = (R - B) / (max(R, G, B) + redness_offset)
+
+which is brightness-normalised (dark tissue in shadow stays red) and damped for very
+dark pixels (their chroma is noise).  A pixel is an instrument candidate when its
+redness is well below the frame's typical tissue redness (an adaptive threshold, so
+smoky, desaturated frames still work), it is not black (the scope's field stop,
+the corners of the real footage) and not a specular highlight.
+
+Instruments enter the view through the trocar, so a valid instrument component
+touches the border of the field of view (the image border or the black field stop),
+is elongated (PCA of its pixels), and touches the border only over a short stretch
+(a strip along the edge is not an instrument).  The tip is the far end of the
+component along its principal axis, away from where it enters.  Confidence grows
+with the colour contrast against the surrounding tissue, with elongation and with
+area; in dense smoke the contrast collapses and the detector says "not visible"
+rather than guessing.
+
+Two entry points:
+- ``detect_tip(image_rgb, params) -> TipDetection``: stateless, one frame;
+- ``ToolTipTracker(params).update(image_rgb, t) -> TipDetection``: picks the
+  candidate nearest the previous tip, smooths it in time, holds it for a short
+  time through dropouts and needs a couple of detections before it reports a new
+  instrument (fewer one-frame false positives).
+
+Images are H x W x 3 RGB, uint8 (0..255) or float (0..1).  Anything else raises
+ValueError with a message that says what was wrong (the node logs it and drops the
+frame).  Processing runs at a reduced working resolution (long side
+``work_long_side`` px), coordinates are returned in the input image's pixels with
+the project's convention (pixel (u, v) = column, row; no half-pixel offset).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "TrackerParams",
+    "TipDetection",
+    "detect_tip",
+    "detect_candidates",
+    "validate_image",
+    "ToolTipTracker",
+]
+
+
+@dataclass
+class TrackerParams:
+    """All thresholds of the tracker. Pixel sizes are at the working resolution."""
+
+    work_long_side: int = 320          # px; images are downscaled to this long side first
+    # --- pixel classification ---
+    redness_offset: float = 20.0       # grey levels added to max(R,G,B) in rn's denominator
+    field_dark_v: int = 12             # max(R,G,B) <= this is outside the optical field (black stop)
+    min_v: int = 12                    # darker pixels are never instrument pixels
+    specular_min: int = 235            # min(R,G,B) >= this is a specular highlight (not classified)
+    rel_threshold: float = 0.35        # instrument: rn < rel_threshold * median tissue rn ...
+    thr_min: float = 0.0               # ... clipped to [thr_min, thr_max]
+    thr_max: float = 0.12
+    # --- morphology / components ---
+    open_px: int = 3                   # opening kernel (removes speckle)
+    close_px: int = 5                  # closing kernel (bridges highlights on metal)
+    border_margin_px: int = 5          # "touches the border": within this of image edge / field stop
+    min_border_pixels: int = 4         # component pixels inside the border band needed
+    max_border_fraction: float = 0.35  # at most this fraction of the component in the band
+    min_area_fraction: float = 0.003   # of the field area
+    full_area_fraction: float = 0.03   # area at which the area term of confidence saturates
+    min_elongation: float = 2.0        # sqrt(lambda1 / lambda2) of the pixel covariance
+    full_elongation: float = 5.0
+    # --- contrast / confidence ---
+    ring_px: int = 7                   # width of the tissue ring around a component
+    min_contrast: float = 0.08         # median ring rn - mean component rn
+    full_contrast: float = 0.30
+    min_confidence: float = 0.3        # visible only at or above this
+    tip_band_px: float = 2.0           # tip = mean of pixels within this of the far end
+    level_offsets: tuple[float, ...] = (0.0, -0.06, -0.12)  # rn thresholds tried: thr + offset
+    duplicate_px: float = 12.0         # candidates with tips or entries this close are one
+    max_candidates: int = 4
+    # --- temporal (ToolTipTracker only) ---
+    smoothing_tau_s: float = 0.04      # exponential smoothing time constant of the tip position
+    reset_jump_px: float = 40.0        # jumps larger than this (input px) restart the smoothing
+    gate_px: float = 60.0              # candidates farther than this from the track are new tools
+    acquire_count: int = 2             # consecutive detections before a new track is reported
+    hold_s: float = 0.15               # keep reporting the last tip through dropouts this long
+    hold_confidence_decay: float = 0.5  # confidence multiplier reached at the end of a hold
+
+
+@dataclass
+class TipDetection:
+    """Result of one frame. (u, v) are input-image pixels; NaN when not visible.
+
+    The optional fields describe the winning component (for debugging/annotation);
+    consumers that only steer the camera need ``visible, u, v, confidence``.
+    """
+
+    visible: bool
+    u: float = float("nan")
+    v: float = float("nan")
+    confidence: float = 0.0
+    entry_uv: tuple[float, float] | None = None      # where the instrument crosses the border
+    axis: tuple[float, float] | None = None          # unit vector entry -> tip
+    area_px: float = 0.0                             # input-image pixels
+    elongation: float = 0.0
+    contrast: float = 0.0
+    contour: np.ndarray | None = field(default=None, repr=False)  # Nx2 (u, v) input pixels
+
+    @staticmethod
+    def none() -> "TipDetection":
+        return TipDetection(visible=False)
+
+
+# ----------------------------------------------------------------------------------
+# input validation
+
+
+def validate_image(image: object, min_side: int = 16) -> np.ndarray:
+    """Return the image as contiguous HxWx3 uint8 RGB or raise ValueError.
+
+    Accepted: uint8 in 0..255, or float16/32/64 in [0, 1] (finite). Why strict: a
+    silently misread image (BGR-vs-RGB aside) would steer the arm toward nonsense.
+    """
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"image must be HxWx3 RGB, got shape {image.shape}")
+    h, w = image.shape[:2]
+    if h < min_side or w < min_side:
+        raise ValueError(f"image too small: {w}x{h}, need at least {min_side}x{min_side}")
+    if image.dtype == np.uint8:
+        return np.ascontiguousarray(image)
+    if np.issubdtype(image.dtype, np.floating):
+        if not np.all(np.isfinite(image)):
+            raise ValueError("float image contains NaN or Inf")
+        lo, hi = float(image.min()), float(image.max())
+        if lo < -1e-3 or hi > 1.0 + 1e-3:
+            raise ValueError(f"float image must be in [0, 1], got range [{lo:.3g}, {hi:.3g}]")
+        return np.ascontiguousarray(np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8))
+    raise ValueError(f"image dtype must be uint8 or float in [0, 1], got {image.dtype}")
+
+
+# ----------------------------------------------------------------------------------
+# single-frame detection
+
+
+def _kernel(n: int) -> np.ndarray:
+    n = max(1, int(n))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
+
+
+def _features(rgb: np.ndarray, p: TrackerParams):
+    """Redness map, valid-pixel mask, field mask and border band at working size."""
+    r = rgb[..., 0].astype(np.float32)
+    g = rgb[..., 1]
+    b = rgb[..., 2].astype(np.float32)
+    mx = np.maximum(np.maximum(rgb[..., 0], g), rgb[..., 2])
+    mn = np.minimum(np.minimum(rgb[..., 0], g), rgb[..., 2])
+    rn = (r - b) / (mx.astype(np.float32) + np.float32(p.redness_offset))
+    field_mask = mx > p.field_dark_v
+    usable = (mx >= p.min_v) & (mn < p.specular_min)
+    # border band: near the image edge or near the black field stop
+    m = max(1, int(p.border_margin_px))
+    outside = (~field_mask).astype(np.uint8)
+    band = cv2.dilate(outside, _kernel(2 * m + 1)) if outside.any() else outside
+    band[:m, :] = 1
+    band[-m:, :] = 1
+    band[:, :m] = 1
+    band[:, -m:] = 1
+    return rn, usable, field_mask, band
+
+
+def _tool_mask(rn: np.ndarray, usable: np.ndarray, thr: float, p: TrackerParams) -> np.ndarray:
+    tool = ((rn < thr) & usable).astype(np.uint8)
+    if p.open_px > 1:
+        tool = cv2.morphologyEx(tool, cv2.MORPH_OPEN, _kernel(p.open_px))
+    if p.close_px > 1:
+        tool = cv2.morphologyEx(tool, cv2.MORPH_CLOSE, _kernel(p.close_px))
+    return tool
+
+
+def _components(tool, rn, field_mask, band, n_field, p: TrackerParams, reject) -> list[dict]:
+    """Instrument-shaped components of one binary mask (working-resolution units)."""
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(tool, connectivity=8)
+    if n_lab <= 1:
+        return []
+    min_area = p.min_area_fraction * n_field
+    full_area = max(min_area * 1.01, p.full_area_fraction * n_field)
+    h, w = tool.shape
+    out: list[dict] = []
+    for lab in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
+        area = int(stats[lab, cv2.CC_STAT_AREA])
+        if area < min_area:
+            break
+        x0, y0, bw, bh = (int(stats[lab, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
+                                                        cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        rp = p.ring_px          # region of interest with room for the tissue ring
+        X0, Y0 = max(0, x0 - rp), max(0, y0 - rp)
+        X1, Y1 = min(w, x0 + bw + rp), min(h, y0 + bh + rp)
+        comp = labels[Y0:Y1, X0:X1] == lab
+        in_band = comp & band[Y0:Y1, X0:X1].astype(bool)
+        n_band = int(np.count_nonzero(in_band))
+        if n_band < p.min_border_pixels or n_band > p.max_border_fraction * area:
+            reject(area, f"border pixels {n_band}")
+            continue
+        ys, xs = np.nonzero(comp)
+        pts = np.column_stack([xs, ys]).astype(np.float64)
+        c = pts.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
+        l2, l1 = max(evals[0], 1e-9), max(evals[1], 1e-9)
+        elong = math.sqrt(l1 / l2)
+        if elong < p.min_elongation:
+            reject(area, f"elongation {elong:.2f}")
+            continue
+        axis = evecs[:, 1]
+        by, bx = np.nonzero(in_band)
+        entry = np.array([bx.mean(), by.mean()])
+        s = (pts - c) @ axis
+        if float((entry - c) @ axis) > 0:       # orient the axis entry -> tip
+            axis, s = -axis, -s
+        tip = pts[s >= float(s.max()) - p.tip_band_px].mean(axis=0)
+
+        ring = cv2.dilate(comp.astype(np.uint8), _kernel(2 * rp + 1)).astype(bool)
+        ring &= ~comp
+        ring &= field_mask[Y0:Y1, X0:X1]
+        if np.count_nonzero(ring) < 10:
+            reject(area, "no tissue around")
+            continue
+        rn_roi = rn[Y0:Y1, X0:X1]
+        contrast = float(np.median(rn_roi[ring]) - rn_roi[comp].mean())
+        if contrast < p.min_contrast:
+            reject(area, f"contrast {contrast:.3f}")
+            continue
+        c_t = min(1.0, (contrast - p.min_contrast) / max(1e-6, p.full_contrast - p.min_contrast))
+        e_t = min(1.0, (elong - p.min_elongation) / max(1e-6, p.full_elongation - p.min_elongation))
+        a_t = min(1.0, (area - min_area) / max(1e-6, full_area - min_area))
+        conf = (0.3 + 0.7 * c_t) * (0.5 + 0.5 * e_t) * (0.6 + 0.4 * a_t)
+        out.append(dict(conf=conf, tip=tip + [X0, Y0], entry=entry + [X0, Y0], axis=axis,
+                        area=area, elong=elong, contrast=contrast, comp=comp, off=(X0, Y0)))
+    return out
+
+
+def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None,
+                      reasons: list | None = None) -> list[TipDetection]:
+    """All instrument candidates of one frame, best first (may be empty).
+
+    Each candidate's ``visible`` is True when its confidence reaches
+    ``min_confidence``. Why several thresholds: at the loosest one an instrument
+    often merges with pale tissue next to it (and fails the shape test); a stricter
+    one separates it. Duplicates across levels (same entry or same tip) keep the
+    most confident. Raises ValueError on an invalid image. ``reasons``, when a list
+    is given, receives (level, area, why) for every rejected component (for tuning).
+    """
+    p = params or TrackerParams()
+    rgb = validate_image(image_rgb)
+    h0, w0 = rgb.shape[:2]
+    scale = min(1.0, p.work_long_side / float(max(h0, w0)))
+    if scale < 1.0:
+        rgb = cv2.resize(rgb, (max(1, round(w0 * scale)), max(1, round(h0 * scale))),
+                         interpolation=cv2.INTER_AREA)
+    sx = w0 / rgb.shape[1]
+    sy = h0 / rgb.shape[0]
+
+    rn, usable, field_mask, band = _features(rgb, p)
+    n_field = int(np.count_nonzero(field_mask))
+    if n_field < 0.05 * field_mask.size:
+        return []
+    tissue_med = float(np.median(rn[field_mask][::3]))
+    thr0 = float(np.clip(p.rel_threshold * tissue_med, p.thr_min, p.thr_max))
+
+    found: list[dict] = []
+    for k, off in enumerate(p.level_offsets):
+        def reject(area: int, why: str, k: int = k) -> None:
+            if reasons is not None:
+                reasons.append((k, area, why))
+        tool = _tool_mask(rn, usable, thr0 + off, p)
+        found.extend(_components(tool, rn, field_mask, band, n_field, p, reject))
+    found.sort(key=lambda d: -d["conf"])
+    kept: list[dict] = []
+    for d in found:
+        if all(np.linalg.norm(d["tip"] - e["tip"]) > p.duplicate_px
+               and np.linalg.norm(d["entry"] - e["entry"]) > p.duplicate_px for e in kept):
+            kept.append(d)
+        if len(kept) >= p.max_candidates:
+            break
+
+    out: list[TipDetection] = []
+    for d in kept:
+        X0, Y0 = d["off"]
+        contours, _ = cv2.findContours(d["comp"].astype(np.uint8), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        cont = None
+        if contours:
+            cont = (max(contours, key=len).reshape(-1, 2).astype(np.float64) + [X0, Y0]) * [sx, sy]
+        ax = np.array([d["axis"][0] * sx, d["axis"][1] * sy])
+        ax /= np.linalg.norm(ax)
+        out.append(TipDetection(
+            visible=d["conf"] >= p.min_confidence,
+            u=float(np.clip(d["tip"][0] * sx, 0.0, w0 - 1.0)),
+            v=float(np.clip(d["tip"][1] * sy, 0.0, h0 - 1.0)),
+            confidence=float(d["conf"]),
+            entry_uv=(float(d["entry"][0] * sx), float(d["entry"][1] * sy)),
+            axis=(float(ax[0]), float(ax[1])),
+            area_px=float(d["area"] * sx * sy), elongation=float(d["elong"]),
+            contrast=float(d["contrast"]), contour=cont,
+        ))
+    return out
+
+
+def detect_tip(image_rgb: np.ndarray, params: TrackerParams | None = None) -> TipDetection:
+    """The best instrument tip of one frame, or ``TipDetection(visible=False)``.
+
+    Stateless. Raises ValueError on an invalid image (see ``validate_image``).
+    """
+    cands = detect_candidates(image_rgb, params)
+    if cands and cands[0].visible:
+        return cands[0]
+    return TipDetection.none()
+
+
+# ----------------------------------------------------------------------------------
+# temporal tracker
+
+
+class ToolTipTracker:
+    """Stateful tip tracker: candidate association, smoothing, hysteresis.
+
+    Why: the controller should neither chase one-frame false positives nor stop
+    at every one-frame dropout (a highlight, a smoke puff). A new instrument must be
+    seen ``acquire_count`` times in a row (within ``gate_px`` of each other); a
+    tracked one is kept through dropouts for ``hold_s`` with decaying confidence;
+    the position is exponentially smoothed with time constant ``smoothing_tau_s``
+    (a jump larger than ``reset_jump_px`` restarts it). Time ``t`` is in seconds;
+    if it goes backwards the tracker resets.
+    """
+
+    def __init__(self, params: TrackerParams | None = None) -> None:
+        self.params = params or TrackerParams()
+        self.reset()
+
+    def reset(self) -> None:
+        self._uv: np.ndarray | None = None      # smoothed tip of the confirmed track
+        self._conf = 0.0
+        self._t_last: float | None = None       # time of the last update
+        self._t_seen: float | None = None       # time the track was last measured
+        self._pending: np.ndarray | None = None  # tentative new track
+        self._pending_n = 0
+        self._last_det: TipDetection | None = None
+
+    @property
+    def tracking(self) -> bool:
+        return self._uv is not None
+
+    def update(self, image_rgb: np.ndarray, t: float) -> TipDetection:
+        """Process one frame taken at time ``t`` (s). Raises ValueError on bad input."""
+        if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(float(t)):
+            raise ValueError(f"time stamp must be a finite number, got {t!r}")
+        t = float(t)
+        cands = detect_candidates(image_rgb, self.params)   # validates the image
+        if self._t_last is not None and t < self._t_last:
+            self.reset()
+        dt = 0.0 if self._t_last is None else t - self._t_last
+        self._t_last = t
+        return self._step([c for c in cands if c.visible], t, dt)
+
+    def _step(self, cands: list[TipDetection], t: float, dt: float) -> TipDetection:
+        p = self.params
+        if self._uv is not None:
+            # associate with the confirmed track
+            best = None
+            for c in cands:
+                d = math.hypot(c.u - self._uv[0], c.v - self._uv[1])
+                if d <= p.gate_px and (best is None or c.confidence > best.confidence):
+                    best = c
+            if best is not None:
+                z = np.array([best.u, best.v])
+                if np.linalg.norm(z - self._uv) > p.reset_jump_px or dt <= 0:
+                    self._uv = z
+                else:
+                    a = 1.0 - math.exp(-dt / max(1e-6, p.smoothing_tau_s))
+                    self._uv = self._uv + a * (z - self._uv)
+                self._conf = best.confidence
+                self._t_seen = t
+                self._last_det = best
+                return self._report(self._conf)
+            # dropout: hold for a while
+            age = t - (self._t_seen if self._t_seen is not None else t)
+            if age <= p.hold_s:
+                decay = 1.0 - (1.0 - p.hold_confidence_decay) * (age / max(1e-6, p.hold_s))
+                return self._report(self._conf * decay)
+            self._uv = None
+            self._pending, self._pending_n = None, 0
+        # no confirmed track: acquisition with hysteresis
+        if not cands:
+            self._pending, self._pending_n = None, 0
+            return TipDetection.none()
+        best = cands[0]
+        z = np.array([best.u, best.v])
+        if self._pending is not None and np.linalg.norm(z - self._pending) <= p.gate_px:
+            self._pending_n += 1
+        else:
+            self._pending_n = 1
+        self._pending = z
+        if self._pending_n >= max(1, p.acquire_count):
+            self._uv = z
+            self._conf = best.confidence
+            self._t_seen = t
+            self._last_det = best
+            self._pending, self._pending_n = None, 0
+            return self._report(self._conf)
+        return TipDetection.none()
+
+    def _report(self, conf: float) -> TipDetection:
+        d = self._last_det
+        assert self._uv is not None
+        return TipDetection(
+            visible=True, u=float(self._uv[0]), v=float(self._uv[1]), confidence=float(conf),
+            entry_uv=d.entry_uv if d else None, axis=d.axis if d else None,
+            area_px=d.area_px if d else 0.0, elongation=d.elongation if d else 0.0,
+            contrast=d.contrast if d else 0.0, contour=d.contour if d else None,
+        )

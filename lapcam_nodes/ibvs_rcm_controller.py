@@ -1,0 +1,217 @@
+"""ibvs_rcm_controller: 100 Hz IBVS-RCM control behind the QP safety filter.
+
+Thin shell around lapcam_nodes.core.controller.ControllerCore: it turns messages
+into `set_*` calls (stamped with the node clock, so staleness works in sim and wall
+time alike), runs `step` on a timer and publishes the joint command in
+ros2_control's forward-command convention plus a ControllerStatus every cycle.
+
+    python -m lapcam_nodes.ibvs_rcm_controller --ros-args \
+        --params-file config/robot.yaml --params-file config/camera.yaml \
+        --params-file config/controller.yaml
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import Trigger
+
+from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
+from lapcam_nodes import topics
+from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
+from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, ControllerParams
+from lapcam_nodes.core.ibvs import IbvsRcmGains
+from lapcam_nodes.core.kinematics import ScopeKinematics
+from lapcam_nodes.core.safety_filter import SafetyLimits
+from sim.camera_model import CameraModel
+
+
+class IbvsRcmControllerNode(Node):
+    def __init__(self):
+        super().__init__("ibvs_rcm_controller")
+        d = ControllerParams()
+        lim = SafetyLimits()  # defaults only; the values in use come from the parameters
+        g = IbvsRcmGains()
+        p = declare(
+            self,
+            # robot (config/robot.yaml)
+            urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
+            scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
+            scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
+            initial_joint_positions=[0.0] * 7,
+            # camera (config/camera.yaml)
+            width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
+            frame_id="camera_optical",
+            # controller (config/controller.yaml)
+            rate_hz=d.rate_hz, mode=d.mode, joint_state_timeout=d.joint_state_timeout,
+            image_timeout=d.image_timeout, tool_timeout=d.tool_timeout,
+            direction_timeout=d.direction_timeout, voice_timeout=d.voice_timeout,
+            min_tool_confidence=d.min_tool_confidence, z_d=d.z_d,
+            feature_deadband_px=d.feature_deadband_px, s_u=d.s_u, s_v=d.s_v, s_z_mm=d.s_z_mm,
+            lambda_desired=d.lambda_desired, rcm_fault_mm=d.rcm_fault_mm,
+            k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, damping=g.damping,
+            command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,
+            joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
+            tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
+            voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
+            cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
+            **{"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
+               "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
+               "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
+               "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
+               "limits.workspace": [0.0, 0.0, -1.0, 0.07]},
+        )
+        self.params = p
+        cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
+        cp = ControllerParams(
+            rate_hz=p["rate_hz"], mode=p["mode"], joint_state_timeout=p["joint_state_timeout"],
+            image_timeout=p["image_timeout"], tool_timeout=p["tool_timeout"],
+            direction_timeout=p["direction_timeout"], voice_timeout=p["voice_timeout"],
+            min_tool_confidence=p["min_tool_confidence"], z_d=p["z_d"],
+            feature_deadband_px=p["feature_deadband_px"], s_u=p["s_u"], s_v=p["s_v"], s_z_mm=p["s_z_mm"],
+            lambda_desired=p["lambda_desired"], rcm_fault_mm=p["rcm_fault_mm"],
+            gains=IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=p["k_lambda"],
+                               damping=p["damping"]),
+            limits=self._limits(p),
+        )
+        if cp.mode not in ("baseline", "predictor"):
+            raise ValueError(f"mode must be 'baseline' or 'predictor', not '{cp.mode}'")
+        if p["command_interface"] not in ("velocity", "position"):
+            raise ValueError("command_interface must be 'velocity' or 'position'")
+        self.joint_names = list(p["joint_names"])
+        kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), self.joint_names, p["scope_base_frame"],
+                              p["scope_tip_frame"], p["camera_frame"])
+        self.core = ControllerCore(cp, kin, cam.K, (cam.width, cam.height), np.array(p["trocar_xyz"]),
+                                   p["scope_length"], p["lambda_initial"])
+        self.position_mode = p["command_interface"] == "position"
+        self._last_logged: dict[str, float] = {}
+        self.q_cmd: np.ndarray | None = None
+        self.dt = 1.0 / cp.rate_hz
+
+        self.cmd_pub = self.create_publisher(Float64MultiArray, p["command_topic"], RELIABLE_QOS)
+        self.status_pub = self.create_publisher(ControllerStatus, p["status_topic"], RELIABLE_QOS)
+        self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state, SENSOR_QOS)
+        self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_camera_info, SENSOR_QOS)
+        self.create_subscription(ToolObservation, p["tool_topic"], self.on_tool, SENSOR_QOS)
+        self.create_subscription(DirectionCommand, p["direction_topic"], self.on_direction, RELIABLE_QOS)
+        self.create_subscription(DirectionCommand, p["voice_topic"], self.on_direction, RELIABLE_QOS)
+        self.create_subscription(Bool, p["voice_hold_topic"], self.on_voice_hold, LATCHED_QOS)
+        self.create_subscription(Bool, p["estop_topic"], self.on_estop, LATCHED_QOS)
+        self.create_subscription(CleaningState, p["cleaning_topic"], self.on_cleaning, LATCHED_QOS)
+        self.create_service(Trigger, topics.ESTOP_RESET, self.on_reset)
+        self.create_timer(self.dt, self.on_timer)
+        self.get_logger().info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, command {p['command_interface']} "
+                               f"on {p['command_topic']}")
+
+    @staticmethod
+    def _limits(p: dict) -> SafetyLimits:
+        ws = list(p["limits.workspace"])
+        if len(ws) % 4:
+            raise ValueError("limits.workspace must be a flat list of [nx, ny, nz, b] planes")
+        planes = [(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)]
+        return SafetyLimits(
+            velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"],
+            qddot_max=p["limits.qddot_max"], v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"],
+            lam_max=p["limits.lam_max"], lam_dot_max=p["limits.lam_dot_max"], workspace=planes,
+            k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"],
+            urdf_path=str(resolve_path(p["urdf_path"])), joint_names=tuple(p["joint_names"]))
+
+    # ----- inputs ----------------------------------------------------------------
+    def _log_rejections(self):
+        """Log each kind of rejection at most once a second (a flood must not hide others)."""
+        now = time.monotonic()
+        for why in self.core.rejections:
+            kind = why.split(":", 1)[0]
+            if now - self._last_logged.get(kind, -math.inf) >= 1.0:
+                self._last_logged[kind] = now
+                self.get_logger().warning(why)
+        self.core.rejections.clear()
+
+    def on_joint_state(self, msg: JointState):
+        try:
+            index = [list(msg.name).index(n) for n in self.joint_names]
+            q = [msg.position[i] for i in index]
+        except (ValueError, IndexError):
+            self.core.rejections.append(f"joint_states rejected: names {list(msg.name)} lack {self.joint_names}")
+            return self._log_rejections()
+        self.core.set_joint_state(now_sec(self), self.joint_names, q)
+        self._log_rejections()
+
+    def on_camera_info(self, msg: CameraInfo):
+        self.core.set_image(now_sec(self), msg.width, msg.height)
+        self._log_rejections()
+
+    def on_tool(self, msg: ToolObservation):
+        self.core.set_tool(now_sec(self), msg.visible, msg.u, msg.v, msg.confidence, msg.depth)
+        self._log_rejections()
+
+    def on_voice_hold(self, msg: Bool):
+        self.core.set_voice_stop(msg.data)
+        self.get_logger().info("voice stop: holding" if msg.data else "voice resume")
+
+    def on_direction(self, msg: DirectionCommand):
+        self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, msg.source or "predictor",
+                                float(msg.ttl), msg.strategy_name)
+        self._log_rejections()
+
+    def on_estop(self, msg: Bool):
+        if msg.data:
+            self.core.trigger_estop()
+            self.get_logger().error("E-STOP received: holding until reset")
+
+    def on_cleaning(self, msg: CleaningState):
+        active = msg.state not in (CleaningState.IDLE, CleaningState.FAILED)
+        self.core.set_cleaning(float(msg.lambda_target) if active else None)
+        self._log_rejections()
+
+    def on_reset(self, _req, resp):
+        resp.message = self.core.reset()
+        resp.success = True
+        self.get_logger().warning(resp.message)
+        return resp
+
+    # ----- cycle -----------------------------------------------------------------
+    def on_timer(self):
+        t0 = time.perf_counter()
+        out = self.core.step(now_sec(self))
+        compute_ms = 1e3 * (time.perf_counter() - t0)
+        cmd = Float64MultiArray()
+        if self.position_mode:
+            # Position-streaming arms: integrate the filtered velocity from the measured pose.
+            q = self.core.q if self.core.q is not None else None
+            if q is None:
+                return self._publish_status(out, compute_ms)
+            if out.mode != MODE_TRACKING or self.q_cmd is None:
+                self.q_cmd = q.copy()
+            self.q_cmd = self.q_cmd + self.dt * out.qdot
+            cmd.data = self.q_cmd.tolist()
+        else:
+            cmd.data = out.qdot.tolist()
+        self.cmd_pub.publish(cmd)
+        self._publish_status(out, compute_ms)
+
+    def _publish_status(self, out, compute_ms: float):
+        s = ControllerStatus()
+        s.header.stamp = self.get_clock().now().to_msg()
+        s.mode, s.reason, s.active_source = out.mode, out.reason, out.source
+        s.feature = [float(x) for x in out.feature]
+        s.feature_desired = [float(x) for x in out.feature_desired]
+        s.lambda_ratio, s.lambda_desired = float(out.lam), float(out.lam_d)
+        s.rcm_error_mm, s.tip_speed = float(out.rcm_error_mm), float(out.tip_speed)
+        s.compute_ms, s.qp_ok, s.qp_max_violation = compute_ms, out.qp_ok, float(out.qp_max_violation)
+        s.joint_velocity_cmd = out.qdot.tolist()
+        self.status_pub.publish(s)
+        if out.reason and out.mode != MODE_TRACKING:
+            self.get_logger().info(f"holding: {out.reason}", throttle_duration_sec=2.0)
+
+
+def main(args=None):
+    return run(IbvsRcmControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

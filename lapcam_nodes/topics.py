@@ -1,0 +1,23 @@
+"""Default topic and service names: one place, so scripts, nodes and tests agree.
+
+Every node takes these as parameters (`*_topic`), so a site can remap them to its
+arm driver's names (ros2_control forward-command controllers, CRTK, ...).
+"""
+IMAGE = "/camera/image_raw"
+CAMERA_INFO = "/camera/camera_info"
+TOOL_TIP = "/lapcam/tool_tip"
+JOINT_STATES = "/joint_states"
+VELOCITY_COMMAND = "/velocity_controller/commands"            # std_msgs/Float64MultiArray
+POSITION_COMMAND = "/joint_group_position_controller/commands"  # std_msgs/Float64MultiArray
+DIRECTION = "/lapcam/direction"              # lapcam_msgs/DirectionCommand from the predictor
+VOICE_TEXT = "/lapcam/voice/text"            # std_msgs/String, surgeon commands
+VOICE_OVERRIDE = "/lapcam/voice/override"    # lapcam_msgs/DirectionCommand, source=voice
+VOICE_HOLD = "/lapcam/voice/hold"            # std_msgs/Bool, latched: true = stop until resume
+VOICE_FEEDBACK = "/lapcam/voice/feedback"    # std_msgs/String
+ESTOP = "/lapcam/estop"                      # std_msgs/Bool, true latches a stop
+ESTOP_RESET = "/lapcam/reset_estop"          # std_srvs/Trigger
+CONTROLLER_STATUS = "/lapcam/controller/status"
+VIEW_QUALITY = "/lapcam/view_quality"
+CLEANING_STATE = "/lapcam/cleaning/state"
+CLEANING_DONE = "/lapcam/cleaning/confirm"   # std_srvs/Trigger
+SIM_TRUTH = "/sim/truth"                     # evaluation only

@@ -1,0 +1,28 @@
+# Shared by the node-set scripts: start nodes in the background, stop them by pid.
+# shellcheck shell=bash
+LAPCAM_PIDS=()
+LAPCAM_LOGDIR="${LAPCAM_LOGDIR:-$(mktemp -d -t lapcam-logs-XXXXXX)}"
+
+# start_node NAME MODULE [ros args...]: run `python -m MODULE --ros-args ...` in the background.
+start_node() {
+  local name=$1 module=$2; shift 2
+  python -m "$module" --ros-args -r __node:="$name" "$@" > "$LAPCAM_LOGDIR/$name.log" 2>&1 &
+  LAPCAM_PIDS+=("$!")
+  echo "[lapcam] started $name (pid $!, log $LAPCAM_LOGDIR/$name.log)"
+}
+
+stop_nodes() {
+  local pid
+  for pid in "${LAPCAM_PIDS[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
+  for pid in "${LAPCAM_PIDS[@]}"; do
+    for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$pid" 2>/dev/null || true
+  done
+  LAPCAM_PIDS=()
+}
+
+# A private domain for simulator runs, so two runs on one machine never hear each other.
+pick_domain() {
+  if [ -z "${ROS_DOMAIN_ID:-}" ]; then export ROS_DOMAIN_ID=$(( (RANDOM % 100) + 1 )); fi
+  echo "[lapcam] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE} (profile $FASTRTPS_DEFAULT_PROFILES_FILE)"
+}

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The whole stack on the simulator: sim -> camera_stream -> tool_tracker -> ibvs_rcm_controller,
+# all on simulated time. Extra "-p name:=value" arguments go to the controller.
+#   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor]
+#                        [--record BAG_DIR] [--small] [-- extra controller ros-args]
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+. scripts/setup_env.sh
+. scripts/lib.sh
+DURATION=60; SCENARIO=sweep; SEED=0; MODE=baseline; RECORD=""; CAMERA=(--params-file config/camera.yaml)
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --duration) DURATION=$2; shift 2 ;;
+    --scenario) SCENARIO=$2; shift 2 ;;
+    --seed) SEED=$2; shift 2 ;;
+    --mode) MODE=$2; shift 2 ;;
+    --record) RECORD=$2; shift 2 ;;
+    --small) CAMERA=(--params-file config/camera.yaml -p width:=320 -p height:=240); shift ;;
+    --) shift; break ;;
+    *) echo "unknown option $1" >&2; exit 2 ;;
+  esac
+done
+pick_domain
+trap stop_nodes EXIT INT TERM
+SIMT=(-p use_sim_time:=true)
+ROBOT=(--params-file config/robot.yaml)
+start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
+start_node tool_tracker lapcam_nodes.tool_tracker_node "${SIMT[@]}"
+start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller "${ROBOT[@]}" "${CAMERA[@]}" \
+  --params-file config/controller.yaml "${SIMT[@]}" -p mode:="$MODE" "$@"
+WAIT="camera_stream,tool_tracker,ibvs_rcm_controller"
+if [ -n "$RECORD" ]; then
+  WAIT="$WAIT,bag_recorder"
+  start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" -p topics:="['all']"
+fi
+# The simulator runs in the foreground and sets the duration; the rest stop when it ends.
+python -m sim.sim_node --ros-args "${ROBOT[@]}" "${CAMERA[@]}" --params-file config/sim.yaml \
+  -p scenario:="$SCENARIO" -p seed:="$SEED" -p duration:="$DURATION" \
+  -p wait_for_nodes:="[$(echo "$WAIT" | sed "s/[^,]*/'&'/g")]" 2>&1 | tee "$LAPCAM_LOGDIR/sim.log"
+stop_nodes
+echo "[lapcam] logs in $LAPCAM_LOGDIR"
