@@ -223,10 +223,40 @@ def test_damped_pinv_is_pinv_when_well_conditioned_and_bounded_when_singular():
     rng = np.random.default_rng(6)
     J = rng.normal(size=(5, 8))
     np.testing.assert_allclose(damped_pinv(J, 1e-12), np.linalg.pinv(J), atol=1e-9)
+    # adaptive damping: exact pseudo-inverse above the threshold
+    np.testing.assert_allclose(damped_pinv(J, 1e-4, 0.01), np.linalg.pinv(J), atol=1e-12)
     J[4] = J[3] * (1 + 1e-12)  # singular
-    Jp = damped_pinv(J, 1e-4)
-    assert np.linalg.norm(Jp, 2) <= 1.0 / (2 * np.sqrt(1e-4)) + 1e-9
-    assert np.all(np.isfinite(Jp))
+    for thr in (0.0, 0.01):
+        Jp = damped_pinv(J, 1e-4, thr)
+        assert np.all(np.isfinite(Jp))
+        assert np.linalg.norm(Jp, 2) <= 1.0 / (2 * np.sqrt(1e-4)) + 1e-9
+
+
+class _FakeKin:
+    """Kinematics stand-in with a rank-deficient camera Jacobian (a singular arm)."""
+
+    def __init__(self, kin, eps):
+        self.p_base, self.p_tip = kin.p_base.copy(), kin.p_tip.copy()
+        self.J_base, self.J_tip = kin.J_base.copy(), kin.J_tip.copy()
+        U, s, Vt = np.linalg.svd(kin.J_cam)
+        s[-1] *= eps
+        s[-2] *= eps
+        S = np.zeros((6, kin.J_cam.shape[1]))
+        S[:6, :6] = np.diag(s)
+        self.J_cam = U @ S @ Vt
+
+
+def test_law_stays_bounded_near_a_singularity(kin):
+    K = camera_K()
+    kin.update(Q_HOME)
+    law = IbvsRcmLaw()
+    norms = []
+    for eps in (1.0, 1e-3, 1e-6, 1e-9, 0.0):
+        out = law.compute(_FakeKin(kin, eps), K, [200.0, 300.0], [320.0, 240.0], 0.08, LAM0, 0.5, TROCAR)
+        x = np.r_[out.qdot, out.lam_dot]
+        assert np.all(np.isfinite(x))
+        norms.append(np.linalg.norm(x))
+    assert max(norms) < 50.0 * norms[0] + 10.0
 
 
 def _closed_loop(kin, q0, lam0, lam_d, P_cam, seconds, dt=0.01):

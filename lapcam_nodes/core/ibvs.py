@@ -60,15 +60,26 @@ def rcm_jacobian(J_i, J_ip1, p_i, p_ip1, lam: float) -> np.ndarray:
     return out
 
 
-def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse V diag(s / (s^2 + damping)) U^T (damping = mu^2).
+def damped_pinv(J: np.ndarray, damping: float, threshold: float = 0.0) -> np.ndarray:
+    """Damped least-squares inverse V diag(s / (s^2 + mu^2)) U^T.
 
-    Why: exactly the pseudo-inverse for singular values well above sqrt(damping),
-    while near a singularity the gain of a vanishing direction goes to zero instead
-    of blowing up; ||J#|| <= 1 / (2 sqrt(damping)) always.
+    threshold = 0: classic constant damping, mu^2 = damping.
+    threshold > 0: damping only near a singularity (Nakamura-Hanafusa style),
+    mu^2 = damping (1 - (s_min / threshold)^2) when s_min < threshold, else 0.
+    Why: a constant mu^2 biases every cycle (J J# != I, e.g. 4 % on a singular value
+    of 0.05 with mu^2 = 1e-4, leaking the null-space term into the tasks), while the
+    adaptive one is the exact pseudo-inverse in the normal workspace and still
+    bounds ||J#|| <= 1 / (2 mu) as s_min -> 0.
     """
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    return (Vt.T * (s / (s * s + damping))) @ U.T
+    if threshold > 0.0:
+        s_min = s[-1]
+        mu2 = damping * (1.0 - (s_min / threshold) ** 2) if s_min < threshold else 0.0
+    else:
+        mu2 = damping
+    den = s * s + mu2
+    inv = np.divide(s, den, out=np.zeros_like(s), where=den > 0.0)
+    return (Vt.T * inv) @ U.T
 
 
 @dataclass
@@ -76,7 +87,9 @@ class IbvsRcmGains:
     k_f: tuple[float, float] = (2.0, 2.0)             # 1/s, pixel error gains (K_f diagonal)
     k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
     k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
-    damping: float = 1e-4                             # mu^2 of the damped pseudo-inverse (task-scaled J)
+    damping: float = 1e-4                             # mu^2 (max) of the damped pseudo-inverse (task-scaled J)
+    singular_threshold: float = 0.01                  # damping starts below this smallest singular value
+                                                      # (task-scaled J; about 0.05 at the home pose); 0 = constant
 
 
 @dataclass
@@ -120,7 +133,7 @@ class IbvsRcmLaw:
         e_t[2:] = np.asarray(p_trocar, dtype=float) - rcm_point(kin.p_base, kin.p_tip, lam)
 
         w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0])
-        J_pinv = damped_pinv(w[:, None] * J, g.damping) * w  # (n+1, 5)
+        J_pinv = damped_pinv(w[:, None] * J, g.damping, g.singular_threshold) * w  # (n+1, 5)
         gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
         x = J_pinv @ (gains * e_t)
         # Null-space term: omega only has a lambda component, so (I - J# J) omega

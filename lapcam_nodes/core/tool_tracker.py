@@ -83,6 +83,8 @@ class TrackerParams:
     min_confidence: float = 0.3        # visible only at or above this
     tip_band_px: float = 2.0           # tip = mean of pixels within this of the far end
     level_offsets: tuple[float, ...] = (0.0, -0.06, -0.12)  # rn thresholds tried: thr + offset
+    split_px: tuple[int, ...] = (7, 11)  # openings tried on a large component that fails
+    split_min_area_factor: float = 3.0  # ... when it is at least this many times min area
     duplicate_px: float = 12.0         # candidates with tips or entries this close are one
     max_candidates: int = 4
     # --- temporal (ToolTipTracker only) ---
@@ -186,14 +188,67 @@ def _tool_mask(rn: np.ndarray, usable: np.ndarray, thr: float, p: TrackerParams)
     return tool
 
 
+def _analyse(comp, X0, Y0, area, rn, field_mask, band, min_area, full_area, p, reject,
+             exclude=None):
+    """Shape/contrast tests of one component (boolean ROI mask at offset X0, Y0).
+
+    Returns a candidate dict, or a rejection reason string.
+    """
+    rp = p.ring_px
+    H, W = comp.shape
+    in_band = comp & band[Y0:Y0 + H, X0:X0 + W].astype(bool)
+    n_band = int(np.count_nonzero(in_band))
+    if n_band < p.min_border_pixels or n_band > p.max_border_fraction * area:
+        return f"border pixels {n_band}"
+    ys, xs = np.nonzero(comp)
+    pts = np.column_stack([xs, ys]).astype(np.float64)
+    c = pts.mean(axis=0)
+    evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
+    l2, l1 = max(evals[0], 1e-9), max(evals[1], 1e-9)
+    elong = math.sqrt(l1 / l2)
+    if elong < p.min_elongation:
+        return f"elongation {elong:.2f}"
+    axis = evecs[:, 1]
+    by, bx = np.nonzero(in_band)
+    entry = np.array([bx.mean(), by.mean()])
+    s = (pts - c) @ axis
+    if float((entry - c) @ axis) > 0:       # orient the axis entry -> tip
+        axis, s = -axis, -s
+    tip = pts[s >= float(s.max()) - p.tip_band_px].mean(axis=0)
+
+    ring = cv2.dilate(comp.astype(np.uint8), _kernel(2 * rp + 1)).astype(bool)
+    ring &= ~comp
+    if exclude is not None:
+        ring &= ~exclude
+    ring &= field_mask[Y0:Y0 + H, X0:X0 + W]
+    if np.count_nonzero(ring) < 10:
+        return "no tissue around"
+    rn_roi = rn[Y0:Y0 + H, X0:X0 + W]
+    contrast = float(np.median(rn_roi[ring]) - rn_roi[comp].mean())
+    if contrast < p.min_contrast:
+        return f"contrast {contrast:.3f}"
+    c_t = min(1.0, (contrast - p.min_contrast) / max(1e-6, p.full_contrast - p.min_contrast))
+    e_t = min(1.0, (elong - p.min_elongation) / max(1e-6, p.full_elongation - p.min_elongation))
+    a_t = min(1.0, (area - min_area) / max(1e-6, full_area - min_area))
+    conf = (0.3 + 0.7 * c_t) * (0.5 + 0.5 * e_t) * (0.6 + 0.4 * a_t)
+    return dict(conf=conf, tip=tip + [X0, Y0], entry=entry + [X0, Y0], axis=axis,
+                area=area, elong=elong, contrast=contrast, comp=comp, off=(X0, Y0))
+
+
 def _components(tool, rn, field_mask, band, n_field, p: TrackerParams, reject) -> list[dict]:
-    """Instrument-shaped components of one binary mask (working-resolution units)."""
+    """Instrument-shaped components of one binary mask (working-resolution units).
+
+    A large component that fails the shape tests is opened with larger kernels
+    (``split_px``) and its pieces are tested again: why: an instrument often touches
+    a pale strip along the field edge or a whitish organ through a thin bridge.
+    """
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(tool, connectivity=8)
     if n_lab <= 1:
         return []
     min_area = p.min_area_fraction * n_field
     full_area = max(min_area * 1.01, p.full_area_fraction * n_field)
     h, w = tool.shape
+    rp = p.ring_px
     out: list[dict] = []
     for lab in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
         area = int(stats[lab, cv2.CC_STAT_AREA])
@@ -201,49 +256,34 @@ def _components(tool, rn, field_mask, band, n_field, p: TrackerParams, reject) -
             break
         x0, y0, bw, bh = (int(stats[lab, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
                                                         cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-        rp = p.ring_px          # region of interest with room for the tissue ring
-        X0, Y0 = max(0, x0 - rp), max(0, y0 - rp)
+        X0, Y0 = max(0, x0 - rp), max(0, y0 - rp)     # room for the tissue ring
         X1, Y1 = min(w, x0 + bw + rp), min(h, y0 + bh + rp)
         comp = labels[Y0:Y1, X0:X1] == lab
-        in_band = comp & band[Y0:Y1, X0:X1].astype(bool)
-        n_band = int(np.count_nonzero(in_band))
-        if n_band < p.min_border_pixels or n_band > p.max_border_fraction * area:
-            reject(area, f"border pixels {n_band}")
+        res = _analyse(comp, X0, Y0, area, rn, field_mask, band, min_area, full_area, p, reject)
+        if isinstance(res, dict):
+            out.append(res)
             continue
-        ys, xs = np.nonzero(comp)
-        pts = np.column_stack([xs, ys]).astype(np.float64)
-        c = pts.mean(axis=0)
-        evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
-        l2, l1 = max(evals[0], 1e-9), max(evals[1], 1e-9)
-        elong = math.sqrt(l1 / l2)
-        if elong < p.min_elongation:
-            reject(area, f"elongation {elong:.2f}")
+        reject(area, res)
+        if area < p.split_min_area_factor * min_area or res.startswith("contrast"):
             continue
-        axis = evecs[:, 1]
-        by, bx = np.nonzero(in_band)
-        entry = np.array([bx.mean(), by.mean()])
-        s = (pts - c) @ axis
-        if float((entry - c) @ axis) > 0:       # orient the axis entry -> tip
-            axis, s = -axis, -s
-        tip = pts[s >= float(s.max()) - p.tip_band_px].mean(axis=0)
-
-        ring = cv2.dilate(comp.astype(np.uint8), _kernel(2 * rp + 1)).astype(bool)
-        ring &= ~comp
-        ring &= field_mask[Y0:Y1, X0:X1]
-        if np.count_nonzero(ring) < 10:
-            reject(area, "no tissue around")
-            continue
-        rn_roi = rn[Y0:Y1, X0:X1]
-        contrast = float(np.median(rn_roi[ring]) - rn_roi[comp].mean())
-        if contrast < p.min_contrast:
-            reject(area, f"contrast {contrast:.3f}")
-            continue
-        c_t = min(1.0, (contrast - p.min_contrast) / max(1e-6, p.full_contrast - p.min_contrast))
-        e_t = min(1.0, (elong - p.min_elongation) / max(1e-6, p.full_elongation - p.min_elongation))
-        a_t = min(1.0, (area - min_area) / max(1e-6, full_area - min_area))
-        conf = (0.3 + 0.7 * c_t) * (0.5 + 0.5 * e_t) * (0.6 + 0.4 * a_t)
-        out.append(dict(conf=conf, tip=tip + [X0, Y0], entry=entry + [X0, Y0], axis=axis,
-                        area=area, elong=elong, contrast=contrast, comp=comp, off=(X0, Y0)))
+        comp_u8 = comp.astype(np.uint8)
+        for k in p.split_px:
+            opened = cv2.morphologyEx(comp_u8, cv2.MORPH_OPEN, _kernel(k))
+            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+            got = False
+            for j in range(1, n2):
+                a2 = int(st2[j, cv2.CC_STAT_AREA])
+                if a2 < min_area:
+                    continue
+                r2 = _analyse(lab2 == j, X0, Y0, a2, rn, field_mask, band, min_area, full_area,
+                              p, reject, exclude=comp)
+                if isinstance(r2, dict):
+                    out.append(r2)
+                    got = True
+                else:
+                    reject(a2, f"split {k}: {r2}")
+            if got:
+                break
     return out
 
 

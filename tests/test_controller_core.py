@@ -1,0 +1,161 @@
+"""ControllerCore without DDS: arbitration, staleness, latches, input validation, and the
+closed loop on kinematics with every command checked against the filter's limits."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from lapcam_nodes.core.controller import (MODE_CLEANING, MODE_ESTOP, MODE_FAULT, MODE_HOLD, MODE_TRACKING,
+                                          ControllerCore, ControllerParams)
+from lapcam_nodes.core.kinematics import ScopeKinematics
+from sim.camera_model import CameraModel
+
+pytestmark = pytest.mark.timeout(120)
+ROBOT = yaml.safe_load(open("config/robot.yaml"))["/**"]["ros__parameters"]
+Q0 = np.array(ROBOT["initial_joint_positions"])
+CAM = CameraModel()
+
+
+def make(mode="baseline", **kw) -> ControllerCore:
+    kin = ScopeKinematics(ROBOT["urdf_path"], ROBOT["joint_names"])
+    return ControllerCore(ControllerParams(mode=mode, **kw), kin, CAM.K, (CAM.width, CAM.height),
+                          np.array(ROBOT["trocar_xyz"]), ROBOT["scope_length"], ROBOT["lambda_initial"])
+
+
+def feed(c: ControllerCore, t: float, q=Q0, tool=(420.0, 300.0), visible=True):
+    c.set_joint_state(t, ROBOT["joint_names"], q)
+    c.set_image(t, CAM.width, CAM.height)
+    if tool is not None:
+        c.set_tool(t, visible, tool[0], tool[1], 0.9)
+
+
+def test_baseline_tracks_and_holds_without_tool():
+    c = make()
+    feed(c, 0.0)
+    out = c.step(0.0)
+    assert out.mode == MODE_TRACKING and out.source == "baseline"
+    assert np.abs(out.qdot).max() > 0 and out.rcm_error_mm < 0.1
+    assert out.feature_desired == (320.0, 240.0)
+    feed(c, 0.01, visible=False, tool=(math.nan, math.nan))
+    out = c.step(0.01)
+    assert out.mode == MODE_HOLD and out.reason == "tool not visible" and not out.qdot.any()
+
+
+@pytest.mark.parametrize("what,reason", [("joints", "joint_states stale"), ("image", "image stale"),
+                                         ("tool", "tool stale")])
+def test_each_stale_input_holds(what, reason):
+    c = make()
+    feed(c, 0.0)
+    t = 1.0
+    if what != "joints":
+        c.set_joint_state(t, ROBOT["joint_names"], Q0)
+    if what != "image":
+        c.set_image(t, CAM.width, CAM.height)
+    if what != "tool":
+        c.set_tool(t, True, 420.0, 300.0, 0.9)
+    out = c.step(t)
+    assert out.mode == MODE_HOLD and out.reason == reason and not out.qdot.any()
+
+
+def test_invalid_inputs_rejected_and_never_move():
+    c = make()
+    feed(c, 0.0)
+    bad_q = Q0.copy()
+    bad_q[2] = np.inf
+    assert not c.set_joint_state(0.5, ROBOT["joint_names"], bad_q)
+    assert not c.set_joint_state(0.5, ROBOT["joint_names"], Q0[:6])
+    assert not c.set_tool(0.5, True, math.nan, 10.0, 0.9)
+    assert not c.set_tool(0.5, True, 5000.0, 10.0, 0.9)
+    assert not c.set_tool(0.5, True, 10.0, 10.0, 7.0)
+    assert not c.set_image(0.5, 320, 240)
+    assert not c.set_direction(0.5, 2, 0, 0, "predictor")
+    assert not c.set_direction(0.5, 0.5, 0, 0, "predictor")
+    assert not c.set_direction(0.5, 1, 0, 0, "predictor", ttl=math.nan)
+    assert not c.set_cleaning(math.nan)
+    assert len(c.rejections) == 10
+    out = c.step(0.5)  # nothing fresh was accepted
+    assert out.mode == MODE_HOLD and not out.qdot.any()
+
+
+def test_estop_latches_until_reset():
+    c = make()
+    feed(c, 0.0)
+    c.trigger_estop()
+    for k in range(5):
+        feed(c, 0.01 * k)
+        out = c.step(0.01 * k)
+        assert out.mode == MODE_ESTOP and not out.qdot.any()
+    assert "e-stop" in c.reset()
+    assert c.step(0.04).mode == MODE_TRACKING
+
+
+def test_rcm_fault_latches():
+    c = make(rcm_fault_mm=2.0)
+    q = Q0.copy()
+    q[0] += 0.05  # swings the shaft off the trocar by centimetres
+    feed(c, 0.0, q=q)
+    out = c.step(0.0)
+    assert out.mode == MODE_FAULT and "RCM error" in out.reason and not out.qdot.any()
+    feed(c, 0.01)
+    assert c.step(0.01).mode == MODE_FAULT
+    c.reset()
+    assert c.step(0.01).mode == MODE_TRACKING
+
+
+def test_arbitration_order():
+    c = make(mode="predictor")
+    feed(c, 0.0)
+    assert c.step(0.0).reason == "no fresh direction command"
+    c.set_direction(0.0, 1, 0, 0, "predictor")
+    out = c.step(0.0)
+    assert out.source == "predictor" and out.feature_desired[0] == pytest.approx(420.0 - 40.0)
+    c.set_direction(0.0, 0, -1, 0, "voice")
+    out = c.step(0.0)
+    assert out.source == "voice" and out.feature_desired[1] == pytest.approx(300.0 + 40.0)
+    c.set_voice_stop(True)
+    assert c.step(0.0).reason.startswith("voice stop")
+    c.set_cleaning(0.9)
+    out = c.step(0.0)
+    assert out.mode == MODE_CLEANING and out.lam_d == 0.9
+    c.trigger_estop()
+    assert c.step(0.0).mode == MODE_ESTOP
+    c.reset()
+    c.set_cleaning(None)
+    c.set_voice_stop(False)
+    # "stop" dropped the pending voice direction; a new one expires after its TTL (2 s)
+    feed(c, 1.0)
+    assert c.step(1.0).reason == "no fresh direction command"
+    c.set_direction(1.0, 0, 1, 0, "voice")
+    assert c.step(1.0).source == "voice"
+    feed(c, 3.5)
+    assert c.step(3.5).reason == "no fresh direction command"
+
+
+def test_closed_loop_on_kinematics_centres_a_fixed_point_within_limits():
+    """The loop the demo runs, without pybullet: a fixed 3D point seen by the camera."""
+    c = make()
+    kin = ScopeKinematics(ROBOT["urdf_path"], ROBOT["joint_names"])
+    kin.update(Q0)
+    # A point on the tissue 80 mm ahead, offset so it projects well off-centre.
+    p_cam = np.array([0.025, -0.015, 0.08])
+    target = kin.T_cam[:3, :3] @ p_cam + kin.T_cam[:3, 3]
+    q = Q0.copy()
+    dt = 0.01
+    errs, rcm = [], []
+    for k in range(600):
+        kin.update(q)
+        pc = kin.T_cam[:3, :3].T @ (target - kin.T_cam[:3, 3])
+        uv = CAM.project(pc)
+        feed(c, k * dt, q=q, tool=tuple(uv))
+        out = c.step(k * dt)
+        assert out.qp_ok and out.mode == MODE_TRACKING
+        assert np.all(np.abs(out.qdot) <= c.filter.limits.qdot_max + 1e-9)
+        assert out.tip_speed <= c.filter.limits.v_tip_max + 1e-6
+        q = q + dt * out.qdot
+        errs.append(np.linalg.norm(uv - [320, 240]))
+        rcm.append(out.rcm_error_mm)
+    assert errs[0] > 100 and errs[-1] < c.p.feature_deadband_px + 1.0
+    assert max(rcm) < 0.5
