@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import re
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosidl_runtime_py.utilities import get_message
+from lapcam_nodes.msgtypes import get_message
 
 from lapcam_nodes.common import declare, run
 from offline.bag import BagWriter
@@ -37,8 +38,10 @@ class BagRecorder(Node):
         self.counts: dict[str, int] = {}
         self.subs = {}
         self.discover()
-        self.create_timer(p["discovery_period"], self.discover)
-        self.create_timer(1.0, self.writer.flush)
+        # Wall-clock timers: on simulated time nothing would fire before the first /clock.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["discovery_period"], self.discover, clock=steady)
+        self.create_timer(1.0, self.writer.flush, clock=steady)
         self.get_logger().info(f"recording {'all topics' if self.want_all else sorted(self.want)} "
                                f"to {p['output']}")
 
@@ -57,7 +60,7 @@ class BagRecorder(Node):
             type_name = types[0]
             try:
                 msg_type = get_message(type_name)
-            except (AttributeError, ModuleNotFoundError, ValueError) as e:
+            except LookupError as e:
                 self.get_logger().warning(f"not recording {topic}: type {type_name} unavailable ({e})")
                 self.subs[topic] = None
                 continue

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -39,12 +40,33 @@ def now_sec(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
+def _coerce(name: str, value, default):
+    """Give a parameter its default's type, so `duration:=5` works for a float and a
+    YAML list like [0, 0, -1, 0.07] for a float array; refuse anything else."""
+    try:
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if isinstance(default, float):
+            return float(value)
+        if isinstance(default, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise TypeError
+            return int(value)
+        if isinstance(default, (list, tuple)) and default and isinstance(default[0], float):
+            return [float(x) for x in value]
+        return value
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter '{name}': {value!r} is not a {type(default).__name__}") from None
+
+
 def declare(node: Node, **defaults) -> dict:
     """Declare parameters with defaults and return their current values."""
     out = {}
-    for name, value in defaults.items():
-        node.declare_parameter(name, value)
-        out[name] = node.get_parameter(name).value
+    for name, default in defaults.items():
+        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        out[name] = _coerce(name, node.get_parameter(name).value, default)
     return out
 
 

@@ -3,7 +3,7 @@
 # pyproject.toml, then msgs/ built into the venv prefix. Each step is skipped when
 # its inputs have not changed since it last succeeded, so a rerun takes seconds.
 # Source it (". scripts/setup_env.sh") to also get the runtime environment.
-set -euo pipefail
+_lapcam_opts=$(set +o); set -euo pipefail   # restored at the end when sourced
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${LAPCAM_VENV:-$ROOT/.venv}"
 PY="${PYTHON:-python3}"
@@ -53,3 +53,4 @@ export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$ROOT/config/fastdds_localhost.xml}"
 export PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
+eval "$_lapcam_opts"; unset _lapcam_opts

@@ -8,7 +8,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 . scripts/setup_env.sh
 . scripts/lib.sh
-DURATION=60; SCENARIO=sweep; SEED=0; MODE=baseline; RECORD=""; CAMERA=(--params-file config/camera.yaml)
+DURATION=60; SCENARIO=sweep; SEED=0; MODE=baseline; RECORD=""; SIM_EXTRA=(); CAMERA=(--params-file config/camera.yaml)
 while [ $# -gt 0 ]; do
   case "$1" in
     --duration) DURATION=$2; shift 2 ;;
@@ -32,11 +32,12 @@ start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller "${ROBOT[@]}" "$
 WAIT="camera_stream,tool_tracker,ibvs_rcm_controller"
 if [ -n "$RECORD" ]; then
   WAIT="$WAIT,bag_recorder"
+  SIM_EXTRA=(-p "wait_for_subscribers:=['bag_recorder']")
   start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" -p topics:="['all']"
 fi
 # The simulator runs in the foreground and sets the duration; the rest stop when it ends.
 python -m sim.sim_node --ros-args "${ROBOT[@]}" "${CAMERA[@]}" --params-file config/sim.yaml \
   -p scenario:="$SCENARIO" -p seed:="$SEED" -p duration:="$DURATION" \
-  -p wait_for_nodes:="[$(echo "$WAIT" | sed "s/[^,]*/'&'/g")]" 2>&1 | tee "$LAPCAM_LOGDIR/sim.log"
+  -p wait_for_nodes:="[$(echo "$WAIT" | sed "s/[^,]*/'&'/g")]" "${SIM_EXTRA[@]}" 2>&1 | tee "$LAPCAM_LOGDIR/sim.log"
 stop_nodes
 echo "[lapcam] logs in $LAPCAM_LOGDIR"

@@ -57,7 +57,8 @@ class SimNode(Node):
             lockstep_timeout=0.5, command_timeout=0.1, publish_truth=True,
             command_topic=topics.VELOCITY_COMMAND, joint_states_topic=topics.JOINT_STATES,
             image_topic="/sim/camera/image_raw", camera_info_topic="/sim/camera/camera_info",
-            truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], startup_timeout=30.0,
+            truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""],
+            startup_timeout=30.0,
         )
         self.p = p
         self.cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
@@ -109,7 +110,7 @@ class SimNode(Node):
         js.header.stamp = stamp
         js.name = list(self.world.joint_names)
         js.position = [float(x) for x in self.world.q]
-        js.velocity = [float(x) for x in self.world.dq]
+        js.velocity = [float(x) for x in self.world.qdot]
         self.js_pub.publish(js)
         if self.world.t + 1e-9 >= self.next_frame_t:
             self.next_frame_t += self.frame_dt
@@ -144,14 +145,28 @@ class SimNode(Node):
         stale = self.world.t - self.cmd_t > self.p["command_timeout"]
         self.world.step(self.dt, np.zeros_like(self.qdot_cmd) if stale else self.qdot_cmd)
 
+    def _missing(self) -> set[str]:
+        nodes = {n.lstrip("/") for n in self.p["wait_for_nodes"] if n}
+        missing = nodes - set(self.get_node_names())
+        mine = [self.p["joint_states_topic"], self.p["image_topic"], self.p["camera_info_topic"]]
+        if self.clock_pub is not None:
+            mine.append("/clock")
+        if self.p["publish_truth"]:
+            mine.append(self.p["truth_topic"])
+        for sub in (n.lstrip("/") for n in self.p["wait_for_subscribers"] if n):
+            for topic in mine:
+                if sub not in {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
+                    missing.add(f"{sub} on {topic}")
+        return missing
+
     def wait_for_nodes(self):
-        """Start the clock only once the nodes that must see step 0 are in the graph."""
-        want = {n.lstrip("/") for n in self.p["wait_for_nodes"] if n}
+        """Start the clock only once the nodes that must see step 0 are there (a recorder
+        must be subscribed to every topic of ours, or it misses the first messages)."""
         deadline = time.monotonic() + self.p["startup_timeout"]
-        while want and rclpy.ok():
-            missing = want - set(self.get_node_names())
+        while rclpy.ok():
+            missing = self._missing()
             if not missing:
-                time.sleep(0.5)  # endpoint matching follows node discovery closely
+                time.sleep(0.3)  # endpoint matching follows discovery closely
                 return
             if time.monotonic() > deadline:
                 self.get_logger().warning(f"starting without {sorted(missing)}")

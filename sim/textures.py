@@ -21,12 +21,12 @@ from typing import Callable
 import cv2
 import numpy as np
 
-CACHE_VERSION = 3
+CACHE_VERSION = 5
 
 # Tissue classes: label -> base colour (RGB 0..1). Label 0 is the background peritoneum.
 TISSUE_COLOURS: dict[int, tuple[float, float, float]] = {
     0: (0.78, 0.36, 0.33),   # peritoneum / mesentery: pink-red
-    1: (0.88, 0.52, 0.47),   # bowel: light pink, folded
+    1: (0.93, 0.60, 0.54),   # bowel: light pink, folded
     2: (0.50, 0.12, 0.10),   # liver-like: dark red-brown, smooth
     3: (0.90, 0.74, 0.45),   # fat: yellowish
     4: (0.72, 0.24, 0.24),   # stomach / muscle: red
@@ -154,7 +154,7 @@ def tissue_texture(labels_w: np.ndarray, crease: np.ndarray, seed: int, extent_m
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32) / max(h, w)
         warp = fbm((h, w), rng, base_cells=6, octaves=4) * 6.0
         folds = 0.5 + 0.5 * np.sin(2 * np.pi * (xx * 14.0 + yy * 9.0) + warp)
-        base *= (1.0 - 0.22 * labels_w[1] * folds ** 3)[..., None]
+        base *= (1.0 - 0.30 * labels_w[1] * folds ** 3)[..., None]
 
     # Mottling: low-frequency brightness and hue variation, fine grain.
     bright = 1.0 + 0.16 * fbm((h, w), rng, base_cells=5, octaves=7)
@@ -162,8 +162,9 @@ def tissue_texture(labels_w: np.ndarray, crease: np.ndarray, seed: int, extent_m
     base *= bright[..., None]
     base[..., 1] *= 1.0 + hue
     base[..., 2] *= 1.0 + 0.5 * hue
-    grain = fbm((h, w), rng, base_cells=max(8, w // 16), octaves=2)
-    base *= (1.0 + 0.05 * grain)[..., None]
+    blotch = fbm((h, w), rng, base_cells=max(8, w // 48), octaves=3)
+    grain = fbm((h, w), rng, base_cells=max(8, w // 12), octaves=2)
+    base *= (1.0 + 0.10 * blotch + 0.07 * grain)[..., None]
 
     # Creases between organs: dark, slightly purple.
     base *= (1.0 - 0.55 * crease)[..., None]
@@ -174,7 +175,7 @@ def tissue_texture(labels_w: np.ndarray, crease: np.ndarray, seed: int, extent_m
     base = base * (1 - valpha[..., None]) + vcol * valpha[..., None]
 
     # Glistening speckles (wet tissue): tiny bright dots, sparse, pinkish white.
-    spots = (rng.random((h, w)) > 0.9993).astype(np.float32)
+    spots = (rng.random((h, w)) > 0.99985).astype(np.float32)
     spots = cv2.GaussianBlur(spots, (0, 0), 1.2)
     spots = np.clip(spots / max(spots.max(), 1e-6), 0, 1) * 0.5
     base = base * (1 - spots[..., None]) + np.array([1.0, 0.88, 0.86], np.float32) * spots[..., None]

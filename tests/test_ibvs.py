@@ -233,30 +233,37 @@ def test_damped_pinv_is_pinv_when_well_conditioned_and_bounded_when_singular():
 
 
 class _FakeKin:
-    """Kinematics stand-in with a rank-deficient camera Jacobian (a singular arm)."""
+    """Kinematics stand-in whose camera cannot move the feature vertically (eps -> 0):
+    the pixel rows of J lose rank, a true singularity of the augmented task."""
 
-    def __init__(self, kin, eps):
+    def __init__(self, kin, eps, L):
         self.p_base, self.p_tip = kin.p_base.copy(), kin.p_tip.copy()
         self.J_base, self.J_tip = kin.J_base.copy(), kin.J_tip.copy()
-        U, s, Vt = np.linalg.svd(kin.J_cam)
-        s[-1] *= eps
-        s[-2] *= eps
-        S = np.zeros((6, kin.J_cam.shape[1]))
-        S[:6, :6] = np.diag(s)
-        self.J_cam = U @ S @ Vt
+        l2 = L[1] / np.linalg.norm(L[1])
+        self.J_cam = kin.J_cam - (1.0 - eps) * np.outer(l2, l2 @ kin.J_cam)
 
 
 def test_law_stays_bounded_near_a_singularity(kin):
     K = camera_K()
     kin.update(Q_HOME)
-    law = IbvsRcmLaw()
-    norms = []
-    for eps in (1.0, 1e-3, 1e-6, 1e-9, 0.0):
-        out = law.compute(_FakeKin(kin, eps), K, [200.0, 300.0], [320.0, 240.0], 0.08, LAM0, 0.5, TROCAR)
+    f, f_d, z_d = np.array([200.0, 300.0]), np.array([320.0, 240.0]), 0.08
+    L = interaction_matrix(*pixel_to_normalized(f_d, K), z_d)
+    g = IbvsRcmGains()
+    bound_pinv = max(1.0 / g.singular_threshold, 1.0 / (2.0 * np.sqrt(g.damping)))
+    w = np.array([1 / K[0, 0], 1 / K[1, 1], 1, 1, 1])
+    gains = np.r_[g.k_f, g.k_rcm]
+    undamped = []
+    for eps in (1.0, 0.1, 1e-2, 1e-3, 1e-4, 1e-6, 0.0):
+        fake = _FakeKin(kin, eps, L)
+        out = IbvsRcmLaw(g).compute(fake, K, f, f_d, z_d, LAM0, 0.5, TROCAR)
         x = np.r_[out.qdot, out.lam_dot]
-        assert np.all(np.isfinite(x))
-        norms.append(np.linalg.norm(x))
-    assert max(norms) < 50.0 * norms[0] + 10.0
+        omega = g.k_lambda * (0.5 - LAM0)
+        bound = (bound_pinv * np.linalg.norm(w * gains * out.e_t)
+                 + abs(omega) * (1 + bound_pinv * np.linalg.norm(w * out.J[:, -1])))
+        assert np.all(np.isfinite(x)) and np.linalg.norm(x) <= bound * (1 + 1e-9)
+        raw = IbvsRcmLaw(IbvsRcmGains(damping=0.0)).compute(fake, K, f, f_d, z_d, LAM0, 0.5, TROCAR)
+        undamped.append(np.linalg.norm(np.r_[raw.qdot, raw.lam_dot]))
+    assert undamped[4] > 1e3 * undamped[0]  # the singularity is real: undamped, it blows up
 
 
 def _closed_loop(kin, q0, lam0, lam_d, P_cam, seconds, dt=0.01):

@@ -69,7 +69,8 @@ def damped_pinv(J: np.ndarray, damping: float, threshold: float = 0.0) -> np.nda
     Why: a constant mu^2 biases every cycle (J J# != I, e.g. 4 % on a singular value
     of 0.05 with mu^2 = 1e-4, leaking the null-space term into the tasks), while the
     adaptive one is the exact pseudo-inverse in the normal workspace and still
-    bounds ||J#|| <= 1 / (2 mu) as s_min -> 0.
+    bounds ||J#|| <= max(1 / threshold, 1 / (2 sqrt(damping))) as s_min -> 0
+    (50 with the defaults 1e-4 and 0.02).
     """
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     if threshold > 0.0:
@@ -88,8 +89,9 @@ class IbvsRcmGains:
     k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
     k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
     damping: float = 1e-4                             # mu^2 (max) of the damped pseudo-inverse (task-scaled J)
-    singular_threshold: float = 0.01                  # damping starts below this smallest singular value
-                                                      # (task-scaled J; about 0.05 at the home pose); 0 = constant
+    singular_threshold: float = 0.02                  # damping starts below this smallest singular value
+                                                      # (task-scaled J: 0.05 at home, >= 0.02 over q_home
+                                                      # +- 0.3 rad); 0 = constant damping
 
 
 @dataclass

@@ -5,18 +5,32 @@ the command nearest to it (weighted least squares) that satisfies all limits:
 
     minimise    (x - x_ref)^T W (x - x_ref)
     subject to  joint velocity      |qdot_j| <= qdot_max_j
-                joint position      q + dt qdot within [lower + margin, upper - margin]
+                joint position      qdot_j within [-brake(q_j - lower_j - margin, a_j),
+                                                    brake(upper_j - margin - q_j, a_j)]
                 joint acceleration  |qdot - qdot_prev| <= qddot_max dt
-                penetration         lam + dt lam_dot within [lam_min, lam_max], |lam_dot| <= lam_dot_max
+                penetration         lam_dot within [-brake(lam - lam_min, lam_ddot_max),
+                                                     brake(lam_max - lam, lam_ddot_max)],
+                                    |lam_dot| <= lam_dot_max
                 tip speed           |(J_tip qdot)_k| <= v_tip / sqrt(3) per axis (=> ||J_tip qdot|| <= v_tip)
-                workspace           n . (p_tip + dt J_tip qdot) <= b for each half-space (n, b)
+                workspace           n . J_tip qdot <= brake(b - n . p_tip, workspace_decel)
+                                    for each half-space (n, b) (allowed side n . p <= b)
                 RCM (equality)      J_rcm x = k_rcm (p_trocar - p_rcm)
 
+Braking-aware position limits: brake(d, a) = a (sqrt(dt^2 + 2 d / a) - dt) is the
+largest speed from which the remaining distance d still suffices to stop with
+deceleration a (one step at that speed, then v^2 / 2a). Since brake(d, a) <= d / dt,
+it implies the one-step linearised limits q + dt qdot <= upper - margin,
+lam + dt lam_dot <= lam_max and n . (p_tip + dt J_tip qdot) <= b; and it is
+recursively feasible (decelerating by a dt each step stays admissible). Why not the
+plain one-step form: it lets a joint or the tip arrive at a limit at full speed and
+then demands an instant stop that the acceleration limit forbids, so the QP turns
+infeasible exactly when it matters (seen in closed loop against the tissue plane).
+With a = inf, brake(d, a) = d / dt: the one-step form.
+
 Recoverable limits: when the state is already beyond a position-type limit (joint
-in its margin, lambda outside its box, tip inside a no-go half-space) the
-constraint becomes "do not go deeper" (the bound is relaxed to allow zero motion
-toward the violation), e.g. the joint lower bound on qdot is
-min((lower + margin - q) / dt, 0). Without that, a state that starts inside the
+in its margin, lambda outside its box, tip inside a no-go half-space) d < 0 is
+taken as 0: the constraint becomes "do not go deeper" (zero motion toward the
+violation is allowed, moving out is). Without that, a state that starts inside the
 margin would make every problem infeasible and the arm could never move out.
 
 The solver is OSQP (1.x API) set up once with a fixed sparsity pattern and
@@ -93,7 +107,9 @@ class SafetyLimits:
     lam_min: float = 0.2
     lam_max: float = 0.9
     lam_dot_max: float = 0.2                 # 1/s (0.2 * 0.38 m = 76 mm/s along the shaft)
+    lam_ddot_max: float = 1.0                # 1/s^2, braking assumed near the lambda box (0.38 m/s^2)
     workspace: list = field(default_factory=list)  # [(n (3,), b)]: n . p_tip <= b (allowed side)
+    workspace_decel: float = 0.5             # m/s^2, tip braking assumed near a half-space
     k_rcm: float | tuple = 5.0               # 1/s, first-order RCM correction (match the law's K_rcm)
     rcm_tolerance: float = 0.005             # m: past this RCM error the filter holds (model not trusted)
     check_tolerance: float = 1e-6            # scaled by (1 + ||x||_inf)
@@ -132,6 +148,15 @@ class FilterResult:
     iterations: int = 0
 
 
+def brake(d, a, dt: float):
+    """Largest speed at distance d (clipped at 0) that can still stop within d at deceleration a."""
+    d = np.maximum(d, 0.0)
+    a = np.asarray(a, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = a * (np.sqrt(dt * dt + 2.0 * d / a) - dt)
+    return np.where(np.isfinite(a), v, d / dt)
+
+
 def _finite(*xs) -> bool:
     return all(np.all(np.isfinite(x)) for x in xs)
 
@@ -140,8 +165,8 @@ class QpSafetyFilter:
     """x = [qdot; lam_dot] nearest to x_ref under the limits (see module docstring)."""
 
     def __init__(self, n_joints: int, limits: SafetyLimits | None = None, dt: float = 0.01,
-                 weights: Sequence[float] | None = None, max_iter: int = 4000,
-                 eps: float = 1e-8):
+                 weights: Sequence[float] | None = None, max_iter: int = 2000,
+                 eps: float = 1e-8, osqp_settings: dict | None = None):
         self.n = int(n_joints)
         self.nx = self.n + 1
         self.limits = limits if limits is not None else SafetyLimits()
@@ -182,10 +207,13 @@ class QpSafetyFilter:
         self._l[self._r_tip:self._r_ws], self._u[self._r_tip:self._r_ws] = -1.0, 1.0
         self._l[self._r_rcm:] = self._u[self._r_rcm:] = 0.0  # equality rows are typed at setup
         self._solver = osqp.OSQP()
-        self._solver.setup(P, np.zeros(nx), A_pat, self._l.copy(), self._u.copy(), verbose=False,
-                           eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=5,
-                           max_iter=max_iter, warm_starting=True, check_termination=5)
+        settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=5,
+                        max_iter=max_iter, warm_starting=True, check_termination=5)
+        settings.update(osqp_settings or {})
+        self._solver.setup(P, np.zeros(nx), A_pat, self._l.copy(), self._u.copy(), **settings)
         self._ok_status = osqp.SolverStatus.OSQP_SOLVED
+        self._refine_status = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+                               osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 
     # ------------------------------------------------------------------ bounds
     def _box(self, q, qdot_prev, lam):
@@ -193,13 +221,14 @@ class QpSafetyFilter:
         L, dt, n = self.limits, self.dt, self.n
         comp = {
             "qdot_max": (-L.qdot_max, L.qdot_max),
-            "q_limits": (np.minimum((L.q_lower + L.q_margin - q) / dt, 0.0),
-                         np.maximum((L.q_upper - L.q_margin - q) / dt, 0.0)),
+            "q_limits": (-brake(q - L.q_lower - L.q_margin, self._a_max, dt),
+                         brake(L.q_upper - L.q_margin - q, self._a_max, dt)),
             "accel": (qdot_prev - self._a_max * dt, qdot_prev + self._a_max * dt),
         }
         lam_comp = {
             "lam_dot_max": (-L.lam_dot_max, L.lam_dot_max),
-            "lam_box": (min((L.lam_min - lam) / dt, 0.0), max((L.lam_max - lam) / dt, 0.0)),
+            "lam_box": (-float(brake(lam - L.lam_min, L.lam_ddot_max, dt)),
+                        float(brake(L.lam_max - lam, L.lam_ddot_max, dt))),
         }
         lo = np.empty(n + 1)
         hi = np.empty(n + 1)
@@ -210,12 +239,12 @@ class QpSafetyFilter:
         return lo, hi, comp, lam_comp
 
     def _ws_upper(self, p_tip):
-        """Upper bound of n . (J_tip qdot) per half-space (relaxed when already inside the no-go side)."""
-        return np.maximum(self._ws_b - self._ws_n @ p_tip, 0.0) / self.dt
+        """Upper bound of n . (J_tip qdot) per half-space (0 when already on the no-go side)."""
+        return brake(self._ws_b - self._ws_n @ p_tip, self.limits.workspace_decel, self.dt)
 
     # ------------------------------------------------------------------ check
     def check(self, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip) -> dict:
-        """Violation (>= 0, in the constraint's own units) of every constraint group at x.
+        """Violation (>= 0, in velocity units: rad/s, 1/s, m/s) of every constraint group at x.
 
         Computed from the limits and the state directly (not from the QP matrices), so
         it is an independent check of the solver's answer.
@@ -224,24 +253,23 @@ class QpSafetyFilter:
         x = np.asarray(x, dtype=float)
         qd, ld = x[:n], x[n]
         q = np.asarray(q, dtype=float)
-        q_next = q + dt * qd
-        lo_q = np.minimum(L.q_lower + L.q_margin, q)
-        hi_q = np.maximum(L.q_upper - L.q_margin, q)
-        lam_next = lam + dt * ld
+        a = self._a_max
         v_tip = np.asarray(J_tip) @ qd
         vb = L.v_tip_max / math.sqrt(3.0)
         out = {
             "qdot_max": float(np.max(np.abs(qd) - L.qdot_max, initial=0.0)),
-            "q_limits": float(max(np.max(lo_q - q_next, initial=0.0), np.max(q_next - hi_q, initial=0.0)) / dt),
-            "accel": float(np.max(np.abs(qd - np.asarray(qdot_prev)) - self._a_max * dt, initial=0.0)),
+            "q_limits": float(max(np.max(qd - brake(L.q_upper - L.q_margin - q, a, dt), initial=0.0),
+                                  np.max(-brake(q - L.q_lower - L.q_margin, a, dt) - qd, initial=0.0))),
+            "accel": float(np.max(np.abs(qd - np.asarray(qdot_prev)) - a * dt, initial=0.0)),
             "lam_dot_max": max(abs(ld) - L.lam_dot_max, 0.0),
-            "lam_box": max(min(L.lam_min, lam) - lam_next, lam_next - max(L.lam_max, lam), 0.0) / dt,
+            "lam_box": float(max(ld - brake(L.lam_max - lam, L.lam_ddot_max, dt),
+                                 -brake(lam - L.lam_min, L.lam_ddot_max, dt) - ld, 0.0)),
             "tip_speed": float(np.max(np.abs(v_tip) - vb, initial=0.0)),
         }
         ws = 0.0
-        p_next = np.asarray(p_tip) + dt * v_tip
-        for nrm, b in self.limits.workspace:
-            ws = max(ws, (float(nrm @ p_next) - max(b, float(nrm @ p_tip))) / dt)
+        for nrm, b in L.workspace:
+            d = b - float(nrm @ np.asarray(p_tip))
+            ws = max(ws, float(nrm @ v_tip) - float(brake(d, L.workspace_decel, dt)))
         out["workspace"] = ws
         rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
         out["rcm"] = float(np.max(np.abs(np.asarray(J_rcm) @ x - rhs)))
@@ -348,11 +376,24 @@ class QpSafetyFilter:
             self.weights = w.copy()
             s.update(Px=self.weights)
         s.update(q=-self.weights * x_ref, l=l, u=u, Ax=A[self._A_rows, self._A_cols])
-        res = s.solve()
+        res = s.solve(raise_error=False)
         info = res.info
-        if info.status_val != self._ok_status:
+        status = info.status_val
+        x, how = None, ""
+        if status == self._ok_status and info.status_polish == 1:
+            x = np.array(res.x)
+        elif res.x is not None and res.y is not None and status in self._refine_status:
+            # ADMM stopped short (max_iter on a degenerate problem) or OSQP's polish
+            # failed: polish from its iterate ourselves, accepted only with a KKT certificate.
+            polished = self._kkt_polish(x_ref, np.array(res.x), np.array(res.y))
+            if polished is not None:
+                x, y = polished
+                s.warm_start(x=x, y=y)  # the next cycle starts from the exact optimum
+                how = " (KKT-polished)"
+            elif status == self._ok_status:
+                x = np.array(res.x)  # converged to eps without a polished active set
+        if x is None:
             return self._hold(f"QP {info.status}", q, qdot_prev, state)
-        x = np.array(res.x)
         if not _finite(x):
             return self._hold("QP returned a non-finite solution", q, qdot_prev, state)
         viol = self.check(x, *state)
@@ -362,9 +403,76 @@ class QpSafetyFilter:
             worst = max(viol, key=viol.get)
             return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
                               q, qdot_prev, state)
-        return FilterResult(x=x, ok=True, status="solved", max_violation=max_v,
+        return FilterResult(x=x, ok=True, status="solved" + how, max_violation=max_v,
                             active=self._active(x, lo, hi, comp, lam_comp, J_tip, p_tip),
                             iterations=int(info.iter))
+
+    def _kkt_polish(self, x_ref, x0, y0, max_rounds: int = 12):
+        """Active-set refinement from an approximate primal-dual pair: (x, y), or None
+        unless certified.
+
+        Primal-dual active-set steps (the rule OSQP's own polish uses for its guess):
+        a row is taken as upper-active when y + (A x - u) > 0, lower-active when
+        -y + (l - A x) > 0; the equality-constrained QP on that set is solved exactly,
+        and the step repeats from the new (x, y). Rows enter by decreasing score and
+        only when linearly independent of those already in (degenerate vertices
+        have more candidate rows than variables). The result is returned only when
+        the KKT conditions hold: primal feasible, multipliers of the right sign;
+        stationarity and complementarity hold by construction. For this strictly
+        convex QP that is THE optimum.
+        """
+        A, l, u, w = self._A_dense, self._l, self._u, self.weights
+        nx = self.nx
+        eq = (u - l) <= 0.0
+        x, y = x0, y0
+        for _ in range(max_rounds):
+            z = A @ x
+            s_up = np.where(eq, np.inf, y + (z - u))
+            s_lo = np.where(eq, -np.inf, -y + (l - z))
+            score = np.maximum(s_up, s_lo)
+            upper_pick = s_up >= s_lo
+            S, lower_rows = [], []
+            Q = np.zeros((nx, nx))  # orthonormal basis of the rows taken so far (Gram-Schmidt)
+            for i in np.argsort(-score):
+                k = len(S)
+                if score[i] <= 0.0 or k == nx:
+                    break
+                a = A[i]
+                r = a - Q[:k].T @ (Q[:k] @ a)
+                r = r - Q[:k].T @ (Q[:k] @ r)  # second pass for orthogonality
+                nr = float(np.linalg.norm(r))
+                if nr > 1e-9 * float(np.linalg.norm(a)):
+                    Q[k] = r / nr
+                    S.append(i)
+                    lower_rows.append(not eq[i] and not upper_pick[i])
+            if not eq[np.array(S, dtype=int)].sum() == eq.sum():
+                return None  # the equality rows themselves are dependent
+            S = np.array(S, dtype=int)
+            lower_S = np.array(lower_rows, dtype=bool)
+            A_S = A[S]
+            b_S = np.where(lower_S, l[S], u[S])
+            # Null-space solution of the equality-constrained QP: x = x_p + Z v with
+            # A_S x_p = b_S, A_S Z = 0 (rows independent by construction). Unlike the
+            # Schur complement, the error in x then scales with |x|, not |x_ref|.
+            U, sv, Vt = np.linalg.svd(A_S)
+            k = len(S)
+            x = Vt[:k].T @ ((U.T @ b_S) / sv)
+            Z = Vt[k:].T
+            if Z.shape[1]:
+                ZW = Z.T * w
+                x = x + Z @ np.linalg.solve(ZW @ Z, ZW @ (x_ref - x))
+            nu = U @ ((Vt[:k] @ (w * (x_ref - x))) / sv)  # A_S^T nu = W (x_ref - x)
+            y = np.zeros(self.m)
+            y[S] = nu
+            dtol = 1e-10 * (1.0 + float(np.max(np.abs(nu), initial=0.0)))
+            ineq_S = ~eq[S]
+            wrong_sign = np.any(ineq_S & lower_S & (nu > dtol)) or np.any(ineq_S & ~lower_S & (nu < -dtol))
+            Ax = A @ x
+            ptol = 1e-9 * (1.0 + float(np.max(np.abs(x))))
+            infeasible = np.any(Ax - u > ptol) or np.any(l - Ax > ptol)
+            if not (wrong_sign or infeasible):
+                return x, y
+        return None
 
     def _active(self, x, lo, hi, comp, lam_comp, J_tip, p_tip) -> list:
         """Names of the inequality constraints at their bound (tolerance 1e-7 relative)."""

@@ -60,8 +60,8 @@ class TrackerParams:
     work_long_side: int = 320          # px; images are downscaled to this long side first
     # --- pixel classification ---
     redness_offset: float = 20.0       # grey levels added to max(R,G,B) in rn's denominator
-    field_dark_v: int = 12             # max(R,G,B) <= this is outside the optical field (black stop)
-    min_v: int = 12                    # darker pixels are never instrument pixels
+    field_dark_v: int = 12             # max(R,G,B) <= this may be the black field stop ...
+    stop_depth_fraction: float = 0.12  # ... if it hugs the image edge (within this x short side)
     specular_min: int = 235            # min(R,G,B) >= this is a specular highlight (not classified)
     rel_threshold: float = 0.35        # instrument: rn < rel_threshold * median tissue rn ...
     thr_min: float = 0.0               # ... clipped to [thr_min, thr_max]
@@ -70,21 +70,27 @@ class TrackerParams:
     open_px: int = 3                   # opening kernel (removes speckle)
     close_px: int = 5                  # closing kernel (bridges highlights on metal)
     border_margin_px: int = 5          # "touches the border": within this of image edge / field stop
+    rim_px: int = 12                   # rim of the field where thin structures are removed ...
+    rim_open_px: int = 9               # ... by an opening with this kernel (0: off)
     min_border_pixels: int = 4         # component pixels inside the border band needed
     max_border_fraction: float = 0.35  # at most this fraction of the component in the band
     min_area_fraction: float = 0.003   # of the field area
     full_area_fraction: float = 0.03   # area at which the area term of confidence saturates
-    min_elongation: float = 2.0        # sqrt(lambda1 / lambda2) of the pixel covariance
+    min_elongation: float = 1.5        # sqrt(lambda1 / lambda2) of the pixel covariance
     full_elongation: float = 5.0
+    min_solidity: float = 0.45         # area / convex-hull area (a shaft is nearly convex)
+    full_solidity: float = 0.85
     # --- contrast / confidence ---
     ring_px: int = 7                   # width of the tissue ring around a component
     min_contrast: float = 0.08         # median ring rn - mean component rn
-    full_contrast: float = 0.30
+    full_contrast: float = 0.22
     min_confidence: float = 0.3        # visible only at or above this
-    tip_band_px: float = 2.0           # tip = mean of pixels within this of the far end
-    level_offsets: tuple[float, ...] = (0.0, -0.06, -0.12)  # rn thresholds tried: thr + offset
+    tip_band_px: float = 2.0           # tip = mean of boundary points within this of the far end,
+    tip_band_width_fraction: float = 0.33  # or within this fraction of the shaft width if larger
+    level_offsets: tuple[float, ...] = (0.0, -0.06, -0.12)  # rn thresholds: thr + offset, loose first
     split_px: tuple[int, ...] = (7, 11)  # openings tried on a large component that fails
     split_min_area_factor: float = 3.0  # ... when it is at least this many times min area
+    refine_below: float = 0.45         # passing components below this confidence are refined too
     duplicate_px: float = 12.0         # candidates with tips or entries this close are one
     max_candidates: int = 4
     # --- temporal (ToolTipTracker only) ---
@@ -113,6 +119,7 @@ class TipDetection:
     area_px: float = 0.0                             # input-image pixels
     elongation: float = 0.0
     contrast: float = 0.0
+    solidity: float = 0.0
     contour: np.ndarray | None = field(default=None, repr=False)  # Nx2 (u, v) input pixels
 
     @staticmethod
@@ -153,138 +160,219 @@ def validate_image(image: object, min_side: int = 16) -> np.ndarray:
 # single-frame detection
 
 
+_KERNELS: dict[int, np.ndarray] = {}
+
+
 def _kernel(n: int) -> np.ndarray:
     n = max(1, int(n))
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
+    k = _KERNELS.get(n)
+    if k is None:
+        k = _KERNELS[n] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
+    return k
 
 
 def _features(rgb: np.ndarray, p: TrackerParams):
-    """Redness map, valid-pixel mask, field mask and border band at working size."""
-    r = rgb[..., 0].astype(np.float32)
+    """Redness map, usable-pixel mask, field mask and border band at working size."""
+    r = rgb[..., 0]
     g = rgb[..., 1]
-    b = rgb[..., 2].astype(np.float32)
-    mx = np.maximum(np.maximum(rgb[..., 0], g), rgb[..., 2])
-    mn = np.minimum(np.minimum(rgb[..., 0], g), rgb[..., 2])
-    rn = (r - b) / (mx.astype(np.float32) + np.float32(p.redness_offset))
-    field_mask = mx > p.field_dark_v
-    usable = (mx >= p.min_v) & (mn < p.specular_min)
+    b = rgb[..., 2]
+    mx = cv2.max(cv2.max(r, g), b)
+    mn = cv2.min(cv2.min(r, g), b)
+    diff = cv2.subtract(r, b, dtype=cv2.CV_32F)
+    den = cv2.add(mx, 0, dtype=cv2.CV_32F) + np.float32(p.redness_offset)
+    rn = cv2.divide(diff, den)
+    stop = _field_stop(mx, p)
+    field_mask = stop == 0
+    usable = ((mn < p.specular_min) & field_mask).astype(np.uint8)
     # border band: near the image edge or near the black field stop
-    m = max(1, int(p.border_margin_px))
-    outside = (~field_mask).astype(np.uint8)
-    band = cv2.dilate(outside, _kernel(2 * m + 1)) if outside.any() else outside
-    band[:m, :] = 1
-    band[-m:, :] = 1
-    band[:, :m] = 1
-    band[:, -m:] = 1
-    return rn, usable, field_mask, band
+    band = _near_border(stop, p.border_margin_px)
+    rim = _near_border(stop, p.rim_px) if p.rim_px > 0 else None
+    return rn, usable, field_mask, band, rim
 
 
-def _tool_mask(rn: np.ndarray, usable: np.ndarray, thr: float, p: TrackerParams) -> np.ndarray:
-    tool = ((rn < thr) & usable).astype(np.uint8)
+def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
+    """uint8 mask of the black field stop (the dark corners/crescents of real scopes).
+
+    Why not simply "dark = outside": a black instrument shaft is as dark as the stop.
+    The stop hugs the image edge (all its pixels lie within ``stop_depth_fraction``
+    of the short side from the nearest edge); a shaft reaches into the image.
+    """
+    dark = (mx <= p.field_dark_v).astype(np.uint8)
+    if not dark.any():
+        return dark
+    h, w = dark.shape
+    depth = p.stop_depth_fraction * min(h, w)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    stop = np.zeros_like(dark)
+    for lab in range(1, n):
+        x0, y0, bw, bh, area = (int(v) for v in stats[lab])
+        if x0 > 0 and y0 > 0 and x0 + bw < w and y0 + bh < h:
+            continue                      # not touching the image edge: a shadow or a tool
+        sub = labels[y0:y0 + bh, x0:x0 + bw] == lab
+        ys, xs = np.nonzero(sub)
+        xs = xs + x0
+        ys = ys + y0
+        d = np.minimum(np.minimum(xs, w - 1 - xs), np.minimum(ys, h - 1 - ys))
+        if np.percentile(d, 95) <= depth:
+            stop[y0:y0 + bh, x0:x0 + bw][sub] = 1
+    return stop
+
+
+def _near_border(outside: np.ndarray, m: int) -> np.ndarray:
+    """Pixels within m of the image edge or of the pixels marked ``outside``."""
+    m = max(1, int(m))
+    near = cv2.dilate(outside, _kernel(2 * m + 1)) if outside.any() else outside.copy()
+    near[:m, :] = 1
+    near[-m:, :] = 1
+    near[:, :m] = 1
+    near[:, -m:] = 1
+    return near
+
+
+def _clean(mask: np.ndarray, p: TrackerParams) -> np.ndarray:
     if p.open_px > 1:
-        tool = cv2.morphologyEx(tool, cv2.MORPH_OPEN, _kernel(p.open_px))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _kernel(p.open_px))
     if p.close_px > 1:
-        tool = cv2.morphologyEx(tool, cv2.MORPH_CLOSE, _kernel(p.close_px))
-    return tool
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _kernel(p.close_px))
+    return mask
 
 
-def _analyse(comp, X0, Y0, area, rn, field_mask, band, min_area, full_area, p, reject,
-             exclude=None):
-    """Shape/contrast tests of one component (boolean ROI mask at offset X0, Y0).
+class _Frame:
+    """Per-frame maps and limits shared by the component search (working pixels)."""
+
+    def __init__(self, rn, usable, field_mask, band, n_field, p: TrackerParams, reject):
+        self.rn, self.usable, self.field, self.band = rn, usable, field_mask, band
+        self.p = p
+        self.reject = reject
+        self.min_area = p.min_area_fraction * n_field
+        self.full_area = max(self.min_area * 1.01, p.full_area_fraction * n_field)
+        self.h, self.w = rn.shape
+
+
+def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
+             exclude: np.ndarray | None = None):
+    """Shape/contrast tests of one component (uint8 ROI mask at offset X0, Y0).
 
     Returns a candidate dict, or a rejection reason string.
     """
-    rp = p.ring_px
+    p = fr.p
     H, W = comp.shape
-    in_band = comp & band[Y0:Y0 + H, X0:X0 + W].astype(bool)
-    n_band = int(np.count_nonzero(in_band))
+    in_band = cv2.bitwise_and(comp, fr.band[Y0:Y0 + H, X0:X0 + W])
+    mb = cv2.moments(in_band, binaryImage=True)
+    n_band = mb["m00"]
     if n_band < p.min_border_pixels or n_band > p.max_border_fraction * area:
-        return f"border pixels {n_band}"
-    ys, xs = np.nonzero(comp)
-    pts = np.column_stack([xs, ys]).astype(np.float64)
-    c = pts.mean(axis=0)
-    evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
-    l2, l1 = max(evals[0], 1e-9), max(evals[1], 1e-9)
+        return f"border pixels {int(n_band)}"
+    m = cv2.moments(comp, binaryImage=True)
+    c = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+    tr, det = mu20 + mu02, mu20 * mu02 - mu11 * mu11
+    disc = math.sqrt(max(0.0, tr * tr / 4.0 - det))
+    l1, l2 = tr / 2.0 + disc, max(1e-9, tr / 2.0 - disc)
     elong = math.sqrt(l1 / l2)
     if elong < p.min_elongation:
         return f"elongation {elong:.2f}"
-    axis = evecs[:, 1]
-    by, bx = np.nonzero(in_band)
-    entry = np.array([bx.mean(), by.mean()])
-    s = (pts - c) @ axis
+    theta = 0.5 * math.atan2(2.0 * mu11, mu20 - mu02)
+    axis = np.array([math.cos(theta), math.sin(theta)])
+    entry = np.array([mb["m10"] / n_band, mb["m01"] / n_band])
     if float((entry - c) @ axis) > 0:       # orient the axis entry -> tip
-        axis, s = -axis, -s
-    tip = pts[s >= float(s.max()) - p.tip_band_px].mean(axis=0)
+        axis = -axis
+    # tip: centre of the distal end, i.e. the mean of the boundary points within a
+    # band of the far end (band ~ a third of the shaft width, at least tip_band_px)
+    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cont = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+    s = (cont - c) @ axis
+    width = math.sqrt(12.0 * l2)
+    band = max(p.tip_band_px, p.tip_band_width_fraction * width)
+    tip = cont[s >= float(s.max()) - band].mean(axis=0)
+    ti, tj = int(round(tip[1])), int(round(tip[0]))
+    if fr.band[min(fr.h - 1, max(0, Y0 + ti)), min(fr.w - 1, max(0, X0 + tj))]:
+        return "tip on the border"        # a region hugging the edge, not an instrument
 
-    ring = cv2.dilate(comp.astype(np.uint8), _kernel(2 * rp + 1)).astype(bool)
-    ring &= ~comp
+    hull_area = cv2.contourArea(cv2.convexHull(cont.astype(np.float32)))
+    solidity = min(1.0, area / max(1.0, hull_area))
+    if solidity < p.min_solidity:
+        return f"solidity {solidity:.2f}"
+
+    rp = p.ring_px
+    ring = cv2.dilate(comp, _kernel(2 * rp + 1))
+    ring = (ring > 0) & (comp == 0) & fr.field[Y0:Y0 + H, X0:X0 + W]
     if exclude is not None:
-        ring &= ~exclude
-    ring &= field_mask[Y0:Y0 + H, X0:X0 + W]
-    if np.count_nonzero(ring) < 10:
+        ring &= exclude == 0
+    rn_roi = fr.rn[Y0:Y0 + H, X0:X0 + W]
+    ring_vals = rn_roi[ring]
+    if ring_vals.size < 10:
         return "no tissue around"
-    rn_roi = rn[Y0:Y0 + H, X0:X0 + W]
-    contrast = float(np.median(rn_roi[ring]) - rn_roi[comp].mean())
+    contrast = float(np.median(ring_vals)) - cv2.mean(rn_roi, mask=comp)[0]
     if contrast < p.min_contrast:
         return f"contrast {contrast:.3f}"
     c_t = min(1.0, (contrast - p.min_contrast) / max(1e-6, p.full_contrast - p.min_contrast))
     e_t = min(1.0, (elong - p.min_elongation) / max(1e-6, p.full_elongation - p.min_elongation))
-    a_t = min(1.0, (area - min_area) / max(1e-6, full_area - min_area))
-    conf = (0.3 + 0.7 * c_t) * (0.5 + 0.5 * e_t) * (0.6 + 0.4 * a_t)
+    a_t = min(1.0, (area - fr.min_area) / max(1e-6, fr.full_area - fr.min_area))
+    s_t = min(1.0, max(0.0, (solidity - p.min_solidity)
+                       / max(1e-6, p.full_solidity - p.min_solidity)))
+    conf = (0.3 + 0.7 * c_t) * (0.5 + 0.5 * e_t) * (0.6 + 0.4 * a_t) * (0.6 + 0.4 * s_t)
     return dict(conf=conf, tip=tip + [X0, Y0], entry=entry + [X0, Y0], axis=axis,
-                area=area, elong=elong, contrast=contrast, comp=comp, off=(X0, Y0))
+                area=area, elong=elong, contrast=contrast, solidity=solidity,
+                contour=cont + [X0, Y0])
 
 
-def _components(tool, rn, field_mask, band, n_field, p: TrackerParams, reject) -> list[dict]:
-    """Instrument-shaped components of one binary mask (working-resolution units).
+def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: list[float],
+            out: list[dict]) -> None:
+    """Connected components of ``mask`` (ROI at X0, Y0) that look like instruments.
 
-    A large component that fails the shape tests is opened with larger kernels
-    (``split_px``) and its pieces are tested again: why: an instrument often touches
-    a pale strip along the field edge or a whitish organ through a thin bridge.
+    A large component that fails is searched again, first at the next stricter
+    redness threshold, then (shape failures only) after openings with larger
+    kernels (``split_px``). Why: at a loose threshold an instrument often merges
+    with a pale strip along the field edge or a whitish organ beside it.
     """
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(tool, connectivity=8)
-    if n_lab <= 1:
-        return []
-    min_area = p.min_area_fraction * n_field
-    full_area = max(min_area * 1.01, p.full_area_fraction * n_field)
-    h, w = tool.shape
+    p = fr.p
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     rp = p.ring_px
-    out: list[dict] = []
+    hm, wm = mask.shape
     for lab in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
         area = int(stats[lab, cv2.CC_STAT_AREA])
-        if area < min_area:
+        if area < fr.min_area:
             break
         x0, y0, bw, bh = (int(stats[lab, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
                                                         cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-        X0, Y0 = max(0, x0 - rp), max(0, y0 - rp)     # room for the tissue ring
-        X1, Y1 = min(w, x0 + bw + rp), min(h, y0 + bh + rp)
-        comp = labels[Y0:Y1, X0:X1] == lab
-        res = _analyse(comp, X0, Y0, area, rn, field_mask, band, min_area, full_area, p, reject)
-        if isinstance(res, dict):
+        # component ROI in frame coordinates, with room for the tissue ring
+        gx0, gy0 = max(0, X0 + x0 - rp), max(0, Y0 + y0 - rp)
+        gx1, gy1 = min(fr.w, X0 + x0 + bw + rp), min(fr.h, Y0 + y0 + bh + rp)
+        comp = np.zeros((gy1 - gy0, gx1 - gx0), np.uint8)
+        sub = labels[y0:y0 + bh, x0:x0 + bw] == lab
+        comp[Y0 + y0 - gy0:Y0 + y0 - gy0 + bh, X0 + x0 - gx0:X0 + x0 - gx0 + bw][sub] = 1
+        res = _analyse(fr, comp, gx0, gy0, area)
+        weak = isinstance(res, dict)
+        if weak:
             out.append(res)
+            if res["conf"] >= p.refine_below:
+                continue
+            res = "weak"      # a weak pass is refined too; duplicates are merged later
+        else:
+            fr.reject(level, area, res)
+        if area < p.split_min_area_factor * fr.min_area:
             continue
-        reject(area, res)
-        if area < p.split_min_area_factor * min_area or res.startswith("contrast"):
+        n_before = len(out)
+        if level + 1 < len(thr):
+            rn_roi = fr.rn[gy0:gy1, gx0:gx1]
+            stricter = _clean(((rn_roi < thr[level + 1]) & (comp > 0)).astype(np.uint8), p)
+            _search(fr, stricter, gx0, gy0, level + 1, thr, out)
+        if len(out) > n_before or res.startswith("contrast"):
             continue
-        comp_u8 = comp.astype(np.uint8)
         for k in p.split_px:
-            opened = cv2.morphologyEx(comp_u8, cv2.MORPH_OPEN, _kernel(k))
+            opened = cv2.morphologyEx(comp, cv2.MORPH_OPEN, _kernel(k))
             n2, lab2, st2, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
-            got = False
             for j in range(1, n2):
                 a2 = int(st2[j, cv2.CC_STAT_AREA])
-                if a2 < min_area:
+                if a2 < fr.min_area:
                     continue
-                r2 = _analyse(lab2 == j, X0, Y0, a2, rn, field_mask, band, min_area, full_area,
-                              p, reject, exclude=comp)
+                r2 = _analyse(fr, (lab2 == j).astype(np.uint8), gx0, gy0, a2, exclude=comp)
                 if isinstance(r2, dict):
                     out.append(r2)
-                    got = True
                 else:
-                    reject(a2, f"split {k}: {r2}")
-            if got:
+                    fr.reject(level, a2, f"split {k}: {r2}")
+            if len(out) > n_before:
                 break
-    return out
 
 
 def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None,
@@ -292,11 +380,10 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     """All instrument candidates of one frame, best first (may be empty).
 
     Each candidate's ``visible`` is True when its confidence reaches
-    ``min_confidence``. Why several thresholds: at the loosest one an instrument
-    often merges with pale tissue next to it (and fails the shape test); a stricter
-    one separates it. Duplicates across levels (same entry or same tip) keep the
-    most confident. Raises ValueError on an invalid image. ``reasons``, when a list
-    is given, receives (level, area, why) for every rejected component (for tuning).
+    ``min_confidence``. Candidates with tips or entry points closer than
+    ``duplicate_px`` are one instrument (the most confident is kept). Raises
+    ValueError on an invalid image. ``reasons``, when a list is given, receives
+    (level, area, why) for every rejected component (for tuning).
     """
     p = params or TrackerParams()
     rgb = validate_image(image_rgb)
@@ -308,20 +395,27 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     sx = w0 / rgb.shape[1]
     sy = h0 / rgb.shape[0]
 
-    rn, usable, field_mask, band = _features(rgb, p)
+    rn, usable, field_mask, band, rim = _features(rgb, p)
     n_field = int(np.count_nonzero(field_mask))
     if n_field < 0.05 * field_mask.size:
         return []
     tissue_med = float(np.median(rn[field_mask][::3]))
     thr0 = float(np.clip(p.rel_threshold * tissue_med, p.thr_min, p.thr_max))
+    thr = [thr0 + off for off in p.level_offsets]
 
+    def reject(level: int, area: int, why: str) -> None:
+        if reasons is not None:
+            reasons.append((level, area, why))
+
+    fr = _Frame(rn, usable, field_mask, band, n_field, p, reject)
+    mask0 = _clean(cv2.bitwise_and((rn < thr[0]).astype(np.uint8), usable), p)
+    if rim is not None and p.rim_open_px > 1:
+        # thin strips along the field edge (vignetting, haze at the rim) are not
+        # instruments; an instrument crosses the rim as a thick band and survives
+        opened = cv2.morphologyEx(mask0, cv2.MORPH_OPEN, _kernel(p.rim_open_px))
+        mask0 = np.where(rim > 0, opened, mask0)
     found: list[dict] = []
-    for k, off in enumerate(p.level_offsets):
-        def reject(area: int, why: str, k: int = k) -> None:
-            if reasons is not None:
-                reasons.append((k, area, why))
-        tool = _tool_mask(rn, usable, thr0 + off, p)
-        found.extend(_components(tool, rn, field_mask, band, n_field, p, reject))
+    _search(fr, mask0, 0, 0, 0, thr, found)
     found.sort(key=lambda d: -d["conf"])
     kept: list[dict] = []
     for d in found:
@@ -333,12 +427,6 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
 
     out: list[TipDetection] = []
     for d in kept:
-        X0, Y0 = d["off"]
-        contours, _ = cv2.findContours(d["comp"].astype(np.uint8), cv2.RETR_EXTERNAL,
-                                       cv2.CHAIN_APPROX_SIMPLE)
-        cont = None
-        if contours:
-            cont = (max(contours, key=len).reshape(-1, 2).astype(np.float64) + [X0, Y0]) * [sx, sy]
         ax = np.array([d["axis"][0] * sx, d["axis"][1] * sy])
         ax /= np.linalg.norm(ax)
         out.append(TipDetection(
@@ -349,7 +437,8 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
             entry_uv=(float(d["entry"][0] * sx), float(d["entry"][1] * sy)),
             axis=(float(ax[0]), float(ax[1])),
             area_px=float(d["area"] * sx * sy), elongation=float(d["elong"]),
-            contrast=float(d["contrast"]), contour=cont,
+            contrast=float(d["contrast"]), solidity=float(d["solidity"]),
+            contour=d["contour"] * [sx, sy],
         ))
     return out
 
@@ -464,5 +553,6 @@ class ToolTipTracker:
             visible=True, u=float(self._uv[0]), v=float(self._uv[1]), confidence=float(conf),
             entry_uv=d.entry_uv if d else None, axis=d.axis if d else None,
             area_px=d.area_px if d else 0.0, elongation=d.elongation if d else 0.0,
-            contrast=d.contrast if d else 0.0, contour=d.contour if d else None,
+            contrast=d.contrast if d else 0.0, solidity=d.solidity if d else 0.0,
+            contour=d.contour if d else None,
         )

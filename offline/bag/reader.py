@@ -23,6 +23,7 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import yaml
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.records import (
     Channel,
     ChunkIndex,
@@ -48,6 +49,7 @@ __all__ = [
     "TopicInfo",
     "ReadReport",
     "to_plain",
+    "get_message_class",
 ]
 
 log = logging.getLogger(__name__)
@@ -61,6 +63,8 @@ _FOOTER_LEN = 9 + 20
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
+# what parsing a damaged record body can raise (mcap's EndOfFile is an McapError)
+_PARSE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, KeyError, McapError)
 
 
 # ----------------------------------------------------------------------------- data types
@@ -128,8 +132,8 @@ class _Cut(Exception):
     """Internal: the file ends (or its framing breaks) at this point."""
 
 
-def _read(cls: Any, body: bytes, *args: Any) -> Any:
-    return cls.read(ReadDataStream(io.BytesIO(body)), *args)
+def _read(cls: Any, body: Any, *args: Any) -> Any:
+    return cls.read(ReadDataStream(io.BytesIO(bytes(body))), *args)
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -160,6 +164,8 @@ def _parse_chunk(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
     off += 8
     if off + dlen > len(body):
         raise ValueError("chunk data runs past the record")
+    if usize > 1 << 34:
+        raise ValueError(f"implausible uncompressed size {usize}")
     try:
         data = _decompress(compression, body[off:off + dlen], usize)
     except ValueError:
@@ -170,7 +176,8 @@ def _parse_chunk(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
         raise ValueError(f"uncompressed size {len(data)} != {usize}")
     if crc and zlib.crc32(data) != crc:
         raise ValueError("CRC mismatch")
-    recs: list[tuple[int, bytes]] = []
+    recs: list[tuple[int, Any]] = []
+    view = memoryview(data)
     pos, n = 0, len(data)
     while pos < n:
         if pos + 9 > n:
@@ -180,7 +187,7 @@ def _parse_chunk(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
         if pos + length > n:
             raise ValueError("record runs past chunk end")
         if op in (_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE):
-            recs.append((op, data[pos:pos + length]))
+            recs.append((op, view[pos:pos + length]))
         pos += length
     return start, end, recs
 
@@ -209,7 +216,10 @@ class _McapFile:
                 if op != _OP_HEADER:
                     raise BagCorruptError(f"{path}: first record is not an MCAP header")
                 if 17 + length <= self.size:
-                    h = _read(Header, f.read(length))
+                    try:
+                        h = _read(Header, f.read(length))
+                    except _PARSE_ERRORS:
+                        raise BagCorruptError(f"{path}: damaged MCAP header record") from None
                     self.header = (h.profile, h.library)
             self.schemas: dict[int, SchemaInfo] = {}
             self.channels: dict[int, ChannelInfo] = {}
@@ -265,7 +275,7 @@ class _McapFile:
                 elif op == _OP_METADATA_INDEX:
                     mi = _read(MetadataIndex, body)
                     self._read_metadata_at(f, mi.offset, mi.length)
-        except (ValueError, struct.error, UnicodeDecodeError) as exc:
+        except _PARSE_ERRORS as exc:
             raise BagCorruptError(f"{self.path}: damaged summary section ({exc})") from None
         self.has_summary = True
 
@@ -385,7 +395,7 @@ class _McapFile:
                                     self._add_channel(_read(Channel, rbody))
                                 else:
                                     out.append(self._message(rbody))
-                        except (ValueError, struct.error, UnicodeDecodeError, KeyError) as exc:
+                        except _PARSE_ERRORS as exc:
                             corrupt(f"{self.path.name}: damaged chunk at offset {pos} "
                                     f"({exc}); skipped")
                             out = []
@@ -408,7 +418,7 @@ class _McapFile:
                             if want(m.channel, m.log_time_ns):
                                 rep.messages += 1
                                 yield m
-                    except (ValueError, struct.error, UnicodeDecodeError, KeyError) as exc:
+                    except _PARSE_ERRORS as exc:
                         corrupt(f"{self.path.name}: damaged record (opcode {op}) at offset "
                                 f"{pos} ({exc}); skipped")
                 elif op in (_OP_DATA_END, _OP_FOOTER):
@@ -421,14 +431,14 @@ class _McapFile:
                     f.seek(end)  # indexes, attachments, unknown opcodes
                 pos = end
 
-    def _message(self, body: bytes) -> RawMessage:
+    def _message(self, body: Any) -> RawMessage:
         if len(body) < _MSG_HEAD.size:
             raise ValueError("message record too short")
         cid, seq, log_t, pub_t = _MSG_HEAD.unpack_from(body, 0)
         ch = self.channels.get(cid)
         if ch is None:
             raise KeyError(f"message on unknown channel {cid}")
-        return RawMessage(ch.topic, ch.type, log_t, pub_t, seq, body[_MSG_HEAD.size:], ch)
+        return RawMessage(ch.topic, ch.type, log_t, pub_t, seq, bytes(body[_MSG_HEAD.size:]), ch)
 
     def stats(self) -> tuple[dict[int, int], int | None, int | None, ReadReport]:
         """(count per channel id, first log time, last log time, report); from the
@@ -487,6 +497,10 @@ class BagReader:
                     log.warning("%s: unreadable metadata.yaml, using the .mcap files", meta_path)
                     self.bag_metadata = None
                 if isinstance(self.bag_metadata, dict):
+                    mode = str(self.bag_metadata.get("compression_mode") or "").lower()
+                    if mode in ("file", "message"):
+                        raise BagError(f"{self.path}: rosbag2 '{mode}' compression is not "
+                                       "supported (MCAP chunk compression is)")
                     for rel in self.bag_metadata.get("relative_file_paths") or []:
                         p = self.path / str(rel)
                         if p.is_file():
@@ -582,9 +596,15 @@ class BagReader:
                 out.setdefault(ch.schema.name, (ch.schema.encoding, ch.schema.data))
         return out
 
-    def check(self) -> ReadReport:
-        """Scan (or trust the summary of) every file; counts + truncation/corruption."""
+    def check(self, verify: bool = False) -> ReadReport:
+        """Counts + truncation/corruption: trusts the summary of a closed file unless
+        ``verify`` (then every chunk is decompressed and CRC-checked)."""
         total = ReadReport()
+        if verify:
+            for f in self._files:
+                for _ in f.scan(report=total, want_data=False):
+                    pass
+            return total
         for f in self._files:
             _, _, _, rep = f.stats()
             total.messages += rep.messages
@@ -673,10 +693,29 @@ class BagReader:
         return dec
 
 
+def get_message_class(type_name: str) -> Any:
+    """'pkg/msg/Type' -> the installed rosidl Python class (rosidl_runtime_py's get_message,
+    which is not on the package index for these wheels). Raises LookupError."""
+    import importlib
+
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(p.isidentifier() for p in parts):
+        raise LookupError(f"bad type name {type_name!r} (want pkg/msg/Type)")
+    try:
+        module = importlib.import_module(f"{parts[0]}.{parts[1]}")
+        cls = getattr(module, parts[2])
+    except (ImportError, AttributeError):
+        raise LookupError(f"type {type_name} is not installed") from None
+    if not hasattr(cls, "_TYPE_SUPPORT") and not hasattr(cls, "__import_type_support__"):
+        raise LookupError(f"{type_name} is not a ROS message class")
+    return cls
+
+
 def _installed_class(type_name: str) -> Any | None:
     try:
-        from rosidl_runtime_py.utilities import get_message
-        return get_message(type_name)
+        return get_message_class(type_name)
     except Exception:  # not installed, bad name, rclpy missing
         return None
 

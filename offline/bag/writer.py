@@ -11,6 +11,7 @@ straight to the OS when it fills (``chunk_size``) or when it has been open for
 from __future__ import annotations
 
 import io
+import logging
 import os
 import threading
 import time
@@ -19,11 +20,16 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import yaml
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel as _Channel
+from mcap.records import Schema as _Schema
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as _McapWriter
 
 from . import schema as _schema
 from .schema import BagError, BagExistsError
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "BagWriter",
@@ -40,6 +46,9 @@ METADATA_VERSION = 9  # rosbag2 Jazzy
 DEFAULT_CHUNK_SIZE = 1024 * 1024
 LIBRARY = f"lapcam-offline-bag/0.1 ({LIBRARY_IDENTIFIER})"
 PROVISIONAL_KEY = "lapcam.provisional"
+# rclpy's serialize_message over-reports by 0 or 8 bytes (seen: JointState 8, String 0);
+# anything longer than this is left alone rather than risk cutting real data.
+MAX_TRIM = 16
 
 # rmw enum values <-> rmw_qos_*_to_str names (rosbag2 metadata v9 writes the names).
 _QOS_ENUMS: dict[str, list[str]] = {
@@ -226,6 +235,8 @@ class _Topic:
     serialization_format: str = "cdr"
     count: int = 0
     sequence: int = 0
+    sizer: Any = None  # exact-CDR-length function (trims rclpy's stray tail bytes)
+    warned: bool = False
 
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
@@ -244,6 +255,12 @@ class BagWriter:
     ``compression`` is MCAP chunk compression (zstd/lz4/none); rosbag2's own
     file/message compression fields stay empty, as rosbag2 does for storage-level
     compression. Thread-safe (one lock around each call).
+
+    ``trim_cdr`` (default True): CDR payloads longer than their schema says are cut to
+    the exact length. rclpy.serialization.serialize_message in these wheels returns a
+    few stray tail bytes for types with strings/sequences, which rosbags rejects; raw
+    DDS payloads are already exact and pass unchanged (2-25 us per message). Only a
+    surplus of at most MAX_TRIM bytes is cut; a longer one is kept and logged.
     """
 
     def __init__(
@@ -255,6 +272,7 @@ class BagWriter:
         fsync: bool = False,
         ros_distro: str = "jazzy",
         custom_data: Mapping[str, str] | None = None,
+        trim_cdr: bool = True,
     ) -> None:
         if compression not in _COMPRESSION:
             raise BagError(f"unknown compression {compression!r} (zstd, lz4 or none)")
@@ -272,6 +290,8 @@ class BagWriter:
         self.ros_distro = ros_distro
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self._flush_interval = flush_interval_s
+        self._trim_cdr = trim_cdr
+        self._sizers: dict[str, Any] = {}
         self._lock = threading.RLock()
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
@@ -316,21 +336,31 @@ class BagWriter:
             profiles = normalize_qos(qos_yaml)
             if type_hash is None:
                 type_hash = _schema.installed_type_hash(full_type)
+            # Schema and channel go into the open chunk (mcap's writer) AND straight into
+            # the data section now, so a bag killed before its first chunk completes
+            # still names its topics (duplicate records with equal ids are valid MCAP).
+            rb = RecordBuilder()
             schema_id = self._schemas.get(full_type)
             if schema_id is None:
                 text = _schema.schema_text(full_type) if schema_text is None else schema_text
+                data = text.encode("utf-8")
                 schema_id = self._mcap.register_schema(
-                    name=full_type, encoding="ros2msg", data=text.encode("utf-8"))
+                    name=full_type, encoding="ros2msg", data=data)
+                _Schema(id=schema_id, name=full_type, encoding="ros2msg", data=data).write(rb)
                 self._schemas[full_type] = schema_id
+                self._sizers[full_type] = (_schema.cdr_sizer(full_type, text)
+                                           if self._trim_cdr and text.strip() else None)
+            metadata = {"offered_qos_profiles": qos_to_yaml(profiles),
+                        "topic_type_hash": type_hash or ""}
             channel_id = self._mcap.register_channel(
-                topic=name,
-                message_encoding=serialization_format,
-                schema_id=schema_id,
-                metadata={"offered_qos_profiles": qos_to_yaml(profiles),
-                          "topic_type_hash": type_hash or ""},
-            )
-            self._topics[name] = _Topic(name, full_type, profiles, type_hash or "",
-                                        channel_id, serialization_format)
+                topic=name, message_encoding=serialization_format, schema_id=schema_id,
+                metadata=metadata)
+            _Channel(id=channel_id, topic=name, message_encoding=serialization_format,
+                     schema_id=schema_id, metadata=metadata).write(rb)
+            self._stream.write(rb.end())
+            self._topics[name] = _Topic(
+                name, full_type, profiles, type_hash or "", channel_id, serialization_format,
+                sizer=self._sizers.get(full_type) if serialization_format == "cdr" else None)
             self._write_metadata_yaml(provisional=True)
             return channel_id
 
@@ -360,11 +390,26 @@ class BagWriter:
             log_time_ns = int(log_time_ns)
             if log_time_ns < 0:
                 raise BagError(f"negative log time {log_time_ns} on {topic}")
+            data = bytes(serialized_bytes)
+            if t.sizer is not None:
+                try:
+                    extra = len(data) - t.sizer(data)
+                    if 0 < extra <= MAX_TRIM:
+                        data = data[:len(data) - extra]
+                    elif extra > MAX_TRIM and not t.warned:
+                        t.warned = True
+                        log.warning("%s: message is %d bytes longer than the %s schema says; "
+                                    "written unchanged (schema mismatch?)", topic, extra, t.type)
+                except ValueError as exc:
+                    if not t.warned:
+                        t.warned = True
+                        log.warning("%s: message does not match the %s schema (%s); "
+                                    "written unchanged", topic, t.type, exc)
             t.sequence += 1
             self._mcap.add_message(
                 channel_id=t.channel_id,
                 log_time=log_time_ns,
-                data=bytes(serialized_bytes),
+                data=data,
                 publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
                 sequence=(t.sequence if sequence is None else int(sequence)) & 0xFFFFFFFF,
             )
@@ -374,8 +419,9 @@ class BagWriter:
             self._t_max = log_time_ns if self._t_max is None else max(self._t_max, log_time_ns)
             now = time.monotonic()
             if self._chunk_started is None:
-                self._chunk_started = now
-            elif self._flush_interval is not None and now - self._chunk_started >= self._flush_interval:
+                self._chunk_started = now  # first message of the open chunk
+            if (self._flush_interval is not None
+                    and now - self._chunk_started >= self._flush_interval):
                 self._mcap.flush()
                 self._chunk_started = None
 

@@ -1,0 +1,489 @@
+"""View-quality signals: focus F(t), contrast C(t), lens contamination S_cont(t).
+
+This is the ONE implementation of these signals: the online lens-cleaning
+supervisor node and the offline event parser both call it, so what is mined offline
+is what runs online (paper, "View-Quality Constraint Events").
+
+Signals (all computed at a fixed working resolution: the image is resized so that
+its short side is ``work_short_side`` px, 256 by default, which makes the numbers
+comparable between the 256x256 real footage and the 640x480 rendered frames):
+
+- Field of view R_surg: laparoscopes show a circular field stop; its black corners
+  are static, textureless and would look like contamination.  A map pixel is inside
+  the field when the brightest channel of its local mean exceeds ``fov_dark_level``
+  (a dark-red blood blob keeps a bright red channel, so it stays inside), eroded
+  by ``fov_erode_px`` so that the field-stop edge itself does not count as texture.
+- Focus F = RMS gradient magnitude (Tenengrad, Sobel on the lightly blurred grey
+  image) divided by the mean grey level, over R_surg.  The paper uses the median
+  gradient magnitude; on the 25 real smoke pairs that ranks only 18/25 smoky
+  images below their clear twins (JPEG noise dominates the median of a mostly flat
+  image), the brightness-normalised Tenengrad ranks 25/25.  Dividing by the mean
+  makes F, like C, invariant to a global gain (automatic gain control).
+- Contrast C = std / mean of the grey level over R_surg (intensity coefficient of
+  variation, the paper's definition).  In all 25 real smoke pairs the smoky image
+  has the lower C.
+- Visibility V = sqrt((F / F_ref) * (C / C_ref)): geometric mean of the two
+  ratios to a reference (the running clear-view baseline in the monitor).  A
+  uniform haze of strength a and grey level h multiplies both ratios by the same
+  factor (1 - a) mu / ((1 - a) mu + a h), so the geometric mean equals the
+  paper's "F < tau_F and C < tau_C" rule there, and it is less noisy than either.
+- Lens contamination: B_t = "locally degraded" map on a coarse grid (one map cell
+  per ``map_cell_px`` working pixels, 64x64 at 256): local RMS gradient below
+  ``tex_ratio`` x the frame's 75th percentile inside R_surg (a lens blob is out of
+  focus, so smooth), or abnormal colour (saturated blood red or fat yellow) with
+  local gradient below the looser ``colour_tex_ratio`` x that percentile.  Relative
+  to the frame, so a global haze (which lowers all gradients together) is a
+  visibility problem, not contamination.  Over a sliding window of
+  ``persist_window_s`` = K_w = 0.8 s the persistence map is the fraction of frames
+  in which a cell was degraded; a cell is contaminated when persistence >=
+  ``tau_persist`` (0.9): scene content moves over a cell and makes it textured in
+  some frames, a blob fixed on the lens keeps it degraded in all of them.
+  S_cont = fraction of R_surg cells contaminated; contamination is flagged when
+  S_cont >= ``tau_cont`` (0.12).  Measured on the real video (1000 frames): S_cont
+  <= 0.083 on every frame without a blob, 0.15-0.24 with a fixed opaque red blob
+  over 20 % of the image, flagged 0.78 s after the blob appears.  An extra
+  "the cell's mean did not change" gate was tried and dropped: no fewer false
+  positives on the real video, and it lost the blob under automatic-gain changes
+  and at the video's hard cuts.  Limitation: in a scene where nothing moves for
+  K_w, a smooth static patch of tissue and a lens blob look alike (persistence
+  cannot separate them); the texture ratio keeps clean tissue below tau_cont.
+
+Levels (``ViewQualityMonitor``), matching lapcam_msgs/msg/ViewQuality.msg:
+CLEAR=0, MILD=1, SEVERE=2, CONTAMINATED=3.
+
+Reference choice: thresholds on F and C are relative to a running baseline of
+clear-view values, the ``baseline_percentile`` (90th) of F and of C over the last
+``baseline_window_s`` (30 s).  A high percentile tracks the best recent view, so
+the same thresholds work on real footage and rendered frames whose absolute F and
+C differ by factors of several; smoke must last most of the window before it drags
+the baseline down (then the level decays to CLEAR: a scene that stays hazy for
+half a minute becomes the new reference; documented limitation).  Until
+``baseline_min_s`` of history exists the level is CLEAR ("warming up").  Fixed
+references can be given instead (``reference_focus``, ``reference_contrast``).
+
+Hysteresis: MILD / SEVERE are entered when V stays below the enter threshold for
+``t_min_s`` (T_min = 0.6 s) and left when V stays above the (higher) exit threshold
+for T_min, so a single bad frame never flips the level.  CONTAMINATED is entered as
+soon as S_cont >= tau_cont (the persistence window already demands ~0.72 s of
+evidence: 90 % of K_w; ``contamination_min_s`` adds more) and left when S_cont has
+stayed below ``tau_cont_exit`` for T_min.  CONTAMINATED wins over MILD/SEVERE.
+
+Input images: H x W (grey) or H x W x 3 (RGB, the ROS rgb8 order; set
+``channel_order="bgr"`` for OpenCV-read images), uint8 (0..255) or float (0..1),
+short side >= 32 px.  Anything else raises ValueError saying what is wrong.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "CLEAR",
+    "MILD",
+    "SEVERE",
+    "CONTAMINATED",
+    "LEVEL_NAMES",
+    "ViewQualityParams",
+    "FrameAnalysis",
+    "ViewQualitySample",
+    "ViewQualityMonitor",
+    "validate_image",
+    "analyse",
+    "focus",
+    "contrast",
+    "visibility",
+    "visibility_score",
+    "degraded_cells",
+]
+
+CLEAR, MILD, SEVERE, CONTAMINATED = 0, 1, 2, 3
+LEVEL_NAMES = {CLEAR: "clear", MILD: "mild", SEVERE: "severe", CONTAMINATED: "contaminated"}
+
+
+@dataclass
+class ViewQualityParams:
+    """All thresholds of the view-quality signals. Pixel sizes are working pixels."""
+
+    # --- working resolution and field of view
+    work_short_side: int = 256        # px; images are resized to this short side first
+    blur_sigma_px: float = 1.0        # Gaussian pre-blur before gradients (sensor/JPEG noise)
+    channel_order: str = "rgb"        # "rgb" (ROS rgb8, sim) or "bgr" (cv2.imread)
+    fov_dark_level: float = 20.0      # grey levels; brightest channel of local mean below = outside the field stop
+    fov_erode_px: int = 8             # erode the field so the field-stop edge is not texture
+    min_fov_fraction: float = 0.05    # below this fraction of the image visible: "no visible field"
+    # --- contamination map
+    map_cell_px: int = 4              # one map cell per 4x4 working pixels (64x64 at 256)
+    local_window_px: int = 8          # box window of the local gradient energy / local mean
+    tex_ref_percentile: float = 75.0  # frame reference of local texture (robust to a large blob)
+    tex_ratio: float = 0.20           # degraded: local RMS gradient < 0.20 x reference
+    colour_tex_ratio: float = 0.40    # abnormal-colour cells: degraded below 0.40 x reference
+    colour_min_saturation: int = 150  # 0..255 (OpenCV HSV)
+    red_hue_max: int = 8              # OpenCV hue 0..180: red is <= 8 or >= 180 - 8
+    red_min_value: int = 50
+    yellow_hue_range: tuple[int, int] = (15, 35)
+    yellow_min_value: int = 100
+    persist_window_s: float = 0.8     # K_w (paper)
+    tau_persist: float = 0.9          # persistence threshold (paper)
+    tau_cont: float = 0.12            # S_cont threshold (paper)
+    tau_cont_exit: float = 0.09       # leave CONTAMINATED below this (hysteresis)
+    contamination_min_s: float = 0.0  # extra hold before CONTAMINATED (window already ~0.72 s)
+    # --- levels from visibility V relative to the baseline
+    mild_enter: float = 0.70          # V below -> MILD (after T_min)
+    mild_exit: float = 0.78           # V above -> leave MILD (after T_min)
+    severe_enter: float = 0.40        # V below -> SEVERE (after T_min)
+    severe_exit: float = 0.48         # V above -> leave SEVERE (after T_min)
+    t_min_s: float = 0.6              # T_min (paper): minimum duration of a level change
+    # --- running clear-view baseline
+    baseline_window_s: float = 30.0
+    baseline_percentile: float = 90.0
+    baseline_min_s: float = 1.0       # history needed before levels are reported
+    baseline_sample_dt_s: float = 0.1 # baseline history is decimated to one sample per 0.1 s
+    reference_focus: float | None = None     # fixed F_ref instead of the running baseline
+    reference_contrast: float | None = None  # fixed C_ref instead of the running baseline
+    # --- stream handling
+    max_gap_s: float = 1.0            # a larger gap between frames restarts the windows
+
+    def __post_init__(self) -> None:
+        if self.channel_order not in ("rgb", "bgr"):
+            raise ValueError(f"channel_order must be 'rgb' or 'bgr', not {self.channel_order!r}")
+        if not (self.severe_enter < self.severe_exit <= self.mild_enter < self.mild_exit):
+            raise ValueError("need severe_enter < severe_exit <= mild_enter < mild_exit")
+        if not (0.0 < self.tau_cont_exit <= self.tau_cont <= 1.0):
+            raise ValueError("need 0 < tau_cont_exit <= tau_cont <= 1")
+        if self.work_short_side < 32 or self.map_cell_px < 1 or self.persist_window_s <= 0:
+            raise ValueError("work_short_side >= 32, map_cell_px >= 1, persist_window_s > 0")
+
+
+@dataclass
+class FrameAnalysis:
+    """Everything one frame gives (shared by the stateless functions and the monitor)."""
+
+    focus: float              # F
+    contrast: float           # C
+    mean_grey: float          # mean grey level over R_surg (0..255)
+    fov_fraction: float       # fraction of map cells inside R_surg
+    roi: np.ndarray           # bool map (cells inside R_surg)
+    degraded: np.ndarray      # bool map, B_t (False outside R_surg)
+    local_mean: np.ndarray    # float32 map, local mean grey level
+
+
+@dataclass
+class ViewQualitySample:
+    t: float
+    focus: float              # F(t)
+    contrast: float           # C(t)
+    contamination: float      # S_cont(t)
+    level: int                # CLEAR / MILD / SEVERE / CONTAMINATED
+    reason: str
+    visibility: float = float("nan")   # V(t) relative to the reference (nan while warming up)
+    focus_ref: float = float("nan")
+    contrast_ref: float = float("nan")
+    contaminated: bool = False         # S_cont >= tau_cont on this frame (before level hysteresis)
+
+
+_DEFAULT = ViewQualityParams()
+
+
+def validate_image(img: object) -> np.ndarray:
+    """Return the image as float32 0..255 (H x W or H x W x 3) or raise ValueError."""
+    if not isinstance(img, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(img).__name__}")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+        raise ValueError(f"image must be HxW or HxWx3, got shape {img.shape}")
+    if min(img.shape[0], img.shape[1]) < 32:
+        raise ValueError(f"image too small ({img.shape[1]}x{img.shape[0]}); short side must be >= 32 px")
+    if img.dtype == np.uint8:
+        return img.astype(np.float32)
+    if img.dtype in (np.float32, np.float64):
+        if not np.all(np.isfinite(img)):
+            raise ValueError("image contains NaN or inf")
+        lo, hi = float(img.min()), float(img.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(f"float image must be in [0, 1], got range [{lo:.3g}, {hi:.3g}]")
+        return (img * 255.0).astype(np.float32)
+    raise ValueError(f"image dtype must be uint8 or float32/float64 in [0, 1], got {img.dtype}")
+
+
+def _to_working(img: np.ndarray, p: ViewQualityParams) -> np.ndarray:
+    h, w = img.shape[:2]
+    s = p.work_short_side / min(h, w)
+    size = (max(1, int(round(w * s))), max(1, int(round(h * s))))
+    if size == (w, h):
+        return img
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
+    return cv2.resize(img, size, interpolation=interp)
+
+
+def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAnalysis:
+    """Compute F, C and the degraded map B_t of one frame (stateless)."""
+    p = params or _DEFAULT
+    im = _to_working(validate_image(img), p)
+    colour = im.ndim == 3
+    if colour:
+        r, g_, b = (im[..., 0], im[..., 1], im[..., 2]) if p.channel_order == "rgb" else (
+            im[..., 2], im[..., 1], im[..., 0])
+        grey = 0.299 * r + 0.587 * g_ + 0.114 * b
+        brightest = np.maximum(np.maximum(r, g_), b)
+    else:
+        grey = im
+        brightest = im
+    grey = np.ascontiguousarray(grey, dtype=np.float32)
+    cs = p.map_cell_px
+    H, W = grey.shape
+    mh, mw = H // cs, W // cs
+    Hc, Wc = mh * cs, mw * cs
+    grey = grey[:Hc, :Wc]
+    brightest = np.ascontiguousarray(brightest[:Hc, :Wc], dtype=np.float32)
+
+    gb = cv2.GaussianBlur(grey, (0, 0), p.blur_sigma_px) if p.blur_sigma_px > 0 else grey
+    gx = cv2.Sobel(gb, cv2.CV_32F, 1, 0, ksize=3) * 0.125
+    gy = cv2.Sobel(gb, cv2.CV_32F, 0, 1, ksize=3) * 0.125
+    e = gx * gx + gy * gy
+
+    k = (p.local_window_px, p.local_window_px)
+    e_loc = cv2.resize(cv2.boxFilter(e, -1, k), (mw, mh), interpolation=cv2.INTER_AREA)
+    E = np.sqrt(np.maximum(e_loc, 0.0))
+    M = cv2.resize(cv2.boxFilter(grey, -1, k), (mw, mh), interpolation=cv2.INTER_AREA)
+    Bmax = cv2.resize(cv2.boxFilter(brightest, -1, k), (mw, mh), interpolation=cv2.INTER_AREA)
+
+    fov = (Bmax > p.fov_dark_level).astype(np.uint8)
+    er = int(math.ceil(p.fov_erode_px / cs))
+    if er > 0 and not fov.all():
+        # pad with ones so the image border itself does not erode the field
+        fov = cv2.erode(fov, np.ones((2 * er + 1, 2 * er + 1), np.uint8),
+                        borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    roi = fov.astype(bool)
+    fov_fraction = float(roi.mean())
+    degraded = np.zeros_like(roi)
+    if fov_fraction < p.min_fov_fraction:
+        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M)
+
+    pix = np.repeat(np.repeat(roi, cs, axis=0), cs, axis=1)
+    gv = grey[pix]
+    mu = float(gv.mean())
+    sd = float(gv.std())
+    ten = math.sqrt(float(e[pix].mean()))
+    F = ten / mu if mu > 1e-6 else 0.0
+    C = sd / mu if mu > 1e-6 else 0.0
+
+    ref = float(np.percentile(E[roi], p.tex_ref_percentile))
+    if ref > 1e-6:
+        degraded = E < p.tex_ratio * ref
+        if colour:
+            small = cv2.resize(im[:Hc, :Wc], (mw, mh), interpolation=cv2.INTER_AREA)
+            small = np.clip(small, 0, 255).astype(np.uint8)
+            hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV if p.channel_order == "rgb" else cv2.COLOR_BGR2HSV)
+            hh, ss, vv = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+            sat = ss >= p.colour_min_saturation
+            red = ((hh <= p.red_hue_max) | (hh >= 180 - p.red_hue_max)) & (vv >= p.red_min_value)
+            ylo, yhi = p.yellow_hue_range
+            yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value)
+            degraded |= sat & (red | yellow) & (E < p.colour_tex_ratio * ref)
+        degraded &= roi
+    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M)
+
+
+def focus(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
+    """F: brightness-normalised RMS gradient magnitude over the field of view."""
+    return analyse(img, params).focus
+
+
+def contrast(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
+    """C: std / mean of the grey level over the field of view."""
+    return analyse(img, params).contrast
+
+
+def visibility(f: float, c: float, focus_ref: float = 1.0, contrast_ref: float = 1.0) -> float:
+    """V = sqrt((F / F_ref) (C / C_ref)); 0 when a value or reference is not positive."""
+    if not (f > 0 and c > 0 and focus_ref > 0 and contrast_ref > 0):
+        return 0.0
+    return math.sqrt((f / focus_ref) * (c / contrast_ref))
+
+
+def visibility_score(img: np.ndarray, params: ViewQualityParams | None = None,
+                     focus_ref: float = 1.0, contrast_ref: float = 1.0) -> float:
+    """Stateless visibility of one image (references default to 1: a ranking score)."""
+    a = analyse(img, params)
+    return visibility(a.focus, a.contrast, focus_ref, contrast_ref)
+
+
+def degraded_cells(img: np.ndarray, params: ViewQualityParams | None = None) -> np.ndarray:
+    """B_t: bool map (one cell per map_cell_px working pixels) of locally degraded cells."""
+    return analyse(img, params).degraded
+
+
+class ViewQualityMonitor:
+    """Stateful F / C / S_cont with a running baseline, persistence window and levels.
+
+    ``update(img, t)`` takes frames in time order (t in seconds).  A frame whose t is
+    earlier than the previous one (a bag looping) or more than ``max_gap_s`` after it
+    restarts the windows (the baseline is kept when time only jumps forward).
+    """
+
+    def __init__(self, params: ViewQualityParams | None = None) -> None:
+        self.p = params or ViewQualityParams()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        self._baseline: deque[tuple[float, float, float]] = deque()
+        self._last_baseline_t = -math.inf
+        self._reset_windows()
+        self._fog_level = CLEAR
+        self._cont = False
+        self._last_t: float | None = None
+
+    def _reset_windows(self) -> None:
+        self._win: deque[tuple[float, np.ndarray]] = deque()
+        self._counts: np.ndarray | None = None
+        self._win_start: float | None = None
+        self._below_since: dict[int, float | None] = {MILD: None, SEVERE: None}
+        self._above_since: dict[int, float | None] = {MILD: None, SEVERE: None}
+        self._cont_since: float | None = None
+        self._clean_since: float | None = None
+
+    @property
+    def level(self) -> int:
+        return CONTAMINATED if self._cont else self._fog_level
+
+    # ------------------------------------------------------------------ update
+    def update(self, img: np.ndarray, t: float) -> ViewQualitySample:
+        p = self.p
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise ValueError(f"t must be a number, got {t!r}") from None
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t}")
+        a = analyse(img, p)  # raises ValueError on bad images before any state changes
+        note = ""
+        if self._last_t is not None:
+            if t < self._last_t:
+                self.reset()
+                note = "time went backwards: monitor reset; "
+            elif t - self._last_t > p.max_gap_s:
+                self._reset_windows()
+                note = f"gap of {t - self._last_t:.2f} s: windows restarted; "
+        # interval to the previous frame of the current window (0 right after a restart)
+        dt = 0.0 if (self._last_t is None or not self._win) else t - self._last_t
+        self._last_t = t
+
+        s_cont = self._update_persistence(a, t, dt)
+        f_ref, c_ref, ready = self._update_baseline(a, t)
+        v = visibility(a.focus, a.contrast, f_ref, c_ref) if ready else float("nan")
+
+        if a.fov_fraction < p.min_fov_fraction:
+            v = 0.0 if ready else v
+        self._update_fog(v, t, ready)
+        flagged = s_cont >= p.tau_cont
+        self._update_contamination(s_cont, t)
+
+        lvl = self.level
+        if lvl == CONTAMINATED:
+            reason = f"contaminated: S_cont {s_cont:.3f} (enter >= {p.tau_cont}, exit < {p.tau_cont_exit})"
+        elif not ready:
+            reason = "warming up: building the clear-view baseline"
+        elif a.fov_fraction < p.min_fov_fraction:
+            reason = f"no visible field ({a.fov_fraction:.2f} of the image lit)"
+            if lvl != SEVERE:
+                reason += f"; level {LEVEL_NAMES[lvl]} until T_min"
+        else:
+            reason = (f"{LEVEL_NAMES[lvl]}: visibility {v:.2f} of baseline "
+                      f"(mild < {p.mild_enter}, severe < {p.severe_enter})")
+        return ViewQualitySample(t=t, focus=a.focus, contrast=a.contrast, contamination=s_cont,
+                                 level=lvl, reason=note + reason, visibility=v,
+                                 focus_ref=f_ref, contrast_ref=c_ref, contaminated=bool(flagged))
+
+    def _update_persistence(self, a: FrameAnalysis, t: float, dt: float) -> float:
+        p = self.p
+        if self._counts is not None and self._counts.shape != a.degraded.shape:
+            self._reset_windows()
+        if self._counts is None:
+            self._counts = np.zeros(a.degraded.shape, np.int32)
+            self._win_start = t
+        d = a.degraded.astype(np.int32)
+        self._win.append((t, d))
+        self._counts += d
+        while self._win and self._win[0][0] <= t - p.persist_window_s + 1e-9:
+            self._counts -= self._win.popleft()[1]
+        n = len(self._win)
+        covered = (t - self._win_start) + (dt if dt > 0 else 0.0)
+        if n == 0 or covered < p.persist_window_s - 1e-6 or not a.roi.any():
+            return 0.0
+        persist = self._counts >= p.tau_persist * n - 1e-9
+        cont = persist & a.roi
+        return float(cont.sum()) / float(a.roi.sum())
+
+    def _update_baseline(self, a: FrameAnalysis, t: float) -> tuple[float, float, bool]:
+        p = self.p
+        if a.fov_fraction >= p.min_fov_fraction and t - self._last_baseline_t >= p.baseline_sample_dt_s - 1e-9:
+            self._baseline.append((t, a.focus, a.contrast))
+            self._last_baseline_t = t
+        while self._baseline and self._baseline[0][0] < t - p.baseline_window_s:
+            self._baseline.popleft()
+        if self._baseline:
+            fs = np.fromiter((b[1] for b in self._baseline), float)
+            cs = np.fromiter((b[2] for b in self._baseline), float)
+            f_ref = float(np.percentile(fs, p.baseline_percentile))
+            c_ref = float(np.percentile(cs, p.baseline_percentile))
+            span = t - self._baseline[0][0]
+        else:
+            f_ref = c_ref = float("nan")
+            span = -1.0
+        if p.reference_focus is not None:
+            f_ref = float(p.reference_focus)
+        if p.reference_contrast is not None:
+            c_ref = float(p.reference_contrast)
+        fixed = p.reference_focus is not None and p.reference_contrast is not None
+        ready = fixed or span >= p.baseline_min_s - 1e-9
+        return f_ref, c_ref, ready
+
+    def _update_fog(self, v: float, t: float, ready: bool) -> None:
+        p = self.p
+        if not ready or not math.isfinite(v):
+            self._below_since = {MILD: None, SEVERE: None}
+            self._above_since = {MILD: None, SEVERE: None}
+            return
+        enter = {MILD: p.mild_enter, SEVERE: p.severe_enter}
+        exit_ = {MILD: p.mild_exit, SEVERE: p.severe_exit}
+        for X in (MILD, SEVERE):
+            if v < enter[X]:
+                self._below_since[X] = self._below_since[X] if self._below_since[X] is not None else t
+            else:
+                self._below_since[X] = None
+            if v > exit_[X]:
+                self._above_since[X] = self._above_since[X] if self._above_since[X] is not None else t
+            else:
+                self._above_since[X] = None
+        held = lambda since: since is not None and t - since >= p.t_min_s - 1e-9  # noqa: E731
+        for X in (SEVERE, MILD):
+            if X > self._fog_level and held(self._below_since[X]):
+                self._fog_level = X
+                return
+        while self._fog_level > CLEAR and held(self._above_since[self._fog_level]):
+            self._fog_level -= 1
+
+    def _update_contamination(self, s: float, t: float) -> None:
+        p = self.p
+        if not self._cont:
+            if s >= p.tau_cont:
+                self._cont_since = self._cont_since if self._cont_since is not None else t
+                if t - self._cont_since >= p.contamination_min_s - 1e-9:
+                    self._cont = True
+                    self._clean_since = None
+            else:
+                self._cont_since = None
+        else:
+            if s < p.tau_cont_exit:
+                self._clean_since = self._clean_since if self._clean_since is not None else t
+                if t - self._clean_since >= p.t_min_s - 1e-9:
+                    self._cont = False
+                    self._cont_since = None
+            else:
+                self._clean_since = None

@@ -1,0 +1,372 @@
+#!/usr/bin/env python3
+"""Evaluate the classical tool-tip tracker (lapcam_nodes/core/tool_tracker.py).
+
+Real footage (always): ../shared/realdata/cholec_smoke_1000f_256px.mp4 (no labels
+shipped; docs/tracker/real_labels_every10.csv holds hand labels of every 10th frame)
+-> fraction of frames with a detection (stateless detect_tip and the stateful
+ToolTipTracker), mean confidence, time per frame at 256x256 and at 640x480,
+detection/false-positive counts and tip hits against the hand labels, and
+false detections on the 25 tissue-only smoky/clear pairs; writes annotated frames
+and a contact sheet.
+
+Simulator (``--sim``): renders the "sweep" scenario of sim.world.SimWorld with the
+camera held still (zero joint velocity) and compares the detected tip with the
+ground-truth tip pixel: error p50/p90, detection rate when the tip is in view,
+false detections when it is not.
+
+The figures go to docs/tracker/README.md (regenerated on every run; the sim section
+is kept from the previous run when ``--sim`` is not given).
+
+    python scripts/eval_tracker.py            # real video only (~1 min)
+    python scripts/eval_tracker.py --sim      # plus the simulator (~2-3 min)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from lapcam_nodes.core.tool_tracker import (  # noqa: E402
+    TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip)
+
+REALDATA = ROOT.parent / "shared" / "realdata"
+VIDEO = REALDATA / "cholec_smoke_1000f_256px.mp4"
+OUT = ROOT / "docs" / "tracker"
+LABELS = OUT / "real_labels_every10.csv"
+ANNOTATE_FRAMES = (0, 148, 255, 340, 531, 700, 870, 970)
+TIP_TOL_PX = 20.0          # label tolerance at 256 px: labels are eyeballed (+-8 px) and
+                           # a blunt shaft end is ~25 px wide, so "on the tip" = within 20 px
+
+
+# ------------------------------------------------------------------ helpers
+def read_video(path: Path) -> tuple[list[np.ndarray], float]:
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise SystemExit(f"cannot open {path}")
+    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    frames = []
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    cap.release()
+    return frames, float(fps)
+
+
+def read_labels(path: Path) -> dict[int, tuple[int, list[tuple[float, float]]]]:
+    out = {}
+    for line in path.read_text().splitlines():
+        if not line or line.startswith("#") or line.startswith("frame"):
+            continue
+        f, pres, tips = (line.split(",") + ["", ""])[:3]
+        out[int(f)] = (int(pres), [tuple(map(float, t.split(":"))) for t in tips.split(";") if t])
+    return out
+
+
+def time_per_frame(frames: list[np.ndarray], params: TrackerParams, reps: int = 3) -> np.ndarray:
+    """ms per frame, best of ``reps`` (the machine is shared: the best is the cost)."""
+    out = []
+    for f in frames:
+        best = 1e9
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            detect_tip(f, params)
+            best = min(best, time.perf_counter() - t0)
+        out.append(best * 1e3)
+    return np.asarray(out)
+
+
+def annotate(rgb: np.ndarray, cands: list[TipDetection], text: str = "",
+             truth_uv: tuple[float, float] | None = None) -> np.ndarray:
+    """BGR image with the mask outline and tip of every candidate (green: visible)."""
+    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    s = max(1, round(512 / max(img.shape[:2])))
+    if s > 1:
+        img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
+    for d in cands[::-1]:
+        col = (0, 230, 0) if d.visible else (0, 0, 230)
+        if d.contour is not None:
+            cv2.polylines(img, [np.round(d.contour * s).astype(np.int32)], True, col, 1, cv2.LINE_AA)
+        c = (int(round(d.u * s)), int(round(d.v * s)))
+        cv2.circle(img, c, 7, col, 2, cv2.LINE_AA)
+        cv2.drawMarker(img, c, col, cv2.MARKER_CROSS, 8, 1)
+        cv2.putText(img, f"{d.confidence:.2f}", (c[0] + 9, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45, col, 1, cv2.LINE_AA)
+    if truth_uv is not None:
+        cv2.drawMarker(img, (int(truth_uv[0] * s), int(truth_uv[1] * s)), (255, 255, 0),
+                       cv2.MARKER_TILTED_CROSS, 14, 2)
+    if text:
+        cv2.putText(img, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def write_jpeg(path: Path, img: np.ndarray, max_bytes: int = 100_000) -> None:
+    """JPEG at the best quality that stays under ``max_bytes`` (shrinks if it must)."""
+    while True:
+        for q in (85, 75, 65, 55, 45):
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, q])
+            if ok and len(buf) < max_bytes:
+                path.write_bytes(buf.tobytes())
+                return
+        img = cv2.resize(img, None, fx=0.8, fy=0.8, interpolation=cv2.INTER_AREA)
+
+
+# ------------------------------------------------------------------ real video
+def eval_real(params: TrackerParams, out: Path) -> dict:
+    frames, fps = read_video(VIDEO)
+    n = len(frames)
+    dets = [detect_tip(f, params) for f in frames]
+    vis = np.array([d.visible for d in dets])
+    conf = np.array([d.confidence for d in dets])
+    inside = all(0 <= d.u <= f.shape[1] - 1 and 0 <= d.v <= f.shape[0] - 1
+                 for d, f in zip(dets, frames) if d.visible)
+
+    trk = ToolTipTracker(params)
+    tv = np.array([trk.update(f, i / fps).visible for i, f in enumerate(frames)])
+
+    ms256 = time_per_frame(frames[::2], params)
+    big = [cv2.resize(f, (640, 480), interpolation=cv2.INTER_LINEAR) for f in frames[::10]]
+    ms640 = time_per_frame(big, params)
+
+    res: dict = dict(
+        frames=n, fps=fps, detected_fraction=float(vis.mean()),
+        mean_confidence_detected=float(conf[vis].mean()) if vis.any() else float("nan"),
+        tracker_visible_fraction=float(tv.mean()), detections_inside_image=bool(inside),
+        ms_256_median=float(np.median(ms256)), ms_256_p95=float(np.percentile(ms256, 95)),
+        ms_640x480_median=float(np.median(ms640)), ms_640x480_p95=float(np.percentile(ms640, 95)),
+    )
+
+    if LABELS.exists():
+        lab = read_labels(LABELS)
+        tp = fn = fp = tn = hit = 0
+        errs = []
+        for f, (pres, tips) in sorted(lab.items()):
+            d = dets[f]
+            if pres == 1:
+                if d.visible:
+                    tp += 1
+                    if tips:
+                        e = min(np.hypot(d.u - u, d.v - v) for u, v in tips)
+                        errs.append(e)
+                        hit += e <= TIP_TOL_PX
+                else:
+                    fn += 1
+            elif pres == 0:
+                fp += int(d.visible)
+                tn += int(not d.visible)
+        res.update(labelled_present=tp + fn, labelled_detected=tp, labelled_absent=fp + tn,
+                   labelled_false_positives=fp, labelled_tip_checked=len(errs),
+                   labelled_tip_hits=int(hit),
+                   labelled_tip_err_median=float(np.median(errs)) if errs else float("nan"))
+
+    # smoky/clear pairs: the same tissue view (no instrument in it) with and without
+    # smoke; any detection there is a false positive
+    sp = REALDATA / "smoke_pairs"
+    if sp.exists():
+        n_pairs = det_clear = det_smoky = 0
+        for k in range(1, 26):
+            a, b = sp / "clear" / f"{k}.jpg", sp / "smoky" / f"{k}.jpg"
+            if not (a.exists() and b.exists()):
+                continue
+            n_pairs += 1
+            det_clear += detect_tip(cv2.cvtColor(cv2.imread(str(a)), cv2.COLOR_BGR2RGB), params).visible
+            det_smoky += detect_tip(cv2.cvtColor(cv2.imread(str(b)), cv2.COLOR_BGR2RGB), params).visible
+        res.update(smoke_pairs=n_pairs, smoke_pairs_detections_clear=int(det_clear),
+                   smoke_pairs_detections_smoky=int(det_smoky))
+
+    # annotated frames and a contact sheet
+    out.mkdir(parents=True, exist_ok=True)
+    for f in ANNOTATE_FRAMES:
+        if f < n:
+            img = annotate(frames[f], detect_candidates(frames[f], params), f"real frame {f}")
+            write_jpeg(out / f"real_{f:04d}.jpg", img)
+    tiles = []
+    for f in np.linspace(0, n - 1, 48).astype(int):
+        img = annotate(frames[f], detect_candidates(frames[f], params), str(f))
+        tiles.append(cv2.resize(img, (128, 128), interpolation=cv2.INTER_AREA))
+    sheet = np.vstack([np.hstack(tiles[r * 8:(r + 1) * 8]) for r in range(6)])
+    write_jpeg(out / "contact_sheet_real.jpg", sheet)
+    return res
+
+
+# ------------------------------------------------------------------ simulator
+def eval_sim(params: TrackerParams, out: Path, n_frames: int, scenario: str) -> dict:
+    from sim.world import SimWorld, WorldConfig
+
+    cfg = WorldConfig.from_yaml(ROOT / "config" / "robot.yaml", ROOT / "config" / "camera.yaml",
+                                scenario=scenario)
+    world = SimWorld(cfg)
+    dt = 1.0 / 30.0
+    try:
+        duration = float(world.scenario.duration)
+        stride = max(1, int(duration / dt) // n_frames)
+        errs, det_in, det_out, ms = [], [], [], []
+        examples = []
+        q0 = np.zeros(7)
+        for k in range(n_frames):
+            for _ in range(stride):
+                world.step(dt, q0)
+            rgb = world.render()
+            tr = world.truth()
+            t0 = time.perf_counter()
+            d = detect_tip(rgb, params)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            if tr.tip_in_view:
+                det_in.append(d.visible)
+                if d.visible:
+                    errs.append(float(np.hypot(d.u - tr.tip_uv[0], d.v - tr.tip_uv[1])))
+            else:
+                det_out.append(d.visible)
+            if k in (n_frames // 5, n_frames // 2, (4 * n_frames) // 5):
+                examples.append((k, rgb, tr))
+    finally:
+        world.close()
+    for k, rgb, tr in examples:
+        img = annotate(rgb, detect_candidates(rgb, params), f"sim {scenario} t={tr.t:.1f}s",
+                       tuple(tr.tip_uv) if tr.tip_in_view else None)
+        write_jpeg(out / f"sim_{scenario}_{k:04d}.jpg", img)
+    errs_a = np.asarray(errs)
+    return dict(
+        scenario=scenario, frames=n_frames, stride_steps=stride,
+        frames_tip_in_view=len(det_in), frames_tip_out_of_view=len(det_out),
+        detection_rate_in_view=float(np.mean(det_in)) if det_in else float("nan"),
+        false_detection_rate_out_of_view=float(np.mean(det_out)) if det_out else float("nan"),
+        err_px_p50=float(np.percentile(errs_a, 50)) if errs else float("nan"),
+        err_px_p90=float(np.percentile(errs_a, 90)) if errs else float("nan"),
+        err_px_max=float(errs_a.max()) if errs else float("nan"),
+        ms_640x480_median=float(np.median(ms)), image=f"{cfg.camera.width}x{cfg.camera.height}",
+    )
+
+
+# ------------------------------------------------------------------ README
+def write_readme(out: Path, real: dict, sim: dict | None) -> None:
+    r = real
+    lines = [
+        "# Tool-tip tracker: measured figures",
+        "",
+        "Generated by `python scripts/eval_tracker.py [--sim]` (do not edit by hand; the",
+        "raw numbers are in `figures.json`). Tracker: `lapcam_nodes/core/tool_tracker.py`",
+        "with default `TrackerParams`.",
+        "",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other work,",
+        "so times are the best of 3 runs per frame, then the median / p95 over frames).",
+        "",
+        "## Real laparoscopic video",
+        "",
+        f"`../shared/realdata/cholec_smoke_1000f_256px.mp4`, {r['frames']} frames, 256x256.",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| frames with a detection (stateless `detect_tip`) | {r['detected_fraction']:.3f} |",
+        f"| frames reported visible by `ToolTipTracker` (t = i / {r['fps']:.0f} fps) | {r['tracker_visible_fraction']:.3f} |",
+        f"| mean confidence of detections | {r['mean_confidence_detected']:.2f} |",
+        f"| all detections inside the image | {r['detections_inside_image']} |",
+        f"| time per frame, 256x256 (median / p95) | {r['ms_256_median']:.2f} / {r['ms_256_p95']:.2f} ms |",
+        f"| time per frame, 640x480 upscaled frames (median / p95) | {r['ms_640x480_median']:.2f} / {r['ms_640x480_p95']:.2f} ms |",
+    ]
+    if "labelled_present" in r:
+        lines += [
+            f"| hand-labelled frames with an instrument: detected | {r['labelled_detected']} / {r['labelled_present']} |",
+            f"| hand-labelled frames without one: false detections | {r['labelled_false_positives']} / {r['labelled_absent']} |",
+            f"| detections within {TIP_TOL_PX:.0f} px of a labelled tip | {r['labelled_tip_hits']} / {r['labelled_tip_checked']} (median distance {r['labelled_tip_err_median']:.1f} px) |",
+        ]
+    if "smoke_pairs" in r:
+        lines += [
+            f"| `smoke_pairs/` (tissue only, no instrument): false detections, clear / smoky images | {r['smoke_pairs_detections_clear']} / {r['smoke_pairs']}, {r['smoke_pairs_detections_smoky']} / {r['smoke_pairs']} |",
+        ]
+    lines += [
+        "",
+        "Hand labels: `real_labels_every10.csv` (every 10th frame, eyeballed on a 32 px grid,",
+        "about +-8 px; frames with only a sliver of an instrument at the field edge are",
+        "marked ambiguous and left out). On a blunt shaft end the label and the detector",
+        "may pick different corners of the ~25 px wide end face, hence the 20 px tolerance.",
+        "",
+        "Where it fails on this video: chrome instruments that mirror the tissue (frames",
+        "37-64), a dark shaft lit red in a warm segment (frames 86-124: its colour is the",
+        "tissue's, only darker), heavily blurred partial instruments in a corner, and some",
+        "smoky frames where the shaft merges with pale tissue (e.g. 250, 270). In frames",
+        "791-942 (no main instrument) it stays silent except for 4 frames on a real",
+        "instrument sliver at the top-left edge.",
+        "",
+        "Annotated frames (green: reported candidate with confidence, red: candidate below",
+        "`min_confidence`; outline = the segmented component): "
+        + ", ".join(f"`real_{f:04d}.jpg`" for f in ANNOTATE_FRAMES) + "; contact sheet",
+        "of 48 evenly spaced frames: `contact_sheet_real.jpg`.",
+        "",
+        "## Simulator",
+        "",
+    ]
+    if sim is None:
+        lines += ["Not run (`--sim`)."]
+    else:
+        s = sim
+        lines += [
+            f"`sim.world.SimWorld`, scenario `{s['scenario']}`, camera held still (zero joint",
+            f"velocity), {s['image']} images, {s['frames']} frames (one every {s['stride_steps']} steps of 1/30 s);",
+            "error = distance between the detected tip and `Truth.tip_uv` (the distal end of",
+            "the jaws).",
+            "",
+            "| figure | value |",
+            "|---|---|",
+            f"| frames with the tip in view / out of view | {s['frames_tip_in_view']} / {s['frames_tip_out_of_view']} |",
+            f"| detection rate, tip in view | {s['detection_rate_in_view']:.3f} |",
+            f"| detections while the tip is out of view | {s['false_detection_rate_out_of_view']:.3f} |",
+            f"| pixel error p50 / p90 / max | {s['err_px_p50']:.1f} / {s['err_px_p90']:.1f} / {s['err_px_max']:.1f} px |",
+            f"| time per frame, {s['image']} (median) | {s['ms_640x480_median']:.2f} ms |",
+            "",
+            "A detection while the tip is out of view is not necessarily wrong: the shaft is",
+            "still in the image when the jaws leave it or hide behind tissue, and the",
+            "tracker then reports the visible end of the shaft.",
+            "",
+            "Annotated sim frames (cyan tilted cross: ground truth): `sim_*.jpg`.",
+        ]
+    lines += [
+        "",
+        "## Reproduce",
+        "",
+        "```",
+        "cd /work/main && . scripts/setup_env.sh",
+        "nice -n 10 python scripts/eval_tracker.py --sim",
+        "python -m pytest -q tests/test_tool_tracker.py",
+        "```",
+        "",
+    ]
+    (out / "README.md").write_text("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sim", action="store_true", help="also evaluate on simulator frames")
+    ap.add_argument("--sim-frames", type=int, default=300)
+    ap.add_argument("--sim-scenario", default="sweep")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    params = TrackerParams()
+    args.out.mkdir(parents=True, exist_ok=True)
+    fig_path = args.out / "figures.json"
+    old = json.loads(fig_path.read_text()) if fig_path.exists() else {}
+    real = eval_real(params, args.out)
+    print(json.dumps(real, indent=1))
+    sim = old.get("sim")
+    if args.sim:
+        sim = eval_sim(params, args.out, args.sim_frames, args.sim_scenario)
+        print(json.dumps(sim, indent=1))
+    fig_path.write_text(json.dumps({"real": real, "sim": sim}, indent=1) + "\n")
+    write_readme(args.out, real, sim)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
