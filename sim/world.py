@@ -543,10 +543,8 @@ class SimWorld:
 
     def _check_view_angle(self) -> None:
         """The camera_optical tilt in the URDF must match cfg.view_angle_deg."""
-        tip = pb.getLinkState(self.robot, self.link_index[self.cfg.scope_tip_frame],
-                              computeForwardKinematics=True, physicsClientId=self._cid)[5]
-        cam = pb.getLinkState(self.robot, self.link_index[self.cfg.camera_frame],
-                              computeForwardKinematics=True, physicsClientId=self._cid)[5]
+        tip = self.link_pose(self.cfg.scope_tip_frame)[1]
+        cam = self.link_pose(self.cfg.camera_frame)[1]
         zt, zc = _matrix_from_quat(tip)[:, 2], _matrix_from_quat(cam)[:, 2]
         ang = math.degrees(math.acos(float(np.clip(zt @ zc, -1, 1))))
         if abs(ang - abs(self.cfg.view_angle_deg)) > 0.1:
@@ -715,10 +713,15 @@ class SimWorld:
 
     # ------------------------------------------------------------------ kinematics
     def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """(position (3,), quaternion xyzw (4,)) of a URDF link frame in the world."""
+        """(position (3,), quaternion xyzw (4,)) of a URDF link frame in the world.
+
+        Reads pybullet's inertial frame (st[0], st[1]): our URDF puts every inertial
+        frame at its link origin, and these come back in double precision whereas the
+        link-frame fields (st[4], st[5]) are rounded to float (~5e-8 m).
+        """
         st = pb.getLinkState(self.robot, self.link_index[name], computeForwardKinematics=True,
                              physicsClientId=self._cid)
-        return np.array(st[4]), np.array(st[5])
+        return np.array(st[0]), np.array(st[1])
 
     def camera_pose_matrix(self) -> np.ndarray:
         """4x4 T_world_camera_optical."""
@@ -768,8 +771,8 @@ class SimWorld:
 
     # ------------------------------------------------------------------ truth
     def truth(self) -> Truth:
-        T = self.camera_pose_matrix()
-        c, R = T[:3, 3], T[:3, :3]
+        c, quat = self.link_pose(self.cfg.camera_frame)
+        R = _matrix_from_quat(quat)
         p_cam = R.T @ (self._tip - c)
         uv = self.camera.project(p_cam)
         occluded = self._tissue_between(c, self._tip)
@@ -779,7 +782,6 @@ class SimWorld:
         d = p_t - p_i
         lam = float((self.trocar - p_i) @ d / (d @ d))
         rcm = p_i + lam * d
-        _, quat = self.link_pose(self.cfg.camera_frame)
         return Truth(
             t=self._t, q=self.q, tool_tip_world=self._tip.copy(), tip_uv=uv, tip_in_view=in_view,
             tip_depth=float(p_cam[2]), tip_occluded=occluded, tool_axis_world=self._tool_axis.copy(),

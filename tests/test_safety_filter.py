@@ -411,3 +411,61 @@ def test_closed_loop_through_the_filter_converges_and_respects_limits(kin):
     assert ok == 1500
     assert px[-1] < 1.0 and max(rcm) < 1e-3
     assert abs(lam - 0.5) < 0.02
+
+
+def _approach_plane(kin, decel, cycles=250):
+    """Push the tip straight down (RCM-consistent) toward tissue 20 mm below it."""
+    kin.update(Q_HOME)
+    plane_z = kin.p_tip[2] - 0.02
+    lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane(plane_z)], workspace_decel=decel)
+    filt = QpSafetyFilter(N, lim, DT)
+    q, lam, qd = Q_HOME.copy(), LAM0, np.zeros(N)
+    holds, zs = 0, []
+    for _ in range(cycles):
+        kin.update(q)
+        J_rcm = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        p_rcm = rcm_point(kin.p_base, kin.p_tip, lam)
+        M = np.vstack([np.c_[kin.J_tip, np.zeros(3)], J_rcm])
+        x_ref = np.linalg.pinv(M) @ np.r_[0.0, 0.0, -0.028, 0.0, 0.0, 0.0]
+        res = filt.filter(x_ref, q, qd, lam, J_rcm, p_rcm, TROCAR, kin.J_tip, kin.p_tip)
+        holds += not res.ok
+        qd = res.x[:N]
+        q = q + DT * qd
+        lam = lam + DT * res.x[N]
+        zs.append(kin.p_tip[2] - plane_z)
+    return holds, np.array(zs)
+
+
+@pytest.mark.timeout(120)
+def test_braking_aware_workspace_limit_stops_at_the_tissue_without_infeasibility(kin):
+    holds, gap = _approach_plane(kin, decel=0.5)
+    assert holds == 0
+    assert np.min(gap) > -1e-5          # never crosses the plane (up to the linearisation's
+                                        # second-order error: about 1 um here)
+    assert gap[-1] < 0.002              # and does get close to it
+    # The plain one-step form (n . (p + dt v) <= b) lets the tip arrive at full speed and
+    # then needs an instant stop that the acceleration limit forbids: the QP goes infeasible.
+    holds_one_step, _ = _approach_plane(kin, decel=math.inf)
+    assert holds_one_step > 0
+
+
+def test_joint_approaching_its_limit_brakes_within_the_acceleration_limit(kin):
+    lim = SafetyLimits.from_kinematics(kin, qddot_max=2.0, q_margin=0.05, v_tip_max=10.0)
+    filt = QpSafetyFilter(N, lim, DT)
+    q, qd = Q_HOME.copy(), np.zeros(N)
+    q[6] = lim.q_upper[6] - 0.4
+    kin.update(q)
+    lam = float(np.dot(TROCAR - kin.p_base, kin.p_tip - kin.p_base) / 0.38**2)
+    for _ in range(300):  # joint 7 spins the scope about its own axis: RCM-neutral
+        kin.update(q)
+        J_rcm = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        p_rcm = rcm_point(kin.p_base, kin.p_tip, lam)
+        x_ref = np.zeros(N + 1)
+        x_ref[6] = 1.2
+        res = filt.filter(x_ref, q, qd, lam, J_rcm, p_rcm, p_rcm, kin.J_tip, kin.p_tip)
+        assert res.ok, res.status
+        assert abs(res.x[6] - qd[6]) <= 2.0 * DT + 1e-9
+        qd = res.x[:N]
+        q = q + DT * qd
+        assert q[6] <= lim.q_upper[6] - lim.q_margin + 1e-9
+    assert q[6] > lim.q_upper[6] - lim.q_margin - 1e-3 and abs(qd[6]) < 0.05

@@ -149,16 +149,17 @@ class FilterResult:
 
 
 def brake(d, a, dt: float):
-    """Largest speed at distance d (clipped at 0) that can still stop within d at deceleration a."""
+    """Largest speed at distance d (clipped at 0) that can still stop within d at deceleration a.
+
+    The root of dt v + v^2 / (2 a) = d, written as 2 d / (dt + sqrt(dt^2 + 2 d / a)) (no
+    cancellation, and a = inf gives the one-step bound d / dt). a must be > 0.
+    """
     d = np.maximum(d, 0.0)
-    a = np.asarray(a, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = a * (np.sqrt(dt * dt + 2.0 * d / a) - dt)
-    return np.where(np.isfinite(a), v, d / dt)
+    return 2.0 * d / (dt + np.sqrt(dt * dt + 2.0 * d / a))
 
 
 def _finite(*xs) -> bool:
-    return all(np.all(np.isfinite(x)) for x in xs)
+    return all(np.isfinite(x).all() for x in xs)
 
 
 class QpSafetyFilter:
@@ -176,6 +177,10 @@ class QpSafetyFilter:
             if getattr(L, name).shape != (self.n,):
                 raise ValueError(f"SafetyLimits.{name} has shape {getattr(L, name).shape}, need ({self.n},)")
         self._a_max = np.broadcast_to(np.asarray(L.qddot_max, dtype=float), (self.n,)).copy()
+        # decelerations of the braking-aware bounds: joints up, joints down, lambda up, lambda down
+        self._a_stop = np.concatenate([self._a_max, self._a_max, [L.lam_ddot_max, L.lam_ddot_max]])
+        if np.any(~(self._a_stop > 0)) or not L.workspace_decel > 0:
+            raise ValueError("qddot_max, lam_ddot_max and workspace_decel must be > 0 (inf allowed)")
         self._k_rcm = np.broadcast_to(np.asarray(L.k_rcm, dtype=float), (3,)).copy()
         self._ws_n = np.array([n for n, _ in L.workspace]).reshape(-1, 3)
         self._ws_b = np.array([b for _, b in L.workspace], dtype=float)
@@ -219,23 +224,23 @@ class QpSafetyFilter:
     def _box(self, q, qdot_prev, lam):
         """Per-variable lower/upper bounds and their components (name -> (lo, hi))."""
         L, dt, n = self.limits, self.dt, self.n
+        stop = brake(np.concatenate([L.q_upper - L.q_margin - q, q - L.q_lower - L.q_margin,
+                                     [L.lam_max - lam, lam - L.lam_min]]), self._a_stop, dt)
         comp = {
             "qdot_max": (-L.qdot_max, L.qdot_max),
-            "q_limits": (-brake(q - L.q_lower - L.q_margin, self._a_max, dt),
-                         brake(L.q_upper - L.q_margin - q, self._a_max, dt)),
+            "q_limits": (-stop[n:2 * n], stop[:n]),
             "accel": (qdot_prev - self._a_max * dt, qdot_prev + self._a_max * dt),
         }
         lam_comp = {
             "lam_dot_max": (-L.lam_dot_max, L.lam_dot_max),
-            "lam_box": (-float(brake(lam - L.lam_min, L.lam_ddot_max, dt)),
-                        float(brake(L.lam_max - lam, L.lam_ddot_max, dt))),
+            "lam_box": (-float(stop[-1]), float(stop[-2])),
         }
         lo = np.empty(n + 1)
         hi = np.empty(n + 1)
-        lo[:n] = np.maximum.reduce([c[0] for c in comp.values()])
-        hi[:n] = np.minimum.reduce([c[1] for c in comp.values()])
-        lo[n] = max(c[0] for c in lam_comp.values())
-        hi[n] = min(c[1] for c in lam_comp.values())
+        lo[:n] = np.maximum(np.maximum(comp["qdot_max"][0], comp["q_limits"][0]), comp["accel"][0])
+        hi[:n] = np.minimum(np.minimum(comp["qdot_max"][1], comp["q_limits"][1]), comp["accel"][1])
+        lo[n] = max(-L.lam_dot_max, lam_comp["lam_box"][0])
+        hi[n] = min(L.lam_dot_max, lam_comp["lam_box"][1])
         return lo, hi, comp, lam_comp
 
     def _ws_upper(self, p_tip):
@@ -251,28 +256,31 @@ class QpSafetyFilter:
         """
         L, dt, n = self.limits, self.dt, self.n
         x = np.asarray(x, dtype=float)
-        qd, ld = x[:n], x[n]
+        qd, ld = x[:n], float(x[n])
         q = np.asarray(q, dtype=float)
         a = self._a_max
         v_tip = np.asarray(J_tip) @ qd
         vb = L.v_tip_max / math.sqrt(3.0)
+        q_hi = brake(L.q_upper - L.q_margin - q, a, dt)
+        q_lo = brake(q - L.q_lower - L.q_margin, a, dt)
+        lam_hi = float(brake(L.lam_max - lam, L.lam_ddot_max, dt))
+        lam_lo = float(brake(lam - L.lam_min, L.lam_ddot_max, dt))
         out = {
-            "qdot_max": float(np.max(np.abs(qd) - L.qdot_max, initial=0.0)),
-            "q_limits": float(max(np.max(qd - brake(L.q_upper - L.q_margin - q, a, dt), initial=0.0),
-                                  np.max(-brake(q - L.q_lower - L.q_margin, a, dt) - qd, initial=0.0))),
-            "accel": float(np.max(np.abs(qd - np.asarray(qdot_prev)) - a * dt, initial=0.0)),
+            "qdot_max": max(float((np.abs(qd) - L.qdot_max).max()), 0.0),
+            "q_limits": max(float(np.maximum(qd - q_hi, -q_lo - qd).max()), 0.0),
+            "accel": max(float((np.abs(qd - np.asarray(qdot_prev)) - a * dt).max()), 0.0),
             "lam_dot_max": max(abs(ld) - L.lam_dot_max, 0.0),
-            "lam_box": float(max(ld - brake(L.lam_max - lam, L.lam_ddot_max, dt),
-                                 -brake(lam - L.lam_min, L.lam_ddot_max, dt) - ld, 0.0)),
-            "tip_speed": float(np.max(np.abs(v_tip) - vb, initial=0.0)),
+            "lam_box": max(ld - lam_hi, -lam_lo - ld, 0.0),
+            "tip_speed": max(float(np.abs(v_tip).max()) - vb, 0.0),
+            "workspace": 0.0,
         }
-        ws = 0.0
-        for nrm, b in L.workspace:
-            d = b - float(nrm @ np.asarray(p_tip))
-            ws = max(ws, float(nrm @ v_tip) - float(brake(d, L.workspace_decel, dt)))
-        out["workspace"] = ws
+        if L.workspace:
+            nrm = np.array([n_ for n_, _ in L.workspace])
+            b = np.array([b_ for _, b_ in L.workspace])
+            ws_hi = brake(b - nrm @ np.asarray(p_tip), L.workspace_decel, dt)
+            out["workspace"] = max(float((nrm @ v_tip - ws_hi).max()), 0.0)
         rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
-        out["rcm"] = float(np.max(np.abs(np.asarray(J_rcm) @ x - rhs)))
+        out["rcm"] = float(np.abs(np.asarray(J_rcm) @ x - rhs).max())
         return out
 
     # ------------------------------------------------------------------ hold
@@ -280,12 +288,15 @@ class QpSafetyFilter:
         """The fallback command (module docstring): stop, or decelerate as fast as allowed."""
         L, dt, n = self.limits, self.dt, self.n
         x = np.zeros(self.nx)
-        qdot_prev = np.asarray(qdot_prev, dtype=float)
+        try:
+            qdot_prev = np.asarray(qdot_prev, dtype=float)
+            q = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            return x
         if qdot_prev.shape != (n,) or not _finite(qdot_prev):
             return x
         a = self._a_max * dt
         h = np.clip(0.0, qdot_prev - a, qdot_prev + a)
-        q = np.asarray(q, dtype=float)
         if q.shape == (n,) and _finite(q):
             h = np.clip(h, np.minimum((L.q_lower - q) / dt, 0.0), np.maximum((L.q_upper - q) / dt, 0.0))
         x[:n] = h
@@ -368,8 +379,9 @@ class QpSafetyFilter:
         l[:nx], u[:nx] = lo, hi
         vb = self.limits.v_tip_max / math.sqrt(3.0)
         l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -vb, vb
+        ws_upper = self._ws_upper(p_tip) if self.n_ws else None
         if self.n_ws:
-            u[self._r_ws:self._r_rcm] = self._ws_upper(p_tip)
+            u[self._r_ws:self._r_rcm] = ws_upper
         l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
         s = self._solver
         if weights is not None and not np.array_equal(w, self.weights):
@@ -404,7 +416,7 @@ class QpSafetyFilter:
             return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
                               q, qdot_prev, state)
         return FilterResult(x=x, ok=True, status="solved" + how, max_violation=max_v,
-                            active=self._active(x, lo, hi, comp, lam_comp, J_tip, p_tip),
+                            active=self._active(x, lo, hi, comp, lam_comp, J_tip, ws_upper),
                             iterations=int(info.iter))
 
     def _kkt_polish(self, x_ref, x0, y0, max_rounds: int = 12):
@@ -474,29 +486,24 @@ class QpSafetyFilter:
                 return x, y
         return None
 
-    def _active(self, x, lo, hi, comp, lam_comp, J_tip, p_tip) -> list:
+    def _active(self, x, lo, hi, comp, lam_comp, J_tip, ws_upper) -> list:
         """Names of the inequality constraints at their bound (tolerance 1e-7 relative)."""
         n, names = self.n, []
         tol = 1e-7
 
         def at(val, bound):
-            return abs(val - bound) <= tol * (1.0 + abs(bound))
+            return np.abs(val - bound) <= tol * (1.0 + np.abs(bound))
 
-        for j in range(n):
-            for name, (cl, ch) in comp.items():
-                if at(x[j], cl[j]) and at(cl[j], lo[j]) or at(x[j], ch[j]) and at(ch[j], hi[j]):
-                    names.append(f"{name}[{j}]")
-        for name, (cl, ch) in lam_comp.items():
-            if at(x[n], cl) and at(cl, lo[n]) or at(x[n], ch) and at(ch, hi[n]):
-                names.append(name)
+        hit_lo, hit_hi = at(x, lo), at(x, hi)
+        for j in np.flatnonzero(hit_lo | hit_hi):  # which component set the combined bound
+            parts = comp if j < n else lam_comp
+            for name, (cl, ch) in parts.items():
+                cl_j, ch_j = (cl[j], ch[j]) if j < n else (cl, ch)
+                if (hit_lo[j] and at(cl_j, lo[j])) or (hit_hi[j] and at(ch_j, hi[j])):
+                    names.append(f"{name}[{j}]" if j < n else name)
         v_tip = J_tip @ x[:n]
         vb = self.limits.v_tip_max / math.sqrt(3.0)
-        for k, axis in enumerate("xyz"):
-            if at(abs(v_tip[k]), vb):
-                names.append(f"tip_speed[{axis}]")
+        names.extend(f"tip_speed[{'xyz'[k]}]" for k in np.flatnonzero(at(np.abs(v_tip), vb)))
         if self.n_ws:
-            ub = self._ws_upper(p_tip)
-            for k, val in enumerate(self._ws_n @ v_tip):
-                if at(val, ub[k]):
-                    names.append(f"workspace[{k}]")
+            names.extend(f"workspace[{k}]" for k in np.flatnonzero(at(self._ws_n @ v_tip, ws_upper)))
         return names

@@ -87,6 +87,7 @@ class TrackerParams:
     min_confidence: float = 0.3        # visible only at or above this
     tip_band_px: float = 2.0           # tip = mean of boundary points within this of the far end,
     tip_band_width_fraction: float = 0.33  # or within this fraction of the shaft width if larger
+    tip_regrow_px: int = 2             # regrow thin tips lost in the opening by this much
     level_offsets: tuple[float, ...] = (0.0, -0.06, -0.12)  # rn thresholds: thr + offset, loose first
     split_px: tuple[int, ...] = (7, 11)  # openings tried on a large component that fails
     split_min_area_factor: float = 3.0  # ... when it is at least this many times min area
@@ -185,8 +186,12 @@ def _features(rgb: np.ndarray, p: TrackerParams):
     field_mask = stop == 0
     usable = ((mn < p.specular_min) & field_mask).astype(np.uint8)
     # border band: near the image edge or near the black field stop
-    band = _near_border(stop, p.border_margin_px)
-    rim = _near_border(stop, p.rim_px) if p.rim_px > 0 else None
+    if stop.any():
+        dist = cv2.distanceTransform(1 - stop, cv2.DIST_L2, 3)
+    else:
+        dist = None
+    band = _near_border(dist, stop.shape, p.border_margin_px)
+    rim = _near_border(dist, stop.shape, p.rim_px) if p.rim_px > 0 else None
     return rn, usable, field_mask, band, rim
 
 
@@ -209,19 +214,25 @@ def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
         if x0 > 0 and y0 > 0 and x0 + bw < w and y0 + bh < h:
             continue                      # not touching the image edge: a shadow or a tool
         sub = labels[y0:y0 + bh, x0:x0 + bw] == lab
-        ys, xs = np.nonzero(sub)
-        xs = xs + x0
-        ys = ys + y0
-        d = np.minimum(np.minimum(xs, w - 1 - xs), np.minimum(ys, h - 1 - ys))
-        if np.percentile(d, 95) <= depth:
-            stop[y0:y0 + bh, x0:x0 + bw][sub] = 1
+        if not (x0 + bw <= depth or y0 + bh <= depth or x0 >= w - depth or y0 >= h - depth):
+            # not inside one edge strip: look at how far its pixels reach inward
+            ys, xs = np.nonzero(sub)
+            xs = xs + x0
+            ys = ys + y0
+            d = np.minimum(np.minimum(xs, w - 1 - xs), np.minimum(ys, h - 1 - ys))
+            if np.percentile(d, 95) > depth:
+                continue
+        stop[y0:y0 + bh, x0:x0 + bw][sub] = 1
     return stop
 
 
-def _near_border(outside: np.ndarray, m: int) -> np.ndarray:
-    """Pixels within m of the image edge or of the pixels marked ``outside``."""
+def _near_border(dist: np.ndarray | None, shape: tuple[int, int], m: int) -> np.ndarray:
+    """uint8 mask of pixels within m of the image edge or of the field stop.
+
+    ``dist``: distance to the nearest field-stop pixel (None when there is none).
+    """
     m = max(1, int(m))
-    near = cv2.dilate(outside, _kernel(2 * m + 1)) if outside.any() else outside.copy()
+    near = (dist <= m).astype(np.uint8) if dist is not None else np.zeros(shape, np.uint8)
     near[:m, :] = 1
     near[-m:, :] = 1
     near[:, :m] = 1
@@ -250,7 +261,7 @@ class _Frame:
 
 
 def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
-             exclude: np.ndarray | None = None):
+             exclude: np.ndarray | None = None, raw: np.ndarray | None = None):
     """Shape/contrast tests of one component (uint8 ROI mask at offset X0, Y0).
 
     Returns a candidate dict, or a rejection reason string.
@@ -276,9 +287,17 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
     entry = np.array([mb["m10"] / n_band, mb["m01"] / n_band])
     if float((entry - c) @ axis) > 0:       # orient the axis entry -> tip
         axis = -axis
-    # tip: centre of the distal end, i.e. the mean of the boundary points within a
-    # band of the far end (band ~ a third of the shaft width, at least tip_band_px)
-    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    # tip: centre of the distal end = mean of the boundary points within a band of
+    # the far end (band ~ a third of the shaft width, at least tip_band_px). Why the
+    # mean and not the single farthest point: open jaws, an obliquely seen blunt
+    # shaft end and contour noise all make the farthest point jump between corners.
+    # Thin distal parts removed by the opening are regrown into the raw mask first.
+    tipmask = comp
+    if raw is not None and p.tip_regrow_px > 0:
+        for _ in range(p.tip_regrow_px):
+            tipmask = cv2.dilate(tipmask, _kernel(3)) & raw
+        tipmask |= comp
+    contours, _ = cv2.findContours(tipmask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cont = max(contours, key=len).reshape(-1, 2).astype(np.float64)
     s = (cont - c) @ axis
     width = math.sqrt(12.0 * l2)
@@ -341,7 +360,9 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
         comp = np.zeros((gy1 - gy0, gx1 - gx0), np.uint8)
         sub = labels[y0:y0 + bh, x0:x0 + bw] == lab
         comp[Y0 + y0 - gy0:Y0 + y0 - gy0 + bh, X0 + x0 - gx0:X0 + x0 - gx0 + bw][sub] = 1
-        res = _analyse(fr, comp, gx0, gy0, area)
+        raw = ((fr.rn[gy0:gy1, gx0:gx1] < thr[level]).astype(np.uint8)
+               & fr.usable[gy0:gy1, gx0:gx1])
+        res = _analyse(fr, comp, gx0, gy0, area, raw=raw)
         weak = isinstance(res, dict)
         if weak:
             out.append(res)
@@ -366,7 +387,8 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
                 a2 = int(st2[j, cv2.CC_STAT_AREA])
                 if a2 < fr.min_area:
                     continue
-                r2 = _analyse(fr, (lab2 == j).astype(np.uint8), gx0, gy0, a2, exclude=comp)
+                r2 = _analyse(fr, (lab2 == j).astype(np.uint8), gx0, gy0, a2, exclude=comp,
+                              raw=raw & comp)
                 if isinstance(r2, dict):
                     out.append(r2)
                 else:

@@ -5,7 +5,7 @@ from a std_msgs/String topic.  Anything that can move the arm must be exactly on
 known command, so the parser is a closed vocabulary: every word must be a command
 word, a command phrase or an allowed filler; anything else is rejected.
 
-Normalisation: surrounding whitespace stripped; lower case; apostrophes deleted
+Normalisation: surrounding spaces, tabs and line breaks stripped; lower case; apostrophes deleted
 ("don't" -> "dont"); every other punctuation character becomes a space; runs of
 whitespace collapse to one space.
 
@@ -154,6 +154,7 @@ NUMBER_WORDS = frozenset("""zero one two three four five six seven eight nine te
 
 _PUNCT = re.compile("[" + re.escape(string.punctuation.replace("'", "")) + "]")
 _LOG_LEN = 160
+_EDGE_WS = " \t\r\n"  # only these are stripped from the ends (a trailing newline from echo)
 
 
 def _printable_excerpt(obj: object) -> str:
@@ -168,7 +169,7 @@ def _printable_excerpt(obj: object) -> str:
 
 def normalise(text: str) -> str:
     """Lower case, apostrophes deleted, punctuation -> space, whitespace collapsed."""
-    s = text.strip().lower().replace("'", "")
+    s = text.strip(_EDGE_WS).lower().replace("'", "")
     s = _PUNCT.sub(" ", s)
     return " ".join(s.split())
 
@@ -205,7 +206,7 @@ parse = parse_command
 def _parse(text: object, p: VoiceParams) -> VoiceResult:
     if not isinstance(text, str):
         return VoiceRejection(_printable_excerpt(text), f"not a str ({type(text).__name__})")
-    raw = text.strip()
+    raw = text.strip(_EDGE_WS)
     if not raw:
         return VoiceRejection("", "empty")
     if len(raw) > p.max_len:
