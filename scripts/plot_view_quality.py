@@ -5,12 +5,18 @@ real cholecystectomy video, and print the smoke-pair ranking.
 Usage: python scripts/plot_view_quality.py [--realdata ../shared/realdata]
                                            [--out docs/view_quality/view_quality_real_video.png]
 
+Writes the PNG and, beside it, figures.json (the numbers quoted in
+docs/view_quality/README.md): smoke-pair ranking, S_cont with and without the
+synthetic blob, the visibility under synthetic haze, and the time per frame
+(best of 3 runs over 200 frames, at 256x256 and at 640x480).
+
 The blob curve pastes the same synthetic lens splatter as tests/test_view_quality.py
 (a fixed opaque reddish disc over 20 % of the image) on frames 500-699 only.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -92,6 +98,50 @@ def main() -> None:
     print(f"blob frames 500-699: S_cont {Sd[500 + int(0.8 * fps):700].min():.3f}-{Sd[500:700].max():.3f}, "
           f"CONTAMINATED after {on[0] / fps:.2f} s" if len(on) else "blob never flagged")
 
+    figures = {
+        "smoke_pairs_smoky_below_clear": {"visibility": int(sum(r[5] < r[6] for r in rows)),
+                                          "focus": int(sum(r[1] < r[2] for r in rows)),
+                                          "contrast": int(sum(r[3] < r[4] for r in rows)), "pairs": 25},
+        "smoke_pairs_v_ratio_min_median_max": [round(float(x), 3) for x in np.percentile(
+            [r[5] / r[6] for r in rows], [100, 50, 0])][::-1],
+        "clean_video_s_cont_max": round(float(S.max()), 3),
+        "clean_video_levels_frames": dict(zip(["clear", "mild", "severe", "contaminated"],
+                                              np.bincount(L.astype(int), minlength=4).tolist())),
+        "blob_s_cont_min_max": [round(float(Sd[500 + int(0.8 * fps):700].min()), 3),
+                                round(float(Sd[500:700].max()), 3)],
+        "blob_flagged_after_s": round(float(on[0] / fps), 2) if len(on) else None,
+    }
+    # visibility under synthetic haze (same stretch of video, fresh monitor, after 30 frames)
+    haze = {}
+    for a, b in ((303, 403), (600, 700), (791, 891)):
+        for h in (200.0, 128.0):
+            m = vq.ViewQualityMonitor()
+            k = 0
+            res = {}
+            for alpha in (0.0, 0.3, 0.75):
+                vs = []
+                for i in range(a, b):
+                    img = frames[i] if alpha == 0 else np.clip(
+                        (1 - alpha) * frames[i].astype(np.float32) + alpha * h, 0, 255).astype(np.uint8)
+                    vs.append(m.update(img, k / fps).visibility)
+                    k += 1
+                res[str(alpha)] = [round(float(np.nanmin(vs[30:])), 2), round(float(np.nanmax(vs[30:])), 2)]
+            haze[f"frames {a}-{b - 1}, haze {h:.0f}"] = res
+    figures["haze_visibility_min_max"] = haze
+    timing = {}
+    for name, seq in (("256x256", frames[300:500]),
+                      ("640x480", [cv2.resize(f, (640, 480)) for f in frames[300:500]])):
+        best = []
+        for _ in range(3):
+            m = vq.ViewQualityMonitor()
+            t0 = time.perf_counter()
+            for i, f in enumerate(seq):
+                m.update(f, i / fps)
+            best.append((time.perf_counter() - t0) / len(seq) * 1e3)
+        timing[name] = round(min(best), 2)
+    figures["ms_per_frame_best_of_3"] = timing
+    print(json.dumps(figures, indent=1))
+
     p = vq.ViewQualityParams()
     fig, ax = plt.subplots(4, 1, figsize=(8, 7.2), sharex=True, dpi=80)
     ax[0].plot(t, F, lw=0.8, color="tab:blue")
@@ -123,6 +173,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=80)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KB)")
+    (args.out.parent / "figures.json").write_text(json.dumps(figures, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -75,7 +75,7 @@ def test_projection_matches_rendering(world, size):
     cam = world.camera.scaled(*size)
     # Points well in front of the tissue, away from the instrument (centre, lower left).
     pts = np.array([[0.018, -0.012, 0.045], [-0.015, -0.016, 0.05], [0.02, 0.014, 0.05],
-                    [0.0, -0.022, 0.055], [0.028, 0.0, 0.06]])
+                    [0.0, -0.022, 0.05], [0.026, 0.0, 0.045]])
     found = _sphere_centroids(world, cam, pts)
     err = np.linalg.norm(found - cam.project(pts), axis=1)
     print(f"\nprojection vs render at {size}: max {err.max():.3f} px")

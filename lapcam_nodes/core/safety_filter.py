@@ -34,10 +34,16 @@ violation is allowed, moving out is). Without that, a state that starts inside t
 margin would make every problem infeasible and the arm could never move out.
 
 The solver is OSQP (1.x API) set up once with a fixed sparsity pattern and
-updated every cycle (q, l, u, Px, Ax) with warm start; its answer is then checked
-independently (`check`, computed from the limits and the state, not from the QP
-matrices). Any failure (invalid input, infeasible, solver status, check above
-tolerance) returns the hold command with ok=False and the reason in `status`.
+updated every cycle (q, l, u, Px, Ax) with warm start, eps 1e-8, polishing on and
+max_iter bounded (2000, about 1 ms here). ADMM is slow on degenerate vertices
+(nearly parallel active rows give multipliers far larger than x_ref, e.g. the tip
+speed box against the RCM rows when lambda is near 1): when it stops at max_iter,
+or its own polish fails, the filter polishes from OSQP's iterate itself
+(primal-dual active-set steps, `_kkt_polish`) and keeps the result only with a KKT
+certificate. The answer is then checked independently (`check`, computed from the
+limits and the state, not from the QP matrices). Any failure (invalid input,
+infeasible, solver status, check above tolerance) returns the hold command with
+ok=False and the reason in `status`.
 
 Hold command (documented choice): zero velocity when zero is reachable within
 the acceleration bound, otherwise the decelerating command nearest to zero,
@@ -185,7 +191,11 @@ class QpSafetyFilter:
         self._ws_n = np.array([n for n, _ in L.workspace]).reshape(-1, 3)
         self._ws_b = np.array([b for _, b in L.workspace], dtype=float)
         self.n_ws = len(self._ws_b)
-        self.weights = np.ones(self.nx) if weights is None else np.asarray(weights, dtype=float)
+        # default cost weights W (diagonal); a call's `weights` overrides them for that call only
+        self.default_weights = np.ones(self.nx) if weights is None else np.asarray(weights, dtype=float).copy()
+        if self.default_weights.shape != (self.nx,) or np.any(~(self.default_weights > 0)):
+            raise ValueError(f"weights must be {self.nx} positive numbers")
+        self.weights = self.default_weights.copy()  # the weights currently loaded into OSQP
 
         # Row layout of A: [box (nx) | tip speed (3) | workspace (n_ws) | RCM equality (3)]
         n, nx = self.n, self.nx
@@ -274,11 +284,9 @@ class QpSafetyFilter:
             "tip_speed": max(float(np.abs(v_tip).max()) - vb, 0.0),
             "workspace": 0.0,
         }
-        if L.workspace:
-            nrm = np.array([n_ for n_, _ in L.workspace])
-            b = np.array([b_ for _, b_ in L.workspace])
-            ws_hi = brake(b - nrm @ np.asarray(p_tip), L.workspace_decel, dt)
-            out["workspace"] = max(float((nrm @ v_tip - ws_hi).max()), 0.0)
+        if self.n_ws:  # (the half-spaces of L.workspace, stacked at construction)
+            ws_hi = brake(self._ws_b - self._ws_n @ np.asarray(p_tip), L.workspace_decel, dt)
+            out["workspace"] = max(float((self._ws_n @ v_tip - ws_hi).max()), 0.0)
         rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
         out["rcm"] = float(np.abs(np.asarray(J_rcm) @ x - rhs).max())
         return out
@@ -329,7 +337,7 @@ class QpSafetyFilter:
             p_trocar = np.asarray(p_trocar, dtype=float)
             J_tip = np.asarray(J_tip, dtype=float)
             p_tip = np.asarray(p_tip, dtype=float)
-            w = self.weights if weights is None else np.asarray(weights, dtype=float)
+            w = self.default_weights if weights is None else np.asarray(weights, dtype=float)
         except (TypeError, ValueError) as e:
             return self._hold(f"invalid input: {e}", q, qdot_prev)
         shapes = {"x_ref": (x_ref, (nx,)), "q": (q, (n,)), "qdot_prev": (qdot_prev, (n,)),
@@ -384,7 +392,7 @@ class QpSafetyFilter:
             u[self._r_ws:self._r_rcm] = ws_upper
         l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
         s = self._solver
-        if weights is not None and not np.array_equal(w, self.weights):
+        if not np.array_equal(w, self.weights):
             self.weights = w.copy()
             s.update(Px=self.weights)
         s.update(q=-self.weights * x_ref, l=l, u=u, Ax=A[self._A_rows, self._A_cols])

@@ -72,6 +72,7 @@ class TrackerParams:
     border_margin_px: int = 5          # "touches the border": within this of image edge / field stop
     rim_px: int = 12                   # rim of the field where thin structures are removed ...
     rim_open_px: int = 9               # ... by an opening with this kernel (0: off)
+    min_tip_border_px: float = 8.0     # a tip closer than this to the border is not a tip
     min_border_pixels: int = 4         # component pixels inside the border band needed
     max_border_fraction: float = 0.35  # at most this fraction of the component in the band
     min_area_fraction: float = 0.003   # of the field area
@@ -192,7 +193,7 @@ def _features(rgb: np.ndarray, p: TrackerParams):
         dist = None
     band = _near_border(dist, stop.shape, p.border_margin_px)
     rim = _near_border(dist, stop.shape, p.rim_px) if p.rim_px > 0 else None
-    return rn, usable, field_mask, band, rim
+    return rn, usable, field_mask, band, rim, dist
 
 
 def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
@@ -251,8 +252,9 @@ def _clean(mask: np.ndarray, p: TrackerParams) -> np.ndarray:
 class _Frame:
     """Per-frame maps and limits shared by the component search (working pixels)."""
 
-    def __init__(self, rn, usable, field_mask, band, n_field, p: TrackerParams, reject):
+    def __init__(self, rn, usable, field_mask, band, stop_dist, n_field, p: TrackerParams, reject):
         self.rn, self.usable, self.field, self.band = rn, usable, field_mask, band
+        self.stop_dist = stop_dist
         self.p = p
         self.reject = reject
         self.min_area = p.min_area_fraction * n_field
@@ -303,8 +305,12 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
     width = math.sqrt(12.0 * l2)
     band = max(p.tip_band_px, p.tip_band_width_fraction * width)
     tip = cont[s >= float(s.max()) - band].mean(axis=0)
-    ti, tj = int(round(tip[1])), int(round(tip[0]))
-    if fr.band[min(fr.h - 1, max(0, Y0 + ti)), min(fr.w - 1, max(0, X0 + tj))]:
+    tx = min(fr.w - 1, max(0, int(round(X0 + tip[0]))))
+    ty = min(fr.h - 1, max(0, int(round(Y0 + tip[1]))))
+    edge_d = min(tx, ty, fr.w - 1 - tx, fr.h - 1 - ty)
+    if fr.stop_dist is not None:
+        edge_d = min(edge_d, float(fr.stop_dist[ty, tx]))
+    if edge_d < p.min_tip_border_px:
         return "tip on the border"        # a region hugging the edge, not an instrument
 
     hull_area = cv2.contourArea(cv2.convexHull(cont.astype(np.float32)))
@@ -417,7 +423,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     sx = w0 / rgb.shape[1]
     sy = h0 / rgb.shape[0]
 
-    rn, usable, field_mask, band, rim = _features(rgb, p)
+    rn, usable, field_mask, band, rim, stop_dist = _features(rgb, p)
     n_field = int(np.count_nonzero(field_mask))
     if n_field < 0.05 * field_mask.size:
         return []
@@ -429,7 +435,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
         if reasons is not None:
             reasons.append((level, area, why))
 
-    fr = _Frame(rn, usable, field_mask, band, n_field, p, reject)
+    fr = _Frame(rn, usable, field_mask, band, stop_dist, n_field, p, reject)
     mask0 = _clean(cv2.bitwise_and((rn < thr[0]).astype(np.uint8), usable), p)
     if rim is not None and p.rim_open_px > 1:
         # thin strips along the field edge (vignetting, haze at the rim) are not

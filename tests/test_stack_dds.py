@@ -1,0 +1,100 @@
+"""The node set over real DDS: the sim stack follows the tool on simulated time, and
+camera_stream serves a real video file and rejects frames that do not fit its config."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from dds_utils import NodeProcess, wait_until
+
+pytestmark = [pytest.mark.dds]
+
+SMALL = ["--params-file", "config/camera.yaml", "-p", "width:=320", "-p", "height:=240"]
+ROBOT = ["--params-file", "config/robot.yaml"]
+SIMT = ["-p", "use_sim_time:=true"]
+
+
+@pytest.fixture
+def procs(tmp_path):
+    started: list[NodeProcess] = []
+
+    def start(module, args, name):
+        p = NodeProcess.module(module, args, dict(os.environ), tmp_path, name)
+        started.append(p)
+        return p
+
+    yield start
+    for p in reversed(started):
+        p.stop()
+
+
+@pytest.mark.timeout(240)
+def test_sim_stack_tracks_on_sim_time(procs, ros_context):
+    from rclpy.node import Node
+
+    from lapcam_msgs.msg import ControllerStatus, SimTruth
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import RELIABLE_QOS
+
+    ctx, ex = ros_context
+    node = Node("observer", context=ctx)
+    ex.add_node(node)
+    truth, status = [], []
+    node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, RELIABLE_QOS)
+    node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
+
+    procs("lapcam_nodes.camera_stream", SMALL + SIMT + ["-p", "source:=topic"], "camera_stream")
+    procs("lapcam_nodes.tool_tracker_node", SIMT, "tool_tracker")
+    ctl = procs("lapcam_nodes.ibvs_rcm_controller",
+                ROBOT + SMALL + ["--params-file", "config/controller.yaml"] + SIMT, "controller")
+    sim = procs("sim.sim_node", ROBOT + SMALL + ["--params-file", "config/sim.yaml", "-p", "duration:=6.0",
+                "-p", "wait_for_nodes:=['camera_stream', 'tool_tracker', 'ibvs_rcm_controller', 'observer']"],
+                "sim")
+    wait_until(node, ex, lambda: not sim.alive(), 200, f"the sim to finish (log: {sim.log()[-1500:]})")
+    assert sim.proc.returncode == 0, sim.log()[-2000:]
+    wait_until(node, ex, lambda: len(truth) >= 590, 10, "all truth messages")
+    assert ctl.alive(), ctl.log()[-2000:]
+    tracking = [s for s in status if s.mode == ControllerStatus.MODE_TRACKING]
+    assert len(tracking) > 0.8 * len(status), {s.reason for s in status}
+    assert max(t.rcm_error_mm for t in truth) < 1.0
+    assert np.mean([t.tip_in_view for t in truth]) > 0.95
+    assert max(s.qp_max_violation for s in status) <= 1e-6
+    # the stamps are simulated time: 100 Hz steps from 0
+    stamps = np.array([t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec for t in truth])
+    assert stamps[0] == pytest.approx(0.0, abs=1e-9) and np.allclose(np.diff(stamps), 0.01, atol=1e-6)
+
+
+@pytest.mark.timeout(120)
+def test_camera_stream_video_and_rejection(procs, ros_context, realdata):
+    from rclpy.node import Node
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from lapcam_nodes.common import SENSOR_QOS
+
+    ctx, ex = ros_context
+    node = Node("viewer", context=ctx)
+    ex.add_node(node)
+    images, infos = [], []
+    node.create_subscription(Image, "/camera/image_raw", images.append, SENSOR_QOS)
+    node.create_subscription(CameraInfo, "/camera/camera_info", infos.append, SENSOR_QOS)
+    video = str(realdata / "cholec_smoke_1000f_256px.mp4")
+    good = procs("lapcam_nodes.camera_stream",
+                 ["--params-file", "config/camera.yaml", "-p", "source:=video", "-p", f"video_path:={video}",
+                  "-p", "width:=256", "-p", "height:=256"], "camera_video")
+    wait_until(node, ex, lambda: len(images) >= 30 and len(infos) >= 30, 60,
+               f"30 frames (log: {good.log()[-1500:]})")
+    im, info = images[-1], infos[-1]
+    assert (im.width, im.height, im.encoding) == (256, 256, "rgb8") and len(im.data) == 256 * 256 * 3
+    assert (info.width, info.height) == (256, 256) and info.k[2] == 128.0 and info.k[0] == info.k[4]
+    good.stop()
+    # A config that does not match the file: every frame rejected with a clear reason, nothing published.
+    n = len(images)
+    bad = procs("lapcam_nodes.camera_stream",
+                ["--params-file", "config/camera.yaml", "-p", "source:=video", "-p", f"video_path:={video}"],
+                "camera_mismatch")
+    wait_until(node, ex, lambda: "frame rejected: 256x256, camera config says 640x480" in bad.log(), 60,
+               "a logged rejection")
+    assert bad.alive()
+    assert len(images) == n
