@@ -131,9 +131,17 @@ class Scenario:
         return np.array([x, y, z0 + max(hover, self.min_hover)])
 
     def sample(self, dt: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-        """(times, positions (N, 3)) over the whole scenario, for plots and checks."""
+        """(times, positions (N, 3)) over the whole scenario, for plots and checks.
+
+        Same values as ``tip_position`` at each time, with the surface evaluated in one
+        vectorised call.
+        """
         ts = np.arange(0.0, self.duration + 1e-9, dt)
-        return ts, np.array([self.tip_position(t) for t in ts])
+        off = np.array([self.offset(float(t)) for t in ts])
+        x, y = self.anchor_xyz[0] + off[:, 0], self.anchor_xyz[1] + off[:, 1]
+        z0 = (np.full_like(x, self.anchor_xyz[2]) if self.surface_height is None
+              else np.asarray(self.surface_height(x, y), dtype=float))
+        return ts, np.stack([x, y, z0 + np.maximum(off[:, 2], self.min_hover)], axis=1)
 
 
 # --------------------------------------------------------------------------- builders

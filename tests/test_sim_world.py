@@ -229,9 +229,11 @@ def test_from_yaml_and_view_angle():
 def test_scenario_paths(world, name):
     sc = make_scenario(name, 11, world.anchor, world.tissue.height)
     assert sc.duration >= 60.0
-    ts, P = sc.sample(0.001)
+    ts, P = sc.sample(0.002)
     steps = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    assert steps.max() < 0.001                                   # continuous (< 1 m/s everywhere)
+    assert steps.max() < 0.002                                   # continuous (< 1 m/s everywhere)
+    for t in ts[::997]:
+        assert np.allclose(sc.tip_position(t), P[int(round(t / 0.002))], atol=1e-12)
     r = np.linalg.norm(P[:, :2] - world.anchor[:2], axis=1)
     assert r.max() < 0.06                                        # stays near the view centre
     hover = P[:, 2] - world.tissue.height(P[:, 0], P[:, 1])

@@ -44,11 +44,12 @@ def tissue(h: int, w: int, seed: int = 0, haze: float = 0.0) -> np.ndarray:
 
 def draw_instrument(img: np.ndarray, entry: tuple[float, float], tip: tuple[float, float],
                     width: float, shaft_rgb=(85, 85, 92), jaw_rgb=(165, 167, 172),
-                    jaw_len: float = 0.0, pointed: bool = False) -> np.ndarray:
+                    jaw_len: float = 0.0, pointed: bool = False, taper: float = 0.5) -> np.ndarray:
     """A straight instrument from ``entry`` (outside/at the border) to ``tip``.
 
     With ``jaw_len`` the distal part is drawn in ``jaw_rgb`` (metallic jaw); with
-    ``pointed`` the end is a short taper to the tip point.
+    ``pointed`` the end tapers to the tip point over ``taper`` x width (a closed
+    grasper's nose). The tip is the distal end point on the centre line.
     """
     out = img.copy()
     e, t = np.array(entry, float), np.array(tip, float)
@@ -60,10 +61,11 @@ def draw_instrument(img: np.ndarray, entry: tuple[float, float], tip: tuple[floa
         return np.array([p0 + nrm * w0, p1 + nrm * w1, p1 - nrm * w1, p0 - nrm * w0])
 
     sh = 16  # fixed-point subpixel drawing
-    end = t - a * (jaw_len + (width if pointed else 0.0))
+    tl = taper * width if pointed else 0.0
+    end = t - a * (jaw_len + tl)
     polys = [(quad(e, end, hw, hw), shaft_rgb)]
     if jaw_len > 0:
-        jend = t - a * (width if pointed else 0.0)
+        jend = t - a * tl
         polys.append((quad(end, jend, hw * 0.7, hw * 0.7), jaw_rgb))
         end, hw_end, col = jend, hw * 0.7, jaw_rgb
     else:

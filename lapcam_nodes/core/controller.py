@@ -43,6 +43,7 @@ class ControllerParams:
     s_z_mm: float = 5.0                # mm of insertion per depth step
     lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
     rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
+    k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
     gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
     limits: SafetyLimits = field(default_factory=SafetyLimits)
 
@@ -124,6 +125,8 @@ class ControllerCore:
         self.voice: Direction | None = None
         self.voice_stop = False
         self.cleaning_lambda: float | None = None
+        self.cleaning_q: np.ndarray | None = None
+        self.cleaning_hold = ""
         self.estop = False
         self.fault = ""
         self.qdot_prev = np.zeros(self.n)
@@ -182,11 +185,19 @@ class ControllerCore:
         if stop:
             self.voice = None
 
-    def set_cleaning(self, lambda_target: float | None) -> bool:
-        """While a cleaning sequence runs, the controller only servos lambda (under the RCM)."""
+    def set_cleaning(self, lambda_target: float | None, joint_target=None, hold_reason: str = "") -> bool:
+        """Obey the lens-cleaning supervisor: servo lambda along the shaft with the view axis
+        held, or servo back to a stored joint configuration, or hold (``hold_reason``).
+        No target and no hold reason hands control back."""
         if lambda_target is not None and (not _finite(lambda_target) or not 0.0 < lambda_target < 1.0):
             return self._reject(f"cleaning target rejected: lambda {lambda_target}")
-        self.cleaning_lambda = lambda_target
+        if joint_target is not None and len(joint_target):
+            joint_target = np.asarray(joint_target, dtype=float)
+            if joint_target.shape != (self.n,) or not _finite(joint_target):
+                return self._reject(f"cleaning target rejected: joint target is not {self.n} finite values")
+        else:
+            joint_target = None
+        self.cleaning_lambda, self.cleaning_q, self.cleaning_hold = lambda_target, joint_target, hold_reason
         return True
 
     def trigger_estop(self) -> None:
@@ -234,7 +245,14 @@ class ControllerCore:
         info = dict(lam=lam, rcm_error_mm=rcm_mm, feature=tuple(f))
 
         # Arbitration: pick f_d and lambda_d, or hold.
-        if self.cleaning_lambda is not None:
+        x_ref = None
+        if self.cleaning_hold:
+            return self._hold(MODE_CLEANING, self.cleaning_hold, **info)
+        if self.cleaning_q is not None:
+            # Restoring the stored pose: joint-space servo; the filter keeps it on the RCM.
+            source, f_d, lam_d, mode = "cleaning", f, lam, MODE_CLEANING
+            x_ref = np.concatenate([self.p.k_joint * (self.cleaning_q - self.q), [0.0]])
+        elif self.cleaning_lambda is not None:
             source, f_d, lam_d, mode = "cleaning", f, self.cleaning_lambda, MODE_CLEANING
         elif self.voice_stop:
             return self._hold(MODE_HOLD, "voice stop: say 'resume'", **info)
@@ -255,8 +273,9 @@ class ControllerCore:
             else:
                 return self._hold(MODE_HOLD, "no fresh direction command", **info)
 
-        out = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar)
-        x_ref = np.concatenate([out.qdot, [out.lam_dot]])
+        if x_ref is None:
+            out = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar)
+            x_ref = np.concatenate([out.qdot, [out.lam_dot]])
         J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
         res = self.filter.filter(x_ref=x_ref, q=self.q, qdot_prev=self.qdot_prev, lam=lam,
                                  J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,

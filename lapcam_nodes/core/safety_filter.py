@@ -222,8 +222,11 @@ class QpSafetyFilter:
         self._l[self._r_tip:self._r_ws], self._u[self._r_tip:self._r_ws] = -1.0, 1.0
         self._l[self._r_rcm:] = self._u[self._r_rcm:] = 0.0  # equality rows are typed at setup
         self._solver = osqp.OSQP()
+        # adaptive_rho_interval fixed (not OSQP's setup-time-based default) so that runs
+        # are reproducible, iteration for iteration, whatever the machine load.
         settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=5,
-                        max_iter=max_iter, warm_starting=True, check_termination=5)
+                        max_iter=max_iter, warm_starting=True, check_termination=5,
+                        adaptive_rho_interval=50)
         settings.update(osqp_settings or {})
         self._solver.setup(P, np.zeros(nx), A_pat, self._l.copy(), self._u.copy(), **settings)
         self._ok_status = osqp.SolverStatus.OSQP_SOLVED

@@ -12,3 +12,4 @@ uint8 state
 string reason
 float32 elapsed        # s since the sequence started
 float64 lambda_target  # penetration the controller must servo to while active
+float64[] joint_target # while restoring: the stored joint configuration to servo back to (empty otherwise)
