@@ -21,6 +21,7 @@ import gc
 import math
 import os
 import platform
+import resource
 import shlex
 import sys
 import time
@@ -87,7 +88,9 @@ def _pct(a, ps=(50, 99)):
     return [float(np.percentile(a, p)) for p in ps] + [float(a.max())]
 
 
-def run(seconds: float, rate: float, seed: int = 0) -> dict:
+def run(seconds: float, rate: float, seed: int = 0, paced: bool = True) -> dict:
+    """The loop; paced=False runs the same cycles back to back (no sleep): the compute
+    cost with warm caches, for comparison with the paced (real) loop."""
     robot, cam = _params("robot.yaml"), _params("camera.yaml")
     kin = ScopeKinematics(ROOT / robot["urdf_path"], robot["joint_names"])
     n = kin.n_joints
@@ -117,6 +120,7 @@ def run(seconds: float, rate: float, seed: int = 0) -> dict:
     t_law = np.zeros(steps)
     t_qp = np.zeros(steps)
     t_all = np.zeros(steps)
+    t_cpu = np.zeros(steps)
     px_err = np.zeros(steps)
     rcm_err = np.zeros(steps)
     qp_ok = np.zeros(steps, dtype=bool)
@@ -129,11 +133,15 @@ def run(seconds: float, rate: float, seed: int = 0) -> dict:
     gc.collect()
     gc.freeze()  # setup objects out of the collector's way; gc itself stays enabled
     clock = time.perf_counter_ns
+    cpu_clock = time.thread_time_ns
+    ru0 = resource.getrusage(resource.RUSAGE_THREAD)
     deadline = time.monotonic_ns() + period_ns
     for k in range(steps):
-        sleep_until(deadline)
+        if paced:
+            sleep_until(deadline)
         t_wake[k] = time.monotonic_ns()
         c_start = clock()
+        cpu_start = cpu_clock()
         t = k * dt
         if k % int(4 * rate) == 0 and k > 0:
             offset = R0 @ np.r_[rng.uniform(-0.025, 0.025, 2), 0.0]
@@ -156,6 +164,7 @@ def run(seconds: float, rate: float, seed: int = 0) -> dict:
         q = q + dt * qd
         lam = lam + dt * float(res.x[n])
         c_end = clock()
+        t_cpu[k] = (cpu_clock() - cpu_start) * 1e-6
 
         t_jac[k], t_law[k], t_qp[k], t_all[k] = ((c_jac - c_start) * 1e-6, (c_law - c_jac) * 1e-6,
                                                  (c_qp - c_law) * 1e-6, (c_end - c_start) * 1e-6)
@@ -164,23 +173,25 @@ def run(seconds: float, rate: float, seed: int = 0) -> dict:
         qp_ok[k], qp_kkt[k], qp_iter[k] = res.ok, "KKT" in res.status, res.iterations
         deadline += period_ns
         now = time.monotonic_ns()
-        if now > deadline:  # overran a whole period: count it and resynchronise
+        if paced and now > deadline:  # overran a whole period: count it and resynchronise
             overruns += 1
             deadline = now + period_ns
+    ru1 = resource.getrusage(resource.RUSAGE_THREAD)
     gc.unfreeze()
 
     period_ms = np.diff(t_wake) * 1e-6
     return dict(
         steps=steps, dt_ms=dt * 1e3, sleep_how=sleep_how, overruns=overruns,
         period=_pct(period_ms), period_err=_pct(np.abs(period_ms - dt * 1e3)),
-        jac=_pct(t_jac), law=_pct(t_law), qp=_pct(t_qp), total=_pct(t_all),
+        jac=_pct(t_jac), law=_pct(t_law), qp=_pct(t_qp), total=_pct(t_all), cpu=_pct(t_cpu),
+        invol_cs=ru1.ru_nivcsw - ru0.ru_nivcsw,
         qp_ok=int(qp_ok.sum()), qp_kkt=int(qp_kkt.sum()), qp_iter=_pct(qp_iter),
         px_final=float(px_err[-int(rate):].max()), rcm_max_mm=float(rcm_err.max() * 1e3),
         px_p50=float(np.percentile(px_err, 50)),
     )
 
 
-def report(r: dict, seconds: float, rate: float, cmd: str, load_before, load_after) -> str:
+def report(r: dict, hot: dict, seconds: float, rate: float, cmd: str, load_before, load_after) -> str:
     def row(name, v):
         return f"  {name:<32s} {v[0]:9.3f} {v[1]:9.3f} {v[2]:9.3f}"
 
@@ -203,12 +214,24 @@ def report(r: dict, seconds: float, rate: float, cmd: str, load_before, load_aft
         row("compute: IBVS-RCM law", r["law"]),
         row("compute: QP filter (incl. J_rcm)", r["qp"]),
         row("compute: whole cycle", r["total"]),
+        row("  same, CPU time of the thread", r["cpu"]),
         "",
-        f"  overruns (cycle longer than a period): {r['overruns']}",
+        f"  overruns (cycle longer than a period): {r['overruns']}; involuntary context switches "
+        f"(preempted by other processes) during the loop: {r['invol_cs']}",
+        "  (compute rows are wall time; the CPU-time row excludes time the thread was preempted,",
+        "   so the gap between the two is the interference from the other jobs)",
         f"  QP solved {r['qp_ok']}/{r['steps']} cycles ({r['qp_kkt']} via the KKT polish); "
         f"OSQP iterations p50 {r['qp_iter'][0]:.0f}, p99 {r['qp_iter'][1]:.0f}, max {r['qp_iter'][2]:.0f}",
         f"  closed loop: pixel error p50 {r['px_p50']:.1f} px (moving target), "
         f"max RCM error {r['rcm_max_mm']:.3f} mm",
+        "",
+        f"same cycles back to back, no sleep ({hot['steps']} cycles; warm caches, no wake-up cost):",
+        row("compute: Jacobians (kin.update)", hot["jac"]),
+        row("compute: IBVS-RCM law", hot["law"]),
+        row("compute: QP filter (incl. J_rcm)", hot["qp"]),
+        row("compute: whole cycle", hot["total"]),
+        "  (on this VM a cycle that follows a 9 ms sleep runs several times slower than the",
+        "   same cycle back to back: wake-up of the vCPU, caches refilled after other jobs ran)",
         "",
         "targets: p99 compute < 2 ms: " + ("met" if r["total"][1] < 2.0 else "NOT met")
         + f" ({r['total'][1]:.3f} ms); p99 period error < 2 ms: "
@@ -231,7 +254,8 @@ def main(argv=None) -> int:
     load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     r = run(args.seconds, args.rate, args.seed)
     load_after = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    text = report(r, args.seconds, args.rate, cmd, load_before, load_after)
+    hot = run(min(args.seconds, 5.0), args.rate, args.seed, paced=False)
+    text = report(r, hot, args.seconds, args.rate, cmd, load_before, load_after)
     print(text, end="")
     if not args.no_write:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -44,7 +44,7 @@ def blob_paster(h: int = 256, w: int = 256, area: float = 0.20, seed: int = 0):
     return paste
 
 
-def main() -> None:
+def main() -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--realdata", type=Path, default=ROOT.parent / "shared" / "realdata")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "view_quality" / "view_quality_real_video.png")
@@ -174,6 +174,7 @@ def main() -> None:
     fig.savefig(args.out, dpi=80)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KB)")
     (args.out.parent / "figures.json").write_text(json.dumps(figures, indent=1) + "\n")
+    return figures
 
 
 if __name__ == "__main__":

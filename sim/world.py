@@ -9,16 +9,20 @@ its own client id, so several worlds can live in one process. No rclpy here.
 Scene (world = robot base frame, metres):
 * abdominal wall: a 20 mm slab centred on the trocar height with holes at the
   trocar and at the instrument port, each with a grey-blue cannula ring marker;
-* tissue: a height field over a plane at ``tissue_z`` (default -0.085) made of a few
+* tissue: a height field over a plane at ``tissue_z`` (default -0.085) made of
   overlapping organ-like lobes (relief up to ~14 mm), procedurally textured
-  (sim/textures.py), covering 0.4 m x 0.4 m around the view centre, plus a large
-  plain background plane 10 mm lower;
+  (sim/textures.py), covering 0.4 m x 0.4 m around the home view centre, framed by
+  a plain background out to 0.6 m;
 * instrument: a black shaft (5 mm radius) through its own fixed port, with a
   metallic grey clevis and two jaws (15 mm in all) at the distal end; it pivots about
   the port so that its tip follows the scenario (sim/scenario.py).
 
-Run ``python -m sim.world --bench`` for render/step timings, ``--snapshot out.png``
-for a picture of the home view.
+Run ``python -m sim.world --bench`` for render/step timings, ``--snapshot out.png
+[--time T]`` for a picture of the view at time T with the arm at home.
+
+Rendering cost (TinyRenderer, single thread) is per pixel of every triangle's
+bounding box, so the meshes here use short triangles and no layer covers the view
+twice; near-plane clipping is done by the renderer, zero-alpha bodies are skipped.
 """
 from __future__ import annotations
 
@@ -300,12 +304,6 @@ class TissueSurface:
 
 
 # =========================================================================== small meshes
-def _quad_obj(x0: float, x1: float, y0: float, y1: float, z: float, uv_scale: float = 1.0) -> str:
-    return (f"v {x0} {y0} {z}\nv {x1} {y0} {z}\nv {x1} {y1} {z}\nv {x0} {y1} {z}\n"
-            f"vt 0 0\nvt {uv_scale} 0\nvt {uv_scale} {uv_scale}\nvt 0 {uv_scale}\nvn 0 0 1\n"
-            "f 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
-
-
 def _wall_obj(cx: float, cy: float, half: float, z: float, thickness: float,
               holes: Sequence[tuple[float, float]], hole_r: float) -> str:
     """Slab (top and bottom faces) with square-ish holes; fine cells only near the holes."""
@@ -526,20 +524,29 @@ class SimWorld:
         self._write_q()
         self.trocar = np.asarray(cfg.trocar_xyz, float)
 
-        # View centre on tissue: home camera axis meets the tissue base plane.
-        c, R = self.camera_pose_matrix()[:3, 3], self.camera_pose_matrix()[:3, :3]
-        f = R[:, 2]
-        if f[2] > -1e-3:
-            raise ValueError("home camera does not look down at the tissue plane")
-        s = (cfg.tissue_z - c[2]) / f[2]
-        self.anchor = c + s * f
-        self.tissue = TissueSurface(self.anchor[:2], cfg.tissue_z, cfg.tissue_half_size, cfg.tissue_seed)
+        # View centre on tissue (scenario anchor): the home camera axis meets the tissue
+        # base plane. The tissue patch is centred where the home *shaft* axis meets it,
+        # so 0- and 30-degree scopes look at the same abdomen.
+        self.anchor = self._axis_hit(self.camera_pose_matrix(), cfg.tissue_z)
+        p_t, q_t = self.link_pose(cfg.scope_tip_frame)
+        T_tip = np.eye(4)
+        T_tip[:3, :3], T_tip[:3, 3] = _matrix_from_quat(q_t), p_t
+        centre = self._axis_hit(T_tip, cfg.tissue_z)
+        self.tissue = TissueSurface(centre[:2], cfg.tissue_z, cfg.tissue_half_size, cfg.tissue_seed)
         self.port = np.array([self.anchor[0] + cfg.port_offset_xy[0], self.anchor[1] + cfg.port_offset_xy[1],
                               self.trocar[2]])
         self._build_scene()
         self.scenario: Scenario = make_scenario(cfg.scenario, cfg.seed, self.anchor, self.tissue.height,
                                                 cfg.scenario_duration)
         self._update_instrument()
+
+    @staticmethod
+    def _axis_hit(T: np.ndarray, z: float) -> np.ndarray:
+        """Where the z axis of pose T meets the plane of height z."""
+        c, f = T[:3, 3], T[:3, 2]
+        if f[2] > -1e-3:
+            raise ValueError("home camera/scope does not look down at the tissue plane")
+        return c + (z - c[2]) / f[2] * f
 
     def _check_view_angle(self) -> None:
         """The camera_optical tilt in the URDF must match cfg.view_angle_deg."""

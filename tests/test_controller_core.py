@@ -3,6 +3,7 @@ closed loop on kinematics with every command checked against the filter's limits
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from lapcam_nodes.core.kinematics import ScopeKinematics
 from sim.camera_model import CameraModel
 
 pytestmark = pytest.mark.timeout(120)
-ROBOT = yaml.safe_load(open("config/robot.yaml"))["/**"]["ros__parameters"]
+ROBOT = yaml.safe_load(Path("config/robot.yaml").read_text())["/**"]["ros__parameters"]
 Q0 = np.array(ROBOT["initial_joint_positions"])
 CAM = CameraModel()
 

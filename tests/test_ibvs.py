@@ -311,3 +311,9 @@ def test_closed_loop_lambda_regulation_through_null_space(kin):
         assert np.all(np.diff(err) <= 1e-9)  # monotone approach
         assert np.max(px) < 1.0
         assert np.max(rcm) < 1e-3
+
+
+def test_law_returns_nan_not_an_exception_on_garbage_input(kin):
+    kin.update(Q_HOME)
+    out = IbvsRcmLaw().compute(kin, camera_K(), [np.nan, 240.0], [320.0, 240.0], 0.08, LAM0, LAM0, TROCAR)
+    assert np.all(np.isnan(out.qdot)) and np.isnan(out.lam_dot)

@@ -85,7 +85,8 @@ SCENES = [
     (480, 640, (660, 500), (380, 260), 48, {"jaw_len": 30}),                    # corner, 640x480
     (480, 640, (300, -10), (340, 250), 40, {"shaft_rgb": (14, 14, 16), "jaw_len": 28}),  # black shaft, top
     (480, 640, (-20, 380), (300, 300), 44, {"shaft_rgb": (18, 18, 20), "jaw_rgb": (170, 171, 178),
-                                            "jaw_len": 30, "pointed": True}),  # sim-like
+                                            "jaw_len": 30}),                   # sim-like
+    (256, 256, (200, 262), (90, 90), 18, {"jaw_len": 14, "pointed": True}),    # jaw with a nose
 ]
 
 
@@ -102,6 +103,21 @@ def test_synthetic_tip_error_below_5px(k):
     # the axis points from the entry toward the tip
     a = np.subtract(tip, entry) / np.linalg.norm(np.subtract(tip, entry))
     assert float(np.dot(a, d.axis)) > 0.95
+
+
+@pytest.mark.timeout(60)
+def test_long_taper_tip_bias_is_bounded():
+    """The tip is the centre of the distal end region (boundary points within a third
+    of the shaft width of the far end), so a long sharp taper reads a little short of
+    its apex: bounded by half the shaft width, and along the axis (never sideways)."""
+    tip, entry, width = (300.0, 300.0), (-20.0, 380.0), 44.0
+    img = draw_instrument(tissue(480, 640, seed=9), entry, tip, width, pointed=True, taper=1.0)
+    d = detect_tip(img)
+    assert d.visible
+    a = np.subtract(tip, entry) / np.linalg.norm(np.subtract(tip, entry))
+    off = np.array([d.u - tip[0], d.v - tip[1]])
+    assert np.linalg.norm(off) < 0.5 * width
+    assert abs(float(off @ np.array([-a[1], a[0]]))) < 3.0
 
 
 @pytest.mark.timeout(60)

@@ -211,17 +211,20 @@ def test_contamination_needs_a_full_window(video: np.ndarray) -> None:
 
 
 def test_moving_blob_is_not_contamination(video: np.ndarray) -> None:
-    """A smooth red patch that moves across the image (an instrument-like occluder,
-    a drop of blood on the tissue moving with the scene) is not lens contamination."""
-    blob = Blob(area=0.05)
-    m = ViewQualityMonitor()
-    for k, i in enumerate(range(600, 700)):
-        shift = (k * 3) % 256  # 3 px per frame = 100 px/s
-        a = np.roll(blob.alpha, shift, axis=1)
-        col = np.roll(blob.colour, shift, axis=1)
-        img = np.clip(video[i] * (1 - a) + col * a, 0, 255).astype(np.uint8)
-        s = m.update(img, k / FPS)
-        assert not s.contaminated
+    """The same smooth red 20 % disc, but moving across the image at 3 px/frame
+    (100 px/s, 0.6 of its diameter per K_w; an occluder moving with the scene) is
+    not lens contamination (max S_cont 0.07); held still it is."""
+    for speed, expect in ((3, False), (0, True)):
+        blob = Blob()
+        m = ViewQualityMonitor()
+        flags = []
+        for k, i in enumerate(range(600, 700)):
+            shift = (k * speed) % 256
+            a = np.roll(blob.alpha, shift, axis=1)
+            col = np.roll(blob.colour, shift, axis=1)
+            img = np.clip(video[i] * (1 - a) + col * a, 0, 255).astype(np.uint8)
+            flags.append(m.update(img, k / FPS).contaminated)
+        assert any(flags) == expect, speed
 
 
 # ---------------------------------------------------------------- fog levels

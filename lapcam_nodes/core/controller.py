@@ -91,6 +91,12 @@ class Output:
     qp_max_violation: float = 0.0
 
 
+def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray) -> float:
+    """lambda where the shaft passes closest to the trocar (0 at p_i, 1 at the tip)."""
+    axis = p_tip - p_base
+    return float(np.dot(trocar - p_base, axis) / np.dot(axis, axis))
+
+
 def _finite(*xs) -> bool:
     return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
 
@@ -214,11 +220,6 @@ class ControllerCore:
         self.qdot_prev = np.zeros(self.n)
         return Output(np.zeros(self.n), mode, reason, "none", **kw)
 
-    def shaft_lambda(self) -> float:
-        """Penetration ratio: where the shaft passes closest to the trocar."""
-        axis = self.kin.p_tip - self.kin.p_base
-        return float(np.dot(self.trocar - self.kin.p_base, axis) / np.dot(axis, axis))
-
     def step(self, t: float) -> Output:
         if self.estop:
             return self._hold(MODE_ESTOP, "e-stop latched: reset required")
@@ -230,7 +231,7 @@ class ControllerCore:
             return self._hold(MODE_HOLD, "image stale")
 
         self.kin.update(self.q)
-        lam = self.shaft_lambda()
+        lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
         p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
         rcm_mm = 1000.0 * float(np.linalg.norm(p_rcm - self.trocar))
         if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
@@ -281,8 +282,12 @@ class ControllerCore:
                                  J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
                                  J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
         if not res.ok:
-            return self._hold(MODE_HOLD, f"safety filter: {res.status}", feature_desired=tuple(f_d),
-                              lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
+            # The filter's hold is the decelerating command nearest zero (within the
+            # acceleration limit), so a failed solve after fast motion still brakes smoothly.
+            hold = res.x[: self.n]
+            self.qdot_prev = hold
+            return Output(hold, MODE_HOLD, f"safety filter: {res.status}", "none", feature_desired=tuple(f_d),
+                          lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
         qdot = res.x[: self.n]
         self.qdot_prev = qdot
         return Output(qdot, mode, "", source, feature_desired=tuple(f_d), lam_d=lam_d,

@@ -17,6 +17,7 @@ one place that does that. This module only produces the reference command.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,6 +135,11 @@ class IbvsRcmLaw:
         e_t[:2] = f_d - f
         e_t[2:] = np.asarray(p_trocar, dtype=float) - rcm_point(kin.p_base, kin.p_tip, lam)
 
+        if not (np.isfinite(J).all() and np.isfinite(e_t).all() and math.isfinite(lam_d - lam)):
+            # Garbage in (e.g. a NaN feature): NaN out, which the safety filter rejects
+            # (hold), rather than an exception from the SVD in the control loop.
+            nan = np.full(n, np.nan)
+            return LawOutput(qdot=nan, lam_dot=math.nan, J=J, e_t=e_t)
         w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0])
         J_pinv = damped_pinv(w[:, None] * J, g.damping, g.singular_threshold) * w  # (n+1, 5)
         gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])

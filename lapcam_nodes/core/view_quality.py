@@ -25,8 +25,9 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
 - Visibility V = sqrt((F / F_ref) * (C / C_ref)): geometric mean of the two
   ratios to a reference (the running clear-view baseline in the monitor).  A
   uniform haze of strength a and grey level h multiplies both ratios by the same
-  factor (1 - a) mu / ((1 - a) mu + a h), so the geometric mean equals the
-  paper's "F < tau_F and C < tau_C" rule there, and it is less noisy than either.
+  factor (1 - a) mu / ((1 - a) mu + a h), so a threshold on V is the paper's
+  "F < tau_F and C < tau_C" rule (with equal relative thresholds) there, and it is
+  less noisy than either ratio alone.
 - Lens contamination: B_t = "locally degraded" map on a coarse grid (one map cell
   per ``map_cell_px`` working pixels, 64x64 at 256): local RMS gradient below
   ``tex_ratio`` x the frame's 75th percentile inside R_surg (a lens blob is out of
