@@ -44,6 +44,26 @@ VIDEO = REALDATA / "cholec_smoke_1000f_256px.mp4"
 OUT = ROOT / "docs" / "tracker"
 LABELS = OUT / "real_labels_every10.csv"
 ANNOTATE_FRAMES = (0, 148, 255, 340, 531, 700, 870, 970)
+# The video's continuous segments (hard cuts from ../shared/realdata/README.md) and
+# what they show (by eye).
+SEGMENTS = (
+    (0, 17, "two instruments (grey grasper, curved metal hook), clear"),
+    (18, 36, "no instrument"),
+    (37, 64, "chrome instrument mirroring the tissue; blurred grey one in a corner"),
+    (65, 85, "only a blurred grey instrument sliver in the top-left corner"),
+    (86, 124, "dark shaft lit red by warm light, metal hook tip"),
+    (125, 187, "grey shaft from the right, light smoke"),
+    (188, 194, "grey shaft, smoke"),
+    (195, 227, "grey shaft, heavy haze"),
+    (228, 302, "grey shaft in haze, pale gallbladder beside it"),
+    (303, 478, "grey shaft plus a second grasper from the left"),
+    (479, 790, "grey shaft, smoky"),
+    (791, 907, "no main instrument; part of a grey one at the top-left edge"),
+    (908, 942, "no instrument"),
+    (943, 981, "grey shaft"),
+    (982, 987, "no instrument (blurred)"),
+    (988, 999, "two instruments over yellow fat"),
+)
 TIP_TOL_PX = 20.0          # label tolerance at 256 px: labels are eyeballed (+-8 px) and
                            # a blunt shaft end is ~25 px wide, so "on the tip" = within 20 px
 
@@ -140,8 +160,10 @@ def eval_real(params: TrackerParams, out: Path) -> dict:
     big = [cv2.resize(f, (640, 480), interpolation=cv2.INTER_LINEAR) for f in frames[::10]]
     ms640 = time_per_frame(big, params)
 
+    segs = [dict(first=a, last=b, what=w, detected=float(vis[a:b + 1].mean()))
+            for a, b, w in SEGMENTS if b < n]
     res: dict = dict(
-        frames=n, fps=fps, detected_fraction=float(vis.mean()),
+        frames=n, fps=fps, detected_fraction=float(vis.mean()), segments=segs,
         mean_confidence_detected=float(conf[vis].mean()) if vis.any() else float("nan"),
         tracker_visible_fraction=float(tv.mean()), detections_inside_image=bool(inside),
         ms_256_median=float(np.median(ms256)), ms_256_p95=float(np.percentile(ms256, 95)),
@@ -293,12 +315,20 @@ def write_readme(out: Path, real: dict, sim: dict | None) -> None:
         "marked ambiguous and left out). On a blunt shaft end the label and the detector",
         "may pick different corners of the ~25 px wide end face, hence the 20 px tolerance.",
         "",
-        "Where it fails on this video: chrome instruments that mirror the tissue (frames",
-        "37-64), a dark shaft lit red in a warm segment (frames 86-124: its colour is the",
-        "tissue's, only darker), heavily blurred partial instruments in a corner, and some",
-        "smoky frames where the shaft merges with pale tissue (e.g. 250, 270). In frames",
-        "791-942 (no main instrument) it stays silent except for 4 frames on a real",
-        "instrument sliver at the top-left edge.",
+        "Per continuous segment (stateless detector):",
+        "",
+        "| frames | what is in view | detected |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {g['first']}-{g['last']} | {g['what']} | {g['detected']:.2f} |" for g in r.get("segments", [])]
+    lines += [
+        "",
+        "Where it fails on this video: chrome instruments that mirror the tissue, a dark",
+        "shaft lit red (its colour is the tissue's, only darker), blurred slivers in a",
+        "corner, and some hazy frames where the shaft merges with pale tissue beside it",
+        "(the merged component fails the shape tests; stricter thresholds and openings",
+        "recover most but not all). The false-positive side is quiet: no detection in the",
+        "labelled instrument-free frames or the 50 smoke-pair images.",
         "",
         "Annotated frames (green: reported candidate with confidence, red: candidate below",
         "`min_confidence`; outline = the segmented component): "

@@ -1,0 +1,100 @@
+"""Arbitration end to end over DDS, with the real speech_override and controller processes:
+e-stop > cleaning sequence > voice stop > voice direction > predictor > hold. Malformed
+voice text is answered with a rejection and never changes what the arm does."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from dds_utils import NodeProcess, wait_until
+from test_controller_dds import FakeRig
+
+pytestmark = [pytest.mark.dds, pytest.mark.timeout(240)]
+
+
+@pytest.fixture
+def stack(tmp_path):
+    env = dict(os.environ)
+    ctl = NodeProcess.module(
+        "lapcam_nodes.ibvs_rcm_controller",
+        ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
+         "--params-file", "config/controller.yaml", "-p", "mode:=predictor"], env, tmp_path, "controller")
+    speech = NodeProcess.module("lapcam_nodes.speech_override", ["--params-file", "config/speech.yaml"], env,
+                                tmp_path, "speech")
+    yield ctl, speech
+    for p in (speech, ctl):
+        p.stop()
+
+
+def test_arbitration_order(stack, ros_context):
+    from std_msgs.msg import String
+
+    from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS
+
+    ctl, speech = stack
+    ctx, ex = ros_context
+    rig = FakeRig(ctx, ex)
+    n = rig.node
+    say_pub = n.create_publisher(String, topics.VOICE_TEXT, RELIABLE_QOS)
+    dir_pub = n.create_publisher(DirectionCommand, topics.DIRECTION, RELIABLE_QOS)
+    clean_pub = n.create_publisher(CleaningState, topics.CLEANING_STATE, LATCHED_QOS)
+    feedback: list[str] = []
+    n.create_subscription(String, topics.VOICE_FEEDBACK, lambda m: feedback.append(m.data), RELIABLE_QOS)
+    predictor = {"on": False}
+
+    def predict():
+        if predictor["on"]:
+            m = DirectionCommand(du=1, source=DirectionCommand.SOURCE_PREDICTOR, strategy_name="horizontal tracking")
+            m.header.stamp = n.get_clock().now().to_msg()
+            dir_pub.publish(m)
+
+    n.create_timer(0.1, predict)
+
+    def say(text: str) -> str:
+        k = len(feedback)
+        wait_until(n, ex, lambda: say_pub.get_subscription_count() > 0, 30, "speech_override")
+        say_pub.publish(String(data=text))
+        wait_until(n, ex, lambda: len(feedback) > k, 10, f"an answer to {text!r}")
+        return feedback[k]
+
+    rig.wait_connected(ctl)
+    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 30, "hold without a direction")
+    assert s.reason == "no fresh direction command"
+
+    predictor["on"] = True
+    rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor in control")
+
+    assert say("go left").startswith("ok")
+    s = rig.wait_status(lambda s: s.active_source == "voice", 10, "voice over predictor")
+    assert s.feature_desired[0] == pytest.approx(s.feature[0] + 40.0)   # view left: feature moves right
+
+    for junk in ("left right", "don't move", "\x00closer", "x" * 200, "two steps left", "hello"):
+        assert say(junk).startswith("rejected")
+
+    assert say("stop").startswith("ok")
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop over voice and predictor")
+
+    retract = CleaningState(state=CleaningState.RETRACTING, reason="test", lambda_target=0.9)
+    clean_pub.publish(retract)
+    rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_CLEANING and s.active_source == "cleaning", 10,
+                    "cleaning over voice stop")
+
+    rig.estop_pub.publish(rig.Bool(data=True))
+    rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_ESTOP, 10, "e-stop over cleaning")
+    fut = rig.reset_client.call_async(rig.Trigger.Request())
+    wait_until(n, ex, fut.done, 10, "reset")
+    rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_CLEANING, 10, "cleaning again after reset")
+
+    clean_pub.publish(CleaningState(state=CleaningState.IDLE, reason="done", lambda_target=float("nan")))
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop again after cleaning")
+    assert say("resume").startswith("ok")
+    rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor after resume")
+
+    predictor["on"] = False
+    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 10, "hold when the predictor stops")
+    assert s.reason == "no fresh direction command"
+    assert rig.next_commands_zero()
+    rig.node.destroy_node()
