@@ -2,6 +2,8 @@
 /**:
   ros__parameters:
     rate_hz: 100.0
+    realtime_priority: 0         # > 0: run the node under SCHED_FIFO at this priority (real arm; needs
+                                 # root/CAP_SYS_NICE). The sim stack leaves it at 0.
     mode: baseline               # baseline: keep the tool tip at the image centre (reactive IBVS);
                                  # predictor: execute DirectionCommand from the predictor / voice
     # Staleness: past these ages (s, node clock) the controller holds (zero velocity).
@@ -21,7 +23,7 @@
     # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, damping of J#.
     k_f: [1.5, 1.5]
     k_rcm: [5.0, 5.0, 5.0]
-    k_lambda: 1.0
+    k_lambda: 3.0
     damping: 1.0e-4
     # Output in ros2_control's forward-command convention.
     command_interface: velocity  # velocity: joint velocities; position: integrated positions

@@ -2,15 +2,27 @@
 
 Messages go out as the recorded CDR bytes (no decode), with each topic's recorded
 QoS, at ``rate`` times the recorded speed, from ``start_offset`` seconds into the
-bag, optionally looped, filtered (``topics``) and remapped (``remap: ["/a:=/b"]``).
-With ``publish_clock`` it publishes /clock from the bag's timeline, so nodes started
-with use_sim_time follow the bag (that is how recorded runs are replayed through
-the stack: scripts/replay.sh).
+bag (``duration`` > 0 stops that many bag seconds later), optionally looped,
+filtered (``topics``: keep only these; ``exclude``: drop these, names or regular
+expressions) and remapped (``remap: ["/a:=/b"]``). Timing follows the log time
+(reception time at the recorder) in file order, which is time order for bags from
+our recorder and rosbag2.
+
+With ``publish_clock`` it publishes /clock from the bag's timeline (at
+``clock_rate`` Hz between messages, and at each new message time just before that
+message), so nodes started with use_sim_time follow the bag: that is how recorded
+runs are replayed through the stack (scripts/replay.sh --stack). A recorded /clock
+is never republished. Looping restarts /clock at the start time (time jumps back).
+
+``wait_for_nodes``: start only once these nodes are in the graph and every one of
+our publishers has matched all subscriptions the graph shows on its topic (so the
+first messages are not lost to discovery), or after ``startup_timeout`` s.
 
     python -m lapcam_nodes.bag_player --ros-args -p bag:=/tmp/run1 -p rate:=1.0
 """
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import time
@@ -19,27 +31,44 @@ import numpy as np
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from lapcam_nodes.msgtypes import get_message
 
 from lapcam_nodes.common import declare, resolve_path
+from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagReader
+
+CLOCK_TOPIC = "/clock"
 
 
 def _qos(offered_yaml: str) -> QoSProfile:
-    """Recorded QoS (rosbag2 v8 ints or v9 names) -> a publisher profile."""
-    best_effort = latched = False
+    """Recorded QoS (rosbag2 v8 ints or v9 names) -> a publisher profile.
+
+    Best effort if any recorded publisher was; transient local (latched) only if all
+    were, keeping the recorded depth (or 1) so late joiners get what they would have.
+    """
+    best_effort, latched, depth = False, None, 0
     try:
         profiles = yaml.safe_load(offered_yaml) or []
     except yaml.YAMLError:
         profiles = []
     for pr in profiles if isinstance(profiles, list) else []:
+        if not isinstance(pr, dict):
+            continue
         rel, dur = str(pr.get("reliability", "")).lower(), str(pr.get("durability", "")).lower()
         best_effort |= rel in ("2", "best_effort")
-        latched |= dur in ("1", "transient_local")
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+        this_latched = dur in ("1", "transient_local")
+        latched = this_latched if latched is None else (latched and this_latched)
+        try:
+            depth = max(depth, int(pr.get("depth", 0) or 0))
+        except (TypeError, ValueError):
+            pass
+    latched = bool(latched)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                      depth=(depth or 1) if latched else 100,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -48,106 +77,192 @@ def _time(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _pattern(x: str) -> re.Pattern:
+    return re.compile(x if any(c in x for c in "*[]()^$+?") else re.escape(x) + "$")
+
+
+def parse_remap(items: list[str]) -> dict[str, str]:
+    out = {}
+    for r in items:
+        if not r:
+            continue
+        src, sep, dst = r.partition(":=")
+        if not sep or not src.startswith("/") or not dst.startswith("/"):
+            raise ValueError(f"remap {r!r} is not /from:=/to")
+        out[src] = dst
+    return out
+
+
 class BagPlayer(Node):
     def __init__(self):
         super().__init__("bag_player")
-        p = declare(self, bag="", rate=1.0, start_offset=0.0, loop=False, topics=[""], remap=[""],
-                    publish_clock=True, clock_rate=100.0, wait_for_nodes=[""], startup_timeout=30.0)
+        p = declare(self, bag="", rate=1.0, start_offset=0.0, duration=0.0, loop=False, topics=[""],
+                    exclude=[""], remap=[""], publish_clock=True, clock_rate=100.0,
+                    wait_for_nodes=[""], startup_timeout=30.0, ack_timeout=2.0)
         if not p["bag"]:
             raise ValueError("parameter 'bag' is required")
         if not p["rate"] > 0:
             raise ValueError("rate must be > 0")
+        if p["start_offset"] < 0:
+            raise ValueError("start_offset must be >= 0")
+        if not p["clock_rate"] > 0:
+            raise ValueError("clock_rate must be > 0")
         self.p = p
         self.reader = BagReader(str(resolve_path(p["bag"])))
         want = {t for t in p["topics"] if t}
-        remap = dict(r.split(":=", 1) for r in p["remap"] if r)
+        exclude = [_pattern(x) for x in p["exclude"] if x]
+        remap = parse_remap(p["remap"])
         info = self.reader.topic_info()
+        unknown = want - set(info)
+        if unknown:
+            self.get_logger().warning(f"topics not in the bag: {sorted(unknown)}")
         self.pubs = {}
-        for name, ti in info.items():
-            if (want and name not in want) or name == "/clock":
+        self.counts: dict[str, int] = {}
+        for name, ti in sorted(info.items()):
+            if (want and name not in want) or name == CLOCK_TOPIC or any(r.match(name) for r in exclude):
                 continue
             try:
                 cls = get_message(ti.type)
             except LookupError:
                 self.get_logger().warning(f"skipping {name}: type {ti.type} is not installed here")
                 continue
-            self.pubs[name] = self.create_publisher(cls, remap.get(name, name), _qos(ti.offered_qos_profiles))
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] else None
+            out = remap.get(name, name)
+            self.pubs[name] = self.create_publisher(cls, out, _qos(ti.offered_qos_profiles))
+            self.counts[name] = 0
+            self.get_logger().info(f"{name}{' -> ' + out if out != name else ''} [{ti.type}] {ti.count} messages")
+        if not self.pubs:
+            raise ValueError("nothing to play (no topic left after filters)")
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10) if p["publish_clock"] else None
         self.lateness_ms: list[float] = []
-        self.get_logger().info(f"playing {p['bag']}: {len(self.pubs)} topics at {p['rate']}x")
+        self.last_clock_ns: int | None = None
+        self.stopped = False
+        t_first, t_last = self.reader.time_range()
+        if t_first is None:
+            raise BagError(f"{p['bag']} has no messages")
+        self.t_first, self.t_last = t_first, t_last
+        self.get_logger().info(
+            f"playing {p['bag']}: {len(self.pubs)} topics, {(t_last - t_first) * 1e-9:.2f} s at {p['rate']}x"
+            f" from +{p['start_offset']:.2f} s{', looped' if p['loop'] else ''}"
+            f"{', /clock' if self.clock_pub else ''}")
 
-    def _wait_for_nodes(self):
-        want = {n.lstrip("/") for n in self.p["wait_for_nodes"] if n}
+    # ---------------------------------------------------------------- start-up
+    def _matched(self) -> bool:
+        pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
+        for pub in pubs:
+            graph = self.get_subscriptions_info_by_topic(pub.topic_name)
+            if pub.get_subscription_count() < len(graph):
+                return False
+        return True
+
+    def wait_for_nodes(self) -> None:
+        want = {n.strip("/") for n in self.p["wait_for_nodes"] if n}
+        if not want:
+            return
         deadline = time.monotonic() + self.p["startup_timeout"]
-        while want - set(self.get_node_names()) and time.monotonic() < deadline and rclpy.ok():
-            rclpy.spin_once(self, timeout_sec=0.1)
-        if want:
-            time.sleep(0.5)
+        ok_since = None
+        while rclpy.ok() and not self.stopped:
+            names = set(self.get_node_names())
+            ready = not (want - names) and self._matched()
+            now = time.monotonic()
+            if ready:
+                ok_since = ok_since or now
+                if now - ok_since >= 0.2:  # the graph settles together with the matches
+                    return
+            else:
+                ok_since = None
+            if now > deadline:
+                self.get_logger().warning(f"starting without {sorted(want - names)} "
+                                          f"(or unmatched subscriptions) after {self.p['startup_timeout']:.0f} s")
+                return
+            rclpy.spin_once(self, timeout_sec=0.05)
 
-    def _clock(self, bag_ns: int):
-        if self.clock_pub is not None:
+    # ---------------------------------------------------------------- playback
+    def _clock(self, bag_ns: int) -> None:
+        if self.clock_pub is not None and (self.last_clock_ns is None or bag_ns != self.last_clock_ns):
             self.clock_pub.publish(Clock(clock=_time(bag_ns)))
+            self.last_clock_ns = bag_ns
+
+    def _sleep_until(self, target: float) -> bool:
+        """Sleep to ``target`` (monotonic s); False if asked to stop."""
+        while not self.stopped and rclpy.ok():
+            dt = target - time.monotonic()
+            if dt <= 0:
+                return True
+            time.sleep(min(dt, 0.1))
+        return False
 
     def play_once(self) -> int:
-        t_first, _ = self.reader.time_range()
-        if t_first is None:
-            raise BagError(f"{self.p['bag']} has no messages")
-        start_ns = t_first + int(self.p["start_offset"] * 1e9)
+        start_ns = self.t_first + int(round(self.p["start_offset"] * 1e9))
+        end_ns = start_ns + int(round(self.p["duration"] * 1e9)) if self.p["duration"] > 0 else None
         rate = float(self.p["rate"])
-        clock_dt = 1.0 / self.p["clock_rate"]
+        clock_step_ns = int(1e9 * rate / self.p["clock_rate"])  # bag ns per clock tick
+        self.last_clock_ns = None
         wall0 = time.monotonic()
-        next_clock = wall0
+        next_clock_ns = start_ns
         sent = 0
-        for topic, _type, t_ns, data in self.reader.messages(topics=list(self.pubs), start_ns=start_ns):
+        for topic, _type, t_ns, data in self.reader.messages(topics=list(self.pubs), start_ns=start_ns,
+                                                              end_ns=end_ns):
+            # /clock ticks strictly before this message's time
+            while next_clock_ns < t_ns:
+                if not self._sleep_until(wall0 + (next_clock_ns - start_ns) * 1e-9 / rate):
+                    return sent
+                self._clock(next_clock_ns)
+                next_clock_ns += clock_step_ns
             target = wall0 + (t_ns - start_ns) * 1e-9 / rate
-            while rclpy.ok():
-                now = time.monotonic()
-                if now >= next_clock and next_clock < target:
-                    self._clock(start_ns + int((next_clock - wall0) * rate * 1e9))
-                    next_clock += clock_dt
-                    continue
-                wake = min(target, next_clock)
-                if wake - now > 0.002:
-                    time.sleep(wake - now - 0.001)
-                elif now >= target:
-                    break
-            if not rclpy.ok():
-                break
+            if not self._sleep_until(target):
+                return sent
             self._clock(t_ns)
             self.pubs[topic].publish(data)
             self.lateness_ms.append(1e3 * (time.monotonic() - target))
+            self.counts[topic] += 1
             sent += 1
         return sent
 
-    def run(self):
-        self._wait_for_nodes()
-        while rclpy.ok():
+    def run(self) -> None:
+        self.wait_for_nodes()
+        loops = 0
+        while rclpy.ok() and not self.stopped:
+            t0 = time.monotonic()
             sent = self.play_once()
+            loops += 1
             late = np.array(self.lateness_ms or [0.0])
-            self.get_logger().info(f"played {sent} messages; publish lateness p50 {np.percentile(late, 50):.2f} ms,"
-                                   f" p99 {np.percentile(late, 99):.2f} ms")
-            if not self.p["loop"]:
+            self.get_logger().info(
+                f"pass {loops}: played {sent} messages in {time.monotonic() - t0:.2f} s; publish lateness "
+                f"p50 {np.percentile(late, 50):.2f} ms, p99 {np.percentile(late, 99):.2f} ms, "
+                f"max {late.max():.2f} ms")
+            if not self.p["loop"] or sent == 0:
                 break
+        self.finish()
+
+    def finish(self) -> None:
+        """Let reliable subscribers acknowledge the tail before the writers go away."""
+        timeout = Duration(seconds=float(self.p["ack_timeout"]))
+        for topic, pub in self.pubs.items():
+            if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                if not pub.wait_for_all_acked(timeout):
+                    self.get_logger().warning(f"{topic}: not all messages acknowledged")
+        self.get_logger().info("published " + ", ".join(f"{t}={n}" for t, n in self.counts.items()))
 
 
-def main(args=None):
-    rclpy.init(args=args if args is not None else sys.argv)
+def main(args=None) -> int:
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+
+    def _stop(*_):
+        if node is not None:
+            node.stopped = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     try:
         node = BagPlayer()
-    except (BagError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    try:
         node.run()
-    except KeyboardInterrupt:
-        pass
-    except BagError as e:
+    except (BagError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return 0

@@ -1,47 +1,120 @@
 """bag_recorder: record topics to a rosbag2-compatible MCAP bag, bytes straight from DDS.
 
 Subscriptions are raw (serialized CDR, no deserialize/serialize), matched to each
-publisher's reliability so best-effort camera topics are received. New topics are
-picked up as they appear. SIGINT/SIGTERM close the bag cleanly; after a hard kill
-the bag holds everything up to the last flushed chunk (about one second) and
-`python -m offline.bag.cli recover BAG OUT` makes it whole.
+publisher's reliability so best-effort camera topics are received (rosbag2's
+adaptive QoS). New topics are picked up as they appear (graph polled every
+``discovery_period`` s); what a topic published before the recorder matched it is
+not in the bag, as with ``ros2 bag record``. SIGINT/SIGTERM close the bag cleanly;
+after a hard kill the bag holds everything up to the last flushed chunk (chunks are
+closed at least every ``flush_period`` s) and ``python -m offline.bag.cli recover
+BAG OUT`` makes it whole.
+
+Counting, so "published vs recorded" needs nothing from the publishers: each DDS
+sample carries its writer's publication sequence number, so for a topic with one
+writer ``first - 1`` samples were published before we matched, ``last - first + 1``
+while we listened, and any gap between them is a drop; DDS "message lost" events are
+counted too. The counts, and the recorder's own CPU time, go to the closing log line
+and to ``custom_data["lapcam.recorder"]`` (JSON) in metadata.yaml.
+
+log_time is the node clock at reception (simulated time with use_sim_time, as
+rosbag2 does); publish_time is the sample's DDS source timestamp (wall clock).
 
     python -m lapcam_nodes.bag_recorder --ros-args -p output:=/tmp/run1 -p topics:="['all']"
 """
 from __future__ import annotations
 
+import json
 import re
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
 
+import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from lapcam_nodes.msgtypes import get_message
+from rclpy.signals import SignalHandlerOptions
 
-from lapcam_nodes.common import declare, run
-from offline.bag import BagWriter
+from lapcam_nodes.common import declare
+from lapcam_nodes.msgtypes import get_message
+from offline.bag import BagError, BagWriter
 from offline.bag.writer import qos_from_rclpy
+
+STATS_KEY = "lapcam.recorder"
+
+
+@dataclass
+class TopicStats:
+    """Per-topic counts; the sequence figures are valid while ``single_writer``."""
+
+    recorded: int = 0
+    first_seq: int | None = None
+    last_seq: int | None = None
+    gaps: int = 0            # samples missing between first_seq and last_seq
+    lost_events: int = 0     # DDS message-lost count (best-effort readers)
+    single_writer: bool = True
+
+    def on_seq(self, seq: int | None) -> None:
+        if seq is None or not self.single_writer:
+            return
+        if self.last_seq is None:
+            self.first_seq = self.last_seq = seq
+        elif seq > self.last_seq:
+            self.gaps += seq - self.last_seq - 1
+            self.last_seq = seq
+        else:  # a second writer (or a restarted one): numbers no longer mean one stream
+            self.single_writer = False
+
+    @property
+    def published(self) -> int | None:
+        """Samples the writer published up to the last one we got (single writer only)."""
+        return self.last_seq if self.single_writer and self.last_seq is not None else None
+
+    @property
+    def before_subscribed(self) -> int | None:
+        return self.first_seq - 1 if self.single_writer and self.first_seq is not None else None
+
+    def summary(self) -> dict:
+        d = asdict(self)
+        d.update(published=self.published, before_subscribed=self.before_subscribed,
+                 dropped=self.gaps if self.single_writer else None)
+        return d
+
+
+def _pattern(x: str) -> re.Pattern:
+    """Exclude entries are exact names unless they look like a regular expression."""
+    return re.compile(x if any(c in x for c in "*[]()^$+?") else re.escape(x) + "$")
 
 
 class BagRecorder(Node):
     def __init__(self):
         super().__init__("bag_recorder")
         p = declare(self, output="", topics=["all"], exclude=["/rosout", "/parameter_events"],
-                    compression="zstd", discovery_period=0.25, queue_depth=1000)
+                    compression="zstd", discovery_period=0.1, flush_period=1.0, queue_depth=1000)
         if not p["output"]:
             raise ValueError("parameter 'output' (bag folder to create) is required")
-        self.want_all = "all" in p["topics"]
-        self.want = set(p["topics"]) - {"all"}
-        self.exclude = [re.compile(x if any(c in x for c in "*[]()^$") else re.escape(x) + "$")
-                        for x in p["exclude"]]
+        topics = [t for t in p["topics"] if t]
+        if not topics:
+            raise ValueError("parameter 'topics' is empty (names, or ['all'])")
+        self.want_all = "all" in topics
+        self.want = {t if t.startswith("/") else "/" + t for t in topics} - {"/all"}
+        self.exclude = [_pattern(x) for x in p["exclude"] if x]
         self.depth = int(p["queue_depth"])
-        self.writer = BagWriter(p["output"], compression=p["compression"])
-        self.counts: dict[str, int] = {}
+        self.output = p["output"]
+        self.writer = BagWriter(p["output"], compression=p["compression"],
+                                flush_interval_s=float(p["flush_period"]))
+        self.stats: dict[str, TopicStats] = {}
         self.subs = {}
+        self.wall0 = time.monotonic()
+        self.cpu0 = time.process_time()
+        self.first_msg: tuple[float, float] | None = None  # (wall, cpu) at the first message
         self.discover()
         # Wall-clock timers: on simulated time nothing would fire before the first /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p["discovery_period"], self.discover, clock=steady)
-        self.create_timer(1.0, self.writer.flush, clock=steady)
+        self.create_timer(float(p["flush_period"]), self.writer.flush, clock=steady)
         self.get_logger().info(f"recording {'all topics' if self.want_all else sorted(self.want)} "
                                f"to {p['output']}")
 
@@ -58,6 +131,8 @@ class BagRecorder(Node):
             if not pubs:
                 continue
             type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f"{topic} has several types {types}; recording {type_name}")
             try:
                 msg_type = get_message(type_name)
             except LookupError as e:
@@ -73,25 +148,87 @@ class BagRecorder(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
             self.writer.add_topic(topic, type_name, [qos_from_rclpy(q) for q in offered])
-            self.counts[topic] = 0
+            st = self.stats[topic] = TopicStats()
+            events = SubscriptionEventCallbacks(
+                message_lost=lambda info, s=st: setattr(s, "lost_events", int(info.total_count)))
             self.subs[topic] = self.create_subscription(
-                msg_type, topic, lambda data, t=topic: self.on_message(t, data), qos, raw=True)
-            self.get_logger().info(f"recording {topic} [{type_name}]")
+                msg_type, topic, lambda data, info, t=topic, s=st: self.on_message(t, s, data, info),
+                qos, raw=True, event_callbacks=events)
+            self.get_logger().info(f"recording {topic} [{type_name}] "
+                                   f"({'best effort' if best_effort else 'reliable'}"
+                                   f"{', transient local' if latched else ''})")
 
-    def on_message(self, topic: str, data: bytes):
-        self.writer.write(topic, data, self.get_clock().now().nanoseconds)
-        self.counts[topic] += 1
+    def on_message(self, topic: str, st: TopicStats, data: bytes, info: dict):
+        if self.first_msg is None:
+            self.first_msg = (time.monotonic(), time.process_time())
+        self.writer.write(topic, data, self.get_clock().now().nanoseconds,
+                          publish_time_ns=info.get("source_timestamp") or None)
+        st.recorded += 1
+        st.on_seq(info.get("publication_sequence_number"))
+
+    def report(self) -> dict:
+        wall, cpu = time.monotonic() - self.wall0, time.process_time() - self.cpu0
+        out = {"messages": sum(s.recorded for s in self.stats.values()),
+               "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+               "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
+               "topics": {t: s.summary() for t, s in sorted(self.stats.items())}}
+        if self.first_msg is not None:
+            w = time.monotonic() - self.first_msg[0]
+            c = time.process_time() - self.first_msg[1]
+            out.update(recording_wall_s=round(w, 3), recording_cpu_s=round(c, 3),
+                       recording_cpu_share=round(c / w, 4) if w > 0 else None)
+        return out
 
     def close(self):
+        rep = self.report()
+        self.writer.custom_data[STATS_KEY] = json.dumps(rep, separators=(",", ":"))
         self.writer.close()
-        total = sum(self.counts.values())
-        self.get_logger().info(f"closed bag: {total} messages " +
-                               ", ".join(f"{t}={n}" for t, n in sorted(self.counts.items())))
+        parts = []
+        for t, s in sorted(self.stats.items()):
+            extra = ""
+            if s.published is not None:
+                extra = f" of {s.published} published (before subscribed {s.before_subscribed}, dropped {s.gaps})"
+            elif not s.single_writer:
+                extra = " (several writers: no sequence check)"
+            if s.lost_events:
+                extra += f" [DDS lost {s.lost_events}]"
+            parts.append(f"{t}={s.recorded}{extra}")
+        self.get_logger().info(f"closed bag {self.output}: {rep['messages']} messages; " + "; ".join(parts))
+        share = rep.get("recording_cpu_share", rep["cpu_share"])
+        self.get_logger().info(
+            f"recorder cpu {rep['cpu_s']:.2f} s over {rep['wall_s']:.1f} s wall ({100 * rep['cpu_share']:.1f} %); "
+            f"while recording {100 * (share or 0):.1f} %")
 
 
-def main(args=None):
-    return run(BagRecorder, args)
+def main(args=None) -> int:
+    """Spin until SIGINT/SIGTERM, then close the bag before rclpy shuts down (so the
+    closing log lines still reach /rosout and nothing races the executor)."""
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+
+    def _stop(signum, _frame):
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    try:
+        node = BagRecorder()
+    except (BagError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        rclpy.shutdown()
+        return 2
+    try:
+        while not stop and rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second ^C must not cut the close short
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        node.close()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

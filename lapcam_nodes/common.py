@@ -70,6 +70,18 @@ def declare(node: Node, **defaults) -> dict:
     return out
 
 
+def set_realtime_priority(priority: int) -> str:
+    """SCHED_FIFO for a control loop, as real-time robot stacks run theirs. Needs root or
+    CAP_SYS_NICE (or an rtprio limit); without it the loop runs at normal priority."""
+    if priority <= 0:
+        return "normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return f"SCHED_FIFO priority {priority}"
+    except (PermissionError, OSError) as e:
+        return f"SCHED_FIFO {priority} not permitted ({e}); normal scheduling"
+
+
 def run(node_factory: Callable[[], Node], args=None) -> int:
     """Spin a node until SIGINT/SIGTERM; shut down cleanly so files get closed."""
     rclpy.init(args=args if args is not None else sys.argv)

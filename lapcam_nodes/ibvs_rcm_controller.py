@@ -22,7 +22,8 @@ from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
+from lapcam_nodes.common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run,
+                                 set_realtime_priority)
 from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, ControllerParams
 from lapcam_nodes.core.ibvs import IbvsRcmGains
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -54,7 +55,7 @@ class IbvsRcmControllerNode(Node):
             feature_deadband_px=d.feature_deadband_px, s_u=d.s_u, s_v=d.s_v, s_z_mm=d.s_z_mm,
             lambda_desired=d.lambda_desired, rcm_fault_mm=d.rcm_fault_mm,
             k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, damping=g.damping,
-            command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,
+            realtime_priority=0, command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,
             joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
             tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
             voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
@@ -104,6 +105,7 @@ class IbvsRcmControllerNode(Node):
         self.create_subscription(CleaningState, p["cleaning_topic"], self.on_cleaning, LATCHED_QOS)
         self.create_service(Trigger, topics.ESTOP_RESET, self.on_reset)
         self.create_timer(self.dt, self.on_timer)
+        self.get_logger().info(set_realtime_priority(int(p["realtime_priority"])))
         self.get_logger().info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, command {p['command_interface']} "
                                f"on {p['command_topic']}")
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -25,7 +24,7 @@ from lapcam_msgs.msg import CleaningState, ViewQuality
 from lapcam_nodes import topics
 from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
 from lapcam_nodes.core import cleaning as cl
-from lapcam_nodes.core.controller import penetration_ratio
+from lapcam_nodes.core.lens_cleaning import CleaningOutput, LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.view_quality import ViewQualityMonitor, ViewQualityParams
 from lapcam_nodes.image_codec import image_to_rgb
@@ -47,20 +46,19 @@ class LensCleaningSupervisor(Node):
             update_rate=20.0, image_topic=topics.IMAGE, joint_states_topic=topics.JOINT_STATES,
             quality_topic=topics.VIEW_QUALITY, state_topic=topics.CLEANING_STATE,
             request_topic=topics.CLEANING_REQUEST)
-        self.sup = cl.CleaningSupervisor(cl.CleaningParams(
+        kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), p["joint_names"], p["scope_base_frame"],
+                              p["scope_tip_frame"], p["camera_frame"])
+        self.core = LensCleaningCore(cl.CleaningParams(
             trigger_hold_s=p["trigger_hold_s"], retract_lambda=p["retract_lambda"],
             retract_tolerance=p["retract_tolerance"], wait_timeout_s=p["wait_timeout_s"],
             scope_length_m=p["scope_length"], restore_pos_tol_m=p["restore_pos_tol_m"],
             restore_ang_tol_deg=p["restore_ang_tol_deg"], verify_s=p["verify_s"],
-            verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])))
+            verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])), kin, p["trocar_xyz"])
+        self.sup = self.core.sup
         self.monitor = ViewQualityMonitor(ViewQualityParams())
-        self.kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), p["joint_names"], p["scope_base_frame"],
-                                   p["scope_tip_frame"], p["camera_frame"])
         self.joint_names = list(p["joint_names"])
-        self.trocar = np.array(p["trocar_xyz"])
         self.level = ViewQuality.LEVEL_CLEAR
         self.q: np.ndarray | None = None
-        self.q_stored: np.ndarray | None = None
         self.confirmed = False
         self.last_state = -1
         self.quality_pub = self.create_publisher(ViewQuality, p["quality_topic"], SENSOR_QOS)
@@ -73,7 +71,7 @@ class LensCleaningSupervisor(Node):
         self.create_timer(1.0 / p["update_rate"], self.on_timer)
         # Re-announce the state on the wall clock too, so a late joiner is never left guessing.
         self.create_timer(1.0, self.publish_state, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.cmd = cl.CleaningCommand(cl.IDLE, "starting")
+        self.out = CleaningOutput(cl.IDLE, "starting", 0.0, math.nan, None, False)
         self.publish_state()
 
     def on_image(self, msg: Image):
@@ -117,27 +115,20 @@ class LensCleaningSupervisor(Node):
     def on_timer(self):
         if self.q is None:
             return
-        self.kin.update(self.q)
-        lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
-        pose = (self.kin.p_cam, pin.Quaternion(self.kin.R_cam).coeffs())  # xyzw
-        prev = self.sup.state
-        self.cmd = self.sup.update(now_sec(self), self.level, lam, pose, self.confirmed)
-        if prev == cl.IDLE and self.sup.state != cl.IDLE:
-            self.q_stored = self.q.copy()   # the pose to come back to, as joint positions
-        if self.sup.state != cl.WAITING:
+        self.out = self.core.update(now_sec(self), self.level, self.q, self.confirmed)
+        if self.core.state != cl.WAITING:
             self.confirmed = False
-        if self.cmd.transition or self.sup.state != self.last_state:
-            self.get_logger().info(f"cleaning: {self.cmd.state_name}: {self.cmd.reason}")
+        if self.out.transition or self.core.state != self.last_state:
+            self.get_logger().info(f"cleaning: {self.out.state_name}: {self.out.reason}")
             self.publish_state()
-        self.last_state = self.sup.state
+        self.last_state = self.core.state
 
     def publish_state(self):
-        c = self.cmd
-        m = CleaningState(state=c.state, reason=c.reason, elapsed=float(c.elapsed))
+        o = self.out
+        m = CleaningState(state=o.state, reason=o.reason, elapsed=o.elapsed, lambda_target=o.lambda_target)
         m.header.stamp = self.get_clock().now().to_msg()
-        m.lambda_target = float(c.lambda_target) if c.lambda_target is not None else math.nan
-        if c.state in (cl.RESTORING, cl.VERIFYING) and self.q_stored is not None:
-            m.joint_target = self.q_stored.tolist()
+        if o.joint_target is not None:
+            m.joint_target = o.joint_target.tolist()
         self.state_pub.publish(m)
 
 

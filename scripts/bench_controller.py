@@ -247,7 +247,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "controller.txt")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                    help="run under SCHED_FIFO at this priority (as the controller node's realtime_priority)")
     args = ap.parse_args(argv)
+    if args.realtime:
+        from lapcam_nodes.common import set_realtime_priority
+        print(set_realtime_priority(args.realtime))
     cmd = " ".join(shlex.quote(a) for a in ["python", *sys.argv])
     if os.nice(0) > 0:
         cmd = f"nice -n {os.nice(0)} {cmd}"

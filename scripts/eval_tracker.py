@@ -327,8 +327,7 @@ def write_readme(out: Path, real: dict, sim: dict | None) -> None:
         "shaft lit red (its colour is the tissue's, only darker), blurred slivers in a",
         "corner, and some hazy frames where the shaft merges with pale tissue beside it",
         "(the merged component fails the shape tests; stricter thresholds and openings",
-        "recover most but not all). The false-positive side is quiet: no detection in the",
-        "labelled instrument-free frames or the 50 smoke-pair images.",
+        "recover most but not all).",
         "",
         "Annotated frames (green: reported candidate with confidence, red: candidate below",
         "`min_confidence`; outline = the segmented component): "

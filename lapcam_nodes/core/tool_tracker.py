@@ -384,7 +384,10 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
             rn_roi = fr.rn[gy0:gy1, gx0:gx1]
             stricter = _clean(((rn_roi < thr[level + 1]) & (comp > 0)).astype(np.uint8), p)
             _search(fr, stricter, gx0, gy0, level + 1, thr, out)
-        if len(out) > n_before or res.startswith("contrast"):
+        def best_new() -> float:
+            return max((d["conf"] for d in out[n_before:]), default=0.0)
+
+        if best_new() >= p.refine_below or res.startswith("contrast"):
             continue
         for k in p.split_px:
             opened = cv2.morphologyEx(comp, cv2.MORPH_OPEN, _kernel(k))
@@ -399,7 +402,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
                     out.append(r2)
                 else:
                     fr.reject(level, a2, f"split {k}: {r2}")
-            if len(out) > n_before:
+            if best_new() >= p.refine_below:
                 break
 
 
