@@ -22,9 +22,11 @@ first messages are not lost to discovery), or after ``startup_timeout`` s.
 """
 from __future__ import annotations
 
+import queue
 import re
 import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -42,6 +44,7 @@ from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagReader
 
 CLOCK_TOPIC = "/clock"
+PREFETCH = 64  # messages read ahead (a 640x480 image is 0.9 MB)
 
 
 def _qos(offered_yaml: str) -> QoSProfile:
@@ -161,8 +164,12 @@ class BagPlayer(Node):
         deadline = time.monotonic() + self.p["startup_timeout"]
         ok_since = None
         while rclpy.ok() and not self.stopped:
-            names = set(self.get_node_names())
-            ready = not (want - names) and self._matched()
+            nodes = {n: ns for n, ns in self.get_node_names_and_namespaces() if n in want}
+            names = set(nodes)
+            # a node is there once it has subscribed to something (nodes that load models
+            # first appear in the graph well before their subscriptions do)
+            ready = (not (want - names) and self._matched()
+                     and all(self.get_subscriber_names_and_types_by_node(n, ns) for n, ns in nodes.items()))
             now = time.monotonic()
             if ready:
                 ok_since = ok_since or now
@@ -177,8 +184,9 @@ class BagPlayer(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
 
     # ---------------------------------------------------------------- playback
-    def _clock(self, bag_ns: int) -> None:
-        if self.clock_pub is not None and (self.last_clock_ns is None or bag_ns != self.last_clock_ns):
+    def _send_clock(self, bag_ns: int) -> None:
+        # never backwards within a pass (a bag slightly out of time order)
+        if self.clock_pub is not None and (self.last_clock_ns is None or bag_ns > self.last_clock_ns):
             self.clock_pub.publish(Clock(clock=_time(bag_ns)))
             self.last_clock_ns = bag_ns
 
@@ -191,31 +199,61 @@ class BagPlayer(Node):
             time.sleep(min(dt, 0.1))
         return False
 
+    def _prefetch(self, out: queue.Queue, start_ns: int, end_ns: int | None, stop: threading.Event) -> None:
+        """Reader thread: decompressing and parsing chunks (zstd and CRC release the GIL)
+        overlaps with the waits, so a new chunk never delays a due message."""
+        try:
+            for item in self.reader.messages(topics=list(self.pubs), start_ns=start_ns, end_ns=end_ns):
+                while not stop.is_set():
+                    try:
+                        out.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+        except BaseException as e:  # noqa: BLE001 - handed to the playing thread
+            out.put(e)
+            return
+        out.put(None)
+
     def play_once(self) -> int:
         start_ns = self.t_first + int(round(self.p["start_offset"] * 1e9))
         end_ns = start_ns + int(round(self.p["duration"] * 1e9)) if self.p["duration"] > 0 else None
         rate = float(self.p["rate"])
         clock_step_ns = int(1e9 * rate / self.p["clock_rate"])  # bag ns per clock tick
         self.last_clock_ns = None
-        wall0 = time.monotonic()
-        next_clock_ns = start_ns
+        q: queue.Queue = queue.Queue(maxsize=PREFETCH)
+        stop = threading.Event()
+        th = threading.Thread(target=self._prefetch, args=(q, start_ns, end_ns, stop), daemon=True)
+        th.start()
         sent = 0
-        for topic, _type, t_ns, data in self.reader.messages(topics=list(self.pubs), start_ns=start_ns,
-                                                              end_ns=end_ns):
-            # /clock ticks strictly before this message's time
-            while next_clock_ns < t_ns:
-                if not self._sleep_until(wall0 + (next_clock_ns - start_ns) * 1e-9 / rate):
+        try:
+            item = q.get()
+            wall0 = time.monotonic()  # the first message is in hand: time starts now
+            next_clock_ns = start_ns
+            while item is not None:
+                if isinstance(item, BaseException):
+                    raise item
+                topic, _type, t_ns, data = item
+                # /clock ticks strictly before this message's time
+                while next_clock_ns < t_ns:
+                    if not self._sleep_until(wall0 + (next_clock_ns - start_ns) * 1e-9 / rate):
+                        return sent
+                    self._send_clock(next_clock_ns)
+                    next_clock_ns += clock_step_ns
+                target = wall0 + (t_ns - start_ns) * 1e-9 / rate
+                if not self._sleep_until(target):
                     return sent
-                self._clock(next_clock_ns)
-                next_clock_ns += clock_step_ns
-            target = wall0 + (t_ns - start_ns) * 1e-9 / rate
-            if not self._sleep_until(target):
-                return sent
-            self._clock(t_ns)
-            self.pubs[topic].publish(data)
-            self.lateness_ms.append(1e3 * (time.monotonic() - target))
-            self.counts[topic] += 1
-            sent += 1
+                self._send_clock(t_ns)
+                self.pubs[topic].publish(data)
+                self.lateness_ms.append(1e3 * (time.monotonic() - target))
+                self.counts[topic] += 1
+                sent += 1
+                item = q.get()
+        finally:
+            stop.set()
+            th.join(timeout=5)
         return sent
 
     def run(self) -> None:
@@ -254,6 +292,7 @@ def main(args=None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    sys.setswitchinterval(0.0005)  # the reader thread must not hold the GIL past a due message
     try:
         node = BagPlayer()
         node.run()

@@ -166,15 +166,7 @@ class IbvsRcmControllerNode(Node):
             self.get_logger().error("E-STOP received: holding until reset")
 
     def on_cleaning(self, msg: CleaningState):
-        if msg.state == CleaningState.IDLE:
-            self.core.set_cleaning(None)
-        elif msg.state == CleaningState.FAILED:
-            self.core.set_cleaning(None, hold_reason=f"cleaning failed: {msg.reason}")
-        else:
-            lam = float(msg.lambda_target) if math.isfinite(msg.lambda_target) else None
-            joints = list(msg.joint_target)
-            hold = "" if lam is not None or joints else f"cleaning: {msg.reason}"
-            self.core.set_cleaning(lam, joints or None, hold_reason=hold)
+        self.core.set_cleaning_state(msg.state, msg.lambda_target, msg.joint_target, msg.reason)
         self._log_rejections()
 
     def on_reset(self, _req, resp):

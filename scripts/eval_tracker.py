@@ -9,7 +9,7 @@ detection/false-positive counts and tip hits against the hand labels, and
 false detections on the 25 tissue-only smoky/clear pairs; writes annotated frames
 and a contact sheet.
 
-Simulator (``--sim``): renders the "sweep" scenario of sim.world.SimWorld with the
+Simulator (``--sim``): renders scenarios of sim.world.SimWorld ("sweep" by default) with the
 camera held still (zero joint velocity) and compares the detected tip with the
 ground-truth tip pixel: error p50/p90, detection rate when the tip is in view,
 false detections when it is not.
@@ -18,7 +18,8 @@ The figures go to docs/tracker/README.md (regenerated on every run; the sim sect
 is kept from the previous run when ``--sim`` is not given).
 
     python scripts/eval_tracker.py            # real video only (~1 min)
-    python scripts/eval_tracker.py --sim      # plus the simulator (~2-3 min)
+    python scripts/eval_tracker.py --sim      # plus the simulator, "sweep" (~1 min)
+    python scripts/eval_tracker.py --sim --sim-scenario sweep,dissect,jumps
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ REALDATA = ROOT.parent / "shared" / "realdata"
 VIDEO = REALDATA / "cholec_smoke_1000f_256px.mp4"
 OUT = ROOT / "docs" / "tracker"
 LABELS = OUT / "real_labels_every10.csv"
-ANNOTATE_FRAMES = (0, 148, 255, 340, 531, 700, 870, 970)
+ANNOTATE_FRAMES = (0, 148, 233, 255, 340, 531, 870, 970)
 # The video's continuous segments (hard cuts from ../shared/realdata/README.md) and
 # what they show (by eye).
 SEGMENTS = (
@@ -273,7 +274,7 @@ def eval_sim(params: TrackerParams, out: Path, n_frames: int, scenario: str) -> 
 
 
 # ------------------------------------------------------------------ README
-def write_readme(out: Path, real: dict, sim: dict | None) -> None:
+def write_readme(out: Path, real: dict, sim: list[dict] | None) -> None:
     r = real
     lines = [
         "# Tool-tip tracker: measured figures",
@@ -331,43 +332,74 @@ def write_readme(out: Path, real: dict, sim: dict | None) -> None:
         "",
         "Annotated frames (green: reported candidate with confidence, red: candidate below",
         "`min_confidence`; outline = the segmented component): "
-        + ", ".join(f"`real_{f:04d}.jpg`" for f in ANNOTATE_FRAMES) + "; contact sheet",
-        "of 48 evenly spaced frames: `contact_sheet_real.jpg`.",
+        + ", ".join(f"`real_{f:04d}.jpg`" for f in ANNOTATE_FRAMES) + " (255: a hazy",
+        "miss, the shaft merged with a pale strip at the field edge, confidence below 0.3;",
+        "870: no instrument); contact sheet of 48 evenly spaced frames:",
+        "`contact_sheet_real.jpg`.",
         "",
         "## Simulator",
         "",
     ]
-    if sim is None:
+    if not sim:
         lines += ["Not run (`--sim`)."]
     else:
-        s = sim
+        s0 = sim[0]
         lines += [
-            f"`sim.world.SimWorld`, scenario `{s['scenario']}`, camera held still (zero joint",
-            f"velocity), {s['image']} images, {s['frames']} frames (one every {s['stride_steps']} steps of 1/30 s);",
+            f"`sim.world.SimWorld`, camera held still (zero joint velocity), {s0['image']} images,",
+            "frames spread over the whole scenario (one every `stride` steps of 1/30 s);",
             "error = distance between the detected tip and `Truth.tip_uv` (the distal end of",
-            "the jaws).",
+            "the jaws), over the frames where `Truth.tip_in_view` and a detection exist.",
             "",
-            "| figure | value |",
-            "|---|---|",
-            f"| frames with the tip in view / out of view | {s['frames_tip_in_view']} / {s['frames_tip_out_of_view']} |",
-            f"| detection rate, tip in view | {s['detection_rate_in_view']:.3f} |",
-            f"| detections while the tip is out of view | {s['false_detection_rate_out_of_view']:.3f} |",
-            f"| pixel error p50 / p90 / max | {s['err_px_p50']:.1f} / {s['err_px_p90']:.1f} / {s['err_px_max']:.1f} px |",
-            f"| time per frame, {s['image']} (median) | {s['ms_640x480_median']:.2f} ms |",
+            "| scenario | frames (stride) | tip in view / out | detection rate in view "
+            "| detections while out of view | error p50 / p90 / max | ms per frame (median, 1 run) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for s in sim:
+            lines.append(
+                f"| `{s['scenario']}` | {s['frames']} ({s['stride_steps']}) "
+                f"| {s['frames_tip_in_view']} / {s['frames_tip_out_of_view']} "
+                f"| {s['detection_rate_in_view']:.3f} | {s['false_detection_rate_out_of_view']:.3f} "
+                f"| {s['err_px_p50']:.1f} / {s['err_px_p90']:.1f} / {s['err_px_max']:.1f} px "
+                f"| {s['ms_640x480_median']:.2f} |")
+        lines += [
             "",
-            "A detection while the tip is out of view is not necessarily wrong: the shaft is",
-            "still in the image when the jaws leave it or hide behind tissue, and the",
-            "tracker then reports the visible end of the shaft.",
+            "Misses in view are mostly frames where only a short stub of the instrument is",
+            "in the image (entering or leaving near the edge: not elongated, or its tip",
+            "within 8 working px of the border). A detection while the tip is out of view",
+            "is not necessarily wrong: the shaft can still be in the image when the jaws",
+            "leave it or hide behind tissue.",
             "",
             "Annotated sim frames (cyan tilted cross: ground truth): `sim_*.jpg`.",
         ]
     lines += [
         "",
+        "## How it works (short)",
+        "",
+        "Per pixel, redness rn = (R - B) / (max(R, G, B) + 20): tissue is red/pink/yellow,",
+        "instruments grey/black/silver (bluish under smoke). Instrument pixels: rn below",
+        "0.35 x the frame's median rn (clipped to [0, 0.12]), not specular, not in the",
+        "black field stop (dark regions hugging the image edge; a black shaft reaching",
+        "into the image is kept). Opening/closing, thin structures along the field rim",
+        "removed, then connected components that touch the border over a short stretch,",
+        "are elongated (PCA), reasonably convex, and darker-in-rn than the tissue ring",
+        "around them. A component that fails is retried at stricter thresholds and after",
+        "larger openings (instruments merge with pale tissue in haze). Tip = centre of",
+        "the distal end along the principal axis, away from the border entry. Confidence",
+        "= contrast x elongation x area x solidity terms; reported when >= 0.3.",
+        "`ToolTipTracker` adds candidate gating, 2-frame acquisition, a 0.15 s hold",
+        "and exponential smoothing (tau 0.04 s).",
+        "",
+        "Limitations: colour-based, so chrome tools reflecting tissue and dark shafts",
+        "lit red are missed; one instrument is reported (the most confident, or the one",
+        "nearest the track); the tip of a long sharp taper reads up to a third of the",
+        "shaft width short of the apex; a shaft crossing the whole image (both ends at",
+        "the border) is not reported, its tip is not in view.",
+        "",
         "## Reproduce",
         "",
         "```",
         "cd /work/main && . scripts/setup_env.sh",
-        "nice -n 10 python scripts/eval_tracker.py --sim",
+        "nice -n 10 python scripts/eval_tracker.py --sim --sim-scenario sweep,dissect,jumps",
         "python -m pytest -q tests/test_tool_tracker.py",
         "```",
         "",
@@ -379,7 +411,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sim", action="store_true", help="also evaluate on simulator frames")
     ap.add_argument("--sim-frames", type=int, default=300)
-    ap.add_argument("--sim-scenario", default="sweep")
+    ap.add_argument("--sim-scenario", default="sweep",
+                    help="comma-separated scenario names (sim/scenario.py SCENARIOS)")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
     params = TrackerParams()
@@ -389,9 +422,13 @@ def main(argv: list[str] | None = None) -> int:
     real = eval_real(params, args.out)
     print(json.dumps(real, indent=1))
     sim = old.get("sim")
+    if isinstance(sim, dict):
+        sim = [sim]
     if args.sim:
-        sim = eval_sim(params, args.out, args.sim_frames, args.sim_scenario)
-        print(json.dumps(sim, indent=1))
+        sim = []
+        for name in [x.strip() for x in args.sim_scenario.split(",") if x.strip()]:
+            sim.append(eval_sim(params, args.out, args.sim_frames, name))
+            print(json.dumps(sim[-1], indent=1))
     fig_path.write_text(json.dumps({"real": real, "sim": sim}, indent=1) + "\n")
     write_readme(args.out, real, sim)
     return 0

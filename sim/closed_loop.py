@@ -7,12 +7,16 @@ It is the fast, deterministic regression of the whole loop; the DDS stack
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import yaml
 
 from lapcam_nodes.common import resolve_path
+from lapcam_nodes.core.cleaning import CleaningParams
 from lapcam_nodes.core.controller import ControllerCore, ControllerParams
+from lapcam_nodes.core.lens_cleaning import LensCleaningCore
+from lapcam_nodes.core.view_quality import ViewQualityMonitor
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
 from sim.camera_model import CameraModel
@@ -29,12 +33,20 @@ class LoopResult:
     modes: np.ndarray             # controller mode per cycle
     qp_violation: np.ndarray      # filter's own check per cycle
     camera_xyz: np.ndarray        # truth, per frame
+    camera_quat: np.ndarray       # truth, per frame (xyzw)
+    cleaning_state: np.ndarray    # supervisor state per frame (0 = IDLE) when cleaning runs
+    quality_level: np.ndarray     # view-quality level per frame when cleaning runs
     extra: dict = field(default_factory=dict)
 
 
 def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenario: str = "sweep",
                     seed: int = 0, params: ControllerParams | None = None,
-                    robot_yaml: str = "config/robot.yaml", camera_rate: float = 30.0) -> LoopResult:
+                    robot_yaml: str = "config/robot.yaml", camera_rate: float = 30.0,
+                    image_filter: Callable[[np.ndarray, float, int], np.ndarray] | None = None,
+                    cleaning: CleaningParams | None = None) -> LoopResult:
+    """``image_filter(rgb, t, cleaning_state)`` post-processes each frame (smoke, lens
+    contamination, ...); ``cleaning`` runs the view-quality monitor and the lens-cleaning
+    supervisor on the filtered frames, and the controller obeys it as the node does."""
     robot = yaml.safe_load(resolve_path(robot_yaml).read_text())["/**"]["ros__parameters"]
     cam = CameraModel(width, height)
     world = SimWorld(WorldConfig.from_yaml(resolve_path(robot_yaml), None, camera=cam, scenario=scenario,
@@ -43,6 +55,10 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
     ctl = ControllerCore(params or ControllerParams(), kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
                          robot["scope_length"], robot["lambda_initial"])
     tracker = ToolTipTracker(TrackerParams())
+    monitor = ViewQualityMonitor() if cleaning is not None else None
+    cleaner = (LensCleaningCore(cleaning, ScopeKinematics(robot["urdf_path"], robot["joint_names"]),
+                                robot["trocar_xyz"]) if cleaning is not None else None)
+    state, level = 0, 0
     dt = 1.0 / ctl.p.rate_hz
     rows, modes, viol = [], [], []
     next_frame = 0.0
@@ -52,13 +68,22 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
             ctl.set_joint_state(t, robot["joint_names"], world.q)
             if t + 1e-9 >= next_frame:
                 next_frame += 1.0 / camera_rate
-                det = tracker.update(world.render(), t)
+                rgb = world.render()
+                if image_filter is not None:
+                    rgb = image_filter(rgb, t, state)
+                det = tracker.update(rgb, t)
+                if cleaner is not None:
+                    level = int(monitor.update(rgb, t).level)
+                    c = cleaner.update(t, level, world.q)
+                    state = c.state
+                    ctl.set_cleaning_state(c.state, c.lambda_target, c.joint_target, c.reason)
                 ctl.set_image(t, width, height)
                 ctl.set_tool(t, det.visible, det.u if det.visible else np.nan,
                              det.v if det.visible else np.nan, det.confidence)
                 tr = world.truth()
                 uv = (det.u, det.v) if det.visible else (np.nan, np.nan)
-                rows.append((t, tr.tip_in_view, *tr.tip_uv, *uv, tr.rcm_error_mm, *tr.camera_pose[0]))
+                rows.append((t, tr.tip_in_view, *tr.tip_uv, *uv, tr.rcm_error_mm, *tr.camera_pose[0],
+                             *tr.camera_pose[1], state, level))
             out = ctl.step(t)
             modes.append(out.mode)
             viol.append(out.qp_max_violation)
@@ -67,4 +92,4 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
         world.close()
     a = np.array(rows, dtype=float)
     return LoopResult(a[:, 0], a[:, 1].astype(bool), a[:, 2:4], a[:, 4:6], a[:, 6], np.array(modes),
-                      np.array(viol), a[:, 7:10])
+                      np.array(viol), a[:, 7:10], a[:, 10:14], a[:, 14].astype(int), a[:, 15].astype(int))

@@ -15,7 +15,15 @@ Scene (world = robot base frame, metres):
   a plain background out to 0.6 m;
 * instrument: a black shaft (5 mm radius) through its own fixed port, with a
   metallic grey clevis and two jaws (15 mm in all) at the distal end; it pivots about
-  the port so that its tip follows the scenario (sim/scenario.py).
+  the port so that its tip follows the scenario (sim/scenario.py), or any tool path
+  given with ``set_tool_path`` (sim/procedures.py: jaw opening, withdrawal out of the
+  view, absence);
+* optional second instrument (``WorldConfig.second_instrument`` or
+  ``set_second_tool_path``) through a second port on the other side, same geometry.
+
+A tool path is any object with ``tip_position(t) -> (3,)`` and ``phase(t) -> str``;
+optionally ``jaw_opening_deg(t)`` (default 30 degrees) and ``present(t)`` (False: the
+instrument is out of the abdomen and not drawn).
 
 Run ``python -m sim.world --bench`` for render/step timings, ``--snapshot out.png
 [--time T]`` for a picture of the view at time T with the arm at home.
@@ -83,6 +91,8 @@ class WorldConfig:
     wall_thickness: float = 0.02
     port_offset_xy: tuple[float, float] = (0.035, 0.15)  # instrument port, from the view centre (m)
     scenario_duration: float | None = None    # minimum scenario length (s), None: its default
+    second_instrument: bool = False           # build the second instrument (and its port hole) at start
+    second_port_offset_xy: tuple[float, float] = (0.035, -0.15)  # its port, from the view centre (m)
     light_falloff: bool = True                # endoscope-like light: near is bright, vignetting
 
     def resolved_urdf(self) -> Path:
@@ -164,6 +174,11 @@ class Truth:
     camera_pose: tuple[np.ndarray, np.ndarray]  # position (3,), quaternion xyzw (4,)
     camera_tissue_clearance: float  # m, lens height above the tissue surface (< 0: inside tissue)
     phase: str                     # scenario segment kind at t
+    tool_present: bool = True      # primary instrument inside the abdomen (path's ``present``)
+    second_tip_world: np.ndarray | None = None  # (3,) second instrument tip; None: no second instrument
+    second_tip_uv: np.ndarray | None = None     # (2,) its pixel
+    second_tip_in_view: bool = False
+    second_present: bool = False
 
 
 # =========================================================================== tissue geometry
@@ -463,6 +478,19 @@ def _matrix_from_quat(q: Sequence[float]) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
+class _StaticPath:
+    """A tool that stays where it is (default path of the second instrument)."""
+
+    def __init__(self, p: np.ndarray) -> None:
+        self.p = np.asarray(p, float)
+
+    def tip_position(self, t: float) -> np.ndarray:
+        return self.p.copy()
+
+    def phase(self, t: float) -> str:
+        return "dwell"
+
+
 # =========================================================================== world
 class SimWorld:
     """The simulated arm, scope camera and scene; see the module docstring."""
@@ -535,9 +563,15 @@ class SimWorld:
         self.tissue = TissueSurface(centre[:2], cfg.tissue_z, cfg.tissue_half_size, cfg.tissue_seed)
         self.port = np.array([self.anchor[0] + cfg.port_offset_xy[0], self.anchor[1] + cfg.port_offset_xy[1],
                               self.trocar[2]])
+        self.port2 = np.array([self.anchor[0] + cfg.second_port_offset_xy[0],
+                               self.anchor[1] + cfg.second_port_offset_xy[1], self.trocar[2]])
+        self.second_path: Any = None
+        self.second_bodies: tuple[int, ...] = ()
         self._build_scene()
         self.scenario: Scenario = make_scenario(cfg.scenario, cfg.seed, self.anchor, self.tissue.height,
                                                 cfg.scenario_duration)
+        if cfg.second_instrument:
+            self._build_second_instrument()
         self._update_instrument()
 
     @staticmethod
@@ -591,6 +625,8 @@ class SimWorld:
         self.background_body = self._mesh_body(bg, (1, 1, 1, 1), bg_tex)
 
         holes = [(float(self.trocar[0]), float(self.trocar[1])), (float(self.port[0]), float(self.port[1]))]
+        if cfg.second_instrument:
+            holes.append((float(self.port2[0]), float(self.port2[1])))
         wc = 0.5 * (self.trocar[:2] + self.port[:2])
         wall = _cached_text("wall", textures.cache_key(c=list(wc.round(6)), z=float(self.trocar[2]), t=cfg.wall_thickness,
                                                        holes=[list(np.round(h, 6)) for h in holes]),
@@ -613,10 +649,23 @@ class SimWorld:
                                          specularColor=[0.8, 0.8, 0.8], physicsClientId=cid)
         jaw_vs = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.0014, 0.0011, self.JAW_LENGTH / 2],
                                       rgbaColor=list(JAW_RGBA), specularColor=[0.8, 0.8, 0.8], physicsClientId=cid)
+        self._instrument_vs = (shaft_vs, clevis_vs, jaw_vs)
         self.shaft_body = self._body(shaft_vs)
         self.clevis_body = self._body(clevis_vs)
         self.jaw_bodies = (self._body(jaw_vs), self._body(jaw_vs))
         self.instrument_bodies = (self.shaft_body, self.clevis_body) + self.jaw_bodies
+
+    def _build_second_instrument(self) -> None:
+        if self.second_bodies:
+            return
+        shaft_vs, clevis_vs, jaw_vs = self._instrument_vs
+        self.second_bodies = (self._body(shaft_vs), self._body(clevis_vs), self._body(jaw_vs), self._body(jaw_vs))
+        self.instrument_bodies = self.instrument_bodies + self.second_bodies
+        if self.second_path is None:
+            # Default path: parked just above the tissue, to the side of the view centre.
+            self.second_path = _StaticPath(np.array([self.anchor[0] - 0.01, self.anchor[1] - 0.025,
+                                                     float(self.tissue.height(self.anchor[0] - 0.01,
+                                                                              self.anchor[1] - 0.025)) + 0.004]))
 
     # ------------------------------------------------------------------ state
     @property
@@ -691,32 +740,78 @@ class SimWorld:
     def tool_tip(self, t: float | None = None) -> np.ndarray:
         return self.scenario.tip_position(self._t if t is None else t)
 
+    def set_tool_path(self, path: Any) -> None:
+        """Replace the primary instrument's path (see the module docstring for the protocol)."""
+        if not (hasattr(path, "tip_position") and hasattr(path, "phase")):
+            raise TypeError("a tool path needs tip_position(t) and phase(t)")
+        self.scenario = path
+        self._update_instrument()
+
+    def set_second_tool_path(self, path: Any) -> None:
+        """Give the second instrument a path (builds it if the config did not)."""
+        if not hasattr(path, "tip_position"):
+            raise TypeError("a tool path needs tip_position(t)")
+        self.second_path = path
+        self._build_second_instrument()
+        self._update_instrument()
+
+    @staticmethod
+    def _path_present(path: Any, t: float) -> bool:
+        f = getattr(path, "present", None)
+        return True if f is None else bool(f(t))
+
+    @classmethod
+    def _path_jaw(cls, path: Any, t: float) -> float:
+        f = getattr(path, "jaw_opening_deg", None)
+        return cls.JAW_OPENING_DEG if f is None else float(f(t))
+
     def _update_instrument(self) -> None:
+        t = self._t
         tip = self.tool_tip()
-        axis = self.port - tip                        # from the tip toward the port
-        axis /= np.linalg.norm(axis)
+        self._tool_present = self._path_present(self.scenario, t)
+        self._tip = tip
+        self._tool_axis = self._pose_instrument((self.shaft_body, self.clevis_body) + self.jaw_bodies, tip, self.port,
+                                                self._path_jaw(self.scenario, t), self._tool_present)
+        if self.second_bodies:
+            tip2 = np.asarray(self.second_path.tip_position(t), float)
+            self._second_present = self._path_present(self.second_path, t)
+            self._tip2 = tip2
+            self._pose_instrument(self.second_bodies, tip2, self.port2, self._path_jaw(self.second_path, t),
+                                  self._second_present)
+
+    def _pose_instrument(self, bodies: Sequence[int], tip: np.ndarray, port: np.ndarray, jaw_deg: float,
+                         present: bool) -> np.ndarray:
+        """Place shaft, clevis and jaws so that the jaw tips meet at ``tip``; returns the tool axis."""
+        shaft_body, clevis_body, jaw_a, jaw_b = bodies
+        axis = port - tip                             # from the tip toward the port
+        axis = axis / np.linalg.norm(axis)
+        cid = self._cid
+        if not present:
+            # Out of the abdomen: park the bodies far above the wall (outside every view).
+            far = (port + np.array([0.0, 0.0, 2.0])).tolist()
+            for b in bodies:
+                pb.resetBasePositionAndOrientation(b, far, [0, 0, 0, 1], physicsClientId=cid)
+            return axis
         zt = -axis                                    # tool z points distally
         xt = np.cross([0.0, 0.0, 1.0], zt)
         xt = xt / np.linalg.norm(xt) if np.linalg.norm(xt) > 1e-6 else np.array([1.0, 0.0, 0.0])
         yt = np.cross(zt, xt)
         R = np.column_stack([xt, yt, zt])
-        self._tool_axis = axis
-        self._tip = tip
-        half = math.radians(self.JAW_OPENING_DEG) / 2
+        half = math.radians(min(max(jaw_deg, 0.0), 80.0)) / 2
         hinge_back = self.JAW_LENGTH * math.cos(half)
         hinge = tip - zt * hinge_back
         # The clevis mesh runs from the hinge back 2 mm into the shaft (no coplanar caps).
         shaft_end = hinge - zt * self.CLEVIS_LENGTH  # distal end of the shaft mesh (its origin)
         q = _quat_from_matrix(R).tolist()
-        cid = self._cid
-        pb.resetBasePositionAndOrientation(self.shaft_body, shaft_end.tolist(), q, physicsClientId=cid)
-        pb.resetBasePositionAndOrientation(self.clevis_body, hinge.tolist(), q, physicsClientId=cid)
-        for sgn, body in zip((1.0, -1.0), self.jaw_bodies):
+        pb.resetBasePositionAndOrientation(shaft_body, shaft_end.tolist(), q, physicsClientId=cid)
+        pb.resetBasePositionAndOrientation(clevis_body, hinge.tolist(), q, physicsClientId=cid)
+        for sgn, body in zip((1.0, -1.0), (jaw_a, jaw_b)):
             ca, sa = math.cos(sgn * half), math.sin(sgn * half)
             Rj = R @ np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])  # rotate about tool x
             centre = hinge + Rj[:, 2] * self.JAW_LENGTH / 2
             pb.resetBasePositionAndOrientation(body, centre.tolist(), _quat_from_matrix(Rj).tolist(),
                                                physicsClientId=cid)
+        return axis
 
     # ------------------------------------------------------------------ kinematics
     def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -777,13 +872,49 @@ class SimWorld:
         return self._light(rgb, depth_m, cam), depth_m.astype(np.float32), mask
 
     # ------------------------------------------------------------------ truth
+    def _tip_view(self, c: np.ndarray, R: np.ndarray, tip: np.ndarray, present: bool
+                  ) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+        p_cam = R.T @ (tip - c)
+        uv = self.camera.project(p_cam)
+        occluded = self._tissue_between(c, tip)
+        in_view = bool(present and p_cam[2] > self.camera.near and self.camera.in_image(uv) and not occluded)
+        return p_cam, uv, occluded, in_view
+
+    def working_distance(self, max_range: float = 0.5) -> float:
+        """Distance (m) along the optical axis from the lens to the tissue surface (image centre).
+
+        Ray-marched in 2 mm steps against the analytic relief, then bisected to 0.01 mm;
+        NaN when the axis does not reach the tissue within ``max_range``.
+        """
+        T = self.camera_pose_matrix()
+        c, f = T[:3, 3], T[:3, 2]
+        s = np.arange(0.0, max_range + 1e-9, 0.002)
+        pts = c[None] + s[:, None] * f[None]
+        below = pts[:, 2] < self.tissue.height(pts[:, 0], pts[:, 1])
+        if not below.any():
+            return math.nan
+        k = int(np.argmax(below))
+        if k == 0:
+            return 0.0
+        lo, hi = float(s[k - 1]), float(s[k])
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            p = c + mid * f
+            if p[2] < self.tissue.height(p[0], p[1]):
+                hi = mid
+            else:
+                lo = mid
+        return 0.5 * (lo + hi)
+
     def truth(self) -> Truth:
         c, quat = self.link_pose(self.cfg.camera_frame)
         R = _matrix_from_quat(quat)
-        p_cam = R.T @ (self._tip - c)
-        uv = self.camera.project(p_cam)
-        occluded = self._tissue_between(c, self._tip)
-        in_view = bool(p_cam[2] > self.camera.near and self.camera.in_image(uv) and not occluded)
+        p_cam, uv, occluded, in_view = self._tip_view(c, R, self._tip, self._tool_present)
+        extra: dict[str, Any] = {"tool_present": self._tool_present}
+        if self.second_bodies:
+            _, uv2, _, in2 = self._tip_view(c, R, self._tip2, self._second_present)
+            extra.update(second_tip_world=self._tip2.copy(), second_tip_uv=uv2, second_tip_in_view=in2,
+                         second_present=self._second_present)
         p_i, _ = self.link_pose(self.cfg.scope_base_frame)
         p_t, _ = self.link_pose(self.cfg.scope_tip_frame)
         d = p_t - p_i
@@ -795,7 +926,7 @@ class SimWorld:
             rcm_point=rcm, trocar=self.trocar.copy(), rcm_error_mm=float(np.linalg.norm(self.trocar - rcm) * 1e3),
             lambda_ratio=lam, camera_pose=(c.copy(), quat),
             camera_tissue_clearance=float(c[2] - self.tissue.height(c[0], c[1])),
-            phase=self.scenario.phase(self._t))
+            phase=self.scenario.phase(self._t), **extra)
 
     def _tissue_between(self, a: np.ndarray, b: np.ndarray, n: int = 48, skip: float = 0.002) -> bool:
         """Does the tissue surface cross the segment a -> b (ignoring the last ``skip`` m at b)?"""

@@ -255,8 +255,8 @@ def test_tracker_smooths_jitter_and_resets_on_time_going_back():
     assert len(out) >= len(frames) - 2
     assert np.std(np.diff(out[3:], axis=0)) < 0.7 * np.std(np.diff(raw[4:], axis=0))
     assert trk.tracking
-    trk.update(frames[0], 0.0)                               # time went back: reset
-    assert not trk.update(frames[1], 0.01).visible or trk.tracking
+    assert not trk.update(frames[0], 0.0).visible           # time went back: reset, re-acquire
+    assert trk.update(frames[1], 0.01).visible
 
 
 @pytest.mark.timeout(60)

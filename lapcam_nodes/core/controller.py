@@ -206,6 +206,17 @@ class ControllerCore:
         self.cleaning_lambda, self.cleaning_q, self.cleaning_hold = lambda_target, joint_target, hold_reason
         return True
 
+    def set_cleaning_state(self, state: int, lambda_target: float, joint_target, reason: str) -> bool:
+        """Map a CleaningState (IDLE=0 ... VERIFYING=5, FAILED=6) onto set_cleaning."""
+        if state == 0:
+            return self.set_cleaning(None)
+        if state == 6:
+            return self.set_cleaning(None, hold_reason=f"cleaning failed: {reason}")
+        lam = float(lambda_target) if _finite(lambda_target) else None
+        joints = list(joint_target) if joint_target is not None else []
+        return self.set_cleaning(lam, joints or None,
+                                 hold_reason="" if lam is not None or joints else f"cleaning: {reason}")
+
     def trigger_estop(self) -> None:
         self.estop = True
 

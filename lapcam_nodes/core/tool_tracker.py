@@ -10,17 +10,21 @@ bluish while tissue stays reddish.  The per-pixel "redness" used here is
 which is brightness-normalised (dark tissue in shadow stays red) and damped for very
 dark pixels (their chroma is noise).  A pixel is an instrument candidate when its
 redness is well below the frame's typical tissue redness (an adaptive threshold, so
-smoky, desaturated frames still work), it is not black (the scope's field stop,
-the corners of the real footage) and not a specular highlight.
+smoky, desaturated frames still work), it is not a specular highlight and not part
+of the black field stop (the dark corners of real scopes: dark regions that hug the
+image edge; a black shaft that reaches into the image is kept).
 
 Instruments enter the view through the trocar, so a valid instrument component
-touches the border of the field of view (the image border or the black field stop),
-is elongated (PCA of its pixels), and touches the border only over a short stretch
-(a strip along the edge is not an instrument).  The tip is the far end of the
-component along its principal axis, away from where it enters.  Confidence grows
-with the colour contrast against the surrounding tissue, with elongation and with
-area; in dense smoke the contrast collapses and the detector says "not visible"
-rather than guessing.
+touches the border of the field of view (the image border or the field stop) over a
+short stretch (a strip along the edge is not an instrument), is elongated (PCA of
+its pixels) and nearly convex, its tip is not on the border, and it is clearly less
+red than the tissue ring around it.  In haze an instrument often merges with pale
+tissue beside it; a component that fails (or passes weakly) is searched again at
+stricter thresholds and after larger openings.  The tip is the centre of the distal
+end of the component along its principal axis, away from where it enters.
+Confidence grows with the contrast against the surrounding tissue, elongation, area
+and convexity; in dense smoke the contrast collapses and the detector says "not
+visible" rather than guessing.  Measured figures: docs/tracker/README.md.
 
 Two entry points:
 - ``detect_tip(image_rgb, params) -> TipDetection``: stateless, one frame;
@@ -341,19 +345,23 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
                 contour=cont + [X0, Y0])
 
 
+def _best_conf(out: list[dict], start: int) -> float:
+    return max((d["conf"] for d in out[start:]), default=0.0)
+
+
 def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: list[float],
             out: list[dict]) -> None:
     """Connected components of ``mask`` (ROI at X0, Y0) that look like instruments.
 
-    A large component that fails is searched again, first at the next stricter
-    redness threshold, then (shape failures only) after openings with larger
+    A large component that fails, or passes with a confidence below
+    ``refine_below``, is searched again: first at the next stricter redness
+    threshold, then (unless it failed on contrast) after openings with larger
     kernels (``split_px``). Why: at a loose threshold an instrument often merges
     with a pale strip along the field edge or a whitish organ beside it.
     """
     p = fr.p
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     rp = p.ring_px
-    hm, wm = mask.shape
     for lab in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
         area = int(stats[lab, cv2.CC_STAT_AREA])
         if area < fr.min_area:
@@ -369,8 +377,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
         raw = ((fr.rn[gy0:gy1, gx0:gx1] < thr[level]).astype(np.uint8)
                & fr.usable[gy0:gy1, gx0:gx1])
         res = _analyse(fr, comp, gx0, gy0, area, raw=raw)
-        weak = isinstance(res, dict)
-        if weak:
+        if isinstance(res, dict):
             out.append(res)
             if res["conf"] >= p.refine_below:
                 continue
@@ -384,10 +391,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
             rn_roi = fr.rn[gy0:gy1, gx0:gx1]
             stricter = _clean(((rn_roi < thr[level + 1]) & (comp > 0)).astype(np.uint8), p)
             _search(fr, stricter, gx0, gy0, level + 1, thr, out)
-        def best_new() -> float:
-            return max((d["conf"] for d in out[n_before:]), default=0.0)
-
-        if best_new() >= p.refine_below or res.startswith("contrast"):
+        if _best_conf(out, n_before) >= p.refine_below or res.startswith("contrast"):
             continue
         for k in p.split_px:
             opened = cv2.morphologyEx(comp, cv2.MORPH_OPEN, _kernel(k))
@@ -402,7 +406,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
                     out.append(r2)
                 else:
                     fr.reject(level, a2, f"split {k}: {r2}")
-            if best_new() >= p.refine_below:
+            if _best_conf(out, n_before) >= p.refine_below:
                 break
 
 

@@ -1,0 +1,177 @@
+"""Every parameter of the offline event parser, in one dataclass (``EventParams``).
+
+Pixel sizes are *working* pixels: every frame is first resized so that its short
+side is ``SignalParams.work_short_side`` (256) px, the resolution at which the
+view-quality signals of ``lapcam_nodes.core.view_quality`` are defined too.  The
+paper's r_act = 60 px at a 512 px short side is therefore 30 px here.  Times are in
+seconds (never frames), so the values hold at any frame rate.
+
+Values marked "paper" are Section III-A's; the others are this implementation's
+choices (tuned on the simulated tuning procedures only, see docs/events.md).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from lapcam_nodes.core.tool_tracker import TrackerParams
+from lapcam_nodes.core.view_quality import ViewQualityParams
+
+__all__ = [
+    "SignalParams",
+    "InteractionParams",
+    "DepthParams",
+    "VisibilityParams",
+    "ContaminationParams",
+    "RepresentationParams",
+    "EventParams",
+]
+
+
+@dataclass
+class SignalParams:
+    """Per-frame signal extraction (signals.py, camera_motion.py)."""
+
+    work_short_side: int = 256          # px; working resolution (short side)
+    flow_preset: str = "fast"           # DIS optical flow preset: ultrafast | fast | medium
+    grid_px: int = 4                    # flow sampled on a grid with this pitch
+    border_px: int = 8                  # M_border: image border excluded from motion fitting
+    fov_dark_level: float = 20.0        # max(R,G,B) below: outside the scope's field stop
+    tool_dilate_px: int = 7             # M_tool = tracker contour dilated by this
+    texture_ratio: float = 0.15         # grid cells with local gradient < ratio x p75: no flow used
+    cut_grey_diff: float = 25.0         # mean |grey difference| above: hard cut (flow not used)
+    ransac_thresh_px: float = 0.6       # inlier threshold of the similarity fit (px / frame)
+    min_bg_points: int = 40             # fewer valid background points: frame pair not used
+    min_inlier_frac: float = 0.25       # fewer RANSAC inliers: frame pair not used
+    max_scale_step: float = 0.08        # |log scale| per frame above this: fit rejected
+    r_act_px: float = 30.0              # S_def near-disk radius (paper: 60 px at 512 short side)
+    r_ref_min_px: float = 70.0          # R_ref: background farther than this from the tip
+    sdef_eps_px: float = 0.05           # epsilon of the S_def ratio (px / frame)
+    min_near_points: int = 8            # fewer tissue points in the near disk: S_def unknown
+    sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
+    sg_order: int = 2
+    tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
+    depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)
+    depth_filter_order: int = 2         # Butterworth order (zero-phase filtfilt)
+    motion_smooth_s: float = 0.0        # optional moving-average of (du, dv) (0: off)
+    image_topic: str = "/camera/image_raw"
+    joint_topic: str = "/joint_states"
+    view_quality: ViewQualityParams = field(default_factory=ViewQualityParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+
+
+@dataclass
+class InteractionParams:
+    """Interaction-driven events (interaction.py)."""
+
+    tau_def: float = 2.0                # S_def (smoothed ratio) above: tissue response
+    tau_def_exit: float = 1.4           # hysteresis: stay active down to this
+    tau_p: float = 15.0                 # tip speed above (working px / s): kinematic intent
+    intent_hold_s: float = 0.5          # intent stays true this long after the tip slows
+    t_min_s: float = 0.6                # T_min (paper)
+    energy_min: float = 2.0             # sum of S_def dt over the interval (s) above
+    bridge_s: float = 0.5               # gaps up to this are bridged (hysteresis bridging)
+    min_visible_frac: float = 0.5       # tip visible in at least this fraction of the interval
+
+
+@dataclass
+class DepthParams:
+    """Depth-change events (depth.py)."""
+
+    tau_z: float = 0.10                 # |d log z~ / dt| above (1/s): moving along the axis
+    tau_z_exit: float = 0.05            # hysteresis: the interval extends while above this
+    t_min_s: float = 0.6                # T_min (paper)
+    delta_min_frac: float = 0.08        # |z~(t_e) - z~(t_s)| > 0.08 median(z~) (paper)
+    bridge_s: float = 0.3               # same-direction gaps up to this are bridged
+
+
+@dataclass
+class VisibilityParams:
+    """Visibility-degradation events (visibility.py)."""
+
+    ref_window_s: float = 60.0          # F_ref, C_ref: percentile over a centred window this wide
+    ref_percentile: float = 90.0        # of F and C (the clear-view reference)
+    enter: float = 0.70                 # V = sqrt(F/F_ref C/C_ref) below: degraded
+    exit: float = 0.78                  # hysteresis: degraded until V rises above this
+    t_min_s: float = 0.6                # T_min (paper)
+    bridge_s: float = 0.4
+    smooth_s: float = 0.2               # moving median of V before thresholds
+    severe: float = 0.40                # subtype "severe" when min V below this, else "mild"
+    exclude_contaminated: bool = True   # frames with a contamination event are not smoke
+
+
+@dataclass
+class ContaminationParams:
+    """Lens-contamination events (contamination.py); K_w, tau_persist and tau_cont are
+    the view_quality parameters (SignalParams.view_quality)."""
+
+    t_min_s: float = 0.6
+    bridge_s: float = 0.4
+    use_exit_threshold: bool = True     # leave below view_quality.tau_cont_exit (hysteresis)
+    onset_lag_correction: bool = True   # move t_s back by tau_persist x K_w (the causal window)
+
+
+@dataclass
+class RepresentationParams:
+    """x_k and its normalisation (representation.py)."""
+
+    zscore_eps: float = 1e-6            # std floor of the within-video z-score
+    robust_lo: float = 5.0              # dataset robust scaling percentiles (paper: 5-95 %)
+    robust_hi: float = 95.0
+    clip: float = 3.0                   # robust-scaled values clipped to +-clip
+
+
+@dataclass
+class EventParams:
+    """All parameters of the parser."""
+
+    signals: SignalParams = field(default_factory=SignalParams)
+    interaction: InteractionParams = field(default_factory=InteractionParams)
+    depth: DepthParams = field(default_factory=DepthParams)
+    visibility: VisibilityParams = field(default_factory=VisibilityParams)
+    contamination: ContaminationParams = field(default_factory=ContaminationParams)
+    representation: RepresentationParams = field(default_factory=RepresentationParams)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> "EventParams":
+        """Inverse of to_dict (unknown keys raise TypeError, missing keys keep defaults)."""
+        d = d or {}
+        sig = dict(d.get("signals", {}))
+        vq = sig.pop("view_quality", None)
+        tr = sig.pop("tracker", None)
+        sp = SignalParams(**sig)
+        if vq is not None:
+            vq = dict(vq)
+            if "yellow_hue_range" in vq:
+                vq["yellow_hue_range"] = tuple(vq["yellow_hue_range"])
+            sp.view_quality = ViewQualityParams(**vq)
+        if tr is not None:
+            tr = dict(tr)
+            for k in ("level_offsets", "split_px"):
+                if k in tr:
+                    tr[k] = tuple(tr[k])
+            sp.tracker = TrackerParams(**tr)
+        return cls(
+            signals=sp,
+            interaction=InteractionParams(**d.get("interaction", {})),
+            depth=DepthParams(**d.get("depth", {})),
+            visibility=VisibilityParams(**d.get("visibility", {})),
+            contamination=ContaminationParams(**d.get("contamination", {})),
+            representation=RepresentationParams(**d.get("representation", {})),
+        )
+
+    def replace(self, **sections: dict[str, Any]) -> "EventParams":
+        """A copy with some fields of some sections changed: ``replace(depth={"tau_z": 0.2})``."""
+        d = self.to_dict()
+        for name, changes in sections.items():
+            if name not in d:
+                raise KeyError(f"unknown parameter section {name!r}")
+            for k, v in changes.items():
+                if k not in d[name]:
+                    raise KeyError(f"unknown parameter {name}.{k}")
+                d[name][k] = v
+        return EventParams.from_dict(d)

@@ -1,0 +1,247 @@
+"""Bag (or video) -> signals -> events.
+
+``parse_bag(path)`` reads only what a real recording holds: the camera images
+(``/camera/image_raw``, any sensor_msgs/msg/Image topic if that one is missing) and,
+optionally, ``/joint_states`` (kept as kinematic context in the signals).  It never
+reads a ``truth.json`` sidecar.  Frame times are the image header stamps (the log
+time when a stamp is zero), reported relative to the first frame (``t0`` is kept).
+
+``detect_events(signals, params)`` runs the four detectors and builds x_k for each
+event (representation.py).  Detection is cheap; signal extraction is what costs,
+so ``ParseResult.signals`` can be saved (``.npz``) and re-detected with other
+parameters (the tuning does that).
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from offline.bag import BagReader
+from offline.bag.schema import BagError
+
+from .contamination import contamination_mask, detect_contamination
+from .depth import detect_depth
+from .interaction import detect_interaction
+from .params import EventParams
+from .representation import FEATURE_NAMES, Event, event_features
+from .signals import SignalExtractor, Signals
+from .visibility import detect_visibility, rolling_reference, visibility_series
+
+__all__ = ["EventParseError", "ParseResult", "parse_bag", "parse_video", "detect_events",
+           "find_bags", "iter_bag_frames", "result_to_json", "write_result", "load_events"]
+
+FORMAT = "lapcam-events/1"
+
+
+class EventParseError(RuntimeError):
+    """A bag that cannot be parsed (missing, truncated, no image topic, bad frames)."""
+
+
+@dataclass
+class ParseResult:
+    source: str
+    events: list[Event]
+    signals: Signals
+    params: EventParams
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def find_bags(directory: str | Path) -> list[Path]:
+    """Bag folders (with a metadata.yaml or an .mcap) directly under ``directory``."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise EventParseError(f"{d}: not a directory")
+    out = []
+    for c in sorted(d.iterdir()):
+        if c.is_dir() and (any(c.glob("*.mcap")) or (c / "metadata.yaml").is_file()):
+            out.append(c)
+        elif c.is_file() and c.suffix == ".mcap":
+            out.append(c)
+    return out
+
+
+def _image_topic(reader: BagReader, wanted: str) -> str:
+    topics = reader.topics()
+    if wanted in topics:
+        return wanted
+    imgs = [t for t, ty in topics.items() if ty == "sensor_msgs/msg/Image"]
+    if not imgs:
+        raise EventParseError(f"{reader.path}: no sensor_msgs/msg/Image topic (topics: {sorted(topics)})")
+    return sorted(imgs)[0]
+
+
+def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_truncated: bool = False,
+                    joints: list | None = None) -> Iterator[tuple[float, np.ndarray]]:
+    """(t, rgb) per image message; joint states are appended to ``joints`` as (t, q)."""
+    from lapcam_nodes.image_codec import image_to_rgb
+
+    p = params or EventParams()
+    try:
+        reader = BagReader(path)
+    except BagError as exc:
+        raise EventParseError(f"cannot open bag {path}: {exc}") from exc
+    rep = reader.check()
+    if rep.truncated or rep.corrupt_chunks:
+        msg = (f"bag {path} is truncated or damaged ({'; '.join(rep.problems) or 'no footer'}; "
+               f"{rep.messages} complete messages). Recover it first "
+               f"(python -m offline.bag.cli recover) or parse the readable part with --allow-truncated")
+        if not allow_truncated:
+            raise EventParseError(msg)
+    img_topic = _image_topic(reader, p.signals.image_topic)
+    topics = [img_topic]
+    if p.signals.joint_topic in reader.topics():
+        topics.append(p.signals.joint_topic)
+    last_t = -math.inf
+    for topic, _ty, t_ns, msg in reader.decoded(topics, tolerate_truncation=allow_truncated):
+        st = getattr(msg, "header", None)
+        stamp = None
+        if st is not None:
+            ns = int(st.stamp.sec) * 1_000_000_000 + int(st.stamp.nanosec)
+            stamp = ns * 1e-9 if ns > 0 else None
+        t = stamp if stamp is not None else t_ns * 1e-9
+        if topic == img_topic:
+            if t <= last_t:
+                continue   # duplicate or out-of-order frame: keep time strictly increasing
+            last_t = t
+            try:
+                rgb = image_to_rgb(msg)
+            except ValueError as exc:
+                raise EventParseError(f"{path}: bad image at t={t:.3f}: {exc}") from exc
+            yield t, rgb
+        elif joints is not None:
+            joints.append((t, list(msg.position)))
+
+
+def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event]:
+    """All events of one recording, with x_k and masks, sorted by start time."""
+    p = params or EventParams()
+    vqp = p.signals.view_quality
+    t = sig.t
+    cont = detect_contamination(t, sig.s_cont, vqp, p.contamination)
+    cont_mask = contamination_mask(sig.s_cont, vqp, p.contamination)
+    # offline references exclude contaminated frames
+    use = ~cont_mask
+    f_ref = rolling_reference(t, sig.focus, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
+    c_ref = rolling_reference(t, sig.contrast, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_rel = np.where(f_ref > 0, sig.focus / f_ref, np.nan)
+        c_rel = np.where(c_ref > 0, sig.contrast / c_ref, np.nan)
+    v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use)
+    excl = None
+    if p.visibility.exclude_contaminated and cont:
+        excl = np.zeros(t.size, bool)
+        for a, b, _ in cont:
+            excl |= (t >= a - 1e-9) & (t <= b + 1e-9)
+    vis = detect_visibility(t, v, p.visibility, excl)
+    inter = detect_interaction(t, sig.sdef, sig.tip_speed, sig.tip_visible, p.interaction)
+    dep = detect_depth(t, sig.logz, p.depth)
+    events: list[Event] = []
+    for etype, found in (("interaction", inter), ("depth", dep), ("visibility", vis),
+                         ("contamination", cont)):
+        for a, b, sub in found:
+            x, m = event_features(sig, etype, a, b, f_rel, c_rel, v)
+            events.append(Event(etype, sub, float(a), float(b), x, m))
+    events.sort(key=lambda e: (e.t_s, e.type))
+    return events
+
+
+def _finish(source: str, ex: SignalExtractor, params: EventParams, t_wall: float,
+            extra: dict[str, Any]) -> ParseResult:
+    try:
+        sig = ex.finish()
+    except ValueError as exc:
+        raise EventParseError(f"{source}: {exc}") from exc
+    events = detect_events(sig, params)
+    wall = time.perf_counter() - t_wall
+    info = {"frames": sig.n, "duration_s": sig.duration, "fps": sig.fps, "t0": sig.t0,
+            "input_size": list(sig.input_size), "work_size": list(sig.work_size),
+            "wall_s": wall, "video_s_per_wall_s": (sig.duration + (1.0 / sig.fps if sig.n > 1 else 0.0)) / wall
+            if wall > 0 else float("nan")}
+    info.update(extra)
+    return ParseResult(source, events, sig, params, info)
+
+
+def parse_bag(path: str | Path, params: EventParams | None = None, allow_truncated: bool = False
+              ) -> ParseResult:
+    """Parse one bag folder (or bare .mcap). Raises EventParseError with a clear message."""
+    p = params or EventParams()
+    t_wall = time.perf_counter()
+    ex = SignalExtractor(p.signals)
+    joints: list = []
+    n = 0
+    try:
+        for t, rgb in iter_bag_frames(path, p, allow_truncated, joints):
+            ex.update(t, rgb)
+            n += 1
+    except BagError as exc:
+        raise EventParseError(f"{path}: {exc}") from exc
+    if n < 2:
+        raise EventParseError(f"{path}: {n} image(s); need at least 2 frames")
+    for t, q in joints:
+        ex.add_joint_state(t, q)
+    truncated = False
+    try:
+        truncated = BagReader(path).check().truncated
+    except BagError:
+        pass
+    return _finish(str(path), ex, p, t_wall, {"truncated": bool(truncated)})
+
+
+def parse_video(path: str | Path, params: EventParams | None = None, fps: float | None = None,
+                max_frames: int | None = None, start_frame: int = 0) -> ParseResult:
+    """Parse a video file (frames at i / fps; fps from the file unless given)."""
+    import cv2
+
+    p = params or EventParams()
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise EventParseError(f"cannot open video {path}")
+    rate = float(fps or cap.get(cv2.CAP_PROP_FPS) or 30.0)
+    t_wall = time.perf_counter()
+    ex = SignalExtractor(p.signals)
+    i = 0
+    used = 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        if i >= start_frame:
+            ex.update(i / rate, np.ascontiguousarray(bgr[:, :, ::-1]))
+            used += 1
+            if max_frames is not None and used >= max_frames:
+                break
+        i += 1
+    cap.release()
+    if used < 2:
+        raise EventParseError(f"{path}: {used} frame(s) read")
+    return _finish(str(path), ex, p, t_wall, {"start_frame": start_frame})
+
+
+def result_to_json(res: ParseResult) -> dict[str, Any]:
+    return {"format": FORMAT, "source": res.source, "info": res.info,
+            "feature_names": list(FEATURE_NAMES),
+            "events": [e.to_json() for e in res.events],
+            "params": res.params.to_dict()}
+
+
+def write_result(res: ParseResult, out_json: str | Path, signals_npz: str | Path | None = None) -> None:
+    out_json = Path(out_json)
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_json.with_suffix(out_json.suffix + ".tmp")
+    tmp.write_text(json.dumps(result_to_json(res), indent=1))
+    tmp.replace(out_json)
+    if signals_npz is not None:
+        res.signals.save(signals_npz)
+
+
+def load_events(path: str | Path) -> tuple[list[Event], dict[str, Any]]:
+    d = json.loads(Path(path).read_text())
+    if d.get("format") != FORMAT:
+        raise EventParseError(f"{path}: not a {FORMAT} file")
+    return [Event.from_json(e) for e in d["events"]], d

@@ -1,0 +1,370 @@
+"""Per-frame signals of the event parser, computed from images alone.
+
+``SignalExtractor(params).update(t, rgb)`` takes the frames of one recording in time
+order; ``finish()`` returns a ``Signals`` object (NumPy arrays, one value per frame).
+Every frame is resized to the working resolution (short side
+``SignalParams.work_short_side`` = 256 px) and then gives:
+
+- tool tracking: ``ToolTipTracker`` (lapcam_nodes/core/tool_tracker.py) -> tip
+  (u, v) in working px, visibility, confidence, and its component (M_tool);
+- kinematic intent: tip speed |p_dot| and acceleration (working px/s, px/s^2) from a
+  Savitzky-Golay fit of the tip trajectory (dropouts up to ``tip_max_gap_s`` are
+  interpolated; 0 where no tool is seen).  The grasper aperture theta of the paper
+  is not observable with this tracker and is left out;
+- view quality: F, C, S_cont and the online visibility from
+  ``ViewQualityMonitor`` (lapcam_nodes/core/view_quality.py: the same code the
+  lens-cleaning supervisor runs; F/C/S_cont are not re-implemented here);
+- camera motion (camera_motion.py, Appendix A): DIS dense flow between consecutive
+  frames, RANSAC similarity fit on the background -> (du, dv) per frame and the
+  scale change d log s;
+- working distance: log z~ = -(cumulative sum of d log s), i.e. the relative
+  log-scale of the scene (image magnification by s means the camera came closer by
+  the factor 1/s for a fronto-parallel surface), low-passed by a zero-phase
+  Butterworth filter at ``depth_cutoff_hz`` (2.5 Hz); z~ = exp(log z~) is relative
+  (1 at the first frame).  The paper's Surgical-DINO depth is not available here;
+  this flow-scale cue measures the same thing up to a constant factor, which is why
+  the evaluation scales it to the truth by a per-bag median ratio;
+- contrastive deformation S_def = median |residual flow| in the disk of radius r_act
+  around the tip (tissue only: the dilated tool mask is excluded) divided by
+  (median |residual flow| of the distal background + eps), where the residual is the
+  flow minus the fitted camera motion, so camera ego-motion and zoom cancel.  It is
+  Savitzky-Golay filtered; frames without a tip have S_def = 0.
+
+Hard cuts (mean |grey difference| above ``cut_grey_diff``) and frames whose
+background is too small or too incoherent for the fit give no motion (0 increments,
+``motion_ok`` False).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import cv2
+import numpy as np
+from scipy.signal import butter, filtfilt, savgol_filter
+
+from lapcam_nodes.core.tool_tracker import ToolTipTracker
+from lapcam_nodes.core.view_quality import ViewQualityMonitor
+
+from .camera_motion import fit_similarity, model_flow
+from .params import SignalParams
+
+__all__ = ["Signals", "SignalExtractor", "extract_signals", "savgol", "lowpass"]
+
+_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+
+
+@dataclass
+class Signals:
+    """One value per frame (index i); motion quantities are from frame i-1 to i."""
+
+    t: np.ndarray                 # s, relative to the first frame
+    t0: float                     # absolute time of the first frame (s)
+    input_size: tuple[int, int]   # (w, h) of the recorded frames
+    work_size: tuple[int, int]    # (w, h) at the working resolution
+    # tool
+    tip_visible: np.ndarray
+    tip_u: np.ndarray             # working px (NaN when not visible)
+    tip_v: np.ndarray
+    tip_conf: np.ndarray
+    tip_speed: np.ndarray         # working px / s (0 where no tool)
+    tip_acc: np.ndarray           # working px / s^2
+    # deformation
+    sdef_raw: np.ndarray          # ratio per frame (NaN: unknown)
+    sdef: np.ndarray              # Savitzky-Golay filtered, >= 0
+    sdef_near: np.ndarray         # median residual near the tip (px / frame)
+    sdef_ref: np.ndarray          # median residual of the distal background
+    # camera motion
+    du: np.ndarray                # background image translation (px / frame)
+    dv: np.ndarray
+    dlogs: np.ndarray             # log scale change (px / px / frame)
+    motion_ok: np.ndarray
+    inlier_frac: np.ndarray
+    cut: np.ndarray
+    logz_raw: np.ndarray          # -cumsum(dlogs)
+    logz: np.ndarray              # low-passed
+    z: np.ndarray                 # z~ = exp(logz), relative working distance
+    dlogz_dt: np.ndarray          # 1 / s
+    # view quality (lapcam_nodes.core.view_quality)
+    focus: np.ndarray
+    contrast: np.ndarray
+    s_cont: np.ndarray
+    cont_flag: np.ndarray         # S_cont >= tau_cont on this frame
+    v_online: np.ndarray          # the online monitor's visibility (trailing baseline)
+    # kinematic context (optional)
+    joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def fps(self) -> float:
+        return float(1.0 / np.median(np.diff(self.t))) if self.n > 1 else float("nan")
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.n else 0.0
+
+    def save(self, path: str | Path) -> None:
+        d = dataclasses.asdict(self)
+        d["input_size"] = np.asarray(self.input_size)
+        d["work_size"] = np.asarray(self.work_size)
+        d["t0"] = np.asarray(self.t0)
+        np.savez_compressed(path, **d)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Signals":
+        with np.load(path) as z:
+            d: dict[str, Any] = {k: z[k] for k in z.files}
+        d["input_size"] = tuple(int(x) for x in d["input_size"])
+        d["work_size"] = tuple(int(x) for x in d["work_size"])
+        d["t0"] = float(d["t0"])
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def savgol(x: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """Savitzky-Golay with the window made odd and shrunk to fit short signals."""
+    n = len(x)
+    w = int(window) | 1
+    w = min(w, n if n % 2 == 1 else n - 1)
+    if w <= order:
+        if deriv == 0:
+            return np.asarray(x, float).copy()
+        return np.gradient(np.asarray(x, float), delta) if n > 1 else np.zeros(n)
+    return savgol_filter(np.asarray(x, float), w, order, deriv=deriv, delta=delta, mode="interp")
+
+
+def lowpass(x: np.ndarray, fs: float, fc: float, order: int) -> np.ndarray:
+    """Zero-phase Butterworth low-pass (offline: no lag); identity for short signals."""
+    x = np.asarray(x, float)
+    if len(x) < 4 or not (0 < fc < fs / 2):
+        return x.copy()
+    b, a = butter(order, fc / (fs / 2.0))
+    pad = min(len(x) - 1, 3 * max(len(a), len(b)) * 4)
+    return filtfilt(b, a, x, padlen=pad)
+
+
+def _fill_nan(x: np.ndarray, fill: float = 0.0) -> np.ndarray:
+    x = np.asarray(x, float).copy()
+    good = np.isfinite(x)
+    if not good.any():
+        x[:] = fill
+        return x
+    idx = np.arange(len(x))
+    x[~good] = np.interp(idx[~good], idx[good], x[good])
+    return x
+
+
+class SignalExtractor:
+    """Streaming per-frame signal extraction (one recording, frames in time order)."""
+
+    def __init__(self, params: SignalParams | None = None) -> None:
+        self.p = params or SignalParams()
+        if self.p.flow_preset not in _PRESETS:
+            raise ValueError(f"flow_preset must be one of {sorted(_PRESETS)}")
+        self.tracker = ToolTipTracker(self.p.tracker)
+        self.monitor = ViewQualityMonitor(self.p.view_quality)
+        self._dis = cv2.DISOpticalFlow_create(_PRESETS[self.p.flow_preset])
+        self._rows: list[tuple] = []
+        self._prev: dict[str, Any] | None = None
+        self._grid: dict[str, Any] | None = None
+        self._t_last: float | None = None
+        self.input_size: tuple[int, int] | None = None
+        self.work_size: tuple[int, int] | None = None
+        self._joint_t: list[float] = []
+        self._joint_q: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ helpers
+    def _to_work(self, rgb: np.ndarray) -> np.ndarray:
+        h, w = rgb.shape[:2]
+        s = self.p.work_short_side / min(h, w)
+        size = (max(1, int(round(w * s))), max(1, int(round(h * s))))
+        if size == (w, h):
+            return np.ascontiguousarray(rgb)
+        return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+
+    def _setup_grid(self, W: int, H: int) -> None:
+        g = self.p.grid_px
+        xs = np.arange(g / 2.0, W, g, dtype=np.float32)
+        ys = np.arange(g / 2.0, H, g, dtype=np.float32)
+        gx, gy = np.meshgrid(xs, ys)
+        ix = np.clip(gx.astype(int), 0, W - 1)
+        iy = np.clip(gy.astype(int), 0, H - 1)
+        b = self.p.border_px
+        border = (gx < b) | (gy < b) | (gx > W - 1 - b) | (gy > H - 1 - b)
+        self._grid = {"gx": gx.ravel(), "gy": gy.ravel(), "ix": ix.ravel(), "iy": iy.ravel(),
+                      "border": border.ravel(), "shape": gx.shape,
+                      "pts": np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)}
+
+    def _frame_maps(self, work: np.ndarray, grey: np.ndarray, det) -> dict[str, Any]:
+        """Grid masks of one frame: field of view (eroded), texture, tool."""
+        p, G = self.p, self._grid
+        H, W = grey.shape
+        mx = work.max(axis=2)
+        fov = (cv2.blur(mx, (9, 9)) > p.fov_dark_level).astype(np.uint8)
+        if not fov.all():
+            k = 2 * p.border_px + 1
+            fov = cv2.erode(fov, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+        g = cv2.GaussianBlur(grey, (0, 0), 1.0)
+        gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+        e = cv2.blur(gx * gx + gy * gy, (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
+        e_g = e[G["iy"], G["ix"]]
+        fov_g = fov[G["iy"], G["ix"]].astype(bool) & ~G["border"]
+        ref = float(np.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
+        tex_g = e_g > (p.texture_ratio ** 2) * ref if ref > 0 else np.zeros_like(fov_g)
+        tool = np.zeros((H, W), np.uint8)
+        if det.visible and det.contour is not None and len(det.contour) >= 3:
+            cv2.fillPoly(tool, [np.round(det.contour).astype(np.int32).reshape(-1, 1, 2)], 1)
+            if p.tool_dilate_px > 0:
+                k = 2 * p.tool_dilate_px + 1
+                tool = cv2.dilate(tool, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        tool_g = tool[G["iy"], G["ix"]].astype(bool)
+        return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
+
+    # ------------------------------------------------------------------ API
+    def add_joint_state(self, t: float, q: Iterable[float]) -> None:
+        self._joint_t.append(float(t))
+        self._joint_q.append(np.asarray(list(q), float))
+
+    def update(self, t: float, rgb: np.ndarray) -> None:
+        """One frame at time ``t`` (s): H x W x 3 uint8 RGB."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"frame time must be finite, got {t}")
+        if self._t_last is not None and t <= self._t_last:
+            raise ValueError(f"frame times must increase ({t} after {self._t_last})")
+        if not (isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 3 and rgb.dtype == np.uint8):
+            raise ValueError("frames must be H x W x 3 uint8 RGB arrays")
+        p = self.p
+        if self.input_size is None:
+            self.input_size = (int(rgb.shape[1]), int(rgb.shape[0]))
+        elif self.input_size != (int(rgb.shape[1]), int(rgb.shape[0])):
+            raise ValueError(f"frame size changed from {self.input_size} to {rgb.shape[1]}x{rgb.shape[0]}")
+        self._t_last = t
+        work = self._to_work(rgb)
+        H, W = work.shape[:2]
+        if self._grid is None:
+            self.work_size = (W, H)
+            self._setup_grid(W, H)
+        grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
+        det = self.tracker.update(work, t)
+        vs = self.monitor.update(work, t)
+        maps = self._frame_maps(work, grey, det)
+
+        du = dv = dlogs = 0.0
+        ok = False
+        inl = 0.0
+        cut = False
+        s_raw = near = ref = float("nan")
+        prev = self._prev
+        if prev is not None:
+            diff = float(cv2.absdiff(prev["grey"], grey).mean())
+            cut = diff > p.cut_grey_diff
+            if not cut:
+                flow = self._dis.calc(prev["grey"], grey, None)
+                G = self._grid
+                fl = flow[G["iy"], G["ix"]]
+                fov = prev["fov"] & maps["fov"]
+                tool = prev["tool"] | maps["tool"]
+                bg = fov & ~tool & prev["tex"]
+                fit = fit_similarity(G["pts"][bg], fl[bg], (W / 2.0, H / 2.0), p.ransac_thresh_px,
+                                     p.min_bg_points, p.min_inlier_frac, p.max_scale_step)
+                if fit.ok:
+                    ok = True
+                    du, dv, dlogs, inl = fit.du, fit.dv, fit.dlogs, fit.inlier_frac
+                    if det.visible:
+                        res = fl - model_flow(fit, G["pts"])
+                        mag = np.hypot(res[:, 0], res[:, 1])
+                        d = np.hypot(G["gx"] - det.u, G["gy"] - det.v)
+                        tissue = fov & ~tool & prev["tex"]
+                        nm = tissue & (d <= p.r_act_px)
+                        rm = bg & (d >= p.r_ref_min_px)
+                        if nm.sum() >= p.min_near_points and rm.sum() >= p.min_near_points:
+                            near = float(np.median(mag[nm]))
+                            ref = float(np.median(mag[rm]))
+                            s_raw = near / (ref + p.sdef_eps_px)
+        if not det.visible:
+            s_raw, near = 0.0, 0.0
+        self._prev = maps
+        self._rows.append((t, det.visible, det.u if det.visible else np.nan,
+                           det.v if det.visible else np.nan, det.confidence,
+                           s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
+                           vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility))
+
+    def finish(self) -> Signals:
+        if not self._rows:
+            raise ValueError("no frames")
+        p = self.p
+        cols = list(zip(*self._rows))
+        a = lambda i, dt=float: np.asarray(cols[i], dtype=dt)  # noqa: E731
+        t_abs = a(0)
+        t0 = float(t_abs[0])
+        t = t_abs - t0
+        n = len(t)
+        dt = float(np.median(np.diff(t))) if n > 1 else 1.0 / 30.0
+        fs = 1.0 / dt
+        sgw = max(3, int(round(p.sg_window_s * fs)))
+        vis = a(1, bool)
+        u, v = a(2), a(3)
+        # tip trajectory: bridge short dropouts, smooth, differentiate within visible runs
+        from .intervals import runs
+        vis_f = vis.copy()
+        for i0, i1 in runs(~vis):
+            if i0 > 0 and i1 < n and (t[i1] - t[i0 - 1]) <= p.tip_max_gap_s + dt:
+                vis_f[i0:i1] = True
+        speed = np.zeros(n)
+        acc = np.zeros(n)
+        for i0, i1 in runs(vis_f):
+            seg = slice(i0, i1)
+            uu, vv = _fill_nan(u[seg]), _fill_nan(v[seg])
+            if i1 - i0 < 3:
+                continue
+            su = savgol(uu, sgw, p.sg_order, deriv=1, delta=dt)
+            sv = savgol(vv, sgw, p.sg_order, deriv=1, delta=dt)
+            speed[seg] = np.hypot(su, sv)
+            au = savgol(uu, sgw, p.sg_order, deriv=2, delta=dt) if sgw > 3 else np.gradient(su, dt)
+            av = savgol(vv, sgw, p.sg_order, deriv=2, delta=dt) if sgw > 3 else np.gradient(sv, dt)
+            acc[seg] = np.hypot(au, av)
+        s_raw = a(5)
+        s_raw_f = s_raw.copy()
+        s_raw_f[~vis_f] = 0.0
+        sdef = np.clip(savgol(_fill_nan(s_raw_f), sgw, p.sg_order), 0.0, None)
+        du, dv, dlogs = a(8), a(9), a(10)
+        ok = a(11, bool)
+        if p.motion_smooth_s > 0:
+            k = max(1, int(round(p.motion_smooth_s * fs)))
+            ker = np.ones(k) / k
+            du, dv = np.convolve(du, ker, "same"), np.convolve(dv, ker, "same")
+        logz_raw = -np.cumsum(np.where(ok, dlogs, 0.0))
+        logz = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
+        rate = np.gradient(logz, t) if n > 1 else np.zeros(n)
+        jt = np.asarray(self._joint_t, float) - t0
+        jq = np.vstack(self._joint_q) if self._joint_q and len({q.size for q in self._joint_q}) == 1 \
+            else np.zeros((0, 0))
+        if jq.size == 0:
+            jt = np.zeros(0)
+        return Signals(
+            t=t, t0=t0, input_size=self.input_size or (0, 0), work_size=self.work_size or (0, 0),
+            tip_visible=vis, tip_u=u, tip_v=v, tip_conf=a(4), tip_speed=speed, tip_acc=acc,
+            sdef_raw=s_raw, sdef=sdef, sdef_near=a(6), sdef_ref=a(7),
+            du=du, dv=dv, dlogs=dlogs, motion_ok=ok, inlier_frac=a(12), cut=a(13, bool),
+            logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
+            focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
+            joint_t=jt, joint_q=jq)
+
+
+def extract_signals(frames: Iterable[tuple[float, np.ndarray]], params: SignalParams | None = None) -> Signals:
+    """Signals of a sequence of (t, rgb) frames."""
+    ex = SignalExtractor(params)
+    for t, rgb in frames:
+        ex.update(t, rgb)
+    return ex.finish()

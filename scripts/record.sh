@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Record topics to a rosbag2-compatible MCAP bag (zstd chunks) until Ctrl-C / SIGTERM.
+#   scripts/record.sh OUT_DIR [TOPIC ...] [--sim-time] [--exclude REGEX] [-- extra recorder ros-args]
+# No topics (or "all") records every topic that appears. Uses the caller's
+# ROS_DOMAIN_ID (ROS default 0 when unset) and localhost-only DDS from setup_env.sh.
+# After a hard kill: python -m offline.bag.cli recover OUT_DIR OUT_DIR.recovered
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+usage() { sed -n '2,6p' "$0" | sed 's/^# \{0,1\}//'; }
+[ $# -ge 1 ] || { usage >&2; exit 2; }
+case "$1" in -h|--help) usage; exit 0 ;; -*) usage >&2; exit 2 ;; esac
+OUT=$(realpath -m -- "$1"); shift
+TOPICS=(); EXTRA=(); EXCLUDE=("/rosout" "/parameter_events")
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --sim-time) EXTRA+=(-p use_sim_time:=true); shift ;;
+    --exclude) EXCLUDE+=("$2"); shift 2 ;;
+    --) shift; EXTRA+=("$@"); break ;;
+    -*) echo "unknown option $1" >&2; usage >&2; exit 2 ;;
+    *) TOPICS+=("$1"); shift ;;
+  esac
+done
+[ ${#TOPICS[@]} -gt 0 ] || TOPICS=(all)
+# bash list -> ROS parameter list: ['a', 'b']
+plist() { local out="" x; for x in "$@"; do out+="${out:+, }'$x'"; done; echo "[$out]"; }
+cd "$ROOT"
+. scripts/setup_env.sh
+echo "[lapcam] recording $(plist "${TOPICS[@]}") to $OUT (ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0})" >&2
+exec python -m lapcam_nodes.bag_recorder --ros-args -p output:="$OUT" \
+  -p topics:="$(plist "${TOPICS[@]}")" -p exclude:="$(plist "${EXCLUDE[@]}")" "${EXTRA[@]}"
