@@ -24,19 +24,14 @@ from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, T
 from lapcam_nodes import topics
 from lapcam_nodes.common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run,
                                  set_realtime_priority)
-from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, ControllerParams
-from lapcam_nodes.core.ibvs import IbvsRcmGains
+from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, param_defaults, params_from_flat
 from lapcam_nodes.core.kinematics import ScopeKinematics
-from lapcam_nodes.core.safety_filter import SafetyLimits
 from sim.camera_model import CameraModel
 
 
 class IbvsRcmControllerNode(Node):
     def __init__(self):
         super().__init__("ibvs_rcm_controller")
-        d = ControllerParams()
-        lim = SafetyLimits()  # defaults only; the values in use come from the parameters
-        g = IbvsRcmGains()
         p = declare(
             self,
             # robot (config/robot.yaml)
@@ -48,39 +43,17 @@ class IbvsRcmControllerNode(Node):
             width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
             frame_id="camera_optical",
             # controller (config/controller.yaml)
-            rate_hz=d.rate_hz, mode=d.mode, joint_state_timeout=d.joint_state_timeout,
-            image_timeout=d.image_timeout, tool_timeout=d.tool_timeout,
-            direction_timeout=d.direction_timeout, voice_timeout=d.voice_timeout,
-            min_tool_confidence=d.min_tool_confidence, z_d=d.z_d,
-            feature_deadband_px=d.feature_deadband_px, s_u=d.s_u, s_v=d.s_v, s_z_mm=d.s_z_mm,
-            lambda_desired=d.lambda_desired, rcm_fault_mm=d.rcm_fault_mm,
-            k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, damping=g.damping,
+            **param_defaults(),
             realtime_priority=0, command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,
             joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
             tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
             voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
             cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
-            **{"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
-               "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
-               "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
-               "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
-               "limits.workspace": [0.0, 0.0, -1.0, 0.07]},
         )
         self.params = p
         cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
-        cp = ControllerParams(
-            rate_hz=p["rate_hz"], mode=p["mode"], joint_state_timeout=p["joint_state_timeout"],
-            image_timeout=p["image_timeout"], tool_timeout=p["tool_timeout"],
-            direction_timeout=p["direction_timeout"], voice_timeout=p["voice_timeout"],
-            min_tool_confidence=p["min_tool_confidence"], z_d=p["z_d"],
-            feature_deadband_px=p["feature_deadband_px"], s_u=p["s_u"], s_v=p["s_v"], s_z_mm=p["s_z_mm"],
-            lambda_desired=p["lambda_desired"], rcm_fault_mm=p["rcm_fault_mm"],
-            gains=IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=p["k_lambda"],
-                               damping=p["damping"]),
-            limits=self._limits(p),
-        )
-        if cp.mode not in ("baseline", "predictor"):
-            raise ValueError(f"mode must be 'baseline' or 'predictor', not '{cp.mode}'")
+        cp = params_from_flat({k: p[k] for k in param_defaults()}, resolve_path(p["urdf_path"]),
+                              p["joint_names"])
         if p["command_interface"] not in ("velocity", "position"):
             raise ValueError("command_interface must be 'velocity' or 'position'")
         self.joint_names = list(p["joint_names"])
@@ -108,19 +81,6 @@ class IbvsRcmControllerNode(Node):
         self.get_logger().info(set_realtime_priority(int(p["realtime_priority"])))
         self.get_logger().info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, command {p['command_interface']} "
                                f"on {p['command_topic']}")
-
-    @staticmethod
-    def _limits(p: dict) -> SafetyLimits:
-        ws = list(p["limits.workspace"])
-        if len(ws) % 4:
-            raise ValueError("limits.workspace must be a flat list of [nx, ny, nz, b] planes")
-        planes = [(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)]
-        return SafetyLimits(
-            velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"],
-            qddot_max=p["limits.qddot_max"], v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"],
-            lam_max=p["limits.lam_max"], lam_dot_max=p["limits.lam_dot_max"], workspace=planes,
-            k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"],
-            urdf_path=str(resolve_path(p["urdf_path"])), joint_names=tuple(p["joint_names"]))
 
     # ----- inputs ----------------------------------------------------------------
     def _log_rejections(self):

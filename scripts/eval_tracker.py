@@ -95,17 +95,30 @@ def read_labels(path: Path) -> dict[int, tuple[int, list[tuple[float, float]]]]:
     return out
 
 
-def time_per_frame(frames: list[np.ndarray], params: TrackerParams, reps: int = 3) -> np.ndarray:
-    """ms per frame, best of ``reps`` (the machine is shared: the best is the cost)."""
-    out = []
-    for f in frames:
-        best = 1e9
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            detect_tip(f, params)
-            best = min(best, time.perf_counter() - t0)
-        out.append(best * 1e3)
-    return np.asarray(out)
+def time_per_frame(frames: list[np.ndarray], params: TrackerParams, reps: int = 3
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(wall ms, CPU ms) per frame, each the best of ``reps`` runs.
+
+    Why two: the machine is shared, so wall time includes waiting for a core; the
+    CPU time of the calling thread (OpenCV held to one thread while timing, so all
+    the work is in it) is what the tracker itself costs.
+    """
+    n_threads = cv2.getNumThreads()
+    wall, cpu = [], []
+    try:
+        cv2.setNumThreads(1)
+        for f in frames:
+            bw = bc = 1e9
+            for _ in range(reps):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                detect_tip(f, params)
+                bw = min(bw, time.perf_counter() - t0)
+                bc = min(bc, time.thread_time() - c0)
+            wall.append(bw * 1e3)
+            cpu.append(bc * 1e3)
+    finally:
+        cv2.setNumThreads(n_threads)
+    return np.asarray(wall), np.asarray(cpu)
 
 
 def annotate(rgb: np.ndarray, cands: list[TipDetection], text: str = "",
@@ -157,9 +170,11 @@ def eval_real(params: TrackerParams, out: Path) -> dict:
     trk = ToolTipTracker(params)
     tv = np.array([trk.update(f, i / fps).visible for i, f in enumerate(frames)])
 
-    ms256 = time_per_frame(frames[::2], params)
+    load0 = os.getloadavg()[0]
+    ms256, cpu256 = time_per_frame(frames[::2], params)
     big = [cv2.resize(f, (640, 480), interpolation=cv2.INTER_LINEAR) for f in frames[::10]]
-    ms640 = time_per_frame(big, params)
+    ms640, cpu640 = time_per_frame(big, params)
+    load1 = os.getloadavg()[0]
 
     segs = [dict(first=a, last=b, what=w, detected=float(vis[a:b + 1].mean()))
             for a, b, w in SEGMENTS if b < n]
@@ -169,6 +184,10 @@ def eval_real(params: TrackerParams, out: Path) -> dict:
         tracker_visible_fraction=float(tv.mean()), detections_inside_image=bool(inside),
         ms_256_median=float(np.median(ms256)), ms_256_p95=float(np.percentile(ms256, 95)),
         ms_640x480_median=float(np.median(ms640)), ms_640x480_p95=float(np.percentile(ms640, 95)),
+        cpu_ms_256_median=float(np.median(cpu256)), cpu_ms_256_p95=float(np.percentile(cpu256, 95)),
+        cpu_ms_640x480_median=float(np.median(cpu640)),
+        cpu_ms_640x480_p95=float(np.percentile(cpu640, 95)),
+        load_average_during_timing=float(max(load0, load1)),
     )
 
     if LABELS.exists():
@@ -283,8 +302,11 @@ def write_readme(out: Path, real: dict, sim: list[dict] | None) -> None:
         "raw numbers are in `figures.json`). Tracker: `lapcam_nodes/core/tool_tracker.py`",
         "with default `TrackerParams`.",
         "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other work,",
-        "so times are the best of 3 runs per frame, then the median / p95 over frames).",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared with other work (load",
+        f"average {r['load_average_during_timing']:.1f} while timing). Times: best of 3 runs per",
+        "frame, then median / p95 over frames; CPU time = the calling thread's CPU time",
+        "with OpenCV held to one thread (what the tracker costs), wall time = elapsed",
+        "(includes waiting for a core on this busy machine).",
         "",
         "## Real laparoscopic video",
         "",
@@ -296,8 +318,10 @@ def write_readme(out: Path, real: dict, sim: list[dict] | None) -> None:
         f"| frames reported visible by `ToolTipTracker` (t = i / {r['fps']:.0f} fps) | {r['tracker_visible_fraction']:.3f} |",
         f"| mean confidence of detections | {r['mean_confidence_detected']:.2f} |",
         f"| all detections inside the image | {r['detections_inside_image']} |",
-        f"| time per frame, 256x256 (median / p95) | {r['ms_256_median']:.2f} / {r['ms_256_p95']:.2f} ms |",
-        f"| time per frame, 640x480 upscaled frames (median / p95) | {r['ms_640x480_median']:.2f} / {r['ms_640x480_p95']:.2f} ms |",
+        f"| CPU time per frame, 256x256 (median / p95) | {r['cpu_ms_256_median']:.2f} / {r['cpu_ms_256_p95']:.2f} ms |",
+        f"| CPU time per frame, 640x480 (upscaled frames; median / p95) | {r['cpu_ms_640x480_median']:.2f} / {r['cpu_ms_640x480_p95']:.2f} ms |",
+        f"| wall time per frame, 256x256 (median / p95) | {r['ms_256_median']:.2f} / {r['ms_256_p95']:.2f} ms |",
+        f"| wall time per frame, 640x480 (median / p95) | {r['ms_640x480_median']:.2f} / {r['ms_640x480_p95']:.2f} ms |",
     ]
     if "labelled_present" in r:
         lines += [

@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import yaml
 
 from lapcam_nodes.common import resolve_path
 from lapcam_nodes.core.cleaning import CleaningParams
-from lapcam_nodes.core.controller import ControllerCore, ControllerParams
+from lapcam_nodes.core.controller import ControllerCore, ControllerParams, params_from_flat
+from lapcam_nodes.core.params import ros_params
 from lapcam_nodes.core.lens_cleaning import LensCleaningCore
 from lapcam_nodes.core.view_quality import ViewQualityMonitor
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -41,18 +41,22 @@ class LoopResult:
 
 def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenario: str = "sweep",
                     seed: int = 0, params: ControllerParams | None = None,
+                    controller_yaml: str = "config/controller.yaml",
                     robot_yaml: str = "config/robot.yaml", camera_rate: float = 30.0,
                     image_filter: Callable[[np.ndarray, float, int], np.ndarray] | None = None,
                     cleaning: CleaningParams | None = None) -> LoopResult:
     """``image_filter(rgb, t, cleaning_state)`` post-processes each frame (smoke, lens
     contamination, ...); ``cleaning`` runs the view-quality monitor and the lens-cleaning
     supervisor on the filtered frames, and the controller obeys it as the node does."""
-    robot = yaml.safe_load(resolve_path(robot_yaml).read_text())["/**"]["ros__parameters"]
+    robot = ros_params(resolve_path(robot_yaml))
+    if params is None:  # what the node would run with
+        params = params_from_flat(ros_params(resolve_path(controller_yaml)), resolve_path(robot["urdf_path"]),
+                                  robot["joint_names"])
     cam = CameraModel(width, height)
     world = SimWorld(WorldConfig.from_yaml(resolve_path(robot_yaml), None, camera=cam, scenario=scenario,
                                            seed=seed))
     kin = ScopeKinematics(robot["urdf_path"], robot["joint_names"])
-    ctl = ControllerCore(params or ControllerParams(), kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
+    ctl = ControllerCore(params, kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
                          robot["scope_length"], robot["lambda_initial"])
     tracker = ToolTipTracker(TrackerParams())
     monitor = ViewQualityMonitor() if cleaning is not None else None

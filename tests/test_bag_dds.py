@@ -45,6 +45,17 @@ def as_bytes(x) -> bytes:
         return np.asarray(x, dtype=np.uint8).tobytes()
 
 
+def same_cdr(received: list[bytes], recorded: list[bytes]) -> bool:
+    """Byte-identical, except that DDS may pad a payload to a multiple of 4 bytes with
+    zeros (a CDR reader ignores them; rosbags' writer does not pad)."""
+    if len(received) != len(recorded):
+        return False
+    for a, b in zip(received, recorded):
+        if a != b and not (a.startswith(b) and len(a) - len(b) < 4 and not a[len(b):].strip(b"\0")):
+            return False
+    return True
+
+
 def content(msg):
     """Comparable form of a decoded message (any decoder); image bytes kept as bytes
     (a 921 600-element list per frame would make the comparison crawl)."""
@@ -394,15 +405,20 @@ class Sink:
     """Test-side subscriber: raw bytes + DDS reception time per topic, and /clock."""
 
     def __init__(self, node, topics: dict[str, tuple[type, object]]):
+        from rclpy.qos import QoSProfile
         from rosgraph_msgs.msg import Clock
 
         self.got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
         self.clock: list[int] = []
         for topic, (cls, qos) in topics.items():
+            if isinstance(qos, QoSProfile):  # keep its reliability, but a deep queue: the test
+                qos = QoSProfile(depth=1000, reliability=qos.reliability, durability=qos.durability)
+            else:                            # executor is slower than the player under load
+                qos = 1000
             node.create_subscription(cls, topic, lambda d, info, t=topic: self.got[t].append(
                 (info["received_timestamp"], d)), qos, raw=True)
         node.create_subscription(Clock, "/clock", lambda m: self.clock.append(
-            m.clock.sec * 1_000_000_000 + m.clock.nanosec), 100)
+            m.clock.sec * 1_000_000_000 + m.clock.nanosec), 1000)
 
     def count(self) -> int:
         return sum(len(v) for v in self.got.values())
@@ -441,7 +457,7 @@ def test_player_replays_rosbags_bag_with_clock(node, procs, tmp_path):
     topics = {"/joint_states": (JointState, 10), "/chatter": (String, 10)}
     sink, proc = play_and_collect(node, procs, tmp_path, bag, topics, len(sent))
     for topic in topics:
-        assert [d for _, d in sink.got[topic]] == [d for tp, _, d in sent if tp == topic], topic
+        assert same_cdr([d for _, d in sink.got[topic]], [d for tp, _, d in sent if tp == topic]), topic
     # /clock follows the bag: from its start to its last message, never backwards, ~100 Hz
     c = np.array(sink.clock)
     assert c[0] >= T0 and c[-1] == sent[-1][1] and np.all(np.diff(c) >= 0)
@@ -475,7 +491,7 @@ def test_player_replays_our_bag_byte_for_byte(node, procs, tmp_path):
     topics = {t: (get_message(ty), SENSOR_QOS if t == "/camera/image_raw" else 10) for t, ty, _, _ in msgs}
     sink, _ = play_and_collect(node, procs, tmp_path, bag, topics, len(msgs))
     for topic, datas in recorded.items():
-        assert [d for _, d in sink.got[topic]] == datas, topic
+        assert same_cdr([d for _, d in sink.got[topic]], datas), topic
         cls = topics[topic][0]
         assert [content(deserialize_message(d, cls)) for _, d in sink.got[topic]] == \
             [content(m) for tp, _, m, _ in msgs if tp == topic]
@@ -493,7 +509,7 @@ def test_player_rate_start_filter_remap(node, procs, tmp_path):
     sink, _ = play_and_collect(node, procs, tmp_path, bag, {"/joint_states": (JointState, 10)}, len(js),
                                "--rate", "2", "--topics", "/joint_states", name="rate2")
     got = sink.got["/joint_states"]
-    assert [d for _, d in got] == [d for _, d in js]
+    assert same_cdr([d for _, d in got], [d for _, d in js])
     assert _slope([(t, r) for (t, _), (r, _) in zip(js, got)]) == pytest.approx(0.5, abs=0.05)
     assert (got[-1][0] - got[0][0]) * 1e-9 == pytest.approx(0.995, abs=0.25)
     c = np.array(sink.clock)
@@ -505,7 +521,7 @@ def test_player_rate_start_filter_remap(node, procs, tmp_path):
                                   "--start", "1.2", "--topics", "/chatter", "--remap", "/chatter:=/remapped/chatter",
                                   name="offset")
     want = [d for tp, t, d in sent if tp == "/chatter" and t >= T0 + 1_200_000_000]
-    assert [d for _, d in sink.got["/remapped/chatter"]] == want and len(want) == 8
+    assert same_cdr([d for _, d in sink.got["/remapped/chatter"]], want) and len(want) == 8
     assert min(sink.clock) >= T0 + 1_200_000_000
     log = logtext(proc)
     assert "/chatter -> /remapped/chatter" in log and "/joint_states" not in log.split("playing")[0]
@@ -514,21 +530,27 @@ def test_player_rate_start_filter_remap(node, procs, tmp_path):
 # ----------------------------------------------------------------------------- (d) replay through the stack
 @pytest.mark.timeout(240)
 def test_replay_sim_run_through_stack(procs, tmp_path):
-    """Record 3 s of the closed loop (320x240), replay it through tool_tracker +
-    controller on the bag's /clock, compare the commanded joint velocities.
+    """Record 5 s of the closed loop (320x240), replay it at half speed through
+    tool_tracker + controller on the bag's /clock, compare the commanded joint
+    velocities at matching stamps.
 
-    The replay is open loop: joint states come from the bag, the tracker sees the same
+    The replay is open loop: joint states come from the bag and the tracker sees the same
     images (same stamps), so the controller gets the same inputs; only which sample is
-    the latest at each 10 ms tick can differ (DDS delivery vs /clock), and the QP's
-    acceleration limit carries that difference a few cycles on. Tolerance: the median
-    command difference at matching stamps is under 10 % of the median command magnitude,
-    and the modes agree at >= 90 % of the ticks.
+    the latest at a 10 ms tick can differ (DDS delivery order vs /clock), and the QP's
+    acceleration limit carries such a difference on for a few cycles. With k_f = 1.5/s a
+    one-tick (10 ms) shift changes a converging command by ~1.5-5 %, a one-frame (33 ms)
+    shift at a motion onset by more, for a tick or two. Tolerance: over the ticks where
+    the recorded command moves the arm (|qdot| >= 1e-3 rad/s), the median of
+    |qdot_replay - qdot_recorded| is <= 10 % of the median |qdot_recorded|, the total
+    (L1) difference <= 25 % of the total command, and the modes agree at >= 90 % of ticks.
+    Half speed because this 2-core machine runs the tracker, controller, player and
+    recorder together; at 1x ticks get skipped under load (skipped ticks are not matched).
     """
     from offline.bag import BagReader
 
     env = dict(os.environ)
     run = tmp_path / "sim_run"
-    sim = NodeProcess(["bash", str(REPO / "scripts/sim_stack.sh"), "--duration", "3", "--small", "--record", str(run)],
+    sim = NodeProcess(["bash", str(REPO / "scripts/sim_stack.sh"), "--duration", "5", "--small", "--record", str(run)],
                       env, tmp_path, "sim_stack")
     procs.append(sim)
     assert sim.proc.wait(150) == 0, logtext(sim)[-3000:]
@@ -536,7 +558,7 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert r.complete
     status0 = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m
                for _, _, _, m in r.decoded(topics=["/lapcam/controller/status"])}
-    assert len(status0) > 150
+    assert len(status0) > 250
 
     out = tmp_path / "replayed"
     rep = NodeProcess(["bash", str(REPO / "scripts/replay.sh"), str(run), "--stack", "--rate", "0.5",
@@ -545,10 +567,12 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert rep.proc.wait(120) == 0, logtext(rep)[-3000:]
     r2 = BagReader(out)
     assert r2.complete, logtext(rep)[-2000:]
+    info = r2.topic_info()
+    assert info["/replay/velocity_controller/commands"].count > 200
+    assert info["/replay/lapcam/tool_tip"].count > 100
+    assert "/velocity_controller/commands" not in logtext(rep).split("playing")[0]  # never replayed
     status1 = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m
                for _, _, _, m in r2.decoded(topics=["/replay/lapcam/controller/status"])}
-    assert r2.topic_info()["/replay/velocity_controller/commands"].count > 100
-    assert r2.topic_info()["/replay/lapcam/tool_tip"].count > 50
 
     t0 = np.array(sorted(status0))
     pairs = []
@@ -556,16 +580,17 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
         i = int(np.argmin(np.abs(t0 - t)))
         if abs(int(t0[i]) - t) <= 5_000_000:
             pairs.append((status0[int(t0[i])], m))
-    assert len(pairs) >= 0.8 * len(status1) and len(pairs) > 150
-    tracking = [(a, b) for a, b in pairs if a.mode == 1]
-    assert len(tracking) > 50, "the recorded run never tracked"
-    same_mode = np.mean([a.mode == b.mode for a, b in pairs])
-    q0 = np.array([a.joint_velocity_cmd for a, b in tracking])
-    q1 = np.array([b.joint_velocity_cmd for a, b in tracking])
-    diff = np.median(np.linalg.norm(q1 - q0, axis=1))
-    mag = np.median(np.linalg.norm(q0, axis=1))
-    print(f"replay vs recorded: {len(pairs)} matched ticks, modes agree {100 * same_mode:.1f} %, "
-          f"median |dq| {diff:.2e} rad/s vs median |q| {mag:.2e} rad/s ({100 * diff / mag:.1f} %)")
-    assert mag > 1e-4
+    assert len(pairs) >= 0.8 * len(status1) and len(pairs) >= 0.6 * len(status0)
+    same_mode = float(np.mean([a.mode == b.mode for a, b in pairs]))
+    q0 = np.array([a.joint_velocity_cmd for a, _ in pairs if a.mode == 1])
+    q1 = np.array([b.joint_velocity_cmd for a, b in pairs if a.mode == 1])
+    n0, d = np.linalg.norm(q0, axis=1), np.linalg.norm(q1 - q0, axis=1)
+    moving = n0 >= 1e-3
+    assert moving.sum() >= 20, "the recorded run hardly moved"
+    med = float(np.median(d[moving]) / np.median(n0[moving]))
+    l1 = float(d.sum() / n0.sum())
+    print(f"replay vs recorded: {len(pairs)} of {len(status0)} ticks matched, modes agree {100 * same_mode:.1f} %, "
+          f"{moving.sum()} moving ticks: median |dq|/median |q| {100 * med:.1f} %, L1 {100 * l1:.1f} %")
     assert same_mode >= 0.9
-    assert diff <= 0.1 * mag
+    assert med <= 0.10
+    assert l1 <= 0.25

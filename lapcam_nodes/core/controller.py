@@ -48,6 +48,45 @@ class ControllerParams:
     limits: SafetyLimits = field(default_factory=SafetyLimits)
 
 
+def param_defaults() -> dict:
+    """Flat ROS-parameter names -> defaults for everything ControllerParams holds
+    (gains as k_*, limits as limits.*), as config/controller.yaml names them."""
+    d, g, lim = ControllerParams(), IbvsRcmGains(), SafetyLimits()
+    out = {k: getattr(d, k) for k in (
+        "rate_hz", "mode", "joint_state_timeout", "image_timeout", "tool_timeout", "direction_timeout",
+        "voice_timeout", "min_tool_confidence", "z_d", "feature_deadband_px", "s_u", "s_v", "s_z_mm",
+        "lambda_desired", "rcm_fault_mm", "k_joint")}
+    out.update(k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, lambda_weight=g.lambda_weight,
+               damping=g.damping)
+    out.update({"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
+                "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
+                "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
+                "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
+                "limits.workspace": [0.0, 0.0, -1.0, 0.07]})
+    return out
+
+
+def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
+    """ControllerParams from flat parameters (missing keys take param_defaults())."""
+    p = {**param_defaults(), **p}
+    if p["mode"] not in ("baseline", "predictor"):
+        raise ValueError(f"mode must be 'baseline' or 'predictor', not '{p['mode']}'")
+    ws = [float(x) for x in p["limits.workspace"]]
+    if len(ws) % 4:
+        raise ValueError("limits.workspace must be a flat list of [nx, ny, nz, b] planes")
+    gains = IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=float(p["k_lambda"]),
+                         lambda_weight=float(p["lambda_weight"]), damping=float(p["damping"]))
+    limits = SafetyLimits(
+        velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"], qddot_max=p["limits.qddot_max"],
+        v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"], lam_max=p["limits.lam_max"],
+        lam_dot_max=p["limits.lam_dot_max"], workspace=[(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)],
+        k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"], urdf_path=str(urdf_path),
+        joint_names=tuple(joint_names))
+    scalars = {k: p[k] for k in param_defaults() if "." not in k and not k.startswith(("k_f", "k_rcm", "k_lambda",
+                                                                                      "lambda_weight", "damping"))}
+    return ControllerParams(**scalars, gains=gains, limits=limits)
+
+
 @dataclass
 class Direction:
     du: int

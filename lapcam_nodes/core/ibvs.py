@@ -89,6 +89,9 @@ class IbvsRcmGains:
     k_f: tuple[float, float] = (2.0, 2.0)             # 1/s, pixel error gains (K_f diagonal)
     k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
     k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
+    lambda_weight: float = 1.0                        # cost of lam_dot against qdot in J#'s minimum norm;
+                                                      # > 1 stops the RCM rows from sliding lambda (depth)
+                                                      # to centre the image. 1 = the paper's plain J#
     damping: float = 1e-4                             # mu^2 (max) of the damped pseudo-inverse (task-scaled J)
     singular_threshold: float = 0.02                  # damping starts below this smallest singular value
                                                       # (task-scaled J: 0.05 at home, >= 0.02 over q_home
@@ -141,11 +144,14 @@ class IbvsRcmLaw:
             nan = np.full(n, np.nan)
             return LawOutput(qdot=nan, lam_dot=math.nan, J=J, e_t=e_t)
         w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0])
-        J_pinv = damped_pinv(w[:, None] * J, g.damping, g.singular_threshold) * w  # (n+1, 5)
+        c = np.ones(n + 1)
+        c[-1] = 1.0 / g.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
+        J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5)
         gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
         x = J_pinv @ (gains * e_t)
         # Null-space term: omega only has a lambda component, so (I - J# J) omega
-        # = omega_lam * (e_last - J# J[:, -1]).
+        # = omega_lam * (e_last - J# J[:, -1]) (also with the weighted J#, whose
+        # projector is C (I - (WJC)# WJC) C^-1).
         omega_lam = g.k_lambda * (lam_d - lam)
         x -= omega_lam * (J_pinv @ J[:, -1])
         x[-1] += omega_lam

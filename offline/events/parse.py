@@ -141,14 +141,36 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     vis = detect_visibility(t, v, p.visibility, excl)
     inter = detect_interaction(t, sig.sdef, sig.tip_speed, sig.tip_visible, p.interaction)
     dep = detect_depth(t, sig.logz, p.depth)
+    cut_t = t[np.asarray(sig.cut, bool)]
+    t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
+             "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}
     events: list[Event] = []
     for etype, found in (("interaction", inter), ("depth", dep), ("visibility", vis),
                          ("contamination", cont)):
-        for a, b, sub in found:
+        for a, b, sub in _split_at_cuts(found, t, cut_t, t_min[etype]):
             x, m = event_features(sig, etype, a, b, f_rel, c_rel, v)
             events.append(Event(etype, sub, float(a), float(b), x, m))
     events.sort(key=lambda e: (e.t_s, e.type))
     return events
+
+
+def _split_at_cuts(found: list[tuple[float, float, str]], t: np.ndarray, cut_t: np.ndarray,
+                   t_min: float) -> list[tuple[float, float, str]]:
+    """An event never spans a hard cut (a new scene): split there, drop pieces < T_min."""
+    if cut_t.size == 0:
+        return found
+    out = []
+    for a, b, sub in found:
+        inside = cut_t[(cut_t > a + 1e-9) & (cut_t <= b + 1e-9)]
+        edges = [a]
+        for c in inside:
+            i = int(np.searchsorted(t, c))          # the cut frame starts the new scene
+            edges += [float(t[i - 1]), float(c)]
+        edges.append(b)
+        for s_, e_ in zip(edges[0::2], edges[1::2]):
+            if e_ - s_ >= t_min - 1e-9:
+                out.append((s_, e_, sub))
+    return out
 
 
 def _finish(source: str, ex: SignalExtractor, params: EventParams, t_wall: float,

@@ -1,0 +1,215 @@
+"""``python -m offline.events parse | parse-dir | evaluate | tune``.
+
+  parse BAG_OR_VIDEO [--out events.json] [--signals signals.npz] [--allow-truncated]
+  parse-dir DIR [--out-dir DIR/events] [--workers N] [--address tcp://host:port] [--skip-existing]
+  evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
+  tune DIR [--events-dir DIR/events] [--out params.json]
+
+Every subcommand takes ``--params PARAMS.json`` (an EventParams.to_dict(), or the
+subset of it to change).  Errors print one line ``error: ...`` and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = ["main"]
+
+VIDEO_SUFFIXES = {".mp4", ".avi", ".mkv", ".mov", ".webm"}
+
+
+def _params(path: str | None):
+    from .params import EventParams
+
+    if not path:
+        return EventParams()
+    d = json.loads(Path(path).read_text())
+    d = d.get("params", d)
+    return EventParams.from_dict(d)
+
+
+def _summary_line(res) -> str:
+    from collections import Counter
+
+    c = Counter(e.type for e in res.events)
+    i = res.info
+    return (f"{res.source}: {i['frames']} frames, {i['duration_s']:.1f} s at {i['fps']:.1f} fps, "
+            f"{i['wall_s']:.1f} s wall ({i['video_s_per_wall_s']:.2f} s of video per s); events: "
+            + (", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "none"))
+
+
+def cmd_parse(a: argparse.Namespace) -> int:
+    from .parse import parse_bag, parse_video, write_result
+
+    p = _params(a.params)
+    src = Path(a.source)
+    if src.is_file() and src.suffix.lower() in VIDEO_SUFFIXES:
+        res = parse_video(src, p, fps=a.fps)
+    else:
+        res = parse_bag(src, p, allow_truncated=a.allow_truncated)
+    out = Path(a.out) if a.out else None
+    if out is None:
+        from .parse import result_to_json
+        json.dump(result_to_json(res), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        if a.signals:
+            res.signals.save(a.signals)
+    else:
+        write_result(res, out, a.signals)
+    print(_summary_line(res), file=sys.stderr)
+    for e in res.events:
+        print(f"  {e.type:<14}{e.subtype:<10}{e.t_s:8.2f} - {e.t_e:8.2f} s", file=sys.stderr)
+    return 0
+
+
+def cmd_parse_dir(a: argparse.Namespace) -> int:
+    from .parallel import parse_dir
+
+    s = parse_dir(a.dir, a.out_dir, workers=a.workers, address=a.address, params=_params(a.params),
+                  allow_truncated=a.allow_truncated, progress=not a.no_progress,
+                  skip_existing=a.skip_existing)
+    for r in s["failed"]:
+        print(f"error: {r['name']}: {r['error']}", file=sys.stderr)
+    print(f"{s['ok']}/{s['bags']} bags parsed into {s['out_dir']}; {s['video_s']:.1f} s of video in "
+          f"{s.get('map_wall_s', 0.0):.1f} s wall on {s.get('workers', a.workers)} worker(s): "
+          f"{s.get('video_s_per_wall_s', float('nan')):.2f} s/s, "
+          f"{s.get('video_s_per_wall_s_per_core', float('nan')):.2f} s/s per core")
+    if a.json:
+        Path(a.json).write_text(json.dumps(s, indent=1, default=str))
+    return 0 if not s["failed"] else 1
+
+
+def evaluate_dir(directory: str | Path, events_dir: str | Path | None = None, params=None,
+                 redetect: bool = False, workers: int = 1, address: str | None = None,
+                 parse_missing: bool = True, progress: bool = False) -> dict[str, Any]:
+    """Evaluate every bag with a truth.json under ``directory`` (parsing missing ones)."""
+    import numpy as np
+
+    from .evaluate import evaluate_bag, load_truth, summarize
+    from .parallel import default_out_dir, parse_dir
+    from .parse import detect_events, find_bags, load_events
+    from .signals import Signals
+
+    directory = Path(directory)
+    ev_dir = Path(events_dir) if events_dir else default_out_dir(directory)
+    bags = [b for b in find_bags(directory) if (b / "truth.json").is_file()]
+    missing = [b for b in bags if not (ev_dir / f"{b.name}.events.json").is_file()
+               or not (ev_dir / f"{b.name}.signals.npz").is_file()]
+    if missing and parse_missing:
+        parse_dir(directory, ev_dir, workers=workers, address=address, params=params,
+                  progress=progress, bags=missing)
+    evals = []
+    per_bag = []
+    for b in bags:
+        jp, npz = ev_dir / f"{b.name}.events.json", ev_dir / f"{b.name}.signals.npz"
+        if not jp.is_file():
+            per_bag.append({"bag": b.name, "error": "not parsed"})
+            continue
+        truth = load_truth(b)
+        events, doc = load_events(jp)
+        sig = Signals.load(npz) if npz.is_file() else None
+        if redetect and sig is not None:
+            events = detect_events(sig, params)
+        t0 = float(doc["info"].get("t0", 0.0))
+        dur = float(truth.get("duration", np.inf))
+        offset = t0 if t0 <= dur + 1.0 else 0.0   # sim clock from ~0: truth is on the bag clock
+        e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None,
+                         sig.z if sig is not None else None, t_offset=offset)
+        evals.append(e)
+        per_bag.append({"bag": b.name, "classes": {c: v.as_dict() for c, v in e.classes.items()},
+                        "depth_mae_mm": e.depth_mae_mm, "depth_scale": e.depth_scale,
+                        "depth_change_abs_err_mm": e.depth_change_abs_err_mm})
+    s = summarize(evals)
+    s["per_bag"] = per_bag
+    s["events_dir"] = str(ev_dir)
+    return s
+
+
+def cmd_evaluate(a: argparse.Namespace) -> int:
+    from .evaluate import format_table
+
+    s = evaluate_dir(a.dir, a.events_dir, _params(a.params), redetect=a.redetect, workers=a.workers,
+                     address=a.address, parse_missing=not a.no_parse, progress=not a.no_progress)
+    if s["bags"] == 0:
+        print(f"error: no parsed bag with a truth.json under {a.dir}", file=sys.stderr)
+        return 2
+    print(format_table(s))
+    if a.json:
+        Path(a.json).write_text(json.dumps(s, indent=1, default=float))
+    return 0
+
+
+def cmd_tune(a: argparse.Namespace) -> int:
+    from .tune import tune_dir
+
+    best, report = tune_dir(a.dir, a.events_dir, _params(a.params))
+    Path(a.out).write_text(json.dumps({"params": best.to_dict(), "report": report}, indent=1, default=float))
+    for c, r in report.items():
+        print(f"{c:<14} F1 {r['f1']:.3f}  {r['changes']}")
+    print(f"wrote {a.out}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m offline.events", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-v", "--verbose", action="store_true")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("parse", help="parse one bag (or a video file)")
+    p.add_argument("source")
+    p.add_argument("--out", help="events JSON (default: stdout)")
+    p.add_argument("--signals", help="also save the per-frame signals (.npz)")
+    p.add_argument("--allow-truncated", action="store_true", help="parse the readable part of a cut bag")
+    p.add_argument("--fps", type=float, help="video files: frame rate (default: from the file)")
+    p.add_argument("--params")
+    p.set_defaults(func=cmd_parse)
+
+    p = sub.add_parser("parse-dir", help="parse every bag under DIR (Dask)")
+    p.add_argument("dir")
+    p.add_argument("--out-dir", help="default: DIR/events")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--address", help="a Dask scheduler (tcp://host:port) instead of local processes")
+    p.add_argument("--skip-existing", action="store_true")
+    p.add_argument("--allow-truncated", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", help="write the run summary here")
+    p.add_argument("--params")
+    p.set_defaults(func=cmd_parse_dir)
+
+    p = sub.add_parser("evaluate", help="P/R/F1 at tIoU >= 0.5, mean tIoU, depth MAE against truth.json")
+    p.add_argument("dir")
+    p.add_argument("--events-dir", help="default: DIR/events (missing bags are parsed first)")
+    p.add_argument("--redetect", action="store_true", help="re-run the detectors on the saved signals")
+    p.add_argument("--no-parse", action="store_true", help="do not parse bags that have no results")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--address")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", help="write the summary (and per-bag figures) here")
+    p.add_argument("--params")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("tune", help="grid-search detector thresholds on parsed bags (tuning set only)")
+    p.add_argument("dir")
+    p.add_argument("--events-dir")
+    p.add_argument("--out", default="event_params.json")
+    p.add_argument("--params")
+    p.set_defaults(func=cmd_tune)
+
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    from .parse import EventParseError
+
+    try:
+        return a.func(a)
+    except (EventParseError, FileNotFoundError, ValueError, KeyError, TypeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

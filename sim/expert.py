@@ -1,0 +1,498 @@
+"""Privileged expert camera operator for simulated procedures (the source of expert data).
+
+The expert reads ground truth (instrument tips, working distance, smoke density, lens
+state, the surgical task at hand) and answers each situation with one of the paper's
+Table I strategies (C1..C12). Every strategy is expressed as discrete directions
+(du, dv, dz in {-1, 0, +1}: camera motion, +du view moves right, +dv view moves down,
++dz advance) sent to the product's ``ControllerCore`` in predictor mode with source
+"expert", so the recorded camera motion is what that controller (staleness, arbitration,
+QP safety filter) makes of the commands.
+
+One deviation, on purpose and documented (docs/procedures.md): the controller's
+IBVS-RCM law is replaced by ``ExpertLaw``, the same law (same gains, same Jacobians)
+with two more task rows:
+
+* depth row ``lambda_dot = k_lambda (lambda_d - lambda)`` with a *held* lambda_d. The
+  product law regulates lambda only in the null space of the feature + RCM task and,
+  in predictor mode, with lambda_d = lambda - dz s_z / L (relative). Then nothing holds
+  the depth: measured on the sim, a 1 s lateral command (du = 1) drives the scope 23 to
+  57 mm deeper (the minimum-norm solution slides the shaft through the trocar).
+  Expert data with that coupling would label every lateral move a depth change.
+* roll row ``omega_z = droll * roll_rate``: the optical-axis rotation is otherwise free
+  (the feature + RCM task does not constrain it) and drifts by tens of degrees. The
+  DirectionCommand message has an optional roll axis (``has_roll``, ``droll``) that
+  ControllerCore does not take yet, so the expert's roll goes through this row. With
+  droll = 0 the roll *rate* is held at zero; the horizon still tilts when the scope
+  pivots (geometric drift), which is what roll leveling (C8) corrects.
+
+Strategies (names in the truth sidecar):
+
+  C1  stable_hold                  (0, 0, 0)
+  C2  small_recentering            short pulses toward the tool, inside ~2.5 deadbands
+  C3  depth_approach               (0, 0, +1) until the task's working distance
+  C4  depth_withdrawal             (0, 0, -1) until the task's working distance
+  C5  horizontal_tracking          (+-1, 0, 0) while the tool moves / is far off horizontally
+  C6  vertical_tracking            (0, +-1, 0) likewise vertically
+  C7  yaw_pitch_reframing          (+-1, +-1, 0) for a large diagonal offset (with a
+                                   0-degree scope pivoting about the trocar, du/dv *are*
+                                   yaw/pitch of the scope; the label names the diagonal case)
+  C8  roll_leveling                (0, 0, 0) + droll = -+1 (the roll row above)
+  C9  visibility_mild_retreat      (.., .., -1) on smoke: back off, keep the tool framed
+  C10 contamination_withdrawal     (0, 0, -1) out, (0, 0, 0) while cleaning, (0, 0, +1) back
+  C11 local_workspace_shift        small composite (du, dv[, dz]) to a nearby work site
+  C12 global_workspace_transition  larger composite: lateral toward a far site + withdraw
+
+Expert styles differ per procedure (``ExpertParams.sample``): step sizes (speed),
+deadband, reaction latency, preferred working distances, occasional overshoot.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from lapcam_nodes.core.controller import ControllerParams
+from lapcam_nodes.core.ibvs import (IbvsRcmGains, LawOutput, damped_pinv, interaction_matrix, pixel_to_normalized,
+                                    rcm_jacobian, rcm_point)
+from lapcam_nodes.core.safety_filter import SafetyLimits
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+STRATEGIES = (
+    "stable_hold", "small_recentering", "depth_approach", "depth_withdrawal", "horizontal_tracking",
+    "vertical_tracking", "yaw_pitch_reframing", "roll_leveling", "visibility_mild_retreat",
+    "contamination_withdrawal", "local_workspace_shift", "global_workspace_transition",
+)
+STRATEGY_CLUSTER = {name: f"C{i + 1}" for i, name in enumerate(STRATEGIES)}
+
+
+# =========================================================================== controller set-up
+def controller_params_from_yaml(path: str | Path | None = None, **overrides: Any) -> ControllerParams:
+    """ControllerParams as the controller node builds them from config/controller.yaml."""
+    path = Path(path) if path is not None else REPO_ROOT / "config" / "controller.yaml"
+    doc = yaml.safe_load(path.read_text()) or {}
+    p = next((v["ros__parameters"] for v in doc.values() if isinstance(v, dict) and "ros__parameters" in v), doc)
+    lim = dict(p.get("limits", {}))
+    ws = list(lim.pop("workspace", []))
+    planes = [(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws) - len(ws) % 4, 4)]
+    k_rcm = tuple(p.get("k_rcm", (5.0, 5.0, 5.0)))
+    limits = SafetyLimits(workspace=planes, k_rcm=k_rcm,
+                          urdf_path=str(REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"),
+                          **{k: v for k, v in lim.items() if k in SafetyLimits.__dataclass_fields__})
+    gains = IbvsRcmGains(k_f=tuple(p.get("k_f", (1.5, 1.5))), k_rcm=k_rcm, k_lambda=float(p.get("k_lambda", 1.0)),
+                         damping=float(p.get("damping", 1e-4)))
+    kw = {k: p[k] for k in ControllerParams.__dataclass_fields__ if k in p and k not in ("gains", "limits")}
+    kw.update(gains=gains, limits=limits)
+    kw.update(overrides)
+    if isinstance(kw.get("lambda_desired"), str):
+        kw["lambda_desired"] = float("nan")
+    return ControllerParams(**kw)
+
+
+def horizon_roll(R: np.ndarray) -> float:
+    """Angle (rad) of the camera x axis from the horizontal line perpendicular to the view axis."""
+    z, x = R[:, 2], R[:, 0]
+    h = np.cross(z, [0.0, 0.0, 1.0])
+    n = np.linalg.norm(h)
+    if n < 1e-9:
+        return 0.0
+    h = h / n
+    return math.atan2(float(np.dot(np.cross(h, x), z)), float(np.dot(h, x)))
+
+
+class ExpertLaw:
+    """The IBVS-RCM law plus a held-depth row and a roll-rate row (module docstring).
+
+    Drop-in for ``ControllerCore.law``: same ``compute`` signature and output. The
+    controller passes lambda_d = lambda - dz s_z / L; a nonzero shift means "depth
+    command active" (lambda_hold follows lambda), zero means "hold lambda_hold".
+    """
+
+    def __init__(self, gains: IbvsRcmGains, lambda_initial: float, k_lambda: float = 2.0,
+                 roll_rate: float = 0.35) -> None:
+        self.gains = gains
+        self.lam_hold = float(lambda_initial)
+        self.k_lambda = float(k_lambda)
+        self.roll_rate = float(roll_rate)   # rad/s for droll = +-1
+        self.droll = 0
+
+    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar) -> LawOutput:
+        g = self.gains
+        K = np.asarray(K, dtype=float)
+        f, f_d = np.asarray(f, float), np.asarray(f_d, float)
+        n = kin.J_cam.shape[1]
+        if abs(lam_d - lam) > 1e-12:
+            self.lam_hold = lam
+            lam_target = lam_d
+        else:
+            lam_target = self.lam_hold
+        x_d, y_d = pixel_to_normalized(f_d, K)
+        J = np.zeros((7, n + 1))
+        J[:2, :n] = K[:2, :2] @ interaction_matrix(x_d, y_d, z_d) @ kin.J_cam
+        J[2:5] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        J[5, n] = 1.0
+        J[6, :n] = kin.J_cam[5]
+        e = np.zeros(7)
+        e[:2] = f_d - f
+        e[2:5] = np.asarray(p_trocar, float) - rcm_point(kin.p_base, kin.p_tip, lam)
+        rhs = np.empty(7)
+        rhs[:5] = np.array([g.k_f[0], g.k_f[1], *g.k_rcm]) * e[:5]
+        rhs[5] = self.k_lambda * (lam_target - lam)
+        rhs[6] = self.droll * self.roll_rate
+        if not (np.isfinite(J).all() and np.isfinite(rhs).all()):
+            return LawOutput(qdot=np.full(n, np.nan), lam_dot=math.nan, J=J[:5], e_t=e[:5])
+        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0, 1.0, 1.0])
+        J_pinv = damped_pinv(w[:, None] * J, g.damping, g.singular_threshold) * w
+        x = J_pinv @ rhs
+        return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J[:5], e_t=e[:5])
+
+
+# =========================================================================== expert style
+@dataclass
+class ExpertParams:
+    """One expert's style. Pixel quantities are fractions of the image width."""
+
+    step_frac: float = 0.11            # s_u = s_v = step_frac * width (px per direction step)
+    s_z_mm: float = 5.0                # mm per depth step (speed = k_lambda * s_z_mm per s)
+    k_lambda: float = 2.0              # 1/s, ExpertLaw depth gain
+    deadband_frac: float = 0.09        # no lateral correction inside this radius
+    track_speed_frac: float = 0.07     # tool image speed (width/s) that counts as "moving"
+    latency_s: float = 0.4             # perception-to-action delay
+    overshoot_prob: float = 0.25       # chance that a motion is carried on past its goal
+    overshoot_s: float = 0.35
+    z_close_mm: float = 55.0           # preferred working distances per task class
+    z_mid_mm: float = 75.0
+    z_wide_mm: float = 100.0
+    depth_tol: float = 0.12            # relative error that starts a depth correction
+    smoke_threshold: float = 0.16      # perceived smoke density that triggers the retreat
+    smoke_retreat_s: float = 1.1
+    contamination_delay_s: float = 0.8  # extra time to judge "the lens is dirty"
+    lambda_clean: float = 0.88         # withdraw to this penetration ratio for cleaning
+    withdraw_s_z_mm: float = 25.0      # depth step while withdrawing / re-inserting for cleaning
+    clean_s: float = 5.0               # time outside for washing and wiping
+    roll_tol_deg: float = 14.0
+    recentre_pulse_s: float = 0.4
+    decision_hz: float = 10.0
+    seed: int = 0
+
+    @classmethod
+    def sample(cls, seed: int) -> "ExpertParams":
+        rng = np.random.default_rng([int(seed), 31337])
+        u = lambda a, b: float(rng.uniform(a, b))  # noqa: E731
+        return cls(step_frac=u(0.08, 0.14), s_z_mm=u(4.0, 7.0), deadband_frac=u(0.07, 0.12),
+                   track_speed_frac=u(0.05, 0.09), latency_s=u(0.25, 0.7), overshoot_prob=u(0.1, 0.4),
+                   overshoot_s=u(0.2, 0.5), z_close_mm=u(48.0, 60.0), z_mid_mm=u(68.0, 82.0),
+                   z_wide_mm=u(92.0, 110.0), depth_tol=u(0.10, 0.15), smoke_threshold=u(0.12, 0.2),
+                   smoke_retreat_s=u(0.8, 1.6), contamination_delay_s=u(0.5, 1.2), lambda_clean=u(0.86, 0.9),
+                   withdraw_s_z_mm=u(22.0, 30.0), clean_s=u(4.0, 7.0), roll_tol_deg=u(12.0, 20.0),
+                   recentre_pulse_s=u(0.3, 0.5), seed=int(seed))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# =========================================================================== observations, commands
+@dataclass
+class Observation:
+    """What the privileged expert perceives at time t (ground truth)."""
+
+    t: float
+    uv1: np.ndarray | None             # primary tip pixel (None: not in view)
+    present1: bool
+    uv2: np.ndarray | None             # second tip pixel (None: not in view)
+    present2: bool
+    z: float                           # working distance (m) at the image centre
+    lam: float                         # penetration ratio
+    roll_deg: float                    # horizon roll relative to the start
+    smoke: float                       # perceived smoke density 0..1
+    contaminated: bool                 # lens has an active splatter
+    task: str                          # current surgical task kind
+    distance: str                      # "close" | "mid" | "wide": the task's working distance class
+    site_uv: np.ndarray | None = None  # pixel of the task's work site (global/local moves)
+    two_tools: bool = False            # the task uses both instruments
+
+
+@dataclass
+class Command:
+    du: int
+    dv: int
+    dz: int
+    droll: int
+    strategy: str
+    phase: str = ""
+
+
+@dataclass
+class _Motion:
+    """A strategy being executed: its direction, until a condition or a time."""
+
+    strategy: str
+    du: int = 0
+    dv: int = 0
+    dz: int = 0
+    droll: int = 0
+    until: float = math.inf
+    phase: str = ""
+
+
+class ExpertOperator:
+    """State machine choosing a strategy per decision tick; see the module docstring."""
+
+    def __init__(self, params: ExpertParams, width: int, height: int, scope_length: float) -> None:
+        self.p = params
+        self.w, self.h = int(width), int(height)
+        self.L = float(scope_length)
+        self.rng = np.random.default_rng([params.seed, 777])
+        self.history: deque[Observation] = deque(maxlen=int(10 * params.decision_hz))
+        self.mode = "normal"
+        self.motion: _Motion | None = None
+        self.overshoot: _Motion | None = None
+        self.smoke_done = False
+        self.contam_seen_t: float | None = None
+        self.lam_before_clean: float | None = None
+        self.clean_started: float | None = None
+        self.clean_done_t: float | None = None   # set when the lens has been wiped
+        self.request_clean = False              # True once: the runner wipes the lens
+        self.depth_active: _Motion | None = None
+        self.log: list[tuple[float, Command]] = []
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def deadband(self) -> float:
+        return self.p.deadband_frac * self.w
+
+    def perceived(self, t: float) -> Observation | None:
+        """The latest observation at least ``latency_s`` old."""
+        for ob in reversed(self.history):
+            if ob.t <= t - self.p.latency_s + 1e-9:
+                return ob
+        return None
+
+    def _target(self, ob: Observation) -> np.ndarray | None:
+        if ob.two_tools and ob.uv1 is not None and ob.uv2 is not None:
+            return 0.6 * ob.uv1 + 0.4 * ob.uv2
+        if ob.uv1 is not None:
+            return ob.uv1
+        return None
+
+    def _target_speed(self, t_ref: float) -> float:
+        """Image speed (px/s) of the framing target over the last 0.5 s of perceived history."""
+        pts = [(o.t, self._target(o)) for o in self.history if t_ref - 0.5 - 1e-9 <= o.t <= t_ref + 1e-9]
+        pts = [(tt, p) for tt, p in pts if p is not None]
+        if len(pts) < 2 or pts[-1][0] - pts[0][0] < 0.15:
+            return 0.0
+        return float(np.linalg.norm(pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]))
+
+    def z_desired(self, distance: str) -> float:
+        return 1e-3 * {"close": self.p.z_close_mm, "mid": self.p.z_mid_mm, "wide": self.p.z_wide_mm}[distance]
+
+    def _finish(self, t: float, m: _Motion) -> None:
+        """A motion reached its goal; maybe carry it on a little (overshoot)."""
+        if m.strategy != "stable_hold" and self.rng.random() < self.p.overshoot_prob:
+            self.overshoot = _Motion(m.strategy, m.du, m.dv, m.dz, m.droll, until=t + self.p.overshoot_s,
+                                     phase="overshoot")
+
+    # ------------------------------------------------------------------ main
+    def update(self, t: float, ob: Observation, lam_now: float) -> Command:
+        self.history.append(ob)
+        per = self.perceived(t)
+        cmd = self._decide(t, per, lam_now) if per is not None else Command(0, 0, 0, 0, "stable_hold")
+        self.log.append((t, cmd))
+        return cmd
+
+    def _decide(self, t: float, ob: Observation, lam_now: float) -> Command:
+        p = self.p
+        # ---- C10: contamination (withdraw, clean, re-insert)
+        if self.mode == "normal" and ob.contaminated:
+            if self.contam_seen_t is None:
+                self.contam_seen_t = t
+            if t - self.contam_seen_t >= p.contamination_delay_s:
+                self.mode, self.lam_before_clean = "c_withdraw", lam_now
+                self.motion = self.overshoot = self.depth_active = None
+        elif not ob.contaminated and self.mode == "normal":
+            self.contam_seen_t = None
+        if self.mode == "c_withdraw":
+            if lam_now >= p.lambda_clean - 0.005:
+                self.mode, self.clean_started = "c_clean", t
+            else:
+                return Command(0, 0, -1, 0, "contamination_withdrawal", "withdraw")
+        if self.mode == "c_clean":
+            if t - self.clean_started >= p.clean_s:
+                if self.clean_done_t is None:
+                    self.clean_done_t = t
+                    self.request_clean = True
+                self.mode = "c_reinsert"
+            else:
+                return Command(0, 0, 0, 0, "contamination_withdrawal", "clean")
+        if self.mode == "c_reinsert":
+            if lam_now <= (self.lam_before_clean or 0.55) + 0.002:
+                self.mode = "normal"
+                self.contam_seen_t = None
+                self.clean_done_t = None
+            else:
+                return Command(0, 0, 1, 0, "contamination_withdrawal", "reinsert")
+
+        tgt = self._target(ob)
+        centre = np.array([self.w / 2.0, self.h / 2.0])
+        e = None if tgt is None else tgt - centre
+
+        # ---- C9: smoke
+        if self.mode == "normal" and ob.smoke > p.smoke_threshold and not self.smoke_done:
+            dur = p.smoke_retreat_s * (1.6 if ob.smoke > 0.45 else 1.0)
+            self.mode, self.smoke_done = "smoke_retreat", True
+            du = dv = 0
+            if e is not None and np.linalg.norm(e) > self.deadband:
+                du, dv = self._lateral_dirs(e, 0.35)
+            self.motion = _Motion("visibility_mild_retreat", du, dv, -1, until=t + dur, phase="retreat")
+            self.overshoot = self.depth_active = None
+        if self.mode == "smoke_retreat":
+            if t < self.motion.until:
+                m = self.motion
+                return Command(m.du, m.dv, m.dz, 0, m.strategy, m.phase)
+            self.mode, self.motion = "smoke_wait", None
+        if self.mode == "smoke_wait":
+            if ob.smoke < 0.6 * p.smoke_threshold:
+                self.mode = "normal"
+            else:
+                return Command(0, 0, 0, 0, "stable_hold", "smoke")
+        if ob.smoke < 0.5 * p.smoke_threshold:
+            self.smoke_done = False
+
+        # ---- overshoot carried on
+        if self.overshoot is not None:
+            if t < self.overshoot.until:
+                m = self.overshoot
+                return Command(m.du, m.dv, m.dz, m.droll, m.strategy, m.phase)
+            self.overshoot = None
+
+        # ---- C12 / C11: task-driven workspace moves
+        z_des = self.z_desired(ob.distance)
+        if ob.task in ("global_transition", "local_shift") and ob.site_uv is not None:
+            es = ob.site_uv - centre
+            name = "global_workspace_transition" if ob.task == "global_transition" else "local_workspace_shift"
+            goal = (0.12 if ob.task == "global_transition" else 0.5 * p.deadband_frac) * self.w
+            on = self.motion is not None and self.motion.strategy == name
+            if np.linalg.norm(es) > (goal if on else max(goal, self.deadband)):
+                du, dv = self._lateral_dirs(es, 0.3)
+                dz = 0
+                if ob.task == "global_transition" and ob.z < z_des * (1 - 0.5 * p.depth_tol):
+                    dz = -1
+                elif ob.task == "local_shift" and abs(ob.z - z_des) > 0.5 * p.depth_tol * z_des:
+                    dz = 1 if ob.z > z_des else -1
+                self.motion = _Motion(name, du, dv, dz)
+                return Command(du, dv, dz, 0, name)
+            if on:
+                self._finish(t, self.motion)
+                self.motion = None
+
+        # ---- keep the tool from leaving: lateral first when it is near the edge
+        urgent = e is not None and (abs(e[0]) > 0.36 * self.w or abs(e[1]) > 0.36 * self.h)
+
+        # ---- C3 / C4: depth to the task's working distance
+        if not urgent and math.isfinite(ob.z):
+            err = ob.z - z_des
+            m = self.depth_active
+            if m is None and abs(err) > p.depth_tol * z_des:
+                m = self.depth_active = _Motion("depth_approach" if err > 0 else "depth_withdrawal",
+                                                dz=1 if err > 0 else -1)
+                self.motion = None
+            if m is not None:
+                if (m.dz > 0 and err > p.depth_tol / 3 * z_des) or (m.dz < 0 and err < -p.depth_tol / 3 * z_des):
+                    return Command(0, 0, m.dz, 0, m.strategy)
+                self._finish(t, m)
+                self.depth_active = None
+
+        # ---- C2 / C5 / C6 / C7: lateral framing of the tool(s)
+        if e is not None:
+            r = float(np.linalg.norm(e))
+            m = self.motion
+            if m is not None and m.strategy == "small_recentering":
+                if t < m.until:
+                    return Command(m.du, m.dv, 0, 0, m.strategy, m.phase)
+                self.motion = m = None if t >= m.until + 0.3 else m
+                if m is not None:  # short pause between pulses
+                    return Command(0, 0, 0, 0, "stable_hold")
+            if m is not None and m.strategy in ("horizontal_tracking", "vertical_tracking", "yaw_pitch_reframing"):
+                if r > 0.5 * self.deadband:
+                    du, dv = self._continue_dirs(m, e)
+                    m.du, m.dv = du, dv
+                    return Command(du, dv, 0, 0, m.strategy)
+                self._finish(t, m)
+                self.motion = None
+                return Command(0, 0, 0, 0, "stable_hold")
+            if r > self.deadband:
+                speed = self._target_speed(ob.t)
+                ax, ay = abs(e[0]) / self.w, abs(e[1]) / self.w
+                if r > 0.25 * self.w and min(ax, ay) > 0.45 * max(ax, ay):
+                    du, dv = self._lateral_dirs(e, 0.3)
+                    self.motion = _Motion("yaw_pitch_reframing", du, dv)
+                elif speed > p.track_speed_frac * self.w or r > 2.5 * self.deadband:
+                    if abs(e[0]) >= abs(e[1]):
+                        self.motion = _Motion("horizontal_tracking", du=int(np.sign(e[0])))
+                    else:
+                        self.motion = _Motion("vertical_tracking", dv=int(np.sign(e[1])))
+                else:
+                    du, dv = self._lateral_dirs(e, 0.5)
+                    self.motion = _Motion("small_recentering", du, dv, until=t + p.recentre_pulse_s)
+                m = self.motion
+                return Command(m.du, m.dv, 0, 0, m.strategy)
+
+        # ---- C8: roll leveling when nothing else needs doing
+        m = self.motion
+        if m is not None and m.strategy == "roll_leveling":
+            if abs(ob.roll_deg) > p.roll_tol_deg / 3:
+                m.droll = -int(np.sign(ob.roll_deg))
+                return Command(0, 0, 0, m.droll, m.strategy)
+            self.motion = None
+        elif abs(ob.roll_deg) > p.roll_tol_deg and (e is None or np.linalg.norm(e) < self.deadband):
+            self.motion = _Motion("roll_leveling", droll=-int(np.sign(ob.roll_deg)))
+            return Command(0, 0, 0, self.motion.droll, "roll_leveling")
+
+        self.motion = None
+        return Command(0, 0, 0, 0, "stable_hold")
+
+    @staticmethod
+    def _lateral_dirs(e: np.ndarray, minor: float) -> tuple[int, int]:
+        """Signs of the error components; a component below ``minor`` x the larger one is dropped."""
+        ax, ay = abs(e[0]), abs(e[1])
+        big = max(ax, ay, 1e-9)
+        du = int(np.sign(e[0])) if ax >= minor * big else 0
+        dv = int(np.sign(e[1])) if ay >= minor * big else 0
+        return du, dv
+
+    @staticmethod
+    def _continue_dirs(m: _Motion, e: np.ndarray) -> tuple[int, int]:
+        """Keep the strategy's axis; flip a sign if the target crossed over."""
+        if m.strategy == "horizontal_tracking":
+            return int(np.sign(e[0])) or m.du, 0
+        if m.strategy == "vertical_tracking":
+            return 0, int(np.sign(e[1])) or m.dv
+        return ExpertOperator._lateral_dirs(e, 0.3)
+
+
+def strategy_intervals(log: list[tuple[float, Command]], t_end: float) -> list[dict]:
+    """Merge the per-tick command log into intervals of constant (strategy, direction, phase)."""
+    out: list[dict] = []
+    for i, (t, c) in enumerate(log):
+        key = (c.strategy, c.du, c.dv, c.dz, c.droll, c.phase)
+        if out and out[-1]["_key"] == key:
+            continue
+        if out:
+            out[-1]["t_e"] = round(t, 4)
+        out.append({"_key": key, "t_s": round(t, 4), "t_e": None, "strategy": c.strategy,
+                    "cluster": STRATEGY_CLUSTER[c.strategy], "direction": [c.du, c.dv, c.dz],
+                    "droll": c.droll, "phase": c.phase})
+    if out:
+        out[-1]["t_e"] = round(t_end, 4)
+    for d in out:
+        d.pop("_key")
+        if d["strategy"] == "roll_leveling":
+            d["approximated"] = "roll via ExpertLaw roll-rate row (ControllerCore has no roll input)"
+        if d["strategy"] == "yaw_pitch_reframing":
+            d["approximated"] = "yaw/pitch of the 0-degree scope = combined du, dv pivot about the trocar"
+    return out
