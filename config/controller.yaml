@@ -20,10 +20,13 @@
     s_z_mm: 5.0                  # mm of insertion change per depth step
     lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
-    # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, damping of J#.
+    # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, weighting and damping of J#.
     k_f: [1.5, 1.5]
     k_rcm: [5.0, 5.0, 5.0]
     k_lambda: 3.0
+    lambda_weight: 10.0          # cost of sliding lambda in J#'s minimum norm. 1 is the paper's plain J#,
+                                 # which also uses depth to centre the image: on the 60 s sweep the camera
+                                 # then travelled 94 mm in z; with 10, 18 mm (python sim/closed_loop.py)
     damping: 1.0e-4
     # Output in ros2_control's forward-command convention.
     command_interface: velocity  # velocity: joint velocities; position: integrated positions

@@ -261,6 +261,7 @@ class BagPlayer(Node):
         loops = 0
         while rclpy.ok() and not self.stopped:
             t0 = time.monotonic()
+            self.lateness_ms = []  # per pass (a long loop must not grow it forever)
             sent = self.play_once()
             loops += 1
             late = np.array(self.lateness_ms or [0.0])

@@ -228,10 +228,10 @@ class LensContamination:
         mask = np.clip((mask - 0.15) / 0.55, 0.0, 1.0)  # keep a solid core, soft rim
         lf = textures.value_noise((H, W), 5, rng)  # low-frequency thickness variation
         if s.kind == "blood":
-            alpha = mask * (0.86 + 0.1 * lf)
+            alpha = mask * (0.9 + 0.08 * lf)
             col = self.BLOOD_RGB[None, None, :] * (0.75 + 0.5 * lf)[..., None]
         elif s.kind == "fat":
-            alpha = mask * (0.72 + 0.15 * lf)
+            alpha = mask * (0.8 + 0.15 * lf)
             col = self.FAT_RGB[None, None, :] * (0.88 + 0.2 * lf)[..., None]
         else:
             raise ValueError(f"unknown splatter kind {s.kind!r} (blood or fat)")
@@ -254,7 +254,7 @@ class LensContamination:
         f = img.astype(np.float32)
         # Through a droplet on the lens the scene is far out of focus; its light still
         # tints the blob a little (so the blob is smooth but not a flat sticker).
-        far = cv2.GaussianBlur(f, (0, 0), 0.04 * self.w)
+        far = cv2.GaussianBlur(f, (0, 0), 0.08 * self.w)
         lum = (far @ np.array([0.299, 0.587, 0.114], np.float32)) / 140.0
         for k in ks:
             a, col = self.layer(k)
@@ -296,9 +296,9 @@ def deform_tissue(img: np.ndarray, instrument_mask: np.ndarray | None, centre_uv
         disp = A * g
         mu = uu + disp * dx / r                          # sample from farther out: content moves inward
         mv = vv + disp * dy / r
-        slope = np.abs(np.gradient(g, axis=1)) + np.abs(np.gradient(g, axis=0))
-        shade = 1.0 - np.clip(0.9 * A / R, 0.0, 0.35) * np.clip(slope * R, 0.0, 1.5)
-        shade *= 1.0 - 0.12 * min(A / R * 3.0, 1.0) * np.exp(-(r / (0.6 * R)) ** 2)  # darker pit
+        # Slopes of the dimple face away from the scope's light: darker ring, darker pit.
+        ring = np.clip(np.abs(1.0 - r / R) * np.exp(1.0 - r / R), 0.0, 1.0) * np.exp(-((r / (2.5 * R)) ** 2))
+        shade = 1.0 - 0.3 * min(A / R, 1.0) * ring
     elif kind == "pull":
         d = np.asarray(direction_uv, np.float64)
         d = d / (np.linalg.norm(d) + 1e-12)

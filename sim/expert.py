@@ -172,7 +172,7 @@ class ExpertParams:
     smoke_threshold: float = 0.16      # perceived smoke density that triggers the retreat
     smoke_retreat_s: float = 1.1
     contamination_delay_s: float = 0.8  # extra time to judge "the lens is dirty"
-    lambda_clean: float = 0.88         # withdraw to this penetration ratio for cleaning
+    clean_withdraw: float = 0.18       # withdraw by this much penetration ratio before the scope goes out
     withdraw_s_z_mm: float = 25.0      # depth step while withdrawing / re-inserting for cleaning
     clean_s: float = 5.0               # time outside for washing and wiping
     roll_tol_deg: float = 14.0
@@ -188,7 +188,7 @@ class ExpertParams:
                    track_speed_frac=u(0.05, 0.09), latency_s=u(0.25, 0.7), overshoot_prob=u(0.1, 0.4),
                    overshoot_s=u(0.2, 0.5), z_close_mm=u(48.0, 60.0), z_mid_mm=u(68.0, 82.0),
                    z_wide_mm=u(92.0, 110.0), depth_tol=u(0.10, 0.15), smoke_threshold=u(0.12, 0.2),
-                   smoke_retreat_s=u(0.8, 1.6), contamination_delay_s=u(0.5, 1.2), lambda_clean=u(0.86, 0.9),
+                   smoke_retreat_s=u(0.8, 1.6), contamination_delay_s=u(0.5, 1.2), clean_withdraw=u(0.15, 0.22),
                    withdraw_s_z_mm=u(22.0, 30.0), clean_s=u(4.0, 7.0), roll_tol_deg=u(12.0, 20.0),
                    recentre_pulse_s=u(0.3, 0.5), seed=int(seed))
 
@@ -243,8 +243,13 @@ class _Motion:
 class ExpertOperator:
     """State machine choosing a strategy per decision tick; see the module docstring."""
 
-    def __init__(self, params: ExpertParams, width: int, height: int, scope_length: float) -> None:
+    def __init__(self, params: ExpertParams, width: int, height: int, scope_length: float,
+                 lateral_speed_px: float = 0.0, lambda_max: float = 0.9) -> None:
         self.p = params
+        self.lateral_speed_px = float(lateral_speed_px)  # image speed of a unit lateral command (px/s)
+        self.lambda_max = float(lambda_max)
+        self.lambda_clean = lambda_max
+        self.cmd_hist: deque[tuple[float, int, int]] = deque(maxlen=64)
         self.w, self.h = int(width), int(height)
         self.L = float(scope_length)
         self.rng = np.random.default_rng([params.seed, 777])
@@ -281,10 +286,11 @@ class ExpertOperator:
         return None
 
     def _target_speed(self, t_ref: float) -> float:
-        """Image speed (px/s) of the framing target over the last 0.5 s of perceived history."""
-        pts = [(o.t, self._target(o)) for o in self.history if t_ref - 0.5 - 1e-9 <= o.t <= t_ref + 1e-9]
+        """Net image speed (px/s) of the framing target over the last second of perceived history
+        (net displacement: a fast small oscillation, e.g. dissection, is not "moving")."""
+        pts = [(o.t, self._target(o)) for o in self.history if t_ref - 1.0 - 1e-9 <= o.t <= t_ref + 1e-9]
         pts = [(tt, p) for tt, p in pts if p is not None]
-        if len(pts) < 2 or pts[-1][0] - pts[0][0] < 0.15:
+        if len(pts) < 2 or pts[-1][0] - pts[0][0] < 0.3:
             return 0.0
         return float(np.linalg.norm(pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]))
 
@@ -299,9 +305,27 @@ class ExpertOperator:
 
     # ------------------------------------------------------------------ main
     def update(self, t: float, ob: Observation, lam_now: float) -> Command:
+        """One decision tick. Scene perception is delayed by ``latency_s``; the scope's own
+        insertion (lambda) and the working distance are felt / judged without that delay,
+        and the expert discounts the image motion its own recent commands are causing."""
         self.history.append(ob)
         per = self.perceived(t)
-        cmd = self._decide(t, per, lam_now) if per is not None else Command(0, 0, 0, 0, "stable_hold")
+        if per is None:
+            cmd = Command(0, 0, 0, 0, "stable_hold")
+        else:
+            shift = np.zeros(2)
+            if self.lateral_speed_px > 0 and len(self.cmd_hist) > 1:
+                h = list(self.cmd_hist)
+                for (t0, du, dv), (t1, _, _) in zip(h, h[1:] + [(t, 0, 0)]):
+                    if t1 > per.t:
+                        shift += np.array([du, dv]) * (t1 - max(t0, per.t))
+                shift *= 0.8 * self.lateral_speed_px
+            ob_use = Observation(**{**per.__dict__, "z": ob.z, "lam": ob.lam,
+                                    "uv1": None if per.uv1 is None else per.uv1 - shift,
+                                    "uv2": None if per.uv2 is None else per.uv2 - shift,
+                                    "site_uv": None if per.site_uv is None else per.site_uv - shift})
+            cmd = self._decide(t, ob_use, lam_now)
+        self.cmd_hist.append((t, cmd.du, cmd.dv))
         self.log.append((t, cmd))
         return cmd
 
@@ -313,11 +337,12 @@ class ExpertOperator:
                 self.contam_seen_t = t
             if t - self.contam_seen_t >= p.contamination_delay_s:
                 self.mode, self.lam_before_clean = "c_withdraw", lam_now
+                self.lambda_clean = min(lam_now + p.clean_withdraw, self.lambda_max - 0.01)
                 self.motion = self.overshoot = self.depth_active = None
         elif not ob.contaminated and self.mode == "normal":
             self.contam_seen_t = None
         if self.mode == "c_withdraw":
-            if lam_now >= p.lambda_clean - 0.005:
+            if lam_now >= self.lambda_clean - 0.005:
                 self.mode, self.clean_started = "c_clean", t
             else:
                 return Command(0, 0, -1, 0, "contamination_withdrawal", "withdraw")
@@ -418,10 +443,8 @@ class ExpertOperator:
                 if m is not None:  # short pause between pulses
                     return Command(0, 0, 0, 0, "stable_hold")
             if m is not None and m.strategy in ("horizontal_tracking", "vertical_tracking", "yaw_pitch_reframing"):
-                if r > 0.5 * self.deadband:
-                    du, dv = self._continue_dirs(m, e)
-                    m.du, m.dv = du, dv
-                    return Command(du, dv, 0, 0, m.strategy)
+                if self._keep_going(m, e):
+                    return Command(m.du, m.dv, 0, 0, m.strategy)
                 self._finish(t, m)
                 self.motion = None
                 return Command(0, 0, 0, 0, "stable_hold")
@@ -465,14 +488,10 @@ class ExpertOperator:
         dv = int(np.sign(e[1])) if ay >= minor * big else 0
         return du, dv
 
-    @staticmethod
-    def _continue_dirs(m: _Motion, e: np.ndarray) -> tuple[int, int]:
-        """Keep the strategy's axis; flip a sign if the target crossed over."""
-        if m.strategy == "horizontal_tracking":
-            return int(np.sign(e[0])) or m.du, 0
-        if m.strategy == "vertical_tracking":
-            return 0, int(np.sign(e[1])) or m.dv
-        return ExpertOperator._lateral_dirs(e, 0.3)
+    def _keep_going(self, m: _Motion, e: np.ndarray) -> bool:
+        """A tracking motion goes on while the error along its own direction exceeds half a deadband."""
+        d = np.array([m.du, m.dv], float)
+        return float(e @ d / np.linalg.norm(d)) > 0.5 * self.deadband
 
 
 def strategy_intervals(log: list[tuple[float, Command]], t_end: float) -> list[dict]:

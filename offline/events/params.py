@@ -42,6 +42,7 @@ class SignalParams:
     texture_ratio: float = 0.15         # grid cells with local gradient < ratio x p75: no flow used
     cut_grey_diff: float = 25.0         # mean |grey difference| above: hard cut (flow not used)
     ransac_thresh_px: float = 0.6       # inlier threshold of the similarity fit (px / frame)
+    max_fit_points: int = 1200          # background points given to RANSAC (an even subset)
     min_bg_points: int = 40             # fewer valid background points: frame pair not used
     min_inlier_frac: float = 0.25       # fewer RANSAC inliers: frame pair not used
     max_scale_step: float = 0.08        # |log scale| per frame above this: fit rejected

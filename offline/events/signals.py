@@ -276,7 +276,10 @@ class SignalExtractor:
                 fov = prev["fov"] & maps["fov"]
                 tool = prev["tool"] | maps["tool"]
                 bg = fov & ~tool & prev["tex"]
-                fit = fit_similarity(G["pts"][bg], fl[bg], (W / 2.0, H / 2.0), p.ransac_thresh_px,
+                idx = np.flatnonzero(bg)
+                if idx.size > p.max_fit_points:      # an even subset is plenty for 4 parameters
+                    idx = idx[np.linspace(0, idx.size - 1, p.max_fit_points).astype(int)]
+                fit = fit_similarity(G["pts"][idx], fl[idx], (W / 2.0, H / 2.0), p.ransac_thresh_px,
                                      p.min_bg_points, p.min_inlier_frac, p.max_scale_step)
                 if fit.ok:
                     ok = True
