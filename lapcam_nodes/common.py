@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from pathlib import Path
 from typing import Callable
 
 import rclpy
@@ -13,7 +12,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from lapcam_nodes.core.params import REPO_ROOT, resolve_path  # noqa: F401 (re-exported)
 
 #: Camera images and derived per-frame signals: latest wins, never block the source.
 SENSOR_QOS = qos_profile_sensor_data
@@ -24,12 +23,6 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def resolve_path(path: str) -> Path:
-    """Config paths are relative to the repository root unless absolute."""
-    p = Path(os.path.expanduser(path))
-    return p if p.is_absolute() else REPO_ROOT / p
 
 
 def stamp_to_sec(stamp) -> float:

@@ -11,10 +11,11 @@ from typing import Callable
 
 import numpy as np
 
-from lapcam_nodes.common import resolve_path
+import yaml
+
 from lapcam_nodes.core.cleaning import CleaningParams
 from lapcam_nodes.core.controller import ControllerCore, ControllerParams, params_from_flat
-from lapcam_nodes.core.params import ros_params
+from lapcam_nodes.core.params import resolve_path, ros_params
 from lapcam_nodes.core.lens_cleaning import LensCleaningCore
 from lapcam_nodes.core.view_quality import ViewQualityMonitor
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -97,3 +98,34 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
     a = np.array(rows, dtype=float)
     return LoopResult(a[:, 0], a[:, 1].astype(bool), a[:, 2:4], a[:, 4:6], a[:, 6], np.array(modes),
                       np.array(viol), a[:, 7:10], a[:, 10:14], a[:, 14].astype(int), a[:, 15].astype(int))
+
+
+def main(argv=None) -> int:
+    """python -m sim.closed_loop [--duration 60] [--size 320x240] [--scenario sweep] [--set key=value ...]"""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="the closed loop in one process, with a summary")
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--size", default="320x240")
+    ap.add_argument("--scenario", default="sweep")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a controller parameter (config/controller.yaml names)")
+    a = ap.parse_args(argv)
+    w, h = (int(x) for x in a.size.split("x"))
+    robot = ros_params(resolve_path("config/robot.yaml"))
+    flat = ros_params(resolve_path("config/controller.yaml"))
+    for kv in a.set:
+        k, v = kv.split("=", 1)
+        flat[k] = yaml.safe_load(v)
+    params = params_from_flat(flat, resolve_path(robot["urdf_path"]), robot["joint_names"])
+    r = run_closed_loop(a.duration, w, h, a.scenario, a.seed, params=params)
+    err = np.linalg.norm(r.tip_uv[r.tip_in_view] - [w / 2, h / 2], axis=1)
+    print(f"{a.scenario} {a.duration:.0f} s at {w}x{h} {' '.join(a.set)}: tip in view {100 * r.tip_in_view.mean():.1f} %, "
+          f"e_cen {err.mean():.1f} px, RCM max {r.rcm_error_mm.max():.3f} mm, "
+          f"camera z range {1000 * np.ptp(r.camera_xyz[:, 2]):.1f} mm, filter max violation {r.qp_violation.max():.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

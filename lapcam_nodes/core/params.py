@@ -5,10 +5,19 @@ Nested keys flatten to dotted names, as rclpy does (``limits: {v_tip_max: ..}`` 
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def resolve_path(path: str | Path) -> Path:
+    """Config paths are relative to the repository root unless absolute."""
+    p = Path(os.path.expanduser(str(path)))
+    return p if p.is_absolute() else REPO_ROOT / p
 
 
 def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:

@@ -1,0 +1,296 @@
+"""Offline event parser (offline/events): detectors, evaluation math, bags end to end, real data."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from offline.events import evaluate as ev
+from offline.events.contamination import detect_contamination
+from offline.events.depth import detect_depth
+from offline.events.interaction import detect_interaction
+from offline.events.intervals import bridge, hysteresis, runs, tiou
+from offline.events.params import (ContaminationParams, DepthParams, EventParams, InteractionParams,
+                                   VisibilityParams)
+from offline.events.representation import FEATURE_NAMES, STATE_DIM, Event, normalize, type_mask
+from offline.events.visibility import detect_visibility, visibility_score
+from lapcam_nodes.core.view_quality import ViewQualityParams
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
+VIDEO = REAL / "cholec_smoke_1000f_256px.mp4"
+FPS = 30.0
+
+
+def _t(duration: float = 10.0, fps: float = FPS) -> np.ndarray:
+    return np.arange(int(round(duration * fps)) + 1) / fps
+
+
+def _box(t: np.ndarray, a: float, b: float, hi: float, lo: float = 0.0) -> np.ndarray:
+    return np.where((t >= a - 1e-9) & (t <= b + 1e-9), hi, lo)
+
+
+# ------------------------------------------------------------------ interval helpers
+def test_interval_helpers():
+    assert runs(np.array([0, 1, 1, 0, 1], bool)) == [(1, 3), (4, 5)]
+    x = np.array([0, 3, 1.5, 1.5, 0.5, 3, 0])
+    assert hysteresis(x, 2.0, 1.0).tolist() == [False, True, True, True, False, True, False]
+    assert hysteresis(-x, -2.0, -1.0, below=True).tolist() == [False, True, True, True, False, True, False]
+    t = np.arange(10) * 0.1
+    assert bridge([(0, 2), (4, 6), (9, 10)], t, 0.3) == [(0, 6), (9, 10)]
+    assert tiou((0, 2), (1, 3)) == pytest.approx(1 / 3)
+    assert tiou((0, 1), (2, 3)) == 0.0
+
+
+# ------------------------------------------------------------------ detectors on synthetic signals
+def test_interaction_exact_and_bridged():
+    t = _t(10)
+    speed = np.full(t.size, 50.0)
+    vis = np.ones(t.size, bool)
+    sdef = _box(t, 2.0, 4.0, 5.0, 0.5)
+    got = detect_interaction(t, sdef, speed, vis, InteractionParams())
+    assert len(got) == 1 and tiou(got[0][:2], (2.0, 4.0)) == pytest.approx(1.0)
+    assert got[0][:2] == pytest.approx((2.0, 4.0))
+    # a 0.3 s stasis inside one manipulation is bridged; a 0.4 s contact is too short (T_min)
+    sdef2 = _box(t, 2.0, 3.0, 5.0, 0.5) + _box(t, 3.3, 4.5, 4.5) + _box(t, 7.0, 7.4, 5.0)
+    got = detect_interaction(t, sdef2, speed, vis)
+    assert [g[:2] for g in got] == [pytest.approx((2.0, 4.5))]
+    # no kinematic intent (tool still): no event; no tip visible: no event
+    assert detect_interaction(t, sdef, np.zeros(t.size), vis) == []
+    assert detect_interaction(t, sdef, speed, np.zeros(t.size, bool)) == []
+    # below the energy threshold: no event
+    assert detect_interaction(t, _box(t, 2.0, 2.7, 2.5, 0.5), speed, vis,
+                              InteractionParams(energy_min=2.0)) == []
+
+
+def test_depth_exact_advance_retreat_and_delta_min():
+    t = _t(12)
+    lz = np.interp(t, [0, 3, 5, 8, 9, 12], [0, 0, math.log(0.6), math.log(0.6), 0.0, 0.0])
+    got = detect_depth(t, lz, DepthParams())
+    assert [(g[2]) for g in got] == ["advance", "retreat"]
+    assert got[0][:2] == pytest.approx((3.0, 5.0))
+    assert got[1][:2] == pytest.approx((8.0, 9.0))
+    assert tiou(got[0][:2], (3.0, 5.0)) == pytest.approx(1.0)
+    # a 5 % drift is below Delta_min = 0.08 median(z): no event, even though it is fast enough
+    small = np.interp(t, [0, 3, 3.5, 12], [0, 0, math.log(0.95), math.log(0.95)])
+    assert detect_depth(t, small) == []
+
+
+def test_visibility_exact_and_t_min():
+    t = _t(12)
+    v = _box(t, 5.0, 7.0, 0.4, 1.0)
+    v = np.minimum(v, _box(t, 9.0, 9.3, 0.3, 1.0))         # 0.3 s dip: shorter than T_min
+    got = detect_visibility(t, v, VisibilityParams())
+    assert len(got) == 1
+    assert got[0][:2] == pytest.approx((5.0, 7.0)) and got[0][2] == "mild"
+    got = detect_visibility(t, np.minimum(v, _box(t, 2.0, 3.0, 0.2, 1.0)))
+    assert [g[2] for g in got] == ["severe", "mild"]
+    # frames inside a contamination event are not smoke
+    excl = (t >= 4.0) & (t <= 8.0)
+    assert detect_visibility(t, v, exclude=excl) == []
+
+
+def test_contamination_exact_and_lag_correction():
+    t = _t(10)
+    vq = ViewQualityParams()
+    s = _box(t, 3.0, 6.0, 0.2, 0.02)
+    got = detect_contamination(t, s, vq, ContaminationParams(onset_lag_correction=False))
+    assert got[0][:2] == pytest.approx((3.0, 6.0))
+    got = detect_contamination(t, s, vq, ContaminationParams())
+    lag_on, lag_off = vq.tau_persist * vq.persist_window_s, (1 - vq.tau_persist) * vq.persist_window_s
+    assert got[0][:2] == pytest.approx((3.0 - lag_on, 6.0 - lag_off))
+    # hysteresis: a dip between tau_cont_exit and tau_cont does not end the event
+    s2 = s.copy()
+    s2[(t > 4.0) & (t < 4.5)] = 0.10
+    assert len(detect_contamination(t, s2, vq)) == 1
+    assert detect_contamination(t, _box(t, 3.0, 6.0, 0.11, 0.02), vq) == []
+
+
+# ------------------------------------------------------------------ evaluation math
+def test_matching_and_prf1_by_hand():
+    # truth: A [0, 2], B [4, 6];  pred: [0, 2] (tIoU 1 with A), [4.5, 6.5] (0.6 with B), [8, 9] (FP)
+    truth = {"events": [{"type": "depth", "t_s": 0, "t_e": 2}, {"type": "depth", "t_s": 4, "t_e": 6},
+                        {"type": "interaction", "t_s": 1, "t_e": 3}]}
+    pred = [("depth", 0, 2), ("depth", 4.5, 6.5), ("depth", 8, 9), ("interaction", 2.5, 5)]
+    e = ev.evaluate_bag(pred, truth)
+    d = e.classes["depth"]
+    assert (d.tp, d.n_pred, d.n_true) == (2, 3, 2)
+    assert d.precision == pytest.approx(2 / 3) and d.recall == 1.0
+    assert d.f1 == pytest.approx(0.8)
+    assert d.mean_tiou == pytest.approx((1.0 + 1.5 / 2.5) / 2)
+    i = e.classes["interaction"]          # tIoU 0.5/4 = 0.125: not matched
+    assert (i.tp, i.precision, i.recall, i.f1) == (0, 0.0, 0.0, 0.0)
+    assert math.isnan(e.classes["visibility"].f1)       # nothing predicted, nothing true
+    # exactly 0.5 counts; one prediction never matches two truths
+    assert len(ev.match_intervals([(0, 2)], [(0, 1), (1, 2)])) == 1
+    assert ev.match_intervals([(0, 1)], [(0, 2)], 0.5) == [(0, 0, 0.5)]
+    s = ev.summarize([e, e])
+    assert s["classes"]["depth"]["tp"] == 4 and s["classes"]["depth"]["f1"] == pytest.approx(0.8)
+    # time offset between the parser's clock and the truth's
+    e2 = ev.evaluate_bag([("depth", -1, 1)], {"events": truth["events"][:1]}, t_offset=1.0)
+    assert e2.classes["depth"].tp == 1
+
+
+def test_depth_mae_median_ratio():
+    t = np.linspace(0, 10, 301)
+    z_true = 0.08 + 0.02 * np.sin(t / 2)
+    z_rel = z_true / 0.08 * 1.0                     # exact up to scale
+    errs, mae, k = ev.depth_errors(t, z_rel, t, z_true, [(0, 3), (3, 8)])
+    assert k == pytest.approx(np.median(z_true) / np.median(z_rel))
+    assert mae == pytest.approx(0.0, abs=1e-9) and max(errs) == pytest.approx(0.0, abs=1e-9)
+    # a 10 % error on the relative changes: |k 1.1 dz_rel - dz_true| = |dz_true| |1.1 k / 0.08 - 1|
+    z_bad = 1.0 + 1.1 * (z_rel - 1.0)
+    errs, _, k = ev.depth_errors(t, z_bad, t, z_true, [(0, 3)])
+    true_change_mm = (np.interp(3, t, z_true) - z_true[0]) * 1000
+    assert errs[0] == pytest.approx(abs(true_change_mm) * abs(1.1 * k / 0.08 - 1.0))
+    assert errs[0] > 0
+
+
+# ------------------------------------------------------------------ representation
+def test_masks_and_hierarchical_normalisation():
+    rng = np.random.default_rng(0)
+    m = type_mask("depth")
+    assert m[STATE_DIM:].all()                                        # action always applies
+    assert not m[FEATURE_NAMES.index("sdef_mean")] and m[FEATURE_NAMES.index("depth_dir")]
+
+    def video(offset: float, scale: float, n: int = 6) -> list[Event]:
+        out = []
+        for k in range(n):
+            typ = ("interaction", "depth", "visibility", "contamination")[k % 4]
+            mk = type_mask(typ)
+            x = np.where(mk, rng.normal(size=len(FEATURE_NAMES)), 0.0)
+            out.append(Event(typ, "", k, k + 1, x, mk))
+        return out
+
+    a = video(0, 1)
+    b = [Event(e.type, "", e.t_s, e.t_e, np.where(e.mask, 5.0 + 3.0 * e.x, 0.0), e.mask) for e in a]
+    na, nb = normalize([a, b])
+    # within-video z-score: a video that is an affine copy of another normalises identically
+    assert np.allclose(na, nb)
+    for row, e in zip(na, a):
+        assert np.all(row[~e.mask] == 0)
+        assert np.linalg.norm(row) == pytest.approx(1.0) or np.linalg.norm(row) == 0.0
+    assert normalize([]) == []
+
+
+def test_params_round_trip():
+    p = EventParams().replace(depth={"tau_z": 0.2}, visibility={"enter": 0.6})
+    q = EventParams.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert q == p and q.depth.tau_z == 0.2
+    with pytest.raises(KeyError):
+        p.replace(depth={"nope": 1})
+
+
+# ------------------------------------------------------------------ bags end to end
+def _spec():
+    from offline.events.synthetic import SynthEvent, SynthSpec
+
+    return SynthSpec(duration=7.0, fps=20.0, size=(320, 240), seed=3, events=[
+        SynthEvent("interaction", 0.8, 2.6),
+        SynthEvent("depth", 3.0, 4.2, amount=-0.3, subtype="advance"),
+        SynthEvent("contamination", 4.6, 6.8, subtype="blob"),
+    ])
+
+
+@pytest.fixture(scope="module")
+def tiny_bag(tmp_path_factory):
+    from offline.events.synthetic import write_bag
+
+    return write_bag(tmp_path_factory.mktemp("events") / "proc_000", _spec(), chunk_size=256 * 1024)
+
+
+@pytest.mark.timeout(120)
+def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
+    from offline.events.__main__ import main
+    from offline.events.parse import load_events
+    from offline.events.signals import Signals
+
+    out = tmp_path / "e.json"
+    assert main(["parse", str(tiny_bag), "--out", str(out), "--signals", str(tmp_path / "s.npz")]) == 0
+    events, doc = load_events(out)
+    assert doc["info"]["frames"] == 140 and doc["info"]["t0"] == pytest.approx(100.0)
+    sig = Signals.load(tmp_path / "s.npz")
+    assert sig.n == 140 and sig.joint_q.shape == (140, 7)
+    truth = json.loads((tiny_bag / "truth.json").read_text())
+    e = ev.evaluate_bag(events, truth, z_t=sig.t, z_rel=sig.z)
+    for c in ("interaction", "depth", "contamination"):
+        assert e.classes[c].tp == 1, (c, [(x.type, x.t_s, x.t_e) for x in events])
+    assert e.classes["visibility"].n_pred == 0
+    assert [x.subtype for x in events if x.type == "depth"] == ["advance"]
+    dep = [x for x in events if x.type == "depth"][0]
+    assert dep.attrs()["delta_z"] < -0.15                            # zoomed in by 30 %
+    assert np.mean(e.depth_change_abs_err_mm) < 3.0                   # 24 mm true change
+    for x in events:
+        assert len(x.x) == len(FEATURE_NAMES) and np.all(x.x[~x.mask] == 0)
+
+
+@pytest.mark.timeout(150)
+def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
+    from offline.events.__main__ import main
+
+    d = tmp_path / "procs"
+    d.mkdir()
+    shutil.copytree(tiny_bag, d / tiny_bag.name)
+    assert main(["parse-dir", str(d), "--workers", "1", "--no-progress",
+                 "--json", str(tmp_path / "run.json")]) == 0
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["ok"] == 1 and run["video_s_per_wall_s_per_core"] > 0
+    assert (d / "events" / f"{tiny_bag.name}.events.json").is_file()
+    capsys.readouterr()
+    assert main(["evaluate", str(d), "--no-parse", "--json", str(tmp_path / "ev.json")]) == 0
+    table = capsys.readouterr().out
+    assert "interaction" in table and "depth: change MAE" in table
+    s = json.loads((tmp_path / "ev.json").read_text())
+    assert s["classes"]["contamination"]["f1"] == 1.0
+
+
+@pytest.mark.timeout(60)
+def test_truncated_bag_clear_error(tiny_bag, tmp_path, capsys):
+    from offline.events.__main__ import main
+    from offline.events.parse import EventParseError, parse_bag
+
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    src = next(tiny_bag.glob("*.mcap"))
+    data = src.read_bytes()
+    (cut / "cut_0.mcap").write_bytes(data[: int(len(data) * 0.4)])
+    with pytest.raises(EventParseError, match="truncated"):
+        parse_bag(cut)
+    assert main(["parse", str(cut), "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "truncated" in err and "--allow-truncated" in err
+    res = parse_bag(cut, allow_truncated=True)
+    assert 2 <= res.info["frames"] < 140 and res.info["truncated"]
+    with pytest.raises(EventParseError, match="no such bag|cannot open"):
+        parse_bag(tmp_path / "missing")
+
+
+# ------------------------------------------------------------------ real data
+@pytest.mark.skipif(not (REAL / "smoke_pairs").is_dir(), reason="real data not available")
+def test_smoke_pairs_ranked_by_visibility_score():
+    worse = 0
+    for n in range(1, 26):
+        sm = cv2.imread(str(REAL / "smoke_pairs" / "smoky" / f"{n}.jpg"))[:, :, ::-1]
+        cl = cv2.imread(str(REAL / "smoke_pairs" / "clear" / f"{n}.jpg"))[:, :, ::-1]
+        worse += visibility_score(np.ascontiguousarray(sm)) < visibility_score(np.ascontiguousarray(cl))
+    assert worse == 25
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.skipif(not VIDEO.is_file(), reason="real video not available")
+def test_real_video_smoky_stretch_gives_visibility_event():
+    from offline.events.parse import parse_video
+
+    start = 780                                   # frames 780-999; dense smoke around 850-907
+    res = parse_video(VIDEO, start_frame=start, max_frames=220)
+    fps = res.info["fps"]
+    assert fps == pytest.approx(33.33, abs=0.1)
+    cuts = [start + int(i) - 1 for i in np.flatnonzero(res.signals.cut)]
+    assert cuts == [790, 907, 942, 981, 987]      # the README's hard cuts in this stretch
+    vis = [(start + e.t_s * fps, start + e.t_e * fps) for e in res.events if e.type == "visibility"]
+    assert any(a <= 895 and b >= 870 for a, b in vis), vis
+    assert not any(e.type == "contamination" for e in res.events)
