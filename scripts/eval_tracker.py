@@ -95,7 +95,7 @@ def read_labels(path: Path) -> dict[int, tuple[int, list[tuple[float, float]]]]:
     return out
 
 
-def time_per_frame(frames: list[np.ndarray], params: TrackerParams, reps: int = 3
+def time_per_frame(frames: list[np.ndarray], params: TrackerParams, reps: int = 5
                    ) -> tuple[np.ndarray, np.ndarray]:
     """(wall ms, CPU ms) per frame, each the best of ``reps`` runs.
 
@@ -171,7 +171,7 @@ def eval_real(params: TrackerParams, out: Path) -> dict:
     tv = np.array([trk.update(f, i / fps).visible for i, f in enumerate(frames)])
 
     load0 = os.getloadavg()[0]
-    ms256, cpu256 = time_per_frame(frames[::2], params)
+    ms256, cpu256 = time_per_frame(frames[::4], params)
     big = [cv2.resize(f, (640, 480), interpolation=cv2.INTER_LINEAR) for f in frames[::10]]
     ms640, cpu640 = time_per_frame(big, params)
     load1 = os.getloadavg()[0]
@@ -303,7 +303,7 @@ def write_readme(out: Path, real: dict, sim: list[dict] | None) -> None:
         "with default `TrackerParams`.",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared with other work (load",
-        f"average {r['load_average_during_timing']:.1f} while timing). Times: best of 3 runs per",
+        f"average {r['load_average_during_timing']:.1f} while timing). Times: best of 5 runs per",
         "frame, then median / p95 over frames; CPU time = the calling thread's CPU time",
         "with OpenCV held to one thread (what the tracker costs), wall time = elapsed",
         "(includes waiting for a core on this busy machine).",

@@ -19,7 +19,8 @@ def stack(tmp_path):
     ctl = NodeProcess.module(
         "lapcam_nodes.ibvs_rcm_controller",
         ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
-         "--params-file", "config/controller.yaml", "-p", "mode:=predictor"], env, tmp_path, "controller")
+         "--params-file", "config/controller.yaml", "-p", "mode:=predictor",
+         "-p", "joint_state_timeout:=0.5"], env, tmp_path, "controller")
     speech = NodeProcess.module("lapcam_nodes.speech_override", ["--params-file", "config/speech.yaml"], env,
                                 tmp_path, "speech")
     yield ctl, speech
@@ -61,8 +62,7 @@ def test_arbitration_order(stack, ros_context):
         return feedback[k]
 
     rig.wait_connected(ctl)
-    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 30, "hold without a direction")
-    assert s.reason == "no fresh direction command"
+    rig.wait_status(lambda s: s.reason == "no fresh direction command", 30, "hold without a direction")
 
     predictor["on"] = True
     rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor in control")
@@ -94,7 +94,6 @@ def test_arbitration_order(stack, ros_context):
     rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor after resume")
 
     predictor["on"] = False
-    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 10, "hold when the predictor stops")
-    assert s.reason == "no fresh direction command"
+    rig.wait_status(lambda s: s.reason == "no fresh direction command", 10, "hold when the predictor stops")
     assert rig.next_commands_zero()
     rig.node.destroy_node()

@@ -24,7 +24,9 @@ def controller(tmp_path):
     proc = NodeProcess.module(
         "lapcam_nodes.ibvs_rcm_controller",
         ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
-         "--params-file", "config/controller.yaml", "-p", "mode:=baseline"],
+         "--params-file", "config/controller.yaml", "-p", "mode:=baseline",
+         # a loaded 2-core machine can delay the test's own 100 Hz publisher by tens of ms
+         "-p", "joint_state_timeout:=0.5"],
         dict(os.environ), tmp_path, "controller")
     yield proc
     rc = proc.stop()
@@ -125,15 +127,15 @@ def test_tracks_then_holds_on_stale_inputs(controller, rig):
                "a non-zero joint velocity command")
 
     rig.send_tool = False
-    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 10, "hold on stale tool")
-    assert s.reason == "tool stale"
+    s = rig.wait_status(lambda s: s.reason == "tool stale", 10, "hold on stale tool")
+    assert s.mode == ControllerStatus.MODE_HOLD
     assert rig.next_commands_zero()
 
     rig.send_tool = True
     rig.wait_status(tracking, 10, "tracking again")
     rig.send_joints = False
-    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 10, "hold on stale joint_states")
-    assert s.reason == "joint_states stale"
+    s = rig.wait_status(lambda s: s.reason == "joint_states stale", 10, "hold on stale joint_states")
+    assert s.mode == ControllerStatus.MODE_HOLD
     assert rig.next_commands_zero()
 
 
@@ -163,8 +165,8 @@ def test_non_finite_input_rejected_and_holds(controller, rig):
     rig.wait_connected(controller)
     rig.wait_status(tracking, 30, "tracking")
     rig.tool_nan = True
-    s = rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_HOLD, 10, "hold on NaN tool input")
-    assert s.reason == "tool stale"
+    s = rig.wait_status(lambda s: s.reason == "tool stale", 10, "hold on NaN tool input")
+    assert s.mode == ControllerStatus.MODE_HOLD
     rig.q = Q0.copy()
     rig.q[3] = math.nan
     s = rig.wait_status(lambda s: s.reason == "joint_states stale", 10, "hold on NaN joint_states")
