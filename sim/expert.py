@@ -403,7 +403,7 @@ class ExpertOperator:
             goal = (0.12 if ob.task == "global_transition" else 0.5 * p.deadband_frac) * self.w
             on = self.motion is not None and self.motion.strategy == name
             if np.linalg.norm(es) > (goal if on else max(goal, self.deadband)):
-                du, dv = self._lateral_dirs(es, 0.3)
+                du, dv = self._lateral_dirs(es, 0.3, (self.motion.du, self.motion.dv) if on else None)
                 dz = 0
                 if ob.task == "global_transition" and ob.z < z_des * (1 - 0.5 * p.depth_tol):
                     dz = -1
@@ -451,7 +451,7 @@ class ExpertOperator:
             if r > self.deadband:
                 speed = self._target_speed(ob.t)
                 ax, ay = abs(e[0]) / self.w, abs(e[1]) / self.w
-                if r > 0.25 * self.w and min(ax, ay) > 0.45 * max(ax, ay):
+                if r > 2.2 * self.deadband and min(ax, ay) > 0.45 * max(ax, ay):
                     du, dv = self._lateral_dirs(e, 0.3)
                     self.motion = _Motion("yaw_pitch_reframing", du, dv)
                 elif speed > p.track_speed_frac * self.w or r > 2.5 * self.deadband:
@@ -480,12 +480,18 @@ class ExpertOperator:
         return Command(0, 0, 0, 0, "stable_hold")
 
     @staticmethod
-    def _lateral_dirs(e: np.ndarray, minor: float) -> tuple[int, int]:
-        """Signs of the error components; a component below ``minor`` x the larger one is dropped."""
+    def _lateral_dirs(e: np.ndarray, minor: float, prev: tuple[int, int] | None = None) -> tuple[int, int]:
+        """Signs of the error components; a component below ``minor`` x the larger one is dropped.
+
+        With ``prev`` (the direction being executed) a component is kept down to 0.6 x minor
+        and only added above 1.4 x minor (hysteresis: no flicker at the boundary)."""
         ax, ay = abs(e[0]), abs(e[1])
         big = max(ax, ay, 1e-9)
-        du = int(np.sign(e[0])) if ax >= minor * big else 0
-        dv = int(np.sign(e[1])) if ay >= minor * big else 0
+        lim = [minor, minor]
+        if prev is not None:
+            lim = [minor * (0.6 if prev[i] else 1.4) for i in range(2)]
+        du = int(np.sign(e[0])) if ax >= lim[0] * big else 0
+        dv = int(np.sign(e[1])) if ay >= lim[1] * big else 0
         return du, dv
 
     def _keep_going(self, m: _Motion, e: np.ndarray) -> bool:

@@ -328,6 +328,7 @@ class ProcedureConfig:
     tasks: tuple[str, ...] | None = None   # fixed task order, "kind" or "kind:seconds" (tests); None: from the seed
     tissue_seed: int | None = None         # None: from the seed (a new anatomy per procedure)
     write_images: bool = True
+    tissue_detail: float = 0.08            # fine tissue grain (WorldConfig.tissue_detail)
 
 
 @dataclass
@@ -485,11 +486,14 @@ class _ScriptBuilder:
     def sweep(self, dur: float) -> None:
         """Slow instrument sweeps across the field, mostly along one image axis each."""
         rng = self.rng
-        tk = self._begin("sweep", "mid" if rng.random() < 0.6 else "wide")
+        tk = self._begin("sweep", "mid" if rng.random() < 0.75 else "wide")
         while self.p1.t < tk.t0 + dur - 2.0:
-            axis = [self.g.ex, self.g.ey, (self.g.ex + self.g.ey) / math.sqrt(2)][int(rng.choice(3, p=[0.45, 0.4, 0.15]))]
+            diag = (self.g.ex + rng.choice([-1.0, 1.0]) * self.g.ey) / math.sqrt(2)
+            axis = [self.g.ex, self.g.ey, diag][int(rng.choice(3, p=[0.4, 0.35, 0.25]))]
             sgn = rng.choice([-1.0, 1.0])
-            tgt_xy = self.site + sgn * axis * rng.uniform(0.02, 0.035) + rng.normal(0, 0.003, 2)
+            tgt_xy = self.site + sgn * axis * rng.uniform(0.025, 0.045) + rng.normal(0, 0.003, 2)
+            if np.linalg.norm(tgt_xy - self.g.anchor[:2]) > 0.06:
+                tgt_xy = self.site - sgn * axis * rng.uniform(0.02, 0.035)
             self.p1.move(np.array([*tgt_xy, self.hover()]), float(rng.uniform(0.012, 0.022)), rng)
             self.p1.hold(float(rng.uniform(0.4, 1.2)))
         self.p1.move(self._pt(self.site, 0.006), 0.015, rng)
@@ -749,7 +753,7 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
         .scaled(cfg.width, cfg.height)
     tissue_seed = int(cfg.tissue_seed if cfg.tissue_seed is not None else 1000 + int(seed) % 997)
     world = SimWorld(WorldConfig.from_yaml(camera=cam, scenario="dwell", seed=int(seed), tissue_seed=tissue_seed,
-                                           second_instrument=True))
+                                           second_instrument=True, tissue_detail=cfg.tissue_detail))
     try:
         T0 = world.camera_pose_matrix()
         ex = T0[:2, 0] / np.linalg.norm(T0[:2, 0])

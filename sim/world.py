@@ -92,8 +92,9 @@ class WorldConfig:
     port_offset_xy: tuple[float, float] = (0.035, 0.15)  # instrument port, from the view centre (m)
     scenario_duration: float | None = None    # minimum scenario length (s), None: its default
     second_instrument: bool = False           # build the second instrument (and its port hole) at start
-    second_port_offset_xy: tuple[float, float] = (0.035, -0.15)  # its port, from the view centre (m)
+    second_port_offset_xy: tuple[float, float] = (0.08, -0.13)  # its port, from the view centre (m)
     light_falloff: bool = True                # endoscope-like light: near is bright, vignetting
+    tissue_detail: float = 0.0                # fine mucosal grain amplitude (TissueSurface.texture_rgb); 0: off
 
     def resolved_urdf(self) -> Path:
         """Absolute URDF path; generated into the cache for non-standard scopes."""
@@ -316,6 +317,20 @@ class TissueSurface:
             lines.append(f"f {i}/{i}/{i} {j}/{j}/{j} {k}/{k}/{k}")
             lines.append(f"f {i}/{i}/{i} {k}/{k}/{k} {m}/{m}/{m}")
         return "\n".join(lines) + "\n"
+
+
+def _tissue_detail(rgb: np.ndarray, seed: int, extent_m: float, amount: float) -> np.ndarray:
+    """Multiply a tissue texture by 1 + amount * (fine fractal noise at ~1-2 mm scale).
+
+    The mucosal grain real tissue shows at close range. Without it the procedural texture
+    has large smooth patches that are textureless at working distance, and a
+    texture-persistence lens-contamination detector (view_quality) flags them as soon as
+    the camera holds still (measured: S_cont 0.2-0.34 on clean frames; 0.02 with 8 %).
+    """
+    size = rgb.shape[0]
+    rng = np.random.default_rng([int(seed), 6151])
+    n = textures.fbm((size, size), rng, base_cells=max(4, int(extent_m / 0.0016)), octaves=2)
+    return np.clip(rgb.astype(np.float32) * (1.0 + float(amount) * n)[..., None], 0, 255).astype(np.uint8)
 
 
 # =========================================================================== small meshes
@@ -611,8 +626,17 @@ class SimWorld:
         cfg, ts = self.cfg, self.tissue
         tkey = textures.cache_key(kind="tissue", c=[round(ts.cx, 6), round(ts.cy, 6)], z=ts.z0, h=ts.half,
                                   seed=cfg.tissue_seed, code=_source_hash())
-        tex = textures.cached_png("tissue_tex", textures.cache_key(k=tkey, n=cfg.texture_size),
-                                  lambda: ts.texture_rgb(cfg.texture_size, cfg.tissue_seed))
+        if cfg.tissue_detail > 0.0:
+            import inspect
+
+            tex = textures.cached_png(
+                "tissue_tex", textures.cache_key(k=tkey, n=cfg.texture_size, detail=round(cfg.tissue_detail, 4),
+                                                 dcode=textures.cache_key(src=inspect.getsource(_tissue_detail))),
+                lambda: _tissue_detail(ts.texture_rgb(cfg.texture_size, cfg.tissue_seed), cfg.tissue_seed,
+                                       2.0 * ts.half, cfg.tissue_detail))
+        else:
+            tex = textures.cached_png("tissue_tex", textures.cache_key(k=tkey, n=cfg.texture_size),
+                                      lambda: ts.texture_rgb(cfg.texture_size, cfg.tissue_seed))
         mesh = _cached_text("tissue", textures.cache_key(k=tkey, n=cfg.tissue_grid),
                             lambda: ts.obj_text(cfg.tissue_grid))
         self.tissue_body = self._mesh_body(mesh, (1, 1, 1, 1), tex)

@@ -62,13 +62,30 @@ def test_arbitration_order(stack, ros_context):
         return feedback[k]
 
     rig.wait_connected(ctl)
+
+    def linked(topic, pub_node, sub_node):
+        return (pub_node in {i.node_name for i in n.get_publishers_info_by_topic(topic)}
+                and sub_node in {i.node_name for i in n.get_subscriptions_info_by_topic(topic)})
+
+    wait_until(n, ex, lambda: linked(topics.VOICE_OVERRIDE, "speech_override", "ibvs_rcm_controller")
+               and linked(topics.VOICE_HOLD, "speech_override", "ibvs_rcm_controller"), 30,
+               "speech_override and the controller to appear in the graph")
     rig.wait_status(lambda s: s.reason == "no fresh direction command", 30, "hold without a direction")
 
     predictor["on"] = True
     rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor in control")
 
-    assert say("go left").startswith("ok")
-    s = rig.wait_status(lambda s: s.active_source == "voice", 10, "voice over predictor")
+    # The first command can go out before the controller has matched the speech node's
+    # publisher (discovery between two other processes, on a loaded machine): say it again.
+    for _ in range(10):
+        assert say("go left").startswith("ok")
+        try:
+            s = rig.wait_status(lambda s: s.active_source == "voice", 2, "voice over predictor")
+            break
+        except AssertionError:
+            continue
+    else:
+        raise AssertionError(f"voice never took over (log: {ctl.log()[-1500:]})")
     assert s.feature_desired[0] == pytest.approx(s.feature[0] + 40.0)   # view left: feature moves right
 
     for junk in ("left right", "don't move", "\x00closer", "x" * 200, "two steps left", "hello"):
