@@ -38,7 +38,7 @@
       qddot_max: 2.0             # rad/s^2
       v_tip_max: 0.05            # m/s, scope tip speed
       lam_min: 0.2               # penetration ratio range
-      lam_max: 0.95              # the cleaning retraction goes to 0.92 (19 mm stay in the trocar)
+      lam_max: 0.9
       lam_dot_max: 0.2           # 1/s
       rcm_tolerance: 0.005       # m; the filter refuses to move past it
       # No-go region as half-spaces n . p_tip <= b, flattened [nx, ny, nz, b, ...]:

@@ -3,7 +3,8 @@
 /**:
   ros__parameters:
     trigger_hold_s: 1.5        # SEVERE fog or contamination must last this long to start a cleaning
-    retract_lambda: 0.92       # penetration ratio to withdraw to (<= controller limits.lam_max)
+    retract_lambda: 0.75       # penetration ratio to withdraw to: 76 mm back along the shaft from the
+                               # home pose; joint 6 of the ER7 Pro stops a longer withdrawal there
     retract_tolerance: 0.01
     wait_timeout_s: 10.0       # cleaning assumed done after this long without a confirmation
     restore_pos_tol_m: 0.002   # stored pose restored within 2 mm ...

@@ -153,6 +153,14 @@ def sink_main(bag: str, out: str, idle_s: float) -> int:
     return 0
 
 
+def _children_cpu() -> float:
+    """user + system seconds of all reaped child processes so far."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _key(data: bytes) -> str:
     # DDS may pad a payload to 4 bytes: compare without trailing zeros on both sides
     return hashlib.blake2b(bytes(data).rstrip(b"\0"), digest_size=12).hexdigest()
@@ -242,8 +250,10 @@ def replay(args, work: Path, env: dict, bag: str) -> dict:
     print("$", " ".join(cmd), flush=True)
     logs = work / "logs_replay"
     logs.mkdir()
+    ru0, w0 = _children_cpu(), time.monotonic()
     player = subprocess.run(cmd, cwd=ROOT, env=dict(env, LAPCAM_LOGDIR=str(logs)), capture_output=True,
                             text=True, timeout=3600)
+    player_cpu, player_wall = _children_cpu() - ru0, time.monotonic() - w0
     if player.returncode != 0:
         sink.kill()
         sys.exit(f"replay.sh failed:\n{player.stdout[-3000:]}\n{player.stderr[-3000:]}")
@@ -252,6 +262,7 @@ def replay(args, work: Path, env: dict, bag: str) -> dict:
     except subprocess.TimeoutExpired:
         os.killpg(sink.pid, 2)
         sink.wait(20)
+    sink_cpu = _children_cpu() - ru0 - player_cpu
     sink_log.close()
     res = json.loads(out.read_text())
     got, stalls = res["got"], res["stalls"]
@@ -298,6 +309,7 @@ def replay(args, work: Path, env: dict, bag: str) -> dict:
                 delta_max=float(np.abs(delta_err_ms).max()) if len(delta_err_ms) else float("nan"),
                 sched_p50=pct(np.abs(sched_err_ms), 50), sched_p99=pct(np.abs(sched_err_ms), 99),
                 latency_p50=pct(off - off.min(), 50), per_topic=per_topic, player=player_lines,
+                player_cpu=player_cpu, player_wall=player_wall, sink_cpu=sink_cpu,
                 stalls=len(stalls), stall_ms=sum(b - a for a, b in stalls) * 1e-6,
                 stall_max_ms=max((b - a for a, b in stalls), default=0) * 1e-6, excluded=int(hit.sum()),
                 clean_delta_p50=pct(clean_d, 50), clean_delta_p99=pct(clean_d, 99), clean_sched_p99=pct(clean_s, 99))
@@ -365,6 +377,9 @@ def report(args, rec: dict, rep: dict, load: list[str], started: str) -> str:
         f"received in them or the 150 ms after: delta p50 {rep['clean_delta_p50']:.3f} ms, "
         f"p99 {rep['clean_delta_p99']:.3f} ms; schedule p99 {rep['clean_sched_p99']:.3f} ms",
         "player: " + " | ".join(ln.split("]: ", 1)[-1] for ln in rep["player"]),
+        f"CPU: player {rep['player_cpu']:.1f} s over {rep['player_wall']:.0f} s wall "
+        f"({100 * rep['player_cpu'] / max(rep['player_wall'], 1e-9):.0f} % of a core, start-up included), "
+        f"subscriber {rep['sink_cpu']:.1f} s",
         "",
         f"{'topic':<34}{'n':>7}{'delta p50':>11}{'delta p99':>11}{'sched p99':>11}  (ms)",
     ]

@@ -23,8 +23,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from lapcam_nodes.core import cleaning as cl  # noqa: E402
+from lapcam_nodes.core.params import ros_params  # noqa: E402
 from sim.closed_loop import run_closed_loop  # noqa: E402
-from sim.effects import fog, lens_splatter  # noqa: E402
+from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter  # noqa: E402
 
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -40,20 +41,22 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     w, h = (320, 240) if a.small else (640, 480)
 
-    cleaned = {"at": None}
-    splatter = lens_splatter(w, h, seed=3, coverage=0.2)
+    sp = ros_params(ROOT / "config/supervisor.yaml")
+    params = cl.CleaningParams(**{k: v for k, v in sp.items() if k in cl.CleaningParams.__dataclass_fields__})
+    lens = LensContamination([Splatter(t_on=a.onset, kind="blood", coverage=0.2, seed=3)], w, h)
 
     def dirty_lens(rgb, t, state):
-        if state == cl.REINSERTING and cleaned["at"] is None:
-            cleaned["at"] = t
-        return splatter(rgb) if t >= a.onset and cleaned["at"] is None else rgb
+        # The nurse wipes the lens while the scope is out: clean once re-insertion starts.
+        if state == cl.REINSERTING and lens.any_active(t):
+            lens.clean(t)
+        return lens.apply(rgb, t)
 
-    r = run_closed_loop(a.duration, w, h, "dwell", image_filter=dirty_lens, cleaning=cl.CleaningParams())
+    r = run_closed_loop(a.duration, w, h, "dwell", image_filter=dirty_lens, cleaning=params)
     st, t = r.cleaning_state, r.t
     lines = [f"# lens cleaning on the simulator ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
              f"# command: python scripts/eval_cleaning.py{' --small' if a.small else ''}",
              f"contamination: blood splatter covering ~20 % of the lens from t = {a.onset:.1f} s; "
-             f"cleaning wait = {cl.CleaningParams().wait_timeout_s:.0f} s (timeout, no confirmation)"]
+             f"cleaning wait = {params.wait_timeout_s:.0f} s (timeout, no confirmation)"]
     started = np.flatnonzero(st != cl.IDLE)
     if started.size == 0:
         lines.append("FAIL: no cleaning sequence started")
@@ -79,11 +82,12 @@ def main(argv=None) -> int:
             cl.STATE_NAMES[s] for k, s in enumerate(st) if k == 0 or s != st[k - 1]))
         lines.append(f"max RCM error during the run: {r.rcm_error_mm.max():.3f} mm")
 
-    haze = fog(alpha=0.3)
-    rf = run_closed_loop(20.0, w, h, "dwell", image_filter=lambda rgb, t, s: haze(rgb) if t >= 3.0 else rgb,
-                         cleaning=cl.CleaningParams())
+    smoke = SmokeEffect([SmokePuff(t_on=3.0, rise_s=1.0, hold_s=12.0, decay_s=2.0, peak=0.3, subtype="mild",
+                                   seed=1)], w, h)
+    rf = run_closed_loop(20.0, w, h, "dwell", image_filter=lambda rgb, t, s: smoke.apply(rgb, t),
+                         cleaning=params)
     withdrew = bool(np.any(rf.cleaning_state != cl.IDLE))
-    lines.append(f"mild fog (alpha 0.3 from t = 3 s, 17 s): levels seen {sorted(set(rf.quality_level.tolist()))}, "
+    lines.append(f"mild smoke (peak veil 0.3 from t = 3 s for 15 s): levels seen {sorted(set(rf.quality_level.tolist()))}, "
                  f"withdrawal: {'YES (fail)' if withdrew else 'no'}; "
                  f"camera moved {1000 * np.ptp(rf.camera_xyz, axis=0).max():.2f} mm")
     text = "\n".join(lines) + "\n"

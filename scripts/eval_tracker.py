@@ -44,7 +44,7 @@ REALDATA = ROOT.parent / "shared" / "realdata"
 VIDEO = REALDATA / "cholec_smoke_1000f_256px.mp4"
 OUT = ROOT / "docs" / "tracker"
 LABELS = OUT / "real_labels_every10.csv"
-ANNOTATE_FRAMES = (0, 148, 233, 255, 340, 531, 870, 970)
+ANNOTATE_FRAMES = (0, 100, 148, 233, 255, 340, 870, 970)
 # The video's continuous segments (hard cuts from ../shared/realdata/README.md) and
 # what they show (by eye).
 SEGMENTS = (
@@ -178,8 +178,9 @@ def eval_real(params: TrackerParams, out: Path) -> dict:
 
     segs = [dict(first=a, last=b, what=w, detected=float(vis[a:b + 1].mean()))
             for a, b, w in SEGMENTS if b < n]
+    annotated = {str(f): bool(vis[f]) for f in ANNOTATE_FRAMES if f < n}
     res: dict = dict(
-        frames=n, fps=fps, detected_fraction=float(vis.mean()), segments=segs,
+        frames=n, fps=fps, detected_fraction=float(vis.mean()), segments=segs, annotated=annotated,
         mean_confidence_detected=float(conf[vis].mean()) if vis.any() else float("nan"),
         tracker_visible_fraction=float(tv.mean()), detections_inside_image=bool(inside),
         ms_256_median=float(np.median(ms256)), ms_256_p95=float(np.percentile(ms256, 95)),
@@ -355,11 +356,11 @@ def write_readme(out: Path, real: dict, sim: list[dict] | None) -> None:
         "recover most but not all).",
         "",
         "Annotated frames (green: reported candidate with confidence, red: candidate below",
-        "`min_confidence`; outline = the segmented component): "
-        + ", ".join(f"`real_{f:04d}.jpg`" for f in ANNOTATE_FRAMES) + " (255: a hazy",
-        "miss, the shaft merged with a pale strip at the field edge, confidence below 0.3;",
-        "870: no instrument); contact sheet of 48 evenly spaced frames:",
-        "`contact_sheet_real.jpg`.",
+        "`min_confidence`; outline = the segmented component; 870 has no instrument, 100 a",
+        "red-lit dark shaft the colour cue misses):",
+        ", ".join(f"`real_{f:04d}.jpg` ({'detected' if r.get('annotated', {}).get(str(f)) else 'none'})"
+                  for f in ANNOTATE_FRAMES) + ";",
+        "contact sheet of 48 evenly spaced frames: `contact_sheet_real.jpg`.",
         "",
         "## Simulator",
         "",

@@ -258,8 +258,8 @@ class LensContamination:
         lum = (far @ np.array([0.299, 0.587, 0.114], np.float32)) / 140.0
         for k in ks:
             a, col = self.layer(k)
-            tint = col * np.clip(0.55 + 0.45 * lum, 0.4, 1.25)[..., None]
-            inner = far * 0.25 + tint * 0.75
+            tint = col * np.clip(0.8 + 0.2 * lum, 0.7, 1.1)[..., None]
+            inner = far * 0.1 + tint * 0.9
             f = f * (1.0 - a[..., None]) + inner * a[..., None]
         return np.clip(f, 0, 255).astype(np.uint8)
 

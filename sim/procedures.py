@@ -141,10 +141,13 @@ class ToolPath:
             push = self.port[:2] - p[:2]
             push = -push / max(float(np.linalg.norm(push)), 1e-9)   # forward, away from the port
             k = self._press_profile(s, tl)
-            return p + np.array([push[0], push[1], 0.0]) * 0.0015 * k
+            xy = p[:2] + push * 0.0015 * k
+            return self._world(np.array([xy[0], xy[1], PRESS_HOVER]))
         if s.kind == "pull":
             p = self._world(np.array([s.a[0], s.a[1], PRESS_HOVER]))
-            return p + self._pull_profile(s, tl) * s.depth * s.direction
+            p = p + self._pull_profile(s, tl) * s.depth * s.direction
+            p[2] = max(p[2], float(self.surface(p[0], p[1])) + PRESS_HOVER)
+            return p
         if s.kind == "withdraw":
             return self._out_point(s.a, min_jerk(tau))
         if s.kind == "absent":
@@ -328,7 +331,9 @@ class ProcedureConfig:
     tasks: tuple[str, ...] | None = None   # fixed task order, "kind" or "kind:seconds" (tests); None: from the seed
     tissue_seed: int | None = None         # None: from the seed (a new anatomy per procedure)
     write_images: bool = True
-    tissue_detail: float = 0.08            # fine tissue grain (WorldConfig.tissue_detail)
+    tissue_detail: float = 0.12            # fine tissue grain (WorldConfig.tissue_detail)
+    texture_size: int = 2048               # tissue texture texels per side (tests: 512 builds faster)
+    expert_overrides: dict = field(default_factory=dict)  # ExpertParams fields to override (tests)
 
 
 @dataclass
@@ -706,6 +711,103 @@ def depth_events(t: np.ndarray, z: np.ndarray, rel_min: float = 0.08, t_min: flo
     return out
 
 
+# =========================================================================== deterministic CDR
+class _Cdr:
+    """Little-endian CDR (XCDR1) writer with zeroed padding.
+
+    Why not rclpy.serialization.serialize_message: it leaves the alignment padding
+    bytes uninitialised (they differ from run to run), so bags of the same seed would
+    differ byte-wise. The three message types a procedure records are encoded here;
+    tests check that rclpy deserialises them to the same messages.
+    """
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")   # CDR_LE encapsulation
+
+    def _align(self, n: int) -> None:
+        pad = (-(len(self.buf) - 4)) % n
+        self.buf += b"\x00" * pad
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.buf += int(v).to_bytes(4, "little", signed=False)
+
+    def i32(self, v: int) -> None:
+        self._align(4)
+        self.buf += int(v).to_bytes(4, "little", signed=True)
+
+    def u8(self, v: int) -> None:
+        self.buf.append(int(v) & 0xFF)
+
+    def string(self, s: str) -> None:
+        b = s.encode("utf-8") + b"\x00"
+        self.u32(len(b))
+        self.buf += b
+
+    def f64_seq(self, vals: Sequence[float], fixed: bool = False) -> None:
+        if not fixed:
+            self.u32(len(vals))
+        if len(vals):
+            self._align(8)
+            self.buf += np.asarray(vals, "<f8").tobytes()
+
+    def header(self, t_ns: int, frame_id: str) -> None:
+        self.i32(t_ns // 1_000_000_000)
+        self.u32(t_ns % 1_000_000_000)
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+def cdr_joint_state(t_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float]) -> bytes:
+    c = _Cdr()
+    c.header(t_ns, "")
+    c.u32(len(names))
+    for n in names:
+        c.string(n)
+    c.f64_seq(position)
+    c.f64_seq(velocity)
+    c.f64_seq([])
+    return c.bytes()
+
+
+def cdr_image_rgb8(t_ns: int, frame_id: str, rgb: np.ndarray) -> bytes:
+    h, w = rgb.shape[:2]
+    c = _Cdr()
+    c.header(t_ns, frame_id)
+    c.u32(h)
+    c.u32(w)
+    c.string("rgb8")
+    c.u8(0)
+    c.u32(3 * w)
+    data = np.ascontiguousarray(rgb, np.uint8).tobytes()
+    c.u32(len(data))
+    c.buf += data
+    return c.bytes()
+
+
+def cdr_camera_info(t_ns: int, frame_id: str, K: np.ndarray, width: int, height: int) -> bytes:
+    K = np.asarray(K, float).reshape(3, 3)
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    c = _Cdr()
+    c.header(t_ns, frame_id)
+    c.u32(height)
+    c.u32(width)
+    c.string("plumb_bob")
+    c.f64_seq([0.0] * 5)
+    c.f64_seq(K.reshape(9), fixed=True)
+    c.f64_seq(np.eye(3).reshape(9), fixed=True)
+    c.f64_seq(P.reshape(12), fixed=True)
+    c.u32(0)
+    c.u32(0)
+    for _ in range(4):   # roi: x_offset, y_offset, height, width
+        c.u32(0)
+    c.u8(0)              # do_rectify
+    return c.bytes()
+
+
 # =========================================================================== runner
 @dataclass
 class ProcedureResult:
@@ -713,13 +815,6 @@ class ProcedureResult:
     truth: dict
     wall_s: float
     frames: int
-
-
-def _time_msg(t: float):
-    from builtin_interfaces.msg import Time
-
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def _round_list(a: np.ndarray, nd: int) -> list:
@@ -730,13 +825,10 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                   name: str | None = None) -> ProcedureResult:
     """Simulate one procedure and write its bag folder ``out_dir/name`` plus ``truth.json``."""
     import yaml
-    from rclpy.serialization import serialize_message
     from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import JointState
 
     from lapcam_nodes.core.controller import ControllerCore
     from lapcam_nodes.core.kinematics import ScopeKinematics
-    from lapcam_nodes.image_codec import camera_info, rgb_to_image
     from offline.bag import BagWriter
     from offline.bag.writer import qos_from_rclpy
     from sim.camera_model import CameraModel
@@ -753,7 +845,8 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
         .scaled(cfg.width, cfg.height)
     tissue_seed = int(cfg.tissue_seed if cfg.tissue_seed is not None else 1000 + int(seed) % 997)
     world = SimWorld(WorldConfig.from_yaml(camera=cam, scenario="dwell", seed=int(seed), tissue_seed=tissue_seed,
-                                           second_instrument=True, tissue_detail=cfg.tissue_detail))
+                                           second_instrument=True, tissue_detail=cfg.tissue_detail,
+                                           texture_size=int(cfg.texture_size)))
     try:
         T0 = world.camera_pose_matrix()
         ex = T0[:2, 0] / np.linalg.norm(T0[:2, 0])
@@ -766,6 +859,10 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
         lens = LensContamination(script.splatters, cfg.width, cfg.height)
 
         ep = ExpertParams.sample(int(seed))
+        for k, v in cfg.expert_overrides.items():
+            if not hasattr(ep, k):
+                raise TypeError(f"unknown ExpertParams field {k!r}")
+            setattr(ep, k, type(getattr(ep, k))(v))
         s_u = ep.step_frac * cfg.width
         params = controller_params_from_yaml(mode="predictor", rate_hz=cfg.control_hz, s_u=s_u, s_v=s_u,
                                              s_z_mm=ep.s_z_mm)
@@ -795,16 +892,10 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
         tr = None
         for i in range(n_steps):
             t = i * dt
-            stamp = _time_msg(t)
             t_ns = int(round(t * 1e9))
             q = world.q
             ctl.set_joint_state(t, names, q)
-            js = JointState()
-            js.header.stamp = stamp
-            js.name = names
-            js.position = [float(v) for v in q]
-            js.velocity = [float(v) for v in world.qdot]
-            bag.write("/joint_states", serialize_message(js), t_ns)
+            bag.write("/joint_states", cdr_joint_state(t_ns, names, q, world.qdot), t_ns)
             frame = t + 1e-9 >= next_frame
             decide = i % decide_every == 0
             if frame or decide:
@@ -830,10 +921,9 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                 img = lens.apply(img, t)
                 img = extraction_fade(img, fade)
                 if cfg.write_images:
-                    bag.write("/camera/image_raw", serialize_message(rgb_to_image(img, stamp, "camera_optical")), t_ns)
-                    bag.write("/camera/camera_info",
-                              serialize_message(camera_info(cam.K, cfg.width, cfg.height, stamp, "camera_optical")),
-                              t_ns)
+                    bag.write("/camera/image_raw", cdr_image_rgb8(t_ns, "camera_optical", img), t_ns)
+                    bag.write("/camera/camera_info", cdr_camera_info(t_ns, "camera_optical", cam.K, cfg.width,
+                                                                     cfg.height), t_ns)
                 ctl.set_image(t, cfg.width, cfg.height)
                 vis = tr.tip_in_view and fade < 0.5
                 ctl.set_tool(t, vis, float(tr.tip_uv[0]) if vis else math.nan,

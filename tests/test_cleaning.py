@@ -102,7 +102,7 @@ def test_full_sequence_with_confirmation() -> None:
     for t, c in out:
         by_state.setdefault(c.state, []).append(c)
     for c in by_state[RETRACTING] + by_state[WAITING]:
-        assert c.lambda_target == pytest.approx(0.92) and c.hold_lateral and c.pose_target is None
+        assert c.lambda_target == pytest.approx(CleaningParams().retract_lambda) and c.hold_lateral and c.pose_target is None
         assert not c.hold
     for c in by_state[REINSERTING]:
         assert c.lambda_target == pytest.approx(0.55) and c.hold_lateral
@@ -148,7 +148,7 @@ def test_confirmation_before_waiting_is_ignored_by_state() -> None:
     out = run(sup, plant, lambda t: SEVERE if t < 20 else CLEAR, 0.0, 30.0,
               confirm_fn=lambda t, prev: True)
     retract = [c for _, c in out if c.state == RETRACTING]
-    assert len(retract) > 10  # lambda 0.55 -> 0.92 at 0.05/s takes ~7 s
+    assert len(retract) > 10  # lambda 0.55 -> 0.75 at 0.05/s takes ~4 s
     assert states(out)[:4] == [IDLE, RETRACTING, WAITING, REINSERTING]
     assert first_time(out, REINSERTING) - first_time(out, WAITING) <= DT + 1e-9
 
@@ -190,7 +190,7 @@ def test_request_starts_on_demand_even_when_clear() -> None:
     assert sup.request("voice: clean the lens").startswith("accepted")
     c = sup.update(1.0, CLEAR, plant.lam, plant.pose, False)
     assert c.state == RETRACTING and c.transition and "voice: clean the lens" in c.reason
-    assert c.lambda_target == pytest.approx(0.92)
+    assert c.lambda_target == pytest.approx(CleaningParams().retract_lambda)
     assert sup.request().startswith("ignored: already cleaning")
     out = run(sup, plant, lambda t: CLEAR, 1.05, 40.0)
     assert states(out) == [RETRACTING, WAITING, REINSERTING, RESTORING, VERIFYING, IDLE]
@@ -325,7 +325,7 @@ def test_invalid_inputs_hold_in_active_states(bad) -> None:
     assert len(sup.log) == n_log
     # valid input again: carries on
     c = sup.update(7.0, SEVERE, plant.lam, plant.pose, False)
-    assert c.state == RETRACTING and not c.hold and c.lambda_target == pytest.approx(0.92)
+    assert c.state == RETRACTING and not c.hold and c.lambda_target == pytest.approx(CleaningParams().retract_lambda)
 
 
 def test_invalid_inputs_in_idle_never_start_and_restart_the_trigger_timer() -> None:

@@ -73,7 +73,7 @@ def test_contamination_starts_withdrawal(tmp_path, ros_context, realdata):
         wait_until(node, ex, lambda: quality[-1].level == ViewQuality.LEVEL_CONTAMINATED, 20,
                    "contamination detected")
         wait_until(node, ex, lambda: states[-1].state == CleaningState.RETRACTING, 20, "withdrawal")
-        assert states[-1].lambda_target == pytest.approx(0.92)
+        assert states[-1].lambda_target == pytest.approx(0.75)  # config/supervisor.yaml
         assert sup.alive()
     finally:
         sup.stop()

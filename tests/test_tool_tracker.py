@@ -294,11 +294,11 @@ def real_run(realdata):
 
 @pytest.mark.timeout(60)
 def test_real_video_detection_fraction(real_run):
-    """Measured 0.740 of 1000 frames (docs/tracker/README.md); floor 0.65.
+    """Measured 0.760 of 1000 frames (docs/tracker/README.md); floor 0.65.
 
     About a quarter of the frames have no instrument or one the classical cue cannot
     see (chrome tools mirroring tissue, a red-lit dark shaft), so the fraction is
-    not expected near 1; the 0.09 margin absorbs decoder and threshold drift.
+    not expected near 1; the 0.11 margin absorbs decoder and threshold drift.
     """
     frames, dets, _ = real_run
     frac = np.mean([d.visible for d in dets])
@@ -313,9 +313,9 @@ def test_real_video_detection_fraction(real_run):
 
 @pytest.mark.timeout(60)
 def test_real_video_against_hand_labels(real_run):
-    """Measured on the every-10th-frame labels: 73/81 present frames detected, 0/9
-    absent frames with a detection, 60/73 detections within 20 px of a labelled tip.
-    Floors: 0.80, at most 1, 0.70."""
+    """Measured on the every-10th-frame labels: 74/81 present frames detected, 0/9
+    absent frames with a detection, 60/74 detections within 20 px of a labelled tip.
+    Floors: 0.80 (measured 0.91), at most 1 of 9, 0.70 (measured 0.81)."""
     _, dets, _ = real_run
     present = detected = absent = fp = hits = checked = 0
     for line in LABELS.read_text().splitlines():
@@ -354,8 +354,8 @@ def test_real_smoke_pairs_no_false_positives(realdata):
 
 @pytest.mark.timeout(60)
 def test_real_video_speed_sanity(real_run):
-    """Measured ~3 ms per 256x256 frame; only a gross regression should fail here
-    (the machine is shared), so the bound is loose."""
+    """Measured 1.7 ms CPU (median) per 256x256 frame; only a gross regression
+    should fail here (the machine is shared, this is wall time), so the bound is loose."""
     _, _, ms = real_run
     assert ms < 25.0, f"{ms:.1f} ms per frame"
 

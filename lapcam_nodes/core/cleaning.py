@@ -12,7 +12,7 @@ States (values match lapcam_msgs/msg/CleaningState.msg):
   clears by itself, and withdrawing the scope costs the surgeon the view).
   ``request()`` (voice "clean the lens", a service) starts one at the next update.
   The scope pose and penetration lambda at the start are stored.
-- RETRACTING: lambda_target = ``retract_lambda`` (0.92: nearly out; lambda is the
+- RETRACTING: lambda_target = ``retract_lambda`` (0.75 by default: 76 mm back along the shaft; lambda is the
   ratio of the external part of the shaft, larger = more retracted), with
   ``hold_lateral``: the controller keeps the shaft axis and only moves along it,
   under the RCM.  Reached within ``retract_tolerance`` -> WAITING.
@@ -72,7 +72,8 @@ Pose = tuple[Sequence[float], Sequence[float]]
 @dataclass
 class CleaningParams:
     trigger_hold_s: float = 1.5        # SEVERE/CONTAMINATED must last this long to start
-    retract_lambda: float = 0.92       # penetration ratio to retract to (larger = more out)
+    retract_lambda: float = 0.75       # penetration ratio to retract to (larger = more out; 0.75 = 76 mm
+                                       # back from the home pose, what the ER7 Pro wrist allows there)
     retract_tolerance: float = 0.01    # lambda units
     retract_timeout_s: float = 15.0    # retraction not reached -> FAILED
     wait_timeout_s: float = 10.0       # cleaning assumed done after this long in WAITING

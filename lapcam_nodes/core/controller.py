@@ -13,7 +13,7 @@ sequence > voice stop > voice direction > predictor direction > reactive baselin
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -57,7 +57,7 @@ def param_defaults() -> dict:
         "voice_timeout", "min_tool_confidence", "z_d", "feature_deadband_px", "s_u", "s_v", "s_z_mm",
         "lambda_desired", "rcm_fault_mm", "k_joint")}
     out.update(k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, lambda_weight=g.lambda_weight,
-               damping=g.damping)
+               k_joint_limits=g.k_joint_limits, damping=g.damping)
     out.update({"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
                 "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
                 "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
@@ -75,15 +75,15 @@ def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
     if len(ws) % 4:
         raise ValueError("limits.workspace must be a flat list of [nx, ny, nz, b] planes")
     gains = IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=float(p["k_lambda"]),
-                         lambda_weight=float(p["lambda_weight"]), damping=float(p["damping"]))
+                         lambda_weight=float(p["lambda_weight"]), k_joint_limits=float(p["k_joint_limits"]),
+                         damping=float(p["damping"]))
     limits = SafetyLimits(
         velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"], qddot_max=p["limits.qddot_max"],
         v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"], lam_max=p["limits.lam_max"],
         lam_dot_max=p["limits.lam_dot_max"], workspace=[(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)],
         k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"], urdf_path=str(urdf_path),
         joint_names=tuple(joint_names))
-    scalars = {k: p[k] for k in param_defaults() if "." not in k and not k.startswith(("k_f", "k_rcm", "k_lambda",
-                                                                                      "lambda_weight", "damping"))}
+    scalars = {f.name: p[f.name] for f in fields(ControllerParams) if f.name not in ("gains", "limits")}
     return ControllerParams(**scalars, gains=gains, limits=limits)
 
 
@@ -324,21 +324,32 @@ class ControllerCore:
             else:
                 return self._hold(MODE_HOLD, "no fresh direction command", **info)
 
+        law = None
         if x_ref is None:
-            out = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar)
-            x_ref = np.concatenate([out.qdot, [out.lam_dot]])
+            law = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar,
+                                   self.q, self.kin.lower, self.kin.upper)
+            x_ref = np.concatenate([law.qdot, [law.lam_dot]])
         J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
         res = self.filter.filter(x_ref=x_ref, q=self.q, qdot_prev=self.qdot_prev, lam=lam,
                                  J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
                                  J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
         if not res.ok:
-            # The filter's hold is the decelerating command nearest zero (within the
-            # acceleration limit), so a failed solve after fast motion still brakes smoothly.
-            hold = res.x[: self.n]
-            self.qdot_prev = hold
-            return Output(hold, MODE_HOLD, f"safety filter: {res.status}", "none", feature_desired=tuple(f_d),
-                          lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
+            # Zero, not the filter's decelerating ramp: a ramp that the solver could not make
+            # consistent with the RCM drags the shaft through the abdominal wall (measured:
+            # 2.3 mm in 5 cycles); stopping now keeps the pivot.
+            return self._hold(MODE_HOLD, f"safety filter: {res.status}", feature_desired=tuple(f_d),
+                              lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
         qdot = res.x[: self.n]
+        if law is not None:
+            # Never let the filter's nearest feasible command work against the task (near a
+            # joint limit it can: the projection is in joint space): hold instead.
+            e_f = np.asarray(f_d) - f
+            if np.linalg.norm(e_f) > self.p.feature_deadband_px and float(law.J[:2, : self.n] @ qdot @ e_f) < 0:
+                return self._hold(MODE_HOLD, "safety filter: its command would move the view away from the target",
+                                  feature_desired=tuple(f_d), lam_d=lam_d, **info)
+            if x_ref[-1] * res.x[-1] < 0 and abs(x_ref[-1]) > 0.01 and abs(res.x[-1]) > 0.002:
+                return self._hold(MODE_HOLD, "safety filter: its command would reverse the depth motion",
+                                  feature_desired=tuple(f_d), lam_d=lam_d, **info)
         self.qdot_prev = qdot
         return Output(qdot, mode, "", source, feature_desired=tuple(f_d), lam_d=lam_d,
                       tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,

@@ -89,6 +89,7 @@ class IbvsRcmGains:
     k_f: tuple[float, float] = (2.0, 2.0)             # 1/s, pixel error gains (K_f diagonal)
     k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
     k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
+    k_joint_limits: float = 0.0                       # 1/s, null-space push away from joint limits (0 = paper)
     lambda_weight: float = 1.0                        # cost of lam_dot against qdot in J#'s minimum norm;
                                                       # > 1 stops the RCM rows from sliding lambda (depth)
                                                       # to centre the image. 1 = the paper's plain J#
@@ -120,7 +121,8 @@ class IbvsRcmLaw:
     def __init__(self, gains: IbvsRcmGains | None = None):
         self.gains = gains if gains is not None else IbvsRcmGains()
 
-    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar) -> LawOutput:
+    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
+                q=None, q_lower=None, q_upper=None) -> LawOutput:
         """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
@@ -149,10 +151,14 @@ class IbvsRcmLaw:
         J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5)
         gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
         x = J_pinv @ (gains * e_t)
-        # Null-space term: omega only has a lambda component, so (I - J# J) omega
-        # = omega_lam * (e_last - J# J[:, -1]) (also with the weighted J#, whose
+        # Null-space term (I - J# J) omega: lambda toward lambda_d (the paper) and,
+        # optionally, joints toward mid-range (also valid with the weighted J#, whose
         # projector is C (I - (WJC)# WJC) C^-1).
-        omega_lam = g.k_lambda * (lam_d - lam)
-        x -= omega_lam * (J_pinv @ J[:, -1])
-        x[-1] += omega_lam
+        omega = np.zeros(n + 1)
+        omega[-1] = g.k_lambda * (lam_d - lam)
+        if g.k_joint_limits > 0 and q is not None:
+            # -grad of sum(((q - mid) / range)^2): toward mid-range, only where it costs no task.
+            mid, rng = 0.5 * (q_upper + q_lower), (q_upper - q_lower)
+            omega[:n] = -g.k_joint_limits * 2.0 * (np.asarray(q) - mid) / rng ** 2 * rng.mean()
+        x += omega - J_pinv @ (J @ omega)
         return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J, e_t=e_t)

@@ -169,12 +169,23 @@ def validate_image(image: object, min_side: int = 16) -> np.ndarray:
 _KERNELS: dict[int, np.ndarray] = {}
 
 
-def _kernel(n: int) -> np.ndarray:
+def _kernel(n: int, rect: bool = False) -> np.ndarray:
+    """Elliptic (shape-sensitive morphology) or square (fast, separable) kernel."""
     n = max(1, int(n))
-    k = _KERNELS.get(n)
+    key = -n if rect else n
+    k = _KERNELS.get(key)
     if k is None:
-        k = _KERNELS[n] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
+        shape = cv2.MORPH_RECT if rect else cv2.MORPH_ELLIPSE
+        k = _KERNELS[key] = cv2.getStructuringElement(shape, (n, n))
     return k
+
+
+def _cc(mask: np.ndarray):
+    """connectedComponentsWithStats, with 16-bit labels when they cannot overflow
+    (several times faster at the working resolution)."""
+    h, w = mask.shape
+    ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+    return cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=ltype)
 
 
 def _features(rgb: np.ndarray, p: TrackerParams):
@@ -190,14 +201,12 @@ def _features(rgb: np.ndarray, p: TrackerParams):
     stop = _field_stop(mx, p)
     field_mask = stop == 0
     usable = ((mn < p.specular_min) & field_mask).astype(np.uint8)
-    # border band: near the image edge or near the black field stop
-    if stop.any():
-        dist = cv2.distanceTransform(1 - stop, cv2.DIST_L2, 3)
-    else:
-        dist = None
-    band = _near_border(dist, stop.shape, p.border_margin_px)
-    rim = _near_border(dist, stop.shape, p.rim_px) if p.rim_px > 0 else None
-    return rn, usable, field_mask, band, rim, dist
+    # near the image edge or the black field stop: the border band (entry test),
+    # the zone where a tip is "on the border", the rim (thin structures removed)
+    band = _near_border(stop, p.border_margin_px)
+    tip_zone = _near_border(stop, p.min_tip_border_px)
+    rim = _near_border(stop, p.rim_px) if p.rim_px > 0 else None
+    return rn, usable, field_mask, band, rim, tip_zone
 
 
 def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
@@ -208,11 +217,11 @@ def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
     of the short side from the nearest edge); a shaft reaches into the image.
     """
     dark = (mx <= p.field_dark_v).astype(np.uint8)
-    if not dark.any():
-        return dark
+    if not (dark[0].any() or dark[-1].any() or dark[:, 0].any() or dark[:, -1].any()):
+        return np.zeros_like(dark)          # nothing dark touches the edge: no stop
     h, w = dark.shape
     depth = p.stop_depth_fraction * min(h, w)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    n, labels, stats, _ = _cc(dark)
     stop = np.zeros_like(dark)
     for lab in range(1, n):
         x0, y0, bw, bh, area = (int(v) for v in stats[lab])
@@ -231,13 +240,10 @@ def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
     return stop
 
 
-def _near_border(dist: np.ndarray | None, shape: tuple[int, int], m: int) -> np.ndarray:
-    """uint8 mask of pixels within m of the image edge or of the field stop.
-
-    ``dist``: distance to the nearest field-stop pixel (None when there is none).
-    """
-    m = max(1, int(m))
-    near = (dist <= m).astype(np.uint8) if dist is not None else np.zeros(shape, np.uint8)
+def _near_border(stop: np.ndarray, m: float) -> np.ndarray:
+    """uint8 mask of pixels within m (Chebyshev distance) of the image edge or the stop."""
+    m = max(1, int(round(m)))
+    near = cv2.dilate(stop, _kernel(2 * m + 1, rect=True)) if stop.any() else np.zeros_like(stop)
     near[:m, :] = 1
     near[-m:, :] = 1
     near[:, :m] = 1
@@ -256,9 +262,9 @@ def _clean(mask: np.ndarray, p: TrackerParams) -> np.ndarray:
 class _Frame:
     """Per-frame maps and limits shared by the component search (working pixels)."""
 
-    def __init__(self, rn, usable, field_mask, band, stop_dist, n_field, p: TrackerParams, reject):
+    def __init__(self, rn, usable, field_mask, band, tip_zone, n_field, p: TrackerParams, reject):
         self.rn, self.usable, self.field, self.band = rn, usable, field_mask, band
-        self.stop_dist = stop_dist
+        self.tip_zone = tip_zone
         self.p = p
         self.reject = reject
         self.min_area = p.min_area_fraction * n_field
@@ -311,10 +317,7 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
     tip = cont[s >= float(s.max()) - band].mean(axis=0)
     tx = min(fr.w - 1, max(0, int(round(X0 + tip[0]))))
     ty = min(fr.h - 1, max(0, int(round(Y0 + tip[1]))))
-    edge_d = min(tx, ty, fr.w - 1 - tx, fr.h - 1 - ty)
-    if fr.stop_dist is not None:
-        edge_d = min(edge_d, float(fr.stop_dist[ty, tx]))
-    if edge_d < p.min_tip_border_px:
+    if fr.tip_zone[ty, tx]:
         return "tip on the border"        # a region hugging the edge, not an instrument
 
     hull_area = cv2.contourArea(cv2.convexHull(cont.astype(np.float32)))
@@ -323,7 +326,7 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
         return f"solidity {solidity:.2f}"
 
     rp = p.ring_px
-    ring = cv2.dilate(comp, _kernel(2 * rp + 1))
+    ring = cv2.dilate(comp, _kernel(2 * rp + 1, rect=True))
     ring = (ring > 0) & (comp == 0) & fr.field[Y0:Y0 + H, X0:X0 + W]
     if exclude is not None:
         ring &= exclude == 0
@@ -360,7 +363,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
     with a pale strip along the field edge or a whitish organ beside it.
     """
     p = fr.p
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n_lab, labels, stats, _ = _cc(mask)
     rp = p.ring_px
     for lab in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
         area = int(stats[lab, cv2.CC_STAT_AREA])
@@ -395,7 +398,7 @@ def _search(fr: _Frame, mask: np.ndarray, X0: int, Y0: int, level: int, thr: lis
             continue
         for k in p.split_px:
             opened = cv2.morphologyEx(comp, cv2.MORPH_OPEN, _kernel(k))
-            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+            n2, lab2, st2, _ = _cc(opened)
             for j in range(1, n2):
                 a2 = int(st2[j, cv2.CC_STAT_AREA])
                 if a2 < fr.min_area:
@@ -430,11 +433,11 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     sx = w0 / rgb.shape[1]
     sy = h0 / rgb.shape[0]
 
-    rn, usable, field_mask, band, rim, stop_dist = _features(rgb, p)
+    rn, usable, field_mask, band, rim, tip_zone = _features(rgb, p)
     n_field = int(np.count_nonzero(field_mask))
     if n_field < 0.05 * field_mask.size:
         return []
-    tissue_med = float(np.median(rn[field_mask][::3]))
+    tissue_med = float(np.median(rn[::2, ::2][field_mask[::2, ::2]]))
     thr0 = float(np.clip(p.rel_threshold * tissue_med, p.thr_min, p.thr_max))
     thr = [thr0 + off for off in p.level_offsets]
 
@@ -442,7 +445,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
         if reasons is not None:
             reasons.append((level, area, why))
 
-    fr = _Frame(rn, usable, field_mask, band, stop_dist, n_field, p, reject)
+    fr = _Frame(rn, usable, field_mask, band, tip_zone, n_field, p, reject)
     mask0 = _clean(cv2.bitwise_and((rn < thr[0]).astype(np.uint8), usable), p)
     if rim is not None and p.rim_open_px > 1:
         # thin strips along the field edge (vignetting, haze at the rim) are not

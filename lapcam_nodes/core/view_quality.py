@@ -31,7 +31,8 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
 - Lens contamination: B_t = "locally degraded" map on a coarse grid (one map cell
   per ``map_cell_px`` working pixels, 64x64 at 256): local RMS gradient below
   ``tex_ratio`` x the frame's 75th percentile inside R_surg (a lens blob is out of
-  focus, so smooth), or abnormal colour (saturated blood red or fat yellow) with
+  focus, so smooth) and not dark (``smooth_min_level``: a smooth dark cell is an
+  instrument shaft or a shadow), or abnormal colour (saturated blood red or fat yellow) with
   local gradient below the looser ``colour_tex_ratio`` x that percentile.  Relative
   to the frame, so a global haze (which lowers all gradients together) is a
   visibility problem, not contamination.  Over a sliding window of
@@ -122,6 +123,9 @@ class ViewQualityParams:
     tex_ref_percentile: float = 75.0  # frame reference of local texture (robust to a large blob)
     tex_ratio: float = 0.20           # degraded: local RMS gradient < 0.20 x reference
     colour_tex_ratio: float = 0.40    # abnormal-colour cells: degraded below 0.40 x reference
+    smooth_min_level: float = 45.0    # grey level: a dark smooth cell is an instrument shaft or a shadow,
+                                      # not a lens smudge (blood is caught by its colour); a still black
+                                      # shaft otherwise reads as contamination (seen on the simulator)
     colour_min_saturation: int = 150  # 0..255 (OpenCV HSV)
     red_hue_max: int = 8              # OpenCV hue 0..180: red is <= 8 or >= 180 - 8
     red_min_value: int = 50
@@ -281,7 +285,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
 
     ref = float(np.percentile(E[roi], p.tex_ref_percentile))
     if ref > 1e-6:
-        degraded = E < p.tex_ratio * ref
+        degraded = (E < p.tex_ratio * ref) & (M >= p.smooth_min_level)
         if colour:
             small = cv2.resize(im[:Hc, :Wc], (mw, mh), interpolation=cv2.INTER_AREA)
             small = np.clip(small, 0, 255).astype(np.uint8)
