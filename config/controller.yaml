@@ -27,6 +27,7 @@
     lambda_weight: 10.0          # cost of sliding lambda in J#'s minimum norm. 1 is the paper's plain J#,
                                  # which also uses depth to centre the image: on the 60 s sweep the camera
                                  # then travelled 94 mm in z; with 10, 18 mm (python -m sim.closed_loop --set lambda_weight=1)
+    k_joint_limits: 0.0          # 1/s, null-space push toward mid-range joints (0 = the paper's law)
     damping: 1.0e-4
     # Output in ros2_control's forward-command convention.
     command_interface: velocity  # velocity: joint velocities; position: integrated positions

@@ -14,6 +14,9 @@ message), so nodes started with use_sim_time follow the bag: that is how recorde
 runs are replayed through the stack (scripts/replay.sh --stack). A recorded /clock
 is never republished. Looping restarts /clock at the start time (time jumps back).
 
+``realtime_priority`` > 0 runs the publishing thread under SCHED_FIFO (root or
+CAP_SYS_NICE; else it says so and runs normally), so a busy machine delays it less.
+
 ``wait_for_nodes``: start only once these nodes are in the graph and every one of
 our publishers has matched all subscriptions the graph shows on its topic (so the
 first messages are not lost to discovery), or after ``startup_timeout`` s.
@@ -22,6 +25,7 @@ first messages are not lost to discovery), or after ``startup_timeout`` s.
 """
 from __future__ import annotations
 
+import os
 import queue
 import re
 import signal
@@ -39,7 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from lapcam_nodes.common import declare, resolve_path
+from lapcam_nodes.common import declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagReader
 
@@ -101,7 +105,7 @@ class BagPlayer(Node):
         super().__init__("bag_player")
         p = declare(self, bag="", rate=1.0, start_offset=0.0, duration=0.0, loop=False, topics=[""],
                     exclude=[""], remap=[""], publish_clock=True, clock_rate=100.0,
-                    wait_for_nodes=[""], startup_timeout=30.0, ack_timeout=2.0)
+                    wait_for_nodes=[""], startup_timeout=30.0, ack_timeout=2.0, realtime_priority=0)
         if not p["bag"]:
             raise ValueError("parameter 'bag' is required")
         if not p["rate"] > 0:
@@ -202,6 +206,11 @@ class BagPlayer(Node):
     def _prefetch(self, out: queue.Queue, start_ns: int, end_ns: int | None, stop: threading.Event) -> None:
         """Reader thread: decompressing and parsing chunks (zstd and CRC release the GIL)
         overlaps with the waits, so a new chunk never delays a due message."""
+        if self.p["realtime_priority"] > 0:  # only the publishing thread runs SCHED_FIFO
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
         try:
             for item in self.reader.messages(topics=list(self.pubs), start_ns=start_ns, end_ns=end_ns):
                 while not stop.is_set():
@@ -258,6 +267,8 @@ class BagPlayer(Node):
 
     def run(self) -> None:
         self.wait_for_nodes()
+        if self.p["realtime_priority"] > 0:
+            self.get_logger().info(f"publishing thread: {set_realtime_priority(self.p['realtime_priority'])}")
         loops = 0
         while rclpy.ok() and not self.stopped:
             t0 = time.monotonic()

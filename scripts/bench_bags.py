@@ -96,8 +96,11 @@ def pct(values, q):
 
 
 # ----------------------------------------------------------------------------- (ii) sink process
-def sink_main(bag: str, out: str, idle_s: float) -> int:
-    """Subscribe to every played topic (raw), note the DDS reception time of each message."""
+def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
+    """Subscribe to every played topic (raw), note the DDS reception time of each message.
+
+    ``rt`` > 0: the DDS threads (which take the reception timestamps) run SCHED_FIFO;
+    the Python thread that stores them goes back to normal scheduling."""
     import rclpy
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
@@ -107,6 +110,8 @@ def sink_main(bag: str, out: str, idle_s: float) -> int:
     from offline.bag import BagReader
 
     info = BagReader(bag).topic_info()
+    if rt > 0:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
     rclpy.init()
     node = Node("bench_sink")
     got: list[tuple[str, int, int, str]] = []
@@ -121,6 +126,8 @@ def sink_main(bag: str, out: str, idle_s: float) -> int:
         node.create_subscription(get_message(ti.type), name, lambda d, mi, t=name: cb(t, d, mi),
                                  QoSProfile(depth=5000, reliability=q.reliability, durability=q.durability),
                                  raw=True)
+    if rt > 0:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     expected = sum(ti.count for n, ti in info.items() if n != "/clock")
     # A 1 ms sleeper: a gap > 20 ms means this whole machine stalled (e.g. hypervisor steal),
     # which the report then tells apart from the player's own timing.
@@ -227,8 +234,8 @@ def record(args, work: Path, env: dict) -> dict:
     bag_minutes = (t_last - t_first) * 1e-9 / 60
     # /proc sampling: the last sample before exit vs the first after the process appeared
     proc_cpu = None
-    if len(samples) >= 2:
-        (w0, c0), (w1, c1) = samples[0], samples[-1]
+    if samples:
+        w1, c1 = samples[-1]
         proc_cpu = {"cpu_s": c1, "wall_s": w1 - rec_start, "share": c1 / max(w1 - rec_start, 1e-9)}
     return dict(cmd=" ".join(cmd), bag=str(bag), wall_s=wall, sim_t=sim_t, sim_wall=sim_wall, rtf=rtf,
                 frames=frames, steps=int(round(sim_t * 100)), stats=stats, info={k: v.count for k, v in info.items()},
@@ -237,18 +244,20 @@ def record(args, work: Path, env: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- (ii) replay
-def replay(args, work: Path, env: dict, bag: str) -> dict:
+def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
     import numpy as np
 
     from offline.bag import BagReader
 
-    out = work / "sink.json"
-    sink_log = open(work / "sink.log", "w")
-    sink = subprocess.Popen([sys.executable, __file__, "--sink", bag, str(out)], cwd=ROOT, env=env,
+    out = work / f"sink_rt{rt}.json"
+    sink_log = open(work / f"sink_rt{rt}.log", "w")
+    sink = subprocess.Popen([sys.executable, __file__, "--sink", bag, str(out), str(rt)], cwd=ROOT, env=env,
                             stdout=sink_log, stderr=subprocess.STDOUT, start_new_session=True)
     cmd = ["bash", "scripts/replay.sh", bag, "--rate", "1", "--with-commands", "--wait-for", "bench_sink"]
+    if rt > 0:
+        cmd += ["--rt-priority", str(rt)]
     print("$", " ".join(cmd), flush=True)
-    logs = work / "logs_replay"
+    logs = work / f"logs_replay_rt{rt}"
     logs.mkdir()
     ru0, w0 = _children_cpu(), time.monotonic()
     player = subprocess.run(cmd, cwd=ROOT, env=dict(env, LAPCAM_LOGDIR=str(logs)), capture_output=True,
@@ -266,7 +275,8 @@ def replay(args, work: Path, env: dict, bag: str) -> dict:
     sink_log.close()
     res = json.loads(out.read_text())
     got, stalls = res["got"], res["stalls"]
-    player_lines = [ln for ln in (player.stdout + player.stderr).splitlines() if "pass 1" in ln]
+    player_lines = [ln for ln in (player.stdout + player.stderr).splitlines()
+                    if "pass 1" in ln or "publishing thread" in ln]
 
     # match each received message to its bag message: per topic, by content, in order
     queues: dict[tuple[str, str], list[int]] = {}
@@ -316,14 +326,15 @@ def replay(args, work: Path, env: dict, bag: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- report
-def report(args, rec: dict, rep: dict, load: list[str], started: str) -> str:
+def report(args, rec: dict, reps: list[dict], load: list[str], started: str) -> str:
     st = rec["stats"]
     lines = [
         "# Bag recording and replay benchmark (scripts/bench_bags.py)",
         f"date:     {started}",
         f"machine:  {machine()}",
         f"load avg: before {load[0]}, after recording {load[1]}, after replay {load[2]} (1/5/15 min)",
-        f"command:  python scripts/bench_bags.py --duration {args.duration}{' --small' if args.small else ''}",
+        f"command:  python scripts/bench_bags.py --duration {args.duration:g}{' --small' if args.small else ''}"
+        f" --rt-priority {args.rt_priority}",
         "",
         "## (i) recording",
         f"$ {rec['cmd']}",
@@ -362,40 +373,49 @@ def report(args, rec: dict, rep: dict, load: list[str], started: str) -> str:
         f"{size_mib / max(rec['bag_minutes'], 1e-9):.0f} MiB per minute; raw CDR {raw_mib:.0f} MiB "
         f"(zstd ratio {raw_mib / max(size_mib, 1e-9):.2f})",
         "recorder log: " + " | ".join(ln.split("]: ", 1)[-1][:300] for ln in rec["rec_log_tail"]),
-        "",
-        "## (ii) replay at 1x into a separate subscriber process",
-        f"$ {rep['cmd']}",
-        f"machine CPU meanwhile: {rep['machine_cpu']}",
-        f"played {rep['played']} messages (all but /clock), received {rep['received']}, matched {rep['matched']}",
-        f"inter-message timing error |(recv delta) - (recorded delta)|: p50 {rep['delta_p50']:.3f} ms, "
-        f"p99 {rep['delta_p99']:.3f} ms, max {rep['delta_max']:.1f} ms  (target p99 < 5 ms: "
-        f"{'met' if rep['delta_p99'] < 5 else 'NOT met'})",
-        f"schedule error |recv - recorded time - median offset|: p50 {rep['sched_p50']:.3f} ms, "
-        f"p99 {rep['sched_p99']:.3f} ms",
-        f"machine stalls seen by a 1 ms sleeper in the subscriber: {rep['stalls']} over 20 ms "
-        f"(total {rep['stall_ms']:.0f} ms, longest {rep['stall_max_ms']:.0f} ms); without the {rep['excluded']} messages "
-        f"received in them or the 150 ms after: delta p50 {rep['clean_delta_p50']:.3f} ms, "
-        f"p99 {rep['clean_delta_p99']:.3f} ms; schedule p99 {rep['clean_sched_p99']:.3f} ms",
-        "player: " + " | ".join(ln.split("]: ", 1)[-1] for ln in rep["player"]),
-        f"CPU: player {rep['player_cpu']:.1f} s over {rep['player_wall']:.0f} s wall "
-        f"({100 * rep['player_cpu'] / max(rep['player_wall'], 1e-9):.0f} % of a core, start-up included), "
-        f"subscriber {rep['sink_cpu']:.1f} s",
-        "",
-        f"{'topic':<34}{'n':>7}{'delta p50':>11}{'delta p99':>11}{'sched p99':>11}  (ms)",
     ]
-    for topic, s in rep["per_topic"].items():
-        lines.append(f"{topic:<34}{s['n']:>7}{s['delta_p50']:>11.3f}{s['delta_p99']:>11.3f}{s['sched_p99']:>11.3f}")
+    for i, rep in enumerate(reps):
+        how = ("normal scheduling" if not rep["rt"] else
+               f"player's publishing thread and subscriber's DDS threads SCHED_FIFO {rep['rt']}")
+        lines += [
+            "",
+            f"## (ii{'abc'[i]}) replay at 1x into a separate subscriber process, {how}",
+            f"$ {rep['cmd']}",
+            f"machine CPU meanwhile: {rep['machine_cpu']}",
+            f"played {rep['played']} messages (all but /clock), received {rep['received']}, matched {rep['matched']}",
+            f"inter-message timing error |(recv delta) - (recorded delta)|: p50 {rep['delta_p50']:.3f} ms, "
+            f"p99 {rep['delta_p99']:.3f} ms, max {rep['delta_max']:.1f} ms  (target p99 < 5 ms: "
+            f"{'met' if rep['delta_p99'] < 5 else 'NOT met'})",
+            f"schedule error |recv - recorded time - median offset|: p50 {rep['sched_p50']:.3f} ms, "
+            f"p99 {rep['sched_p99']:.3f} ms",
+            f"machine stalls seen by a 1 ms sleeper in the subscriber: {rep['stalls']} over 20 ms "
+            f"(total {rep['stall_ms']:.0f} ms, longest {rep['stall_max_ms']:.0f} ms); without the {rep['excluded']} "
+            f"messages received in them or the 150 ms after: delta p50 {rep['clean_delta_p50']:.3f} ms, "
+            f"p99 {rep['clean_delta_p99']:.3f} ms; schedule p99 {rep['clean_sched_p99']:.3f} ms",
+            "player: " + " | ".join(ln.split("]: ", 1)[-1] for ln in rep["player"]),
+            f"CPU: player {rep['player_cpu']:.1f} s over {rep['player_wall']:.0f} s wall "
+            f"({100 * rep['player_cpu'] / max(rep['player_wall'], 1e-9):.0f} % of a core, start-up included), "
+            f"subscriber {rep['sink_cpu']:.1f} s",
+            "",
+            f"{'topic':<34}{'n':>7}{'delta p50':>11}{'delta p99':>11}{'sched p99':>11}  (ms)",
+        ]
+        for topic, s in rep["per_topic"].items():
+            lines.append(f"{topic:<34}{s['n']:>7}{s['delta_p50']:>11.3f}{s['delta_p99']:>11.3f}"
+                         f"{s['sched_p99']:>11.3f}")
     return "\n".join(lines) + "\n"
 
 
 def main() -> int:
     if len(sys.argv) >= 2 and sys.argv[1] == "--sink":
-        return sink_main(sys.argv[2], sys.argv[3], idle_s=5.0)
+        return sink_main(sys.argv[2], sys.argv[3], idle_s=5.0, rt=int(sys.argv[4]) if len(sys.argv) > 4 else 0)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds to record (60)")
     ap.add_argument("--small", action="store_true", help="320x240 instead of 640x480")
     ap.add_argument("--keep", help="keep the bags and logs in this new folder")
     ap.add_argument("--replay-only", metavar="BAG", help="skip (i): only replay BAG and print (ii)")
+    ap.add_argument("--rt-priority", type=int, default=10,
+                    help="also replay with the player's publishing thread and the subscriber's DDS threads "
+                         "under SCHED_FIFO at this priority (0: skip)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "bags.txt"))
     args = ap.parse_args()
     from dds_utils import claim_domain_id, ros_env
@@ -409,7 +429,7 @@ def main() -> int:
     if args.replay_only:
         try:
             c0 = cpu_times()
-            rep = replay(args, work, env, str(Path(args.replay_only).resolve()))
+            rep = replay(args, work, env, str(Path(args.replay_only).resolve()), args.rt_priority)
             rep["machine_cpu"] = cpu_use(c0, cpu_times())
         finally:
             if not args.keep:
@@ -422,10 +442,17 @@ def main() -> int:
         c1 = cpu_times()
         rec["machine_cpu"] = cpu_use(c0, c1)
         load.append(loadavg())
-        rep = replay(args, work, env, rec["bag"])
-        rep["machine_cpu"] = cpu_use(c1, cpu_times())
+        reps = []
+        for rt in (0, args.rt_priority):
+            if rt == 0 and reps:
+                continue
+            c2 = cpu_times()
+            rep = replay(args, work, env, rec["bag"], rt)
+            rep["machine_cpu"] = cpu_use(c2, cpu_times())
+            rep["rt"] = rt
+            reps.append(rep)
         load.append(loadavg())
-        text = report(args, rec, rep, load, started)
+        text = report(args, rec, reps, load, started)
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

@@ -51,7 +51,9 @@ def main(argv=None) -> int:
             lens.clean(t)
         return lens.apply(rgb, t)
 
-    r = run_closed_loop(a.duration, w, h, "dwell", image_filter=dirty_lens, cleaning=params)
+    # "sweep": the camera follows the tool, so the scene moves behind the blob (in a still
+    # view persistence cannot tell a blob from tissue, and the monitor waits for motion).
+    r = run_closed_loop(a.duration, w, h, "sweep", image_filter=dirty_lens, cleaning=params)
     st, t = r.cleaning_state, r.t
     lines = [f"# lens cleaning on the simulator ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
              f"# command: python scripts/eval_cleaning.py{' --small' if a.small else ''}",

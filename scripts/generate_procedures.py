@@ -4,6 +4,7 @@
 Usage:
     nice -n 10 python scripts/generate_procedures.py --out DIR --seeds 0-19 --workers 2
         [--duration 150] [--width 320 --height 240] [--fps 15] [--overwrite] [--ready FILE]
+    python scripts/generate_procedures.py --examples DIR/proc_0000 docs/procedures
 
 One process per procedure (concurrent.futures, spawn), each seed fully deterministic.
 Writes DIR/proc_<seed>/ (rosbag2 MCAP folder + truth.json) and DIR/index.json (seeds,
@@ -20,7 +21,6 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -67,9 +67,113 @@ def _worker(seed: int, out: str, cfg_kw: dict, niceness: int) -> dict:
             "primary_in_view": res.truth["summary"]["primary_in_view_when_usable"]}
 
 
+def pick_example_times(truth: dict) -> dict[str, float]:
+    """Frame times that show each situation (clear, smoke, contamination, two instruments, deformation)."""
+    import numpy as np
+
+    fr = truth["frames"]
+    t = np.array(fr["t"])
+    smoke = np.array(fr["smoke_density"])
+    cont = np.array(fr["contamination_coverage"])
+    fade = np.array(fr["scope_out_fade"])
+    in1 = np.array(fr["primary_in_view"])
+    in2 = np.array(fr["secondary_in_view"])
+    ev = truth["events"]
+    busy = np.zeros(len(t), bool)
+    for e in ev:
+        if e["type"] in ("visibility", "contamination", "interaction"):
+            busy |= (t >= e["t_s"] - 1.0) & (t <= e["t_e"] + 1.0)
+    quiet = in1 & ~busy & (fade == 0) & (smoke == 0) & (cont == 0)
+    if (quiet & ~in2).any():
+        quiet &= ~in2
+    out: dict[str, float] = {}
+    if quiet.any():
+        out["clear"] = float(t[np.nonzero(quiet)[0][len(np.nonzero(quiet)[0]) // 2]])
+    sev = [e for e in ev if e["type"] == "visibility" and e["subtype"] == "severe"]
+    if sev:
+        m = (t >= sev[0]["t_s"]) & (t <= sev[0]["t_e"])
+        out["smoke"] = float(t[m][np.argmax(smoke[m])])
+    con = [e for e in ev if e["type"] == "contamination"]
+    if con:
+        m = (t >= con[0]["t_s"] + 0.8) & (fade == 0) & (cont > 0)
+        if m.any():
+            out["contamination"] = float(t[m][0])
+    both = in1 & in2 & (smoke == 0) & (cont == 0) & (fade == 0)
+    if both.any():
+        w, h = truth["resolution"]
+        uv1 = np.array([[np.nan] * 2 if p is None else [np.nan if v is None else v for v in p]
+                        for p in fr["primary_uv"]], float)
+        uv2 = np.array([[np.nan] * 2 if p is None else [np.nan if v is None else v for v in p]
+                        for p in fr["secondary_uv"]], float)
+        sep = np.linalg.norm(uv1 - uv2, axis=1) / w
+        margin = np.minimum(np.minimum(uv1, uv2).min(axis=1) / w,
+                            np.minimum(np.array([w, h]) - np.maximum(uv1, uv2), 1e9).min(axis=1) / w)
+        score = np.where(both & (sep > 0.15) & (sep < 0.5), margin, -np.inf)
+        k = int(np.argmax(score)) if np.isfinite(score).any() else int(np.nonzero(both)[0][0])
+        out["two_instruments"] = float(t[k])
+    return out
+
+
+def write_deformation_example(path: Path, width: int = 320, height: int = 240, quality: int = 85) -> str:
+    """Undeformed | press (4 mm) | pull (10 mm) crops around the tip, same frame (sim/effects.deform_tissue)."""
+    import cv2
+    import numpy as np
+
+    from sim.camera_model import CameraModel
+    from sim.procedures import Interaction, _apply_deformation
+    from sim.world import SimWorld, WorldConfig
+
+    with SimWorld(WorldConfig.from_yaml(camera=CameraModel(width, height), scenario="dwell",
+                                        tissue_detail=0.12)) as w:
+        img, _, mask = w.render_with_labels()
+        tr, T = w.truth(), w.camera_pose_matrix()
+        tip = tr.tool_tip_world
+        c = np.array([tip[0], tip[1], w.tissue.height(tip[0], tip[1])])
+        back = w.port - c
+        back[2] = 0.0
+        pull_dir = back / np.linalg.norm(back) + np.array([0.0, 0.0, 1.4])
+        pull_dir /= np.linalg.norm(pull_dir)
+        press = _apply_deformation(img, mask, Interaction("press", "press", 0.004, c, np.array([0, 0, -1.0])),
+                                   T, w.camera)
+        pull = _apply_deformation(img, mask, Interaction("pull", "pull", 0.010, c, pull_dir), T, w.camera)
+        uv = w.camera.project(T[:3, :3].T @ (c - T[:3, 3]))
+    cw, ch = width * 5 // 8, height * 5 // 8
+    u0 = int(np.clip(uv[0] - cw / 2, 0, width - cw))
+    v0 = int(np.clip(uv[1] - ch / 2, 0, height - ch))
+    crops = [im[v0:v0 + ch, u0:u0 + cw] for im in (img, press, pull)]
+    sep = np.full((ch, 3, 3), 255, np.uint8)
+    strip = np.hstack([crops[0], sep, crops[1], sep, crops[2]])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), strip[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return f"{path.name} (undeformed | press 4 mm | pull 10 mm, {path.stat().st_size // 1024} KB)"
+
+
+def write_examples(bag: Path, out_dir: Path, quality: int = 85) -> dict[str, str]:
+    """JPEG frames of one generated procedure for the docs (each well under 60 KB at 320 x 240)."""
+    import cv2
+
+    from lapcam_nodes.image_codec import image_to_rgb
+    from offline.bag import BagReader
+
+    truth = json.loads((bag / "truth.json").read_text())
+    times = pick_example_times(truth)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    want = {name: int(round(t * 1e9)) for name, t in times.items()}
+    got: dict[str, str] = {}
+    with BagReader(bag) as r:
+        for name, t_ns in want.items():
+            for _, _, t, msg in r.decoded(topics=["/camera/image_raw"], start_ns=t_ns, end_ns=t_ns + 100_000_000):
+                path = out_dir / f"{name}.jpg"
+                cv2.imwrite(str(path), image_to_rgb(msg)[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+                got[name] = f"{path.name} (t = {t / 1e9:.2f} s, {path.stat().st_size // 1024} KB)"
+                break
+    got["deformation"] = write_deformation_example(out_dir / "deformation.jpg", *truth["resolution"], quality)
+    return got
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, help="output folder (one bag folder per procedure)")
+    ap.add_argument("--out", help="output folder (one bag folder per procedure)")
     ap.add_argument("--seeds", default="0-7", help="seeds, e.g. 0-7 or 100-119,5")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--duration", type=float, default=150.0)
@@ -79,8 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nice", type=int, default=10, help="niceness of the worker processes")
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--ready", help="file to touch when all requested procedures are done")
+    ap.add_argument("--examples", nargs=2, metavar=("BAG", "OUT_DIR"),
+                    help="only write example JPEG frames of a generated procedure (docs/procedures/)")
     a = ap.parse_args(argv)
+    if a.examples:
+        for name, what in write_examples(Path(a.examples[0]), Path(a.examples[1])).items():
+            print(f"{name}: {what}")
+        return 0
 
+    if not a.out:
+        ap.error("--out is required")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = parse_seeds(a.seeds)

@@ -2,9 +2,10 @@
 # Replay a bag with its recorded timing and /clock (sim time follows the bag).
 #   scripts/replay.sh BAG [--rate R] [--start S] [--duration D] [--loop] [--topics a,b]
 #                         [--exclude a,b] [--remap /a:=/b,...] [--no-clock] [--with-commands]
-#                         [--wait-for node1,node2] [--stack [--prefix /replay] [--record OUT]]
+#                         [--wait-for node1,node2] [--rt-priority N] [--stack [--prefix /replay] [--record OUT]]
 #                         [-- extra controller ros-args]
 #  --wait-for       start once these nodes are up and matched (e.g. a viewer or a test)
+#  --rt-priority N  publish from a SCHED_FIFO thread at priority N (needs root or CAP_SYS_NICE)
 #  --with-commands  also republish recorded joint command topics (off by default: a replay
 #                   must never drive an arm listening on this domain)
 #  --stack          also run the perception + control nodes on sim time: tool_tracker and
@@ -15,12 +16,12 @@
 # Uses the caller's ROS_DOMAIN_ID (ROS default 0 when unset); localhost-only DDS.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; -*) usage >&2; exit 2 ;; esac
 BAG=$(realpath -m -- "$1"); shift
 RATE=1.0; START=0.0; DURATION=0.0; LOOP=false; CLOCK=true; TOPICS=""; EXCLUDE=""; REMAP=""
-WITH_COMMANDS=false; STACK=false; PREFIX=/replay; RECORD=""; WAIT_FOR=""
+WITH_COMMANDS=false; STACK=false; PREFIX=/replay; RECORD=""; WAIT_FOR=""; RT=0
 COMMAND_TOPICS="/velocity_controller/commands,/joint_group_position_controller/commands"
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -34,6 +35,7 @@ while [ $# -gt 0 ]; do
     --no-clock) CLOCK=false; shift ;;
     --with-commands) WITH_COMMANDS=true; shift ;;
     --wait-for) WAIT_FOR=$2; shift 2 ;;
+    --rt-priority) RT=$2; shift 2 ;;
     --stack) STACK=true; shift ;;
     --prefix) PREFIX=${2%/}; shift 2 ;;
     --record) RECORD=$(realpath -m -- "$2"); shift 2 ;;
@@ -51,7 +53,7 @@ cd "$ROOT"
 . scripts/lib.sh
 $WITH_COMMANDS || EXCLUDE="${EXCLUDE:+$EXCLUDE,}$COMMAND_TOPICS"
 PLAYER=(-p bag:="$BAG" -p rate:="$RATE" -p start_offset:="$START" -p duration:="$DURATION"
-        -p loop:="$LOOP" -p publish_clock:="$CLOCK")
+        -p loop:="$LOOP" -p publish_clock:="$CLOCK" -p realtime_priority:="$RT")
 echo "[lapcam] ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}" >&2
 
 if ! $STACK; then

@@ -15,11 +15,12 @@ with two more task rows:
 * depth row ``lambda_dot = k_lambda (lambda_d - lambda)`` with a *held* lambda_d. The
   product law regulates lambda only in the null space of the feature + RCM task and,
   in predictor mode, with lambda_d = lambda - dz s_z / L (relative). Then nothing holds
-  the depth: measured on the sim, a 1 s lateral command (du = 1) drives the scope 23 to
-  57 mm deeper (the minimum-norm solution slides the shaft through the trocar).
+  the depth: measured on the sim, a lateral command (du = 1) drives the scope 28 mm
+  deeper in 1 s and 54 mm in 2 s (the minimum-norm solution slides the shaft through
+  the trocar).
   Expert data with that coupling would label every lateral move a depth change.
 * roll row ``omega_z = droll * roll_rate``: the optical-axis rotation is otherwise free
-  (the feature + RCM task does not constrain it) and drifts by tens of degrees. The
+  (the feature + RCM task does not constrain it) and drifted by up to 37 degrees. The
   DirectionCommand message has an optional roll axis (``has_roll``, ``droll``) that
   ControllerCore does not take yet, so the expert's roll goes through this row. With
   droll = 0 the roll *rate* is held at zero; the horizon still tilts when the scope
@@ -49,7 +50,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -503,7 +504,7 @@ class ExpertOperator:
 def strategy_intervals(log: list[tuple[float, Command]], t_end: float) -> list[dict]:
     """Merge the per-tick command log into intervals of constant (strategy, direction, phase)."""
     out: list[dict] = []
-    for i, (t, c) in enumerate(log):
+    for t, c in log:
         key = (c.strategy, c.du, c.dv, c.dz, c.droll, c.phase)
         if out and out[-1]["_key"] == key:
             continue

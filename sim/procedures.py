@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -834,7 +834,7 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
     from sim.camera_model import CameraModel
     from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
         horizon_roll, strategy_intervals
-    from sim.world import REPO_ROOT, SimWorld, WorldConfig, _matrix_from_quat
+    from sim.world import REPO_ROOT, SimWorld, WorldConfig
 
     cfg = cfg or ProcedureConfig()
     wall0 = time.perf_counter()

@@ -39,7 +39,10 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
   ``persist_window_s`` = K_w = 0.8 s the persistence map is the fraction of frames
   in which a cell was degraded; a cell is contaminated when persistence >=
   ``tau_persist`` (0.9): scene content moves over a cell and makes it textured in
-  some frames, a blob fixed on the lens keeps it degraded in all of them.
+  some frames, a blob fixed on the lens keeps it degraded in all of them.  That
+  only holds while the view moves, so a frame counts toward persistence only when
+  at least ``motion_min_fraction`` of the cells changed since the previous frame
+  (``motion_gate``); in a still view S_cont keeps its last value.
   S_cont = fraction of R_surg cells contaminated; contamination is flagged when
   S_cont >= ``tau_cont`` (0.12).  Measured on the real video (1000 frames): S_cont
   <= 0.083 on every frame without a blob, 0.15-0.24 with a fixed opaque red blob
@@ -129,8 +132,15 @@ class ViewQualityParams:
     colour_min_saturation: int = 150  # 0..255 (OpenCV HSV)
     red_hue_max: int = 8              # OpenCV hue 0..180: red is <= 8 or >= 180 - 8
     red_min_value: int = 50
+    red_max_value: int = 180          # blood on the lens is dark (V ~ 120); brightly lit smooth red
+                                      # tissue (V > 200 on the simulator) is not blood
     yellow_hue_range: tuple[int, int] = (15, 35)
     yellow_min_value: int = 100
+    motion_gate: bool = True          # count a frame toward persistence only when the view moved
+    motion_cell_change: float = 2.0   # grey levels of local-mean change that make a cell "changed"
+    motion_min_fraction: float = 0.05 # the view moved when this fraction of cells changed since the last
+                                      # frame (real video: >= 0.065 in 95 % of frames; the simulator with
+                                      # a still camera and a moving tool: <= 0.011)
     persist_window_s: float = 0.8     # K_w (paper)
     tau_persist: float = 0.9          # persistence threshold (paper)
     tau_cont: float = 0.12            # S_cont threshold (paper)
@@ -292,7 +302,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
             hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV if p.channel_order == "rgb" else cv2.COLOR_BGR2HSV)
             hh, ss, vv = hsv[..., 0], hsv[..., 1], hsv[..., 2]
             sat = ss >= p.colour_min_saturation
-            red = ((hh <= p.red_hue_max) | (hh >= 180 - p.red_hue_max)) & (vv >= p.red_min_value)
+            red = ((hh <= p.red_hue_max) | (hh >= 180 - p.red_hue_max)) & (vv >= p.red_min_value) & (vv <= p.red_max_value)
             ylo, yhi = p.yellow_hue_range
             yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value)
             degraded |= sat & (red | yellow) & (E < p.colour_tex_ratio * ref)
@@ -350,10 +360,21 @@ class ViewQualityMonitor:
         self._cont = False
         self._last_t: float | None = None
 
-    def _reset_windows(self) -> None:
+    def _reset_persistence(self) -> None:
         self._win: deque[tuple[float, np.ndarray]] = deque()
         self._counts: np.ndarray | None = None
         self._win_start: float | None = None
+
+    def _view_moved(self, a: FrameAnalysis) -> bool:
+        prev, self._prev_mean = getattr(self, "_prev_mean", None), a.local_mean
+        if prev is None or prev.shape != a.local_mean.shape or not a.roi.any():
+            return True
+        changed = np.abs(a.local_mean - prev)[a.roi] >= self.p.motion_cell_change
+        return float(changed.mean()) >= self.p.motion_min_fraction
+
+    def _reset_windows(self) -> None:
+        self._reset_persistence()
+        self._s_cont = 0.0
         self._below_since: dict[int, float | None] = {MILD: None, SEVERE: None}
         self._above_since: dict[int, float | None] = {MILD: None, SEVERE: None}
         self._cont_since: float | None = None
@@ -385,7 +406,14 @@ class ViewQualityMonitor:
         dt = 0.0 if (self._last_t is None or not self._win) else t - self._last_t
         self._last_t = t
 
-        s_cont = self._update_persistence(a, t, dt)
+        if p.motion_gate and not self._view_moved(a):
+            # Persistence only means "on the lens" while the scene moves behind it; with a
+            # still view a smooth patch of tissue looks the same. Hold the last value.
+            self._reset_persistence()
+            s_cont = self._s_cont
+        else:
+            s = self._update_persistence(a, t, dt)
+            s_cont = self._s_cont = self._s_cont if s is None else s
         f_ref, c_ref, ready = self._update_baseline(a, t)
         v = visibility(a.focus, a.contrast, f_ref, c_ref) if ready else float("nan")
 
@@ -411,7 +439,7 @@ class ViewQualityMonitor:
                                  level=lvl, reason=note + reason, visibility=v,
                                  focus_ref=f_ref, contrast_ref=c_ref, contaminated=bool(flagged))
 
-    def _update_persistence(self, a: FrameAnalysis, t: float, dt: float) -> float:
+    def _update_persistence(self, a: FrameAnalysis, t: float, dt: float) -> float | None:
         p = self.p
         if self._counts is not None and self._counts.shape != a.degraded.shape:
             self._reset_windows()
@@ -425,7 +453,9 @@ class ViewQualityMonitor:
             self._counts -= self._win.popleft()[1]
         n = len(self._win)
         covered = (t - self._win_start) + (dt if dt > 0 else 0.0)
-        if n == 0 or covered < p.persist_window_s - 1e-6 or not a.roi.any():
+        if n == 0 or covered < p.persist_window_s - 1e-6:
+            return None
+        if not a.roi.any():
             return 0.0
         persist = self._counts >= p.tau_persist * n - 1e-9
         cont = persist & a.roi

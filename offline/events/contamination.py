@@ -18,7 +18,7 @@ from lapcam_nodes.core.view_quality import ViewQualityParams
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import ContaminationParams
 
-__all__ = ["detect_contamination", "contamination_mask"]
+__all__ = ["detect_contamination", "contamination_mask", "detect_withdrawals", "link_withdrawals"]
 
 
 def contamination_mask(s_cont: np.ndarray, vq: ViewQualityParams,
@@ -47,4 +47,53 @@ def detect_contamination(t: np.ndarray, s_cont: np.ndarray, vq: ViewQualityParam
             a = max(float(t[0]), a - vq.tau_persist * vq.persist_window_s)
             b = max(a, b - (1.0 - vq.tau_persist) * vq.persist_window_s)
         out.append((a, b, "lens"))
+    return out
+
+
+def detect_withdrawals(t: np.ndarray, brightness: np.ndarray, p: ContaminationParams | None = None
+                       ) -> list[tuple[float, float]]:
+    """Dark stretches (the scope pulled out for cleaning): brightness below ``dark_rel`` x the
+    clear-view brightness (median of the lit frames over a centred window) for at least
+    ``min_withdrawal_s``."""
+    from .visibility import rolling_reference
+
+    p = p or ContaminationParams()
+    t = np.asarray(t, float)
+    b = np.asarray(brightness, float)
+    if t.size < 2 or b.size != t.size:
+        return []
+    lit = b > 20.0
+    ref = rolling_reference(t, b, p.dark_ref_window_s, 50.0, lit)
+    if not np.isfinite(ref).any():
+        return []
+    dark = b < p.dark_rel * np.nan_to_num(ref, nan=np.inf)
+    rs = keep_min_duration(bridge(runs(dark), t, 0.3), t, p.min_withdrawal_s)
+    return [run_times(r, t) for r in rs]
+
+
+def link_withdrawals(events: list[tuple[float, float, str]], withdrawals: list[tuple[float, float]],
+                     p: ContaminationParams | None = None) -> list[tuple[float, float, str]]:
+    """Contamination events with their cleaning: an S_cont event followed (within ``link_s``)
+    by a withdrawal lasts until the view is restored (end of the dark stretch); a withdrawal
+    without one is a cleaning event of its own (``withdrawal_is_event``); S_cont events that
+    no withdrawal follows are kept unless ``require_withdrawal``."""
+    p = p or ContaminationParams()
+    out = []
+    used = set()
+    for a, b in withdrawals:
+        linked = [k for k, (s, e, _) in enumerate(events)
+                  if k not in used and e <= b + 1e-9 and e >= a - p.link_s and s < a]
+        if linked:
+            used.update(linked)
+            out.append((min(events[k][0] for k in linked), b, "lens+cleaning"))
+        elif p.withdrawal_is_event:
+            out.append((a, b, "cleaning"))
+    for k, ev in enumerate(events):
+        if k in used:
+            continue
+        if any(a - 1e-9 <= ev[0] <= b + 1e-9 for a, b in withdrawals):
+            continue                      # inside the dark stretch: the withdrawal says it all
+        if not p.require_withdrawal:
+            out.append(ev)
+    out.sort()
     return out

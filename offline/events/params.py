@@ -50,6 +50,8 @@ class SignalParams:
     r_ref_min_px: float = 70.0          # R_ref: background farther than this from the tip
     sdef_eps_px: float = 0.05           # epsilon of the S_def ratio (px / frame)
     min_near_points: int = 8            # fewer tissue points in the near disk: S_def unknown
+    acc_tau_s: float = 2.0              # leaky accumulation of the residual flow (deformation state)
+    acc_eps_px: float = 0.3             # epsilon of the accumulated-deformation ratio (px)
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
@@ -111,6 +113,14 @@ class ContaminationParams:
     bridge_s: float = 0.4
     use_exit_threshold: bool = True     # leave below view_quality.tau_cont_exit (hysteresis)
     onset_lag_correction: bool = True   # move t_s back by tau_persist x K_w (the causal window)
+    # cleaning withdrawal: the view goes dark while the scope is out for cleaning
+    dark_rel: float = 0.35              # brightness below this x the clear-view brightness: scope out
+    dark_ref_window_s: float = 60.0     # clear-view brightness: median over a centred window
+    min_withdrawal_s: float = 1.0       # shorter dark stretches are not a withdrawal
+    link_s: float = 12.0                # an S_cont event ending at most this before a withdrawal is its cause
+    withdrawal_is_event: bool = True    # a withdrawal without S_cont evidence is still a cleaning event
+    require_withdrawal: bool = False    # drop S_cont events that no withdrawal follows
+    fade_margin_s: float = 1.0          # fade-out / fade-in around the dark stretch (not smoke)
 
 
 @dataclass

@@ -25,7 +25,7 @@ import numpy as np
 from offline.bag import BagReader
 from offline.bag.schema import BagError
 
-from .contamination import contamination_mask, detect_contamination
+from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
 from .depth import detect_depth
 from .interaction import detect_interaction
 from .params import EventParams
@@ -123,19 +123,23 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     p = params or EventParams()
     vqp = p.signals.view_quality
     t = sig.t
-    cont = detect_contamination(t, sig.s_cont, vqp, p.contamination)
+    cont_raw = detect_contamination(t, sig.s_cont, vqp, p.contamination)
+    withdrawals = detect_withdrawals(t, sig.brightness, p.contamination) if sig.brightness.size == t.size else []
+    cont = link_withdrawals(cont_raw, withdrawals, p.contamination)
     cont_mask = contamination_mask(sig.s_cont, vqp, p.contamination)
-    # offline references exclude contaminated frames
-    use = ~cont_mask
+    out_mask = np.zeros(t.size, bool)            # scope out for cleaning, with its fades
+    for a, b in withdrawals:
+        out_mask |= (t >= a - p.contamination.fade_margin_s) & (t <= b + p.contamination.fade_margin_s)
+    # offline references exclude contaminated frames and the withdrawn scope
+    use = ~cont_mask & ~out_mask
     f_ref = rolling_reference(t, sig.focus, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
     c_ref = rolling_reference(t, sig.contrast, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
     with np.errstate(divide="ignore", invalid="ignore"):
         f_rel = np.where(f_ref > 0, sig.focus / f_ref, np.nan)
         c_rel = np.where(c_ref > 0, sig.contrast / c_ref, np.nan)
     v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use)
-    excl = None
+    excl = out_mask.copy()                       # a dark, withdrawn scope is not smoke
     if p.visibility.exclude_contaminated and cont:
-        excl = np.zeros(t.size, bool)
         for a, b, _ in cont:
             excl |= (t >= a - 1e-9) & (t <= b + 1e-9)
     vis = detect_visibility(t, v, p.visibility, excl)

@@ -96,6 +96,15 @@ class Signals:
     s_cont: np.ndarray
     cont_flag: np.ndarray         # S_cont >= tau_cont on this frame
     v_online: np.ndarray          # the online monitor's visibility (trailing baseline)
+    # photometric context (not view-quality scores: used to tell a dark, withdrawn scope
+    # from smoke, and as haze descriptors)
+    brightness: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean grey 0..255
+    saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
+    dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
+    sdef90_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # 90th pct near / ref
+    sacc_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # accumulated deformation ratio
+    sacc: np.ndarray = field(default_factory=lambda: np.zeros(0))         # ... Savitzky-Golay filtered
+    acc_near: np.ndarray = field(default_factory=lambda: np.zeros(0))     # median |D| near the tip (px)
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -106,7 +115,7 @@ class Signals:
 
     @property
     def fps(self) -> float:
-        return float(1.0 / np.median(np.diff(self.t))) if self.n > 1 else float("nan")
+        return float((self.n - 1) / (self.t[-1] - self.t[0])) if self.n > 1 else float("nan")
 
     @property
     def duration(self) -> float:
@@ -174,6 +183,7 @@ class SignalExtractor:
         self.monitor = ViewQualityMonitor(self.p.view_quality)
         self._dis = cv2.DISOpticalFlow_create(_PRESETS[self.p.flow_preset])
         self._rows: list[tuple] = []
+        self._acc: np.ndarray | None = None     # accumulated residual flow on the grid (gh, gw, 2)
         self._prev: dict[str, Any] | None = None
         self._grid: dict[str, Any] | None = None
         self._t_last: float | None = None
@@ -230,6 +240,27 @@ class SignalExtractor:
         tool_g = tool[G["iy"], G["ix"]].astype(bool)
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
 
+    def _accumulate(self, fit, res: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+        """Deformation state D: residual flow accumulated on the grid, carried along by the
+        camera motion (the previous field is warped by the fitted similarity) and leaking
+        with time constant acc_tau_s.  A press or pull that is *held* keeps D high, while
+        the instantaneous residual flow is only non-zero while the tissue moves."""
+        p, G = self.p, self._grid
+        gh, gw = G["shape"]
+        r = np.where(valid[:, None], res, 0.0).astype(np.float32).reshape(gh, gw, 2)
+        lam = math.exp(-max(dt, 1e-3) / p.acc_tau_s)
+        if self._acc is None:
+            self._acc = r
+        else:
+            g = float(p.grid_px)
+            S = np.array([[g, 0, g / 2], [0, g, g / 2], [0, 0, 1]])
+            M = np.vstack([fit.M, [0, 0, 1]])
+            Mg = (np.linalg.inv(S) @ M @ S)[:2]
+            warped = cv2.warpAffine(self._acc, Mg, (gw, gh), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            self._acc = lam * warped + r
+        return self._acc.reshape(-1, 2)
+
     # ------------------------------------------------------------------ API
     def add_joint_state(self, t: float, q: Iterable[float]) -> None:
         self._joint_t.append(float(t))
@@ -264,7 +295,18 @@ class SignalExtractor:
         ok = False
         inl = 0.0
         cut = False
-        s_raw = near = ref = float("nan")
+        s_raw = near = ref = s90 = float("nan")
+        sacc = acc_near = float("nan")
+        small = cv2.resize(work, (max(8, W // 4), max(8, H // 4)), interpolation=cv2.INTER_AREA)
+        smx = small.max(axis=2).astype(np.float32)
+        smn = small.min(axis=2)
+        lit = smx > p.fov_dark_level
+        bright = float(grey.mean())
+        if lit.any():
+            sat = float(((smx - smn) / (smx + 1.0))[lit].mean())
+            dch = float(cv2.erode(smn, np.ones((3, 3), np.uint8))[lit].mean())
+        else:
+            sat = dch = 0.0
         prev = self._prev
         if prev is not None:
             diff = float(cv2.absdiff(prev["grey"], grey).mean())
@@ -284,9 +326,11 @@ class SignalExtractor:
                 if fit.ok:
                     ok = True
                     du, dv, dlogs, inl = fit.du, fit.dv, fit.dlogs, fit.inlier_frac
+                    res = fl - model_flow(fit, G["pts"])
+                    acc = self._accumulate(fit, res, fov & ~tool & prev["tex"], t - self._rows[-1][0])
                     if det.visible:
-                        res = fl - model_flow(fit, G["pts"])
                         mag = np.hypot(res[:, 0], res[:, 1])
+                        amag = np.hypot(acc[:, 0], acc[:, 1])
                         d = np.hypot(G["gx"] - det.u, G["gy"] - det.v)
                         tissue = fov & ~tool & prev["tex"]
                         nm = tissue & (d <= p.r_act_px)
@@ -295,13 +339,22 @@ class SignalExtractor:
                             near = float(np.median(mag[nm]))
                             ref = float(np.median(mag[rm]))
                             s_raw = near / (ref + p.sdef_eps_px)
+                            s90 = float(np.percentile(mag[nm], 90)) / (
+                                float(np.percentile(mag[rm], 90)) + p.sdef_eps_px)
+                            acc_near = float(np.median(amag[nm]))
+                            sacc = acc_near / (float(np.median(amag[rm])) + p.acc_eps_px)
+                else:
+                    self._acc = None
+            else:
+                self._acc = None
         if not det.visible:
-            s_raw, near = 0.0, 0.0
+            s_raw, near, s90, sacc, acc_near = 0.0, 0.0, 0.0, 0.0, 0.0
         self._prev = maps
         self._rows.append((t, det.visible, det.u if det.visible else np.nan,
                            det.v if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
-                           vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility))
+                           vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
+                           bright, sat, dch, s90, sacc, acc_near))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -362,6 +415,9 @@ class SignalExtractor:
             du=du, dv=dv, dlogs=dlogs, motion_ok=ok, inlier_frac=a(12), cut=a(13, bool),
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
+            brightness=a(19), saturation=a(20), dark_channel=a(21), sdef90_raw=a(22),
+            sacc_raw=a(23), sacc=np.clip(savgol(_fill_nan(np.where(vis_f, a(23), 0.0)), sgw, p.sg_order), 0.0, None),
+            acc_near=a(24),
             joint_t=jt, joint_q=jq)
 
 
