@@ -100,6 +100,12 @@ def compute(run: RunData, label: str, target_px: float = 30.0, hold_s: float = 0
         rm.add("controller compute p99", float(np.percentile(st["compute_ms"], 99)), "ms")
     else:
         _na(rm, "e_depth (lambda)", "", "no controller status in the bag")
+    if len(run.cleaning):
+        st_c = run.cleaning["state"]
+        starts = int(np.sum((st_c[1:] != 0) & (st_c[:-1] == 0)) + (st_c[0] != 0))
+        rm.add("cleaning sequences", starts, "", "withdrawals started by the lens-cleaning supervisor")
+    else:
+        _na(rm, "cleaning sequences", "", "no /lapcam/cleaning/state in the bag")
     if with_shaking and run.image_topic is not None:
         S, s_t = M.image_shaking(run.frames_gray())
         rm.add("image shaking S", S, "px", "KLT median feature displacement per frame")

@@ -39,6 +39,7 @@ class RunData:
     path: Path
     truth: Series          # tip pixel / in view, RCM error, lambda, camera (scope tip) position
     status: Series         # controller: feature, desired feature, lambda, lambda_d, mode
+    cleaning: Series       # lens-cleaning supervisor state changes
     image_topic: str | None
     problems: list[str]
 
@@ -68,10 +69,10 @@ def _stamp(h) -> float:
 
 def load_run(path: str | Path, image_topic: str = topics.IMAGE) -> RunData:
     path = Path(path)
-    truth, truth_t, status, status_t = [], [], [], []
+    truth, truth_t, status, status_t, clean, clean_t = [], [], [], [], [], []
     with BagReader(path) as r:
         have = r.topics()
-        want = [t for t in (topics.SIM_TRUTH, topics.CONTROLLER_STATUS) if t in have]
+        want = [t for t in (topics.SIM_TRUTH, topics.CONTROLLER_STATUS, topics.CLEANING_STATE) if t in have]
         img = image_topic if image_topic in have else next(
             (t for t, ty in have.items() if ty == "sensor_msgs/msg/Image"), None)
         for topic, _, log_ns, m in r.decoded(topics=want):
@@ -81,6 +82,9 @@ def load_run(path: str | Path, image_topic: str = topics.IMAGE) -> RunData:
                 truth.append(dict(tip_u=m.tip_u, tip_v=m.tip_v, in_view=m.tip_in_view,
                                   rcm_error_mm=m.rcm_error_mm, lam=m.lambda_ratio, tip_depth=m.tip_depth,
                                   cam_x=p.x, cam_y=p.y, cam_z=p.z))
+            elif topic == topics.CLEANING_STATE:
+                clean_t.append(log_ns * 1e-9)
+                clean.append(dict(state=m.state, elapsed=m.elapsed))
             else:
                 status_t.append(_stamp(m.header))
                 status.append(dict(f_u=m.feature[0], f_v=m.feature[1], fd_u=m.feature_desired[0],
@@ -89,4 +93,5 @@ def load_run(path: str | Path, image_topic: str = topics.IMAGE) -> RunData:
                                    rcm_error_mm=m.rcm_error_mm, compute_ms=m.compute_ms,
                                    tip_speed=m.tip_speed))
         problems = list(r.last_report.problems) if getattr(r, "last_report", None) else []
-    return RunData(path, _series(truth, truth_t), _series(status, status_t), img, problems)
+    return RunData(path, _series(truth, truth_t), _series(status, status_t), _series(clean, clean_t), img,
+                   problems)

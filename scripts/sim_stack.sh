@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The whole stack on the simulator: sim -> camera_stream -> tool_tracker -> ibvs_rcm_controller,
-# all on simulated time. Extra "-p name:=value" arguments go to the controller.
+# The whole stack on the simulator, all on simulated time: sim -> camera_stream -> tool_tracker ->
+# ibvs_rcm_controller, with speech_override (scripts/say.sh) and lens_cleaning_supervisor.
+# Extra "-p name:=value" arguments (after --) go to the controller.
 #   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor]
 #                        [--record BAG_DIR] [--small] [-- extra controller ros-args]
 set -euo pipefail
@@ -27,9 +28,12 @@ SIMT=(-p use_sim_time:=true)
 ROBOT=(--params-file config/robot.yaml)
 start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
 start_node tool_tracker lapcam_nodes.tool_tracker_node "${SIMT[@]}"
+start_node speech_override lapcam_nodes.speech_override --params-file config/speech.yaml
+start_node lens_cleaning_supervisor lapcam_nodes.lens_cleaning_supervisor "${ROBOT[@]}" \
+  --params-file config/supervisor.yaml "${SIMT[@]}"
 start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller "${ROBOT[@]}" "${CAMERA[@]}" \
   --params-file config/controller.yaml "${SIMT[@]}" -p mode:="$MODE" "$@"
-WAIT="camera_stream,tool_tracker,ibvs_rcm_controller"
+WAIT="camera_stream,tool_tracker,ibvs_rcm_controller,lens_cleaning_supervisor"
 if [ -n "$RECORD" ]; then
   WAIT="$WAIT,bag_recorder"
   SIM_EXTRA=(-p "wait_for_subscribers:=['bag_recorder']")
