@@ -26,7 +26,7 @@ from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, 
 from lapcam_nodes.core import cleaning as cl
 from lapcam_nodes.core.lens_cleaning import CleaningOutput, LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
-from lapcam_nodes.core.view_quality import ViewQualityMonitor, ViewQualityParams
+from lapcam_nodes.core.view_quality import ViewQualityParams
 from lapcam_nodes.image_codec import image_to_rgb
 
 
@@ -53,11 +53,10 @@ class LensCleaningSupervisor(Node):
             retract_tolerance=p["retract_tolerance"], wait_timeout_s=p["wait_timeout_s"],
             scope_length_m=p["scope_length"], restore_pos_tol_m=p["restore_pos_tol_m"],
             restore_ang_tol_deg=p["restore_ang_tol_deg"], verify_s=p["verify_s"],
-            verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])), kin, p["trocar_xyz"])
+            verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])), kin, p["trocar_xyz"],
+            ViewQualityParams())
         self.sup = self.core.sup
-        self.monitor = ViewQualityMonitor(ViewQualityParams())
         self.joint_names = list(p["joint_names"])
-        self.level = ViewQuality.LEVEL_CLEAR
         self.q: np.ndarray | None = None
         self.confirmed = False
         self.last_state = -1
@@ -76,13 +75,12 @@ class LensCleaningSupervisor(Node):
 
     def on_image(self, msg: Image):
         try:
-            s = self.monitor.update(image_to_rgb(msg), now_sec(self))
+            s = self.core.observe(image_to_rgb(msg), now_sec(self))
         except ValueError as e:
             self.get_logger().warning(f"frame rejected: {e}", throttle_duration_sec=1.0)
             return
-        self.level = int(s.level)
         q = ViewQuality(focus=float(s.focus), contrast=float(s.contrast), contamination=float(s.contamination),
-                        level=self.level, reason=s.reason)
+                        level=int(s.level), reason=s.reason)
         q.header = msg.header
         self.quality_pub.publish(q)
 
@@ -115,7 +113,7 @@ class LensCleaningSupervisor(Node):
     def on_timer(self):
         if self.q is None:
             return
-        self.out = self.core.update(now_sec(self), self.level, self.q, self.confirmed)
+        self.out = self.core.update(now_sec(self), self.q, self.confirmed)
         if self.core.state != cl.WAITING:
             self.confirmed = False
         if self.out.transition or self.core.state != self.last_state:

@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         done = np.flatnonzero((np.arange(len(st)) > i0) & (st == cl.IDLE))
         detect = t[i0] - a.onset
         lines.append(f"detection latency (onset -> retraction starts): {detect:.2f} s")
-        i_ref = max(i0 - 1, 0)
+        i_ref = i0  # the frame whose joint configuration was stored
         if restored.size:
             i1 = restored[0]
             dp = 1000 * np.linalg.norm(r.camera_xyz[i1] - r.camera_xyz[i_ref])

@@ -17,7 +17,6 @@ from lapcam_nodes.core.cleaning import CleaningParams
 from lapcam_nodes.core.controller import ControllerCore, ControllerParams, params_from_flat
 from lapcam_nodes.core.params import resolve_path, ros_params
 from lapcam_nodes.core.lens_cleaning import LensCleaningCore
-from lapcam_nodes.core.view_quality import ViewQualityMonitor
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
 from sim.camera_model import CameraModel
@@ -60,7 +59,6 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
     ctl = ControllerCore(params, kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
                          robot["scope_length"], robot["lambda_initial"])
     tracker = ToolTipTracker(TrackerParams())
-    monitor = ViewQualityMonitor() if cleaning is not None else None
     cleaner = (LensCleaningCore(cleaning, ScopeKinematics(robot["urdf_path"], robot["joint_names"]),
                                 robot["trocar_xyz"]) if cleaning is not None else None)
     state, level = 0, 0
@@ -78,8 +76,8 @@ def run_closed_loop(duration: float, width: int = 320, height: int = 240, scenar
                     rgb = image_filter(rgb, t, state)
                 det = tracker.update(rgb, t)
                 if cleaner is not None:
-                    level = int(monitor.update(rgb, t).level)
-                    c = cleaner.update(t, level, world.q)
+                    level = int(cleaner.observe(rgb, t).level)
+                    c = cleaner.update(t, world.q)
                     state = c.state
                     ctl.set_cleaning_state(c.state, c.lambda_target, c.joint_target, c.reason)
                 ctl.set_image(t, width, height)

@@ -193,6 +193,7 @@ def _spec():
         SynthEvent("interaction", 0.8, 2.6),
         SynthEvent("depth", 3.0, 4.2, amount=-0.3, subtype="advance"),
         SynthEvent("contamination", 4.6, 6.8, subtype="blob"),
+        SynthEvent("pan", 4.4, 7.0, amount=40.0),     # persistence counts only while the view moves
     ])
 
 

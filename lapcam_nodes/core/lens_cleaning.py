@@ -1,9 +1,11 @@
-"""The lens-cleaning supervisor's core: state machine + kinematics + stored pose.
+"""The lens-cleaning supervisor's core: view quality + state machine + kinematics.
 
-Wraps the pure state machine (core/cleaning.py) with what it needs from the arm:
-the penetration ratio and camera pose from the joint positions, and the joint
-configuration stored when a sequence starts, which is the target the controller
-servos back to while restoring. The node and the offline evaluation both use it.
+Wraps the pure state machine (core/cleaning.py) with what it needs: the view-quality
+level of each frame (core/view_quality.py), the penetration ratio and camera pose from
+the joint positions, and the joint configuration stored when a sequence starts, which
+is the target the controller servos back to while restoring. Once the lens has been
+wiped the monitor forgets the old contamination evidence. The node and the in-process
+evaluation both use it.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import pinocchio as pin
 from lapcam_nodes.core import cleaning as cl
 from lapcam_nodes.core.controller import penetration_ratio
 from lapcam_nodes.core.kinematics import ScopeKinematics
+from lapcam_nodes.core.view_quality import ViewQualityMonitor, ViewQualityParams, ViewQualitySample
 
 
 @dataclass(frozen=True)
@@ -33,8 +36,11 @@ class CleaningOutput:
 
 
 class LensCleaningCore:
-    def __init__(self, params: cl.CleaningParams, kinematics: ScopeKinematics, trocar):
+    def __init__(self, params: cl.CleaningParams, kinematics: ScopeKinematics, trocar,
+                 quality: ViewQualityParams | None = None):
         self.sup = cl.CleaningSupervisor(params)
+        self.monitor = ViewQualityMonitor(quality)
+        self.level = 0
         self.kin = kinematics
         self.trocar = np.asarray(trocar, dtype=float)
         self.q_stored: np.ndarray | None = None
@@ -43,14 +49,22 @@ class LensCleaningCore:
     def state(self) -> int:
         return self.sup.state
 
-    def update(self, t: float, level: int, q: np.ndarray, confirmed: bool = False) -> CleaningOutput:
+    def observe(self, rgb: np.ndarray, t: float) -> ViewQualitySample:
+        """One camera frame (ValueError on a bad image, before any state changes)."""
+        sample = self.monitor.update(rgb, t)
+        self.level = int(sample.level)
+        return sample
+
+    def update(self, t: float, q: np.ndarray, confirmed: bool = False) -> CleaningOutput:
         self.kin.update(q)
         lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
         pose = (self.kin.p_cam, pin.Quaternion(self.kin.R_cam).coeffs())  # xyzw
         prev = self.sup.state
-        c = self.sup.update(t, level, lam, pose, bool(confirmed))
+        c = self.sup.update(t, self.level, lam, pose, bool(confirmed))
         if prev == cl.IDLE and c.state != cl.IDLE:
             self.q_stored = np.asarray(q, dtype=float).copy()
+        if prev == cl.WAITING and c.state == cl.REINSERTING:
+            self.monitor.lens_cleaned()
         joints = self.q_stored if c.state in (cl.RESTORING, cl.VERIFYING) else None
         lam_t = float(c.lambda_target) if c.lambda_target is not None else math.nan
         return CleaningOutput(c.state, c.reason, float(c.elapsed), lam_t, joints, bool(c.transition))

@@ -360,6 +360,14 @@ class ViewQualityMonitor:
         self._cont = False
         self._last_t: float | None = None
 
+    def lens_cleaned(self) -> None:
+        """The lens was just wiped: forget the contamination evidence (not the clear-view
+        baseline), so an old persistence value cannot re-trigger a cleaning."""
+        self._reset_persistence()
+        self._s_cont = 0.0
+        self._cont = False
+        self._cont_since = self._clean_since = None
+
     def _reset_persistence(self) -> None:
         self._win: deque[tuple[float, np.ndarray]] = deque()
         self._counts: np.ndarray | None = None

@@ -71,23 +71,50 @@ def detect_withdrawals(t: np.ndarray, brightness: np.ndarray, p: ContaminationPa
     return [run_times(r, t) for r in rs]
 
 
+def withdrawal_onset(t: np.ndarray, dlogz_dt: np.ndarray, a: float, p: ContaminationParams) -> float:
+    """Start of the backing-out motion that ends in the dark stretch starting at ``a``."""
+    t = np.asarray(t, float)
+    i = int(np.searchsorted(t, a))
+    i = min(max(i, 0), t.size - 1)
+    j = i
+    gap = 0.0
+    while j > 0:
+        if dlogz_dt[j - 1] > p.retreat_rate:
+            gap = 0.0
+        else:
+            gap += t[j] - t[j - 1]
+            if gap > 0.3:
+                break
+        j -= 1
+    # j is where the gap began; the motion started at the first retreating frame after it
+    k = j
+    while k < i and dlogz_dt[k] <= p.retreat_rate:
+        k += 1
+    return float(t[k]) - p.reaction_s if k < i else a - p.reaction_s
+
+
 def link_withdrawals(events: list[tuple[float, float, str]], withdrawals: list[tuple[float, float]],
-                     p: ContaminationParams | None = None) -> list[tuple[float, float, str]]:
+                     p: ContaminationParams | None = None, t: np.ndarray | None = None,
+                     dlogz_dt: np.ndarray | None = None) -> list[tuple[float, float, str]]:
     """Contamination events with their cleaning: an S_cont event followed (within ``link_s``)
     by a withdrawal lasts until the view is restored (end of the dark stretch); a withdrawal
     without one is a cleaning event of its own (``withdrawal_is_event``); S_cont events that
-    no withdrawal follows are kept unless ``require_withdrawal``."""
+    no withdrawal follows are kept unless ``require_withdrawal``.  With ``t`` and
+    ``dlogz_dt`` the start of a linked event is at the latest the start of the backing-out
+    motion minus the expert's reaction time ``reaction_s`` (the splatter had to come first;
+    S_cont, gated on a moving view, often rises only once the camera moves)."""
     p = p or ContaminationParams()
     out = []
     used = set()
     for a, b in withdrawals:
+        onset = withdrawal_onset(t, dlogz_dt, a, p) if t is not None and dlogz_dt is not None else a
         linked = [k for k, (s, e, _) in enumerate(events)
                   if k not in used and e <= b + 1e-9 and e >= a - p.link_s and s < a]
         if linked:
             used.update(linked)
-            out.append((min(events[k][0] for k in linked), b, "lens+cleaning"))
+            out.append((min(onset, min(events[k][0] for k in linked)), b, "lens+cleaning"))
         elif p.withdrawal_is_event:
-            out.append((a, b, "cleaning"))
+            out.append((min(onset, a), b, "cleaning"))
     for k, ev in enumerate(events):
         if k in used:
             continue

@@ -121,6 +121,8 @@ class ContaminationParams:
     withdrawal_is_event: bool = True    # a withdrawal without S_cont evidence is still a cleaning event
     require_withdrawal: bool = False    # drop S_cont events that no withdrawal follows
     fade_margin_s: float = 1.0          # fade-out / fade-in around the dark stretch (not smoke)
+    retreat_rate: float = 0.03          # d log z~/dt above: the camera is still backing out ...
+    reaction_s: float = 0.8             # ... and the splatter came this long before it started to
 
 
 @dataclass

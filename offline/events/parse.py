@@ -125,7 +125,7 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     t = sig.t
     cont_raw = detect_contamination(t, sig.s_cont, vqp, p.contamination)
     withdrawals = detect_withdrawals(t, sig.brightness, p.contamination) if sig.brightness.size == t.size else []
-    cont = link_withdrawals(cont_raw, withdrawals, p.contamination)
+    cont = link_withdrawals(cont_raw, withdrawals, p.contamination, t, sig.dlogz_dt)
     cont_mask = contamination_mask(sig.s_cont, vqp, p.contamination)
     out_mask = np.zeros(t.size, bool)            # scope out for cleaning, with its fades
     for a, b in withdrawals:

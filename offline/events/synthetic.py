@@ -58,6 +58,7 @@ def default_spec(seed: int = 0, duration: float = 16.0) -> SynthSpec:
         SynthEvent("visibility", 8.5, 10.5, amount=0.6, subtype="smoke"),
         SynthEvent("depth", 11.0, 12.3, amount=0.3, subtype="retreat"),
         SynthEvent("contamination", 13.0, 15.0, subtype="blob"),
+        SynthEvent("pan", 12.6, 15.6, amount=40.0),   # the view moves behind the blob
     ])
 
 
