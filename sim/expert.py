@@ -16,8 +16,9 @@ with two more task rows:
   product law regulates lambda only in the null space of the feature + RCM task and,
   in predictor mode, with lambda_d = lambda - dz s_z / L (relative). Then nothing holds
   the depth: measured on the sim, a lateral command (du = 1) drives the scope 28 mm
-  deeper in 1 s and 54 mm in 2 s (the minimum-norm solution slides the shaft through
-  the trocar).
+  deeper in 1 s and 54 mm in 2 s with the paper's plain J# (the minimum-norm solution
+  slides the shaft through the trocar), 3.4 and 7.6 mm with config/controller.yaml's
+  lambda_weight = 10, k_lambda = 3; 0.1 mm with this row.
   Expert data with that coupling would label every lateral move a depth change.
 * roll row ``omega_z = droll * roll_rate``: the optical-axis rotation is otherwise free
   (the feature + RCM task does not constrain it) and drifted by up to 37 degrees. The
@@ -85,8 +86,8 @@ def controller_params_from_yaml(path: str | Path | None = None, **overrides: Any
     limits = SafetyLimits(workspace=planes, k_rcm=k_rcm,
                           urdf_path=str(REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"),
                           **{k: v for k, v in lim.items() if k in SafetyLimits.__dataclass_fields__})
-    gains = IbvsRcmGains(k_f=tuple(p.get("k_f", (1.5, 1.5))), k_rcm=k_rcm, k_lambda=float(p.get("k_lambda", 1.0)),
-                         damping=float(p.get("damping", 1e-4)))
+    gkw = {k: p[k] for k in IbvsRcmGains.__dataclass_fields__ if k in p and k not in ("k_f", "k_rcm")}
+    gains = IbvsRcmGains(k_f=tuple(p.get("k_f", (1.5, 1.5))), k_rcm=k_rcm, **gkw)
     kw = {k: p[k] for k in ControllerParams.__dataclass_fields__ if k in p and k not in ("gains", "limits")}
     kw.update(gains=gains, limits=limits)
     kw.update(overrides)
@@ -122,7 +123,10 @@ class ExpertLaw:
         self.roll_rate = float(roll_rate)   # rad/s for droll = +-1
         self.droll = 0
 
-    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar) -> LawOutput:
+    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar, q=None, q_lower=None,
+                q_upper=None) -> LawOutput:
+        """Same signature as IbvsRcmLaw.compute (q and its limits feed the product law's optional
+        joint-limit term, which this law does not use)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
         f, f_d = np.asarray(f, float), np.asarray(f_d, float)

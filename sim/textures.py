@@ -180,6 +180,12 @@ def tissue_texture(labels_w: np.ndarray, crease: np.ndarray, seed: int, extent_m
     spots = np.clip(spots / max(spots.max(), 1e-6), 0, 1) * 0.5
     base = base * (1 - spots[..., None]) + np.array([1.0, 0.88, 0.86], np.float32) * spots[..., None]
 
+    # Micro-texture of the mucosa (~1 mm pits and ridges). Real tissue is never smooth
+    # at the camera's scale; without it, large smooth organ areas read as a lens smudge
+    # to the contamination detector. Own generator, so the layout above is unchanged.
+    micro = fbm((h, w), np.random.default_rng(seed + 7919), base_cells=max(8, w // 5), octaves=2)
+    base *= (1.0 + 0.12 * micro)[..., None]
+
     return np.clip(base * 255.0, 0, 255).astype(np.uint8)
 
 

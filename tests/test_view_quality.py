@@ -113,7 +113,7 @@ def test_degraded_cells_find_the_blob(video: np.ndarray) -> None:
     blob = Blob()
     d = vq.degraded_cells(blob(video[500]))
     inside = cv2.resize(blob.alpha[..., 0], (64, 64), interpolation=cv2.INTER_AREA) > 0.999
-    assert d[inside].mean() > 0.9
+    assert d[inside].mean() > 0.85  # 0.89 with colour_tex_ratio 0.25 (0.40 found more, and also shadowed tissue)
     assert d[~inside].mean() < 0.1
 
 

@@ -125,13 +125,14 @@ class ViewQualityParams:
     local_window_px: int = 8          # box window of the local gradient energy / local mean
     tex_ref_percentile: float = 75.0  # frame reference of local texture (robust to a large blob)
     tex_ratio: float = 0.20           # degraded: local RMS gradient < 0.20 x reference
-    colour_tex_ratio: float = 0.40    # abnormal-colour cells: degraded below 0.40 x reference
+    colour_tex_ratio: float = 0.25    # abnormal-colour cells: degraded below 0.25 x reference (0.40 took
+                                      # smooth shadowed red tissue of the simulator for blood)
     smooth_min_level: float = 45.0    # grey level: a dark smooth cell is an instrument shaft or a shadow,
                                       # not a lens smudge (blood is caught by its colour); a still black
                                       # shaft otherwise reads as contamination (seen on the simulator)
     colour_min_saturation: int = 150  # 0..255 (OpenCV HSV)
     red_hue_max: int = 8              # OpenCV hue 0..180: red is <= 8 or >= 180 - 8
-    red_min_value: int = 50
+    red_min_value: int = 80            # darker "red" is a shadowed or reflecting dark shaft (V 35-65)
     red_max_value: int = 180          # blood on the lens is dark (V ~ 120); brightly lit smooth red
                                       # tissue (V > 200 on the simulator) is not blood
     yellow_hue_range: tuple[int, int] = (15, 35)

@@ -95,31 +95,41 @@ def withdrawal_onset(t: np.ndarray, dlogz_dt: np.ndarray, a: float, p: Contamina
 
 def link_withdrawals(events: list[tuple[float, float, str]], withdrawals: list[tuple[float, float]],
                      p: ContaminationParams | None = None, t: np.ndarray | None = None,
-                     dlogz_dt: np.ndarray | None = None) -> list[tuple[float, float, str]]:
+                     dlogz_dt: np.ndarray | None = None, sat_rel: np.ndarray | None = None
+                     ) -> list[tuple[float, float, str]]:
     """Contamination events with their cleaning: an S_cont event followed (within ``link_s``)
     by a withdrawal lasts until the view is restored (end of the dark stretch); a withdrawal
     without one is a cleaning event of its own (``withdrawal_is_event``); S_cont events that
     no withdrawal follows are kept unless ``require_withdrawal``.  With ``t`` and
     ``dlogz_dt`` the start of a linked event is at the latest the start of the backing-out
     motion minus the expert's reaction time ``reaction_s`` (the splatter had to come first;
-    S_cont, gated on a moving view, often rises only once the camera moves)."""
+    S_cont, gated on a moving view, often rises only once the camera moves).  An S_cont
+    event that starts inside a withdrawal or its fade-in (``fade_margin_s``) is the fade, and
+    one without a withdrawal during which the image is desaturated (median ``sat_rel`` below
+    ``haze_veto_sat``: a dense smoke plume is smooth and persistent too) is smoke."""
     p = p or ContaminationParams()
     out = []
     used = set()
     for a, b in withdrawals:
         onset = withdrawal_onset(t, dlogz_dt, a, p) if t is not None and dlogz_dt is not None else a
-        linked = [k for k, (s, e, _) in enumerate(events)
-                  if k not in used and e <= b + 1e-9 and e >= a - p.link_s and s < a]
+        onset = min(onset, a)
+        lo = onset - p.link_s
+        linked = [k for k, (s, e, _) in enumerate(events) if k not in used and e >= lo and s < a]
         if linked:
             used.update(linked)
-            out.append((min(onset, min(events[k][0] for k in linked)), b, "lens+cleaning"))
+            start = max(lo, min(events[k][0] for k in linked))
+            out.append((min(onset, start), b, "lens+cleaning"))
         elif p.withdrawal_is_event:
-            out.append((min(onset, a), b, "cleaning"))
+            out.append((onset, b, "cleaning"))
     for k, ev in enumerate(events):
         if k in used:
             continue
-        if any(a - 1e-9 <= ev[0] <= b + 1e-9 for a, b in withdrawals):
-            continue                      # inside the dark stretch: the withdrawal says it all
+        if any(a - 1e-9 <= ev[0] <= b + p.fade_margin_s + 1e-9 for a, b in withdrawals):
+            continue                      # inside the dark stretch or its fade-in
+        if sat_rel is not None and t is not None:
+            sel = (t >= ev[0] - 1e-9) & (t <= ev[1] + 1e-9)
+            if sel.any() and float(np.nanmedian(sat_rel[sel])) < p.haze_veto_sat:
+                continue                      # a desaturating veil: smoke
         if not p.require_withdrawal:
             out.append(ev)
     out.sort()

@@ -46,15 +46,16 @@ class SignalParams:
     min_bg_points: int = 40             # fewer valid background points: frame pair not used
     min_inlier_frac: float = 0.25       # fewer RANSAC inliers: frame pair not used
     max_scale_step: float = 0.08        # |log scale| per frame above this: fit rejected
-    r_act_px: float = 30.0              # S_def near-disk radius (paper: 60 px at 512 short side)
-    r_ref_min_px: float = 70.0          # R_ref: background farther than this from the tip
+    r_act_px: float = 60.0              # S_def near-disk radius (paper: 60 px at 512 short side;
+                                        # 30 px here misses most of the simulator's press dimples)
+    r_ref_min_px: float = 110.0         # R_ref: background farther than this from the tip
     sdef_eps_px: float = 0.05           # epsilon of the S_def ratio (px / frame)
     min_near_points: int = 8            # fewer tissue points in the near disk: S_def unknown
-    acc_tau_s: float = 2.0              # leaky accumulation of the residual flow (deformation state)
-    acc_eps_px: float = 0.3             # epsilon of the accumulated-deformation ratio (px)
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
+    parallax_min_pan_px: float = 0.8    # pans faster than this (px / frame) measure parallax
+    parallax_centre_px: float = 40.0    # the central region whose depth z(t) describes
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)
     depth_filter_order: int = 2         # Butterworth order (zero-phase filtfilt)
     motion_smooth_s: float = 0.0        # optional moving-average of (du, dv) (0: off)
@@ -102,6 +103,7 @@ class VisibilityParams:
     smooth_s: float = 0.2               # moving median of V before thresholds
     severe: float = 0.40                # subtype "severe" when min V below this, else "mild"
     exclude_contaminated: bool = True   # frames with a contamination event are not smoke
+    haze_weight: float = 0.5            # score = V^(1-w) (Sat / Sat_ref)^w; 0: F and C only (paper)
 
 
 @dataclass
@@ -117,10 +119,15 @@ class ContaminationParams:
     dark_rel: float = 0.35              # brightness below this x the clear-view brightness: scope out
     dark_ref_window_s: float = 60.0     # clear-view brightness: median over a centred window
     min_withdrawal_s: float = 1.0       # shorter dark stretches are not a withdrawal
-    link_s: float = 12.0                # an S_cont event ending at most this before a withdrawal is its cause
+    link_s: float = 3.0                 # S_cont evidence up to this long before the backing-out
+                                        # motion is the splatter that caused the withdrawal
     withdrawal_is_event: bool = True    # a withdrawal without S_cont evidence is still a cleaning event
-    require_withdrawal: bool = False    # drop S_cont events that no withdrawal follows
+    require_withdrawal: bool = True     # drop S_cont events that no withdrawal follows (tuned:
+                                        # on the simulator every splatter is cleaned, and S_cont
+                                        # alone also fires on dense smoke)
     fade_margin_s: float = 1.0          # fade-out / fade-in around the dark stretch (not smoke)
+    haze_veto_sat: float = 0.75         # an S_cont event without a withdrawal whose median
+                                        # saturation ratio is below this is smoke, not the lens
     retreat_rate: float = 0.03          # d log z~/dt above: the camera is still backing out ...
     reaction_s: float = 0.8             # ... and the splatter came this long before it started to
 

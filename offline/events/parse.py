@@ -125,11 +125,17 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     t = sig.t
     cont_raw = detect_contamination(t, sig.s_cont, vqp, p.contamination)
     withdrawals = detect_withdrawals(t, sig.brightness, p.contamination) if sig.brightness.size == t.size else []
-    cont = link_withdrawals(cont_raw, withdrawals, p.contamination, t, sig.dlogz_dt)
     cont_mask = contamination_mask(sig.s_cont, vqp, p.contamination)
     out_mask = np.zeros(t.size, bool)            # scope out for cleaning, with its fades
     for a, b in withdrawals:
         out_mask |= (t >= a - p.contamination.fade_margin_s) & (t <= b + p.contamination.fade_margin_s)
+    sat_rel = None
+    if sig.saturation.size == t.size:
+        s_ref = rolling_reference(t, sig.saturation, p.visibility.ref_window_s, p.visibility.ref_percentile,
+                                  ~cont_mask & ~out_mask)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sat_rel = np.where(s_ref > 0, sig.saturation / s_ref, np.nan)
+    cont = link_withdrawals(cont_raw, withdrawals, p.contamination, t, sig.dlogz_dt, sat_rel)
     # offline references exclude contaminated frames and the withdrawn scope
     use = ~cont_mask & ~out_mask
     f_ref = rolling_reference(t, sig.focus, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
@@ -137,7 +143,8 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     with np.errstate(divide="ignore", invalid="ignore"):
         f_rel = np.where(f_ref > 0, sig.focus / f_ref, np.nan)
         c_rel = np.where(c_ref > 0, sig.contrast / c_ref, np.nan)
-    v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use)
+    v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use,
+                          sig.saturation if sig.saturation.size == t.size else None)
     excl = out_mask.copy()                       # a dark, withdrawn scope is not smoke
     if p.visibility.exclude_contaminated and cont:
         for a, b, _ in cont:

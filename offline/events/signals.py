@@ -102,9 +102,10 @@ class Signals:
     saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
     dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
     sdef90_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # 90th pct near / ref
-    sacc_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # accumulated deformation ratio
-    sacc: np.ndarray = field(default_factory=lambda: np.zeros(0))         # ... Savitzky-Golay filtered
-    acc_near: np.ndarray = field(default_factory=lambda: np.zeros(0))     # median |D| near the tip (px)
+    srad_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # |mean radial residual| near / ref
+    slin_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # |mean residual vector| near / ref
+    parallax: np.ndarray = field(default_factory=lambda: np.zeros(0))     # centre / whole image flow along
+                                                                          # the pan (NaN: no pan)
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -183,7 +184,6 @@ class SignalExtractor:
         self.monitor = ViewQualityMonitor(self.p.view_quality)
         self._dis = cv2.DISOpticalFlow_create(_PRESETS[self.p.flow_preset])
         self._rows: list[tuple] = []
-        self._acc: np.ndarray | None = None     # accumulated residual flow on the grid (gh, gw, 2)
         self._prev: dict[str, Any] | None = None
         self._grid: dict[str, Any] | None = None
         self._t_last: float | None = None
@@ -240,26 +240,21 @@ class SignalExtractor:
         tool_g = tool[G["iy"], G["ix"]].astype(bool)
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
 
-    def _accumulate(self, fit, res: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
-        """Deformation state D: residual flow accumulated on the grid, carried along by the
-        camera motion (the previous field is warped by the fitted similarity) and leaking
-        with time constant acc_tau_s.  A press or pull that is *held* keeps D high, while
-        the instantaneous residual flow is only non-zero while the tissue moves."""
+    def _parallax(self, fl: np.ndarray, bg: np.ndarray, fit, W: int, H: int) -> float:
+        """While the view pans, flow along the pan direction is larger where the surface is
+        nearer (motion parallax): centre / whole-image ratio ~ Z_median / Z_centre."""
         p, G = self.p, self._grid
-        gh, gw = G["shape"]
-        r = np.where(valid[:, None], res, 0.0).astype(np.float32).reshape(gh, gw, 2)
-        lam = math.exp(-max(dt, 1e-3) / p.acc_tau_s)
-        if self._acc is None:
-            self._acc = r
-        else:
-            g = float(p.grid_px)
-            S = np.array([[g, 0, g / 2], [0, g, g / 2], [0, 0, 1]])
-            M = np.vstack([fit.M, [0, 0, 1]])
-            Mg = (np.linalg.inv(S) @ M @ S)[:2]
-            warped = cv2.warpAffine(self._acc, Mg, (gw, gh), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            self._acc = lam * warped + r
-        return self._acc.reshape(-1, 2)
+        m = math.hypot(fit.du, fit.dv)
+        if m < p.parallax_min_pan_px:
+            return float("nan")
+        ux, uy = fit.du / m, fit.dv / m
+        along = fl[:, 0] * ux + fl[:, 1] * uy
+        dc = np.hypot(G["gx"] - W / 2.0, G["gy"] - H / 2.0)
+        c = bg & (dc <= p.parallax_centre_px)
+        if c.sum() < p.min_near_points or bg.sum() < p.min_bg_points:
+            return float("nan")
+        whole = float(np.median(along[bg]))
+        return float(np.median(along[c])) / whole if whole > 1e-6 else float("nan")
 
     # ------------------------------------------------------------------ API
     def add_joint_state(self, t: float, q: Iterable[float]) -> None:
@@ -296,7 +291,7 @@ class SignalExtractor:
         inl = 0.0
         cut = False
         s_raw = near = ref = s90 = float("nan")
-        sacc = acc_near = float("nan")
+        s_rad = s_lin = par = float("nan")
         small = cv2.resize(work, (max(8, W // 4), max(8, H // 4)), interpolation=cv2.INTER_AREA)
         smx = small.max(axis=2).astype(np.float32)
         smn = small.min(axis=2)
@@ -327,10 +322,9 @@ class SignalExtractor:
                     ok = True
                     du, dv, dlogs, inl = fit.du, fit.dv, fit.dlogs, fit.inlier_frac
                     res = fl - model_flow(fit, G["pts"])
-                    acc = self._accumulate(fit, res, fov & ~tool & prev["tex"], t - self._rows[-1][0])
+                    par = self._parallax(fl, bg, fit, W, H)
                     if det.visible:
                         mag = np.hypot(res[:, 0], res[:, 1])
-                        amag = np.hypot(acc[:, 0], acc[:, 1])
                         d = np.hypot(G["gx"] - det.u, G["gy"] - det.v)
                         tissue = fov & ~tool & prev["tex"]
                         nm = tissue & (d <= p.r_act_px)
@@ -341,20 +335,23 @@ class SignalExtractor:
                             s_raw = near / (ref + p.sdef_eps_px)
                             s90 = float(np.percentile(mag[nm], 90)) / (
                                 float(np.percentile(mag[rm], 90)) + p.sdef_eps_px)
-                            acc_near = float(np.median(amag[nm]))
-                            sacc = acc_near / (float(np.median(amag[rm])) + p.acc_eps_px)
-                else:
-                    self._acc = None
-            else:
-                self._acc = None
+                            # coherent parts of the near-tip residual: a press draws the tissue
+                            # toward the contact (radial), a pull drags it along (mean vector);
+                            # uncorrelated flow noise averages out of both
+                            dx = (G["gx"][nm] - det.u) / np.maximum(d[nm], 1e-6)
+                            dy = (G["gy"][nm] - det.v) / np.maximum(d[nm], 1e-6)
+                            rad = abs(float(np.mean(res[nm, 0] * dx + res[nm, 1] * dy)))
+                            lin = float(np.hypot(*res[nm].mean(axis=0)))
+                            s_rad = rad / (ref + p.sdef_eps_px)
+                            s_lin = lin / (ref + p.sdef_eps_px)
         if not det.visible:
-            s_raw, near, s90, sacc, acc_near = 0.0, 0.0, 0.0, 0.0, 0.0
+            s_raw, near, s90, s_rad, s_lin = 0.0, 0.0, 0.0, 0.0, 0.0
         self._prev = maps
         self._rows.append((t, det.visible, det.u if det.visible else np.nan,
                            det.v if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
-                           bright, sat, dch, s90, sacc, acc_near))
+                           bright, sat, dch, s90, s_rad, s_lin, par))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -416,8 +413,7 @@ class SignalExtractor:
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), sdef90_raw=a(22),
-            sacc_raw=a(23), sacc=np.clip(savgol(_fill_nan(np.where(vis_f, a(23), 0.0)), sgw, p.sg_order), 0.0, None),
-            acc_near=a(24),
+            srad_raw=a(23), slin_raw=a(24), parallax=a(25),
             joint_t=jt, joint_q=jq)
 
 

@@ -1,6 +1,7 @@
 """Visibility-degradation events (smoke / fog; paper, "Transient visibility degradation").
 
 F(t) and C(t) come from lapcam_nodes.core.view_quality (the one implementation).
+(With ``haze_weight`` w > 0 the score also has a chromatic haze term, below.)
 Offline the whole recording is known, so the clear-view references F_ref, C_ref are
 the ``ref_percentile`` (90th) of F and C over a *centred* window of ``ref_window_s``
 (60 s; the online monitor can only use a trailing one), leaving out frames inside
@@ -14,6 +15,7 @@ over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  Subtype "severe" when min 
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.ndimage import median_filter
 
@@ -25,12 +27,29 @@ from .params import VisibilityParams
 __all__ = ["rolling_reference", "visibility_series", "detect_visibility", "visibility_score"]
 
 
-def visibility_score(img: np.ndarray, params: vq.ViewQualityParams | None = None) -> float:
-    """Stateless visibility of one image (the detector's score with unit references).
+def saturation(img: np.ndarray, dark_level: float = 20.0) -> float:
+    """Mean chroma (max - min) / max over the lit pixels of an RGB image (64 px wide copy)."""
+    h, w = img.shape[:2]
+    s = cv2.resize(img, (max(8, w // 4), max(8, h // 4)), interpolation=cv2.INTER_AREA)
+    mx = s.max(axis=2).astype(np.float32)
+    mn = s.min(axis=2)
+    lit = mx > dark_level
+    return float(((mx - mn) / (mx + 1.0))[lit].mean()) if lit.any() else 0.0
 
-    Lower is worse; used to rank images (e.g. a smoky frame against its clear twin).
+
+def visibility_score(img: np.ndarray, params: vq.ViewQualityParams | None = None,
+                     haze_weight: float | None = None) -> float:
+    """Stateless visibility of one image: the detector's score with unit references.
+
+    V_vq^(1-w) * Sat^w, V_vq = view_quality.visibility_score (F and C); lower is worse.
+    Used to rank images (e.g. a smoky frame against its clear twin).
     """
-    return vq.visibility_score(img, params)
+    w = VisibilityParams().haze_weight if haze_weight is None else float(haze_weight)
+    v = vq.visibility_score(img, params)
+    if w <= 0:
+        return v
+    s = saturation(np.ascontiguousarray(img))
+    return float(v ** (1.0 - w) * s ** w) if v > 0 and s > 0 else 0.0
 
 
 def rolling_reference(t: np.ndarray, x: np.ndarray, window_s: float, pct: float,
@@ -57,13 +76,25 @@ def rolling_reference(t: np.ndarray, x: np.ndarray, window_s: float, pct: float,
 
 
 def visibility_series(t: np.ndarray, focus: np.ndarray, contrast: np.ndarray,
-                      p: VisibilityParams | None = None, use: np.ndarray | None = None) -> np.ndarray:
-    """V(t) against the offline references (NaN-free; 0 where F or C is not positive)."""
+                      p: VisibilityParams | None = None, use: np.ndarray | None = None,
+                      sat: np.ndarray | None = None) -> np.ndarray:
+    """Score(t) against the offline references (NaN-free; 0 where F or C is not positive).
+
+    V = view_quality.visibility(F, C, F_ref, C_ref); with ``sat`` and haze_weight w > 0 the
+    score is V^(1-w) (Sat / Sat_ref)^w (smoke is a grey-white veil: it desaturates).
+    """
     p = p or VisibilityParams()
     f_ref = rolling_reference(t, focus, p.ref_window_s, p.ref_percentile, use)
     c_ref = rolling_reference(t, contrast, p.ref_window_s, p.ref_percentile, use)
-    return np.array([vq.visibility(float(f), float(c), float(fr), float(cr))
-                     for f, c, fr, cr in zip(focus, contrast, f_ref, c_ref)])
+    v = np.array([vq.visibility(float(f), float(c), float(fr), float(cr))
+                  for f, c, fr, cr in zip(focus, contrast, f_ref, c_ref)])
+    w = p.haze_weight
+    if sat is None or w <= 0 or len(sat) != len(v):
+        return v
+    s_ref = rolling_reference(t, sat, p.ref_window_s, p.ref_percentile, use)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = np.clip(np.nan_to_num(np.asarray(sat, float) / s_ref, nan=0.0), 0.0, None)
+    return np.where((v > 0) & (h > 0), v ** (1.0 - w) * h ** w, 0.0)
 
 
 def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None = None,
