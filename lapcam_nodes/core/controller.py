@@ -326,8 +326,9 @@ class ControllerCore:
 
         law = None
         if x_ref is None:
-            law = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar,
-                                   self.q, self.kin.lower, self.kin.upper)
+            jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
+                  if self.p.gains.k_joint_limits > 0 else {})
+            law = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar, **jl)
             x_ref = np.concatenate([law.qdot, [law.lam_dot]])
         J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
         res = self.filter.filter(x_ref=x_ref, q=self.q, qdot_prev=self.qdot_prev, lam=lam,
