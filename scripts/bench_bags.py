@@ -356,7 +356,8 @@ def report(args, rec: dict, reps: list[dict], load: list[str], started: str) -> 
         pub = s["published"] if s["published"] is not None else "n/a"
         drop = s["dropped"] if s["dropped"] is not None else "n/a"
         dropped_total += s["dropped"] or 0
-        lines.append(f"{topic:<34}{pub!s:>10}{s['before_subscribed']!s:>8}{s['recorded']:>10}{drop!s:>9}"
+        before = s["before_subscribed"] if s["before_subscribed"] is not None else "n/a"
+        lines.append(f"{topic:<34}{pub!s:>10}{before!s:>8}{s['recorded']:>10}{drop!s:>9}"
                      f"{s['lost_events']:>9}{rec['raw_bytes'].get(topic, 0) / 2**20:>10.1f}   {own.get(topic, '')}")
     pc = rec["proc_cpu"]
     size_mib = rec["size"] / 2**20

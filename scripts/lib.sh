@@ -2,6 +2,7 @@
 # shellcheck shell=bash
 LAPCAM_PIDS=()
 LAPCAM_LOGDIR="${LAPCAM_LOGDIR:-$(mktemp -d -t lapcam-logs-XXXXXX)}"
+mkdir -p "$LAPCAM_LOGDIR"
 
 # start_node NAME MODULE [ros args...]: run `python -m MODULE --ros-args ...` in the background.
 start_node() {
@@ -21,8 +22,17 @@ stop_nodes() {
   LAPCAM_PIDS=()
 }
 
-# A private domain for simulator runs, so two runs on one machine never hear each other.
+# A private domain for simulator runs, so two runs on one machine never hear each other: the
+# same lock files as the tests (tests/dds_utils.py), held by this shell until it exits.
 pick_domain() {
-  if [ -z "${ROS_DOMAIN_ID:-}" ]; then export ROS_DOMAIN_ID=$(( (RANDOM % 100) + 1 )); fi
+  if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+    local i fd
+    for i in $(shuf -i 1-100); do
+      exec {fd}>"${TMPDIR:-/tmp}/lapcam-ros-domain-$i.lock"
+      if flock -n "$fd"; then export ROS_DOMAIN_ID=$i; break; fi
+      exec {fd}>&-
+    done
+    [ -n "${ROS_DOMAIN_ID:-}" ] || { echo "[lapcam] no free ROS_DOMAIN_ID in 1..100" >&2; return 1; }
+  fi
   echo "[lapcam] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE} (profile $FASTRTPS_DEFAULT_PROFILES_FILE)"
 }

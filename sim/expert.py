@@ -243,6 +243,7 @@ class _Motion:
     droll: int = 0
     until: float = math.inf
     phase: str = ""
+    started: float = 0.0
 
 
 class ExpertOperator:
@@ -270,6 +271,12 @@ class ExpertOperator:
         self.request_clean = False              # True once: the runner wipes the lens
         self.depth_active: _Motion | None = None
         self.log: list[tuple[float, Command]] = []
+        # Stall detection: a motion the safety filter / joint limits stop is given up.
+        self._prog_t, self._prog_v = 0.0, 0.0
+        self.depth_block_until = -math.inf
+        self.lateral_block_until = -math.inf
+        self.roll_block_until = -math.inf
+        self.stalls: list[tuple[float, str]] = []
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -301,6 +308,15 @@ class ExpertOperator:
 
     def z_desired(self, distance: str) -> float:
         return 1e-3 * {"close": self.p.z_close_mm, "mid": self.p.z_mid_mm, "wide": self.p.z_wide_mm}[distance]
+
+    def _progress(self, t: float, value: float, step: float, limit_s: float) -> bool:
+        """True while ``value`` has moved by ``step`` within the last ``limit_s`` (else: stalled)."""
+        if abs(value - self._prog_v) >= step:
+            self._prog_t, self._prog_v = t, value
+        return t - self._prog_t <= limit_s
+
+    def _start_progress(self, t: float, value: float) -> None:
+        self._prog_t, self._prog_v = t, value
 
     def _finish(self, t: float, m: _Motion) -> None:
         """A motion reached its goal; maybe carry it on a little (overshoot)."""
@@ -344,9 +360,14 @@ class ExpertOperator:
                 self.mode, self.lam_before_clean = "c_withdraw", lam_now
                 self.lambda_clean = min(lam_now + p.clean_withdraw, self.lambda_max - 0.01)
                 self.motion = self.overshoot = self.depth_active = None
+                self._start_progress(t, lam_now)
         elif not ob.contaminated and self.mode == "normal":
             self.contam_seen_t = None
         if self.mode == "c_withdraw":
+            if not self._progress(t, lam_now, 0.002, 1.0):
+                # The scope does not come out further (joint limits): clean from here.
+                self.stalls.append((t, "withdraw"))
+                self.lambda_clean = lam_now
             if lam_now >= self.lambda_clean - 0.005:
                 self.mode, self.clean_started = "c_clean", t
             else:
@@ -357,10 +378,14 @@ class ExpertOperator:
                     self.clean_done_t = t
                     self.request_clean = True
                 self.mode = "c_reinsert"
+                self._start_progress(t, lam_now)
             else:
                 return Command(0, 0, 0, 0, "contamination_withdrawal", "clean")
         if self.mode == "c_reinsert":
-            if lam_now <= (self.lam_before_clean or 0.55) + 0.002:
+            stalled = not self._progress(t, lam_now, 0.002, 1.5)
+            if stalled:
+                self.stalls.append((t, "reinsert"))
+            if stalled or lam_now <= (self.lam_before_clean or 0.55) + 0.002:
                 self.mode = "normal"
                 self.contam_seen_t = None
                 self.clean_done_t = None
@@ -427,15 +452,23 @@ class ExpertOperator:
         if not urgent and math.isfinite(ob.z):
             err = ob.z - z_des
             m = self.depth_active
-            if m is None and abs(err) > p.depth_tol * z_des:
+            if m is None and abs(err) > p.depth_tol * z_des and t >= self.depth_block_until:
                 m = self.depth_active = _Motion("depth_approach" if err > 0 else "depth_withdrawal",
                                                 dz=1 if err > 0 else -1)
                 self.motion = None
+                self._start_progress(t, ob.z)
             if m is not None:
-                if (m.dz > 0 and err > p.depth_tol / 3 * z_des) or (m.dz < 0 and err < -p.depth_tol / 3 * z_des):
+                going = (m.dz > 0 and err > p.depth_tol / 3 * z_des) or (m.dz < 0 and err < -p.depth_tol / 3 * z_des)
+                if going and not self._progress(t, ob.z, 0.0015, 1.5):
+                    # Blocked (no-go plane, joint limits): give up for a while.
+                    self.stalls.append((t, m.strategy))
+                    self.depth_block_until, going = t + 3.0, False
+                    self.depth_active = None
+                elif going:
                     return Command(0, 0, m.dz, 0, m.strategy)
-                self._finish(t, m)
-                self.depth_active = None
+                else:
+                    self._finish(t, m)
+                    self.depth_active = None
 
         # ---- C2 / C5 / C6 / C7: lateral framing of the tool(s)
         if e is not None:
@@ -448,12 +481,17 @@ class ExpertOperator:
                 if m is not None:  # short pause between pulses
                     return Command(0, 0, 0, 0, "stable_hold")
             if m is not None and m.strategy in ("horizontal_tracking", "vertical_tracking", "yaw_pitch_reframing"):
+                if self._keep_going(m, e) and t - m.started > 8.0:
+                    self.stalls.append((t, m.strategy))   # the view does not get there: give up
+                    self.lateral_block_until = t + 2.0
+                    self.motion = None
+                    return Command(0, 0, 0, 0, "stable_hold")
                 if self._keep_going(m, e):
                     return Command(m.du, m.dv, 0, 0, m.strategy)
                 self._finish(t, m)
                 self.motion = None
                 return Command(0, 0, 0, 0, "stable_hold")
-            if r > self.deadband:
+            if r > self.deadband and t >= self.lateral_block_until:
                 speed = self._target_speed(ob.t)
                 ax, ay = abs(e[0]) / self.w, abs(e[1]) / self.w
                 if r > 2.2 * self.deadband and min(ax, ay) > 0.45 * max(ax, ay):
@@ -468,17 +506,23 @@ class ExpertOperator:
                     du, dv = self._lateral_dirs(e, 0.5)
                     self.motion = _Motion("small_recentering", du, dv, until=t + p.recentre_pulse_s)
                 m = self.motion
+                m.started = t
                 return Command(m.du, m.dv, 0, 0, m.strategy)
 
         # ---- C8: roll leveling when nothing else needs doing
         m = self.motion
         if m is not None and m.strategy == "roll_leveling":
-            if abs(ob.roll_deg) > p.roll_tol_deg / 3:
+            if t - m.started > 4.0:
+                self.stalls.append((t, "roll_leveling"))
+                self.roll_block_until = t + 5.0
+                self.motion = None
+            elif abs(ob.roll_deg) > p.roll_tol_deg / 3:
                 m.droll = -int(np.sign(ob.roll_deg))
                 return Command(0, 0, 0, m.droll, m.strategy)
             self.motion = None
-        elif abs(ob.roll_deg) > p.roll_tol_deg and (e is None or np.linalg.norm(e) < self.deadband):
-            self.motion = _Motion("roll_leveling", droll=-int(np.sign(ob.roll_deg)))
+        elif (abs(ob.roll_deg) > p.roll_tol_deg and (e is None or np.linalg.norm(e) < self.deadband)
+              and t >= self.roll_block_until):
+            self.motion = _Motion("roll_leveling", droll=-int(np.sign(ob.roll_deg)), started=t)
             return Command(0, 0, 0, self.motion.droll, "roll_leveling")
 
         self.motion = None

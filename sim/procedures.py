@@ -999,6 +999,7 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                        "k_f": list(params.gains.k_f)},
         "events": events,
         "strategies": strategy_intervals(expert.log, cfg.duration),
+        "expert_stalls": [{"t": round(t, 2), "what": w} for t, w in expert.stalls],
         "tasks": [tk.to_dict() for tk in script.tasks],
         "depth": {"t": _round_list(ft, 3), "z": _round_list(zt, 5)},
         "frames": {

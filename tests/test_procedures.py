@@ -347,3 +347,25 @@ def test_cdr_encoders_match_rclpy():
     K = CameraModel(320, 240).K
     assert deserialize_message(cdr_camera_info(t_ns, "camera_optical", K, 320, 240), CameraInfo) == \
         camera_info(K, 320, 240, stamp, "camera_optical")
+
+
+def test_expert_gives_up_blocked_motions():
+    """A withdrawal the joint limits stop: clean from there, do not wait for ever."""
+    p = ExpertParams(latency_s=0.3, contamination_delay_s=0.5, clean_s=2.0, overshoot_prob=0.0)
+    op = ExpertOperator(p, W, H, 0.38, lambda_max=0.9)
+    lam, cleaned, seq = 0.55, False, []
+    for k in range(120):
+        t = k / 10
+        c = op.update(t, _ob(t, contaminated=t > 0.5 and not cleaned, lam=lam), lam)
+        if op.request_clean:
+            op.request_clean, cleaned = False, True
+        lam = float(min(lam - 0.02 * c.dz, 0.62))          # blocked at 0.62 on the way out
+        seq.append(c.phase if c.strategy == "contamination_withdrawal" else c.strategy)
+    assert "clean" in seq and "reinsert" in seq and cleaned
+    assert [w for _, w in op.stalls] == ["withdraw"]
+    assert seq[-1] == "stable_hold"
+    # A depth approach that makes no progress (no-go plane) is given up too.
+    op = ExpertOperator(p, W, H, 0.38)
+    cmds = _run(op, lambda t: _ob(t, distance="close", z=0.075), 4.0)
+    assert cmds[5].strategy == "depth_approach" and cmds[-1].strategy != "depth_approach"
+    assert [w for _, w in op.stalls] == ["depth_approach"]

@@ -19,7 +19,7 @@ import numpy as np
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import InteractionParams
 
-__all__ = ["detect_interaction", "intent_mask"]
+__all__ = ["detect_interaction", "intent_mask", "interaction_score"]
 
 
 def intent_mask(t: np.ndarray, tip_speed: np.ndarray, tau_p: float, hold_s: float) -> np.ndarray:
@@ -38,16 +38,30 @@ def intent_mask(t: np.ndarray, tip_speed: np.ndarray, tau_p: float, hold_s: floa
     return out
 
 
+def interaction_score(sdef: np.ndarray, nonrigid: np.ndarray | None, tip_seen: np.ndarray,
+                      weight: float) -> np.ndarray:
+    """max(S_def, w x non-rigidity) where an instrument tip is seen (S_def alone for w = 0)."""
+    s = np.nan_to_num(np.asarray(sdef, float), nan=0.0)
+    if nonrigid is None or weight <= 0:
+        return s
+    nr = np.nan_to_num(np.asarray(nonrigid, float), nan=0.0)
+    return np.maximum(s, weight * nr * np.asarray(tip_seen, bool))
+
+
 def detect_interaction(t: np.ndarray, sdef: np.ndarray, tip_speed: np.ndarray,
-                       tip_visible: np.ndarray, p: InteractionParams | None = None
-                       ) -> list[tuple[float, float, str]]:
-    """[(t_s, t_e, subtype)] of interaction events (subtype "manipulation")."""
+                       tip_visible: np.ndarray, p: InteractionParams | None = None,
+                       nonrigid: np.ndarray | None = None) -> list[tuple[float, float, str]]:
+    """[(t_s, t_e, subtype)] of interaction events (subtype "manipulation").
+
+    ``nonrigid``: 1 - inlier fraction of the camera-motion fit per frame (smoothed), used
+    with ``p.nonrigid_weight``.
+    """
     p = p or InteractionParams()
     t = np.asarray(t, float)
     if t.size < 2:
         return []
-    s = np.nan_to_num(np.asarray(sdef, float), nan=0.0)
     vis = np.asarray(tip_visible, bool)
+    s = interaction_score(sdef, nonrigid, vis, p.nonrigid_weight)
     tissue = hysteresis(s, p.tau_def, p.tau_def_exit)
     intent = intent_mask(t, tip_speed, p.tau_p, p.intent_hold_s)
     rs = bridge(runs(tissue & intent), t, p.bridge_s)

@@ -51,11 +51,11 @@ class SignalParams:
     r_ref_min_px: float = 110.0         # R_ref: background farther than this from the tip
     sdef_eps_px: float = 0.05           # epsilon of the S_def ratio (px / frame)
     min_near_points: int = 8            # fewer tissue points in the near disk: S_def unknown
+    max_tips: int = 2                   # S_def around the tracked tip and the next instrument's
+    tip_merge_px: float = 20.0          # candidate tips closer than this are the same instrument
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
-    parallax_min_pan_px: float = 0.8    # pans faster than this (px / frame) measure parallax
-    parallax_centre_px: float = 40.0    # the central region whose depth z(t) describes
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)
     depth_filter_order: int = 2         # Butterworth order (zero-phase filtfilt)
     motion_smooth_s: float = 0.0        # optional moving-average of (du, dv) (0: off)
@@ -77,6 +77,9 @@ class InteractionParams:
     energy_min: float = 2.0             # sum of S_def dt over the interval (s) above
     bridge_s: float = 0.5               # gaps up to this are bridged (hysteresis bridging)
     min_visible_frac: float = 0.5       # tip visible in at least this fraction of the interval
+    nonrigid_weight: float = 0.0        # score = max(S_def, w x (1 - RANSAC inlier fraction)) while
+                                        # a tip is seen: a press dimple close to the scope deforms
+                                        # much of the view, which the ratio's reference also sees
 
 
 @dataclass

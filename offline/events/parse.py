@@ -30,7 +30,7 @@ from .depth import detect_depth
 from .interaction import detect_interaction
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
-from .signals import SignalExtractor, Signals
+from .signals import SignalExtractor, Signals, savgol
 from .visibility import detect_visibility, rolling_reference, visibility_series
 
 __all__ = ["EventParseError", "ParseResult", "parse_bag", "parse_video", "detect_events",
@@ -150,7 +150,10 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
         for a, b, _ in cont:
             excl |= (t >= a - 1e-9) & (t <= b + 1e-9)
     vis = detect_visibility(t, v, p.visibility, excl)
-    inter = detect_interaction(t, sig.sdef, sig.tip_speed, sig.tip_visible, p.interaction)
+    seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
+    nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
+                      max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)
+    inter = detect_interaction(t, sig.sdef, sig.tip_speed, seen, p.interaction, nonrigid)
     dep = detect_depth(t, sig.logz, p.depth)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,

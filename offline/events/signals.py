@@ -25,10 +25,14 @@ Every frame is resized to the working resolution (short side
   this flow-scale cue measures the same thing up to a constant factor, which is why
   the evaluation scales it to the truth by a per-bag median ratio;
 - contrastive deformation S_def = median |residual flow| in the disk of radius r_act
-  around the tip (tissue only: the dilated tool mask is excluded) divided by
+  around an instrument tip (tissue only: the dilated masks of all instruments are
+  excluded) divided by
   (median |residual flow| of the distal background + eps), where the residual is the
   flow minus the fitted camera motion, so camera ego-motion and zoom cancel.  It is
-  Savitzky-Golay filtered; frames without a tip have S_def = 0.
+  Savitzky-Golay filtered; frames without a tip have S_def = 0.  Tips: the tracked one
+  and up to ``max_tips`` - 1 other instruments among the tracker's candidates
+  (``detect_candidates``: the tracker follows one instrument, but the second
+  instrument's counter-traction is an interaction too); S_def is the maximum over them.
 
 Hard cuts (mean |grey difference| above ``cut_grey_diff``) and frames whose
 background is too small or too incoherent for the fit give no motion (0 increments,
@@ -46,7 +50,7 @@ import cv2
 import numpy as np
 from scipy.signal import butter, filtfilt, savgol_filter
 
-from lapcam_nodes.core.tool_tracker import ToolTipTracker
+from lapcam_nodes.core.tool_tracker import ToolTipTracker, detect_candidates
 from lapcam_nodes.core.view_quality import ViewQualityMonitor
 
 from .camera_motion import fit_similarity, model_flow
@@ -101,11 +105,7 @@ class Signals:
     brightness: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean grey 0..255
     saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
     dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
-    sdef90_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # 90th pct near / ref
-    srad_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # |mean radial residual| near / ref
-    slin_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))     # |mean residual vector| near / ref
-    parallax: np.ndarray = field(default_factory=lambda: np.zeros(0))     # centre / whole image flow along
-                                                                          # the pan (NaN: no pan)
+    n_tips: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # instrument tips S_def looked at
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -214,7 +214,7 @@ class SignalExtractor:
                       "border": border.ravel(), "shape": gx.shape,
                       "pts": np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)}
 
-    def _frame_maps(self, work: np.ndarray, grey: np.ndarray, det) -> dict[str, Any]:
+    def _frame_maps(self, work: np.ndarray, grey: np.ndarray, contours: list) -> dict[str, Any]:
         """Grid masks of one frame: field of view (eroded), texture, tool."""
         p, G = self.p, self._grid
         H, W = grey.shape
@@ -232,29 +232,14 @@ class SignalExtractor:
         ref = float(np.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
         tex_g = e_g > (p.texture_ratio ** 2) * ref if ref > 0 else np.zeros_like(fov_g)
         tool = np.zeros((H, W), np.uint8)
-        if det.visible and det.contour is not None and len(det.contour) >= 3:
-            cv2.fillPoly(tool, [np.round(det.contour).astype(np.int32).reshape(-1, 1, 2)], 1)
+        polys = [np.round(c).astype(np.int32).reshape(-1, 1, 2) for c in contours if c is not None and len(c) >= 3]
+        if polys:
+            cv2.fillPoly(tool, polys, 1)
             if p.tool_dilate_px > 0:
                 k = 2 * p.tool_dilate_px + 1
                 tool = cv2.dilate(tool, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
         tool_g = tool[G["iy"], G["ix"]].astype(bool)
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
-
-    def _parallax(self, fl: np.ndarray, bg: np.ndarray, fit, W: int, H: int) -> float:
-        """While the view pans, flow along the pan direction is larger where the surface is
-        nearer (motion parallax): centre / whole-image ratio ~ Z_median / Z_centre."""
-        p, G = self.p, self._grid
-        m = math.hypot(fit.du, fit.dv)
-        if m < p.parallax_min_pan_px:
-            return float("nan")
-        ux, uy = fit.du / m, fit.dv / m
-        along = fl[:, 0] * ux + fl[:, 1] * uy
-        dc = np.hypot(G["gx"] - W / 2.0, G["gy"] - H / 2.0)
-        c = bg & (dc <= p.parallax_centre_px)
-        if c.sum() < p.min_near_points or bg.sum() < p.min_bg_points:
-            return float("nan")
-        whole = float(np.median(along[bg]))
-        return float(np.median(along[c])) / whole if whole > 1e-6 else float("nan")
 
     # ------------------------------------------------------------------ API
     def add_joint_state(self, t: float, q: Iterable[float]) -> None:
@@ -283,15 +268,21 @@ class SignalExtractor:
             self._setup_grid(W, H)
         grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
         det = self.tracker.update(work, t)
+        others = [c for c in detect_candidates(work, p.tracker) if c.visible] if p.max_tips > 1 else []
+        tips: list[tuple[float, float]] = [(det.u, det.v)] if det.visible else []
+        contours = [det.contour] if det.visible and det.contour is not None else []
+        for c in others:
+            contours.append(c.contour)
+            if len(tips) < p.max_tips and all(math.hypot(c.u - u, c.v - v) > p.tip_merge_px for u, v in tips):
+                tips.append((c.u, c.v))
         vs = self.monitor.update(work, t)
-        maps = self._frame_maps(work, grey, det)
+        maps = self._frame_maps(work, grey, contours)
 
         du = dv = dlogs = 0.0
         ok = False
         inl = 0.0
         cut = False
-        s_raw = near = ref = s90 = float("nan")
-        s_rad = s_lin = par = float("nan")
+        s_raw = near = ref = float("nan")
         small = cv2.resize(work, (max(8, W // 4), max(8, H // 4)), interpolation=cv2.INTER_AREA)
         smx = small.max(axis=2).astype(np.float32)
         smn = small.min(axis=2)
@@ -322,36 +313,27 @@ class SignalExtractor:
                     ok = True
                     du, dv, dlogs, inl = fit.du, fit.dv, fit.dlogs, fit.inlier_frac
                     res = fl - model_flow(fit, G["pts"])
-                    par = self._parallax(fl, bg, fit, W, H)
-                    if det.visible:
+                    if tips:
                         mag = np.hypot(res[:, 0], res[:, 1])
-                        d = np.hypot(G["gx"] - det.u, G["gy"] - det.v)
                         tissue = fov & ~tool & prev["tex"]
-                        nm = tissue & (d <= p.r_act_px)
-                        rm = bg & (d >= p.r_ref_min_px)
-                        if nm.sum() >= p.min_near_points and rm.sum() >= p.min_near_points:
-                            near = float(np.median(mag[nm]))
-                            ref = float(np.median(mag[rm]))
-                            s_raw = near / (ref + p.sdef_eps_px)
-                            s90 = float(np.percentile(mag[nm], 90)) / (
-                                float(np.percentile(mag[rm], 90)) + p.sdef_eps_px)
-                            # coherent parts of the near-tip residual: a press draws the tissue
-                            # toward the contact (radial), a pull drags it along (mean vector);
-                            # uncorrelated flow noise averages out of both
-                            dx = (G["gx"][nm] - det.u) / np.maximum(d[nm], 1e-6)
-                            dy = (G["gy"][nm] - det.v) / np.maximum(d[nm], 1e-6)
-                            rad = abs(float(np.mean(res[nm, 0] * dx + res[nm, 1] * dy)))
-                            lin = float(np.hypot(*res[nm].mean(axis=0)))
-                            s_rad = rad / (ref + p.sdef_eps_px)
-                            s_lin = lin / (ref + p.sdef_eps_px)
-        if not det.visible:
-            s_raw, near, s90, s_rad, s_lin = 0.0, 0.0, 0.0, 0.0, 0.0
+                        for tu, tv in tips:
+                            d = np.hypot(G["gx"] - tu, G["gy"] - tv)
+                            nm = tissue & (d <= p.r_act_px)
+                            rm = bg & (d >= p.r_ref_min_px)
+                            if nm.sum() < p.min_near_points or rm.sum() < p.min_near_points:
+                                continue
+                            nr, rf = float(np.median(mag[nm])), float(np.median(mag[rm]))
+                            sr = nr / (rf + p.sdef_eps_px)
+                            if not (sr <= s_raw):        # max over the tips (NaN-safe)
+                                s_raw, near, ref = sr, nr, rf
+        if not tips:
+            s_raw, near = 0.0, 0.0
         self._prev = maps
         self._rows.append((t, det.visible, det.u if det.visible else np.nan,
                            det.v if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
-                           bright, sat, dch, s90, s_rad, s_lin, par))
+                           bright, sat, dch, len(tips)))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -412,8 +394,7 @@ class SignalExtractor:
             du=du, dv=dv, dlogs=dlogs, motion_ok=ok, inlier_frac=a(12), cut=a(13, bool),
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
-            brightness=a(19), saturation=a(20), dark_channel=a(21), sdef90_raw=a(22),
-            srad_raw=a(23), slin_raw=a(24), parallax=a(25),
+            brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
             joint_t=jt, joint_q=jq)
 
 

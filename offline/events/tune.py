@@ -23,9 +23,12 @@ __all__ = ["GRID", "tune_dir", "score"]
 
 GRID: dict[str, dict[str, list[Any]]] = {
     "contamination": {
-        "bridge_s": [0.0, 0.2, 0.4, 0.8, 1.5],
-        "t_min_s": [0.3, 0.6, 1.0],
-        "use_exit_threshold": [True, False],
+        "reaction_s": [0.0, 0.4, 0.8, 1.2, 1.6],
+        "retreat_rate": [0.01, 0.02, 0.03, 0.05],
+        "dark_rel": [0.25, 0.35, 0.5],
+        "link_s": [0.0, 1.0, 3.0, 6.0],
+        "require_withdrawal": [True, False],
+        "bridge_s": [0.0, 0.4, 1.5],
         "onset_lag_correction": [True, False],
     },
     "visibility": {
@@ -35,6 +38,8 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "smooth_s": [0.0, 0.2, 0.5, 1.0],
         "ref_window_s": [20.0, 60.0, 120.0, 1e6],
         "exclude_contaminated": [True, False],
+        "haze_weight": [0.0, 0.3, 0.5, 0.7, 1.0],
+        "severe": [0.4],
     },
     "depth": {
         "tau_z": [0.03, 0.05, 0.08, 0.1, 0.15, 0.2, 0.3],
@@ -51,6 +56,8 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "bridge_s": [0.0, 0.3, 0.5, 1.0, 2.0],
         "energy_min": [0.0, 1.0, 2.0, 4.0, 8.0],
         "t_min_s": [0.6, 1.0, 1.5],
+        "nonrigid_weight": [0.0, 2.0, 4.0, 8.0],
+        "min_visible_frac": [0.3, 0.5, 0.8],
     },
 }
 
