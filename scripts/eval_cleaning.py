@@ -36,6 +36,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small", action="store_true", help="320x240 instead of 640x480")
     ap.add_argument("--onset", type=float, default=4.0)
+    ap.add_argument("--coverage", type=float, default=0.3,
+                    help="splatter size (0.2 reads as S_cont ~0.10, under tau_cont 0.12)")
     ap.add_argument("--duration", type=float, default=45.0)
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args(argv)
@@ -43,7 +45,7 @@ def main(argv=None) -> int:
 
     sp = ros_params(ROOT / "config/supervisor.yaml")
     params = cl.CleaningParams(**{k: v for k, v in sp.items() if k in cl.CleaningParams.__dataclass_fields__})
-    lens = LensContamination([Splatter(t_on=a.onset, kind="blood", coverage=0.2, seed=3)], w, h)
+    lens = LensContamination([Splatter(t_on=a.onset, kind="blood", coverage=a.coverage, seed=3)], w, h)
 
     def dirty_lens(rgb, t, state):
         # The nurse wipes the lens while the scope is out: clean once re-insertion starts.
@@ -57,7 +59,7 @@ def main(argv=None) -> int:
     st, t = r.cleaning_state, r.t
     lines = [f"# lens cleaning on the simulator ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
              f"# command: python scripts/eval_cleaning.py{' --small' if a.small else ''}",
-             f"contamination: blood splatter covering ~20 % of the lens from t = {a.onset:.1f} s; "
+             f"contamination: blood splatter covering ~{100 * a.coverage:.0f} % of the lens from t = {a.onset:.1f} s; "
              f"cleaning wait = {params.wait_timeout_s:.0f} s (timeout, no confirmation)"]
     started = np.flatnonzero(st != cl.IDLE)
     if started.size == 0:

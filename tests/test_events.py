@@ -110,6 +110,31 @@ def test_contamination_exact_and_lag_correction():
     assert detect_contamination(t, _box(t, 3.0, 6.0, 0.11, 0.02), vq) == []
 
 
+def test_withdrawal_links_contamination_to_cleaning():
+    from offline.events.contamination import detect_withdrawals, link_withdrawals
+
+    t = _t(30)
+    bright = _box(t, 14.0, 19.0, 15.0, 150.0)                 # scope out (dark) 14-19 s
+    w = detect_withdrawals(t, bright, ContaminationParams())
+    assert w == [pytest.approx((14.0, 19.0))]
+    rate = _box(t, 12.0, 13.9, 0.4, 0.0)                       # backing out 12-13.9 s
+    p = ContaminationParams(reaction_s=0.8, link_s=3.0)
+    # no S_cont evidence: the cleaning alone is the event, from the splatter (reaction before
+    # the backing-out motion) to the restored view
+    got = link_withdrawals([], w, p, t, rate)
+    assert got == [(pytest.approx(12.0 - 0.8), pytest.approx(19.0), "cleaning")]
+    # S_cont evidence shortly before: it sets the start; far earlier evidence is not linked
+    got = link_withdrawals([(10.5, 13.0, "lens"), (2.0, 3.0, "lens")], w, p, t, rate)
+    assert got[0] == (pytest.approx(10.5), pytest.approx(19.0), "lens+cleaning")
+    assert len(got) == 1                                       # require_withdrawal drops the other
+    got = link_withdrawals([(2.0, 3.0, "lens")], w, ContaminationParams(require_withdrawal=False), t, rate)
+    assert (2.0, 3.0, "lens") in got and len(got) == 2
+    # a smoke-like (desaturated) S_cont event without a withdrawal is vetoed
+    sat = _box(t, 2.0, 3.0, 0.5, 1.0)
+    got = link_withdrawals([(2.0, 3.0, "lens")], [], ContaminationParams(require_withdrawal=False), t, rate, sat)
+    assert got == []
+
+
 # ------------------------------------------------------------------ evaluation math
 def test_matching_and_prf1_by_hand():
     # truth: A [0, 2], B [4, 6];  pred: [0, 2] (tIoU 1 with A), [4.5, 6.5] (0.6 with B), [8, 9] (FP)
@@ -211,7 +236,11 @@ def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
     from offline.events.signals import Signals
 
     out = tmp_path / "e.json"
-    assert main(["parse", str(tiny_bag), "--out", str(out), "--signals", str(tmp_path / "s.npz")]) == 0
+    # the tiny bag has a lens blob but no cleaning withdrawal: accept S_cont evidence alone
+    pj = tmp_path / "params.json"
+    pj.write_text(json.dumps({"contamination": {"require_withdrawal": False}}))
+    assert main(["parse", str(tiny_bag), "--out", str(out), "--signals", str(tmp_path / "s.npz"),
+                 "--params", str(pj)]) == 0
     events, doc = load_events(out)
     assert doc["info"]["frames"] == 140 and doc["info"]["t0"] == pytest.approx(100.0)
     sig = Signals.load(tmp_path / "s.npz")
@@ -236,7 +265,9 @@ def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
     d = tmp_path / "procs"
     d.mkdir()
     shutil.copytree(tiny_bag, d / tiny_bag.name)
-    assert main(["parse-dir", str(d), "--workers", "1", "--no-progress",
+    pj = tmp_path / "params.json"
+    pj.write_text(json.dumps({"contamination": {"require_withdrawal": False}}))
+    assert main(["parse-dir", str(d), "--workers", "1", "--no-progress", "--params", str(pj),
                  "--json", str(tmp_path / "run.json")]) == 0
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["ok"] == 1 and run["video_s_per_wall_s_per_core"] > 0
