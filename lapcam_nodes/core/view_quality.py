@@ -139,9 +139,9 @@ class ViewQualityParams:
     yellow_min_value: int = 100
     motion_gate: bool = True          # count a frame toward persistence only when the view moved
     motion_cell_change: float = 2.0   # grey levels of local-mean change that make a cell "changed"
-    motion_min_fraction: float = 0.05 # the view moved when this fraction of cells changed since the last
-                                      # frame (real video: >= 0.065 in 95 % of frames; the simulator with
-                                      # a still camera and a moving tool: <= 0.011)
+    motion_min_fraction: float = 0.03 # the view moved when this fraction of the non-degraded cells changed
+                                      # since the last frame (real video: >= 0.065 in 95 % of frames; the
+                                      # simulator with a still camera and a moving tool: <= 0.011)
     persist_window_s: float = 0.8     # K_w (paper)
     tau_persist: float = 0.9          # persistence threshold (paper)
     tau_cont: float = 0.12            # S_cont threshold (paper)
@@ -378,7 +378,11 @@ class ViewQualityMonitor:
         prev, self._prev_mean = getattr(self, "_prev_mean", None), a.local_mean
         if prev is None or prev.shape != a.local_mean.shape or not a.roi.any():
             return True
-        changed = np.abs(a.local_mean - prev)[a.roi] >= self.p.motion_cell_change
+        # Among the cells that can show motion: a large blob on the lens must not hide it.
+        live = a.roi & ~a.degraded
+        if not live.any():
+            return True
+        changed = np.abs(a.local_mean - prev)[live] >= self.p.motion_cell_change
         return float(changed.mean()) >= self.p.motion_min_fraction
 
     def _reset_windows(self) -> None:

@@ -1,0 +1,537 @@
+"""Offline command recognition: audio -> command text, with pocketsphinx and a grammar.
+
+Why a grammar: the surgeon's vocabulary is closed (lapcam_nodes.core.voice_commands),
+and pocketsphinx's general English language model is unusable for it (1-2 of 18
+synthetic commands), while a JSGF grammar of the command words gets most of them.
+The grammar is generated here FROM the word tables of voice_commands (directions,
+stop, resume, clean words and phrases, and fillers), so the two cannot drift apart:
+every sentence the grammar can produce parses to exactly one command
+(``grammar_sentences()`` enumerates them for the tests).  The recogniser only
+produces text; the caller sends it through the same ``parse_command`` as typed text
+(the audio path publishes on /lapcam/voice/text, nothing else).
+
+Pipeline of ``CommandRecognizer.recognize(pcm, sample_rate)``:
+
+1. Input: 1-D int16 PCM, or float in [-1, 1] (2-D = channels, averaged); any rate,
+   resampled to the model's 16 kHz (polyphase).  NaN/inf, empty input -> rejected.
+2. Endpointing (energy, 10 ms frames): silence (loudest frame below
+   ``min_speech_dbfs``) or too little speech (< ``min_speech_s`` above the noise
+   floor + ``speech_over_floor_db``) -> rejected; otherwise the speech is cut out
+   with ``margin_s`` of context either side.  Longer than ``max_utterance_s`` ->
+   rejected (commands are short; long talk is not a command).
+3. Level and noise floor: the speech is scaled to a fixed level and, where the
+   recording is quieter than ``noise_floor_snr_db`` below the speech, pink noise
+   (seeded: the same input always gives the same output) tops the floor up to it.
+   This is the dithering that ENVIRONMENT.md warns about: digital silence or a very
+   low floor (zero padding, synthetic or gated audio) makes the acoustic model put
+   words into the silence; a recording that is already noisy gets nothing added.
+4. Decode with the grammar (bestpath off: with a grammar it costs ~1 s and may
+   leave the grammar).  No grammar match -> rejected.
+5. Confidence: the same audio decoded by a free phone loop (uniform phone
+   probabilities) scores at least as well as any grammar sentence; the gap per frame
+   is small when the audio is one of the sentences and large when it is something
+   else ("hello there", coughs, talk).  confidence = 1 / (1 + exp((gap - gap_at_half)
+   / gap_scale)); below ``min_confidence`` -> rejected (text "").
+
+Rejections return ``("", confidence, latency_ms)``; ``recognize_detailed`` also gives
+the raw grammar hypothesis and the reason.  Thresholds were tuned on espeak-ng
+synthetic speech with a separate set of non-command phrases (scripts/bench_asr.py;
+figures in benchmarks/asr.txt and docs/voice.md).  Not thread-safe per instance
+(a lock serialises calls).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from math import gcd
+from typing import Iterator, NamedTuple
+
+import numpy as np
+
+from lapcam_nodes.core import voice_commands as vc
+
+__all__ = [
+    "AsrParams",
+    "Recognition",
+    "RecognitionDetail",
+    "CommandRecognizer",
+    "EndpointerParams",
+    "EnergyEndpointer",
+    "build_grammar",
+    "grammar_sentences",
+    "to_float_mono",
+    "resample",
+]
+
+MODEL_RATE = 16000
+
+# --------------------------------------------------------------------------- grammar
+# Carrier phrases around the command words.  Which filler goes where is grammar design
+# (what people say); the words themselves must be voice_commands fillers, checked below,
+# so the grammar can never produce a word the parser rejects.
+_LEAD = ("go", "move", "move the camera", "move the scope", "camera", "scope", "pull",
+         "go a bit", "move a bit", "move a little", "a bit", "a little", "a little bit",
+         "slightly", "move slightly", "a bit more", "a little more")
+_TOWARDS = ("to the", "towards the", "toward the")          # "a little to the left"
+_OPENERS = ("please", "okay", "ok", "now")
+_STOP_TAIL = ("still", "it", "here", "now", "please")      # "hold still", "stop here"
+_RESUME_TAIL = ("please", "now")
+_CLEAN_OBJECT = ("the lens", "lens", "the scope", "the camera")
+_CLEAN_TAIL = ("please", "now")
+_DIR_TAIL = ("please",)
+
+
+def _check_fillers() -> None:
+    for group in (_LEAD, _TOWARDS, _OPENERS, _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
+        for phrase in group:
+            for w in phrase.split():
+                if w not in vc.FILLERS:
+                    raise AssertionError(f"grammar carrier word {w!r} is not a voice_commands filler")
+
+
+_check_fillers()
+
+
+@dataclass(frozen=True)
+class _Grammar:
+    """The command grammar as data: rendered to JSGF and enumerable for tests."""
+    direction_groups: tuple[tuple[str, ...], ...]   # words/phrases with the same (du, dv, dz)
+    lateral: tuple[str, ...]                        # left/right words (take "to the")
+    stop: tuple[str, ...]
+    resume: tuple[str, ...]
+    clean: tuple[str, ...]
+
+
+def _vocabulary(known: "set[str] | None" = None) -> _Grammar:
+    """Command words and phrases from voice_commands; words not in ``known`` dropped."""
+    def ok(phrase: str) -> bool:
+        return known is None or all(w in known for w in phrase.split())
+
+    groups: dict[tuple[int, int, int], list[str]] = {}
+    for w, d in vc.DIRECTION_WORDS.items():
+        groups.setdefault(d, []).append(w)
+    resume = sorted(vc.RESUME_WORDS)
+    stop = sorted(vc.STOP_WORDS)
+    clean = sorted(vc.CLEAN_WORDS)
+    for words, meaning in vc.PHRASES.items():
+        phrase = " ".join(words)
+        if meaning in vc.DIRECTION_WORDS:
+            groups[vc.DIRECTION_WORDS[meaning]].append(phrase)
+        elif meaning in ("resume", *vc.RESUME_WORDS):
+            resume.append(phrase)
+        elif meaning in ("stop", *vc.STOP_WORDS):
+            stop.append(phrase)
+        elif meaning in ("clean", *vc.CLEAN_WORDS):
+            clean.append(phrase)
+    lateral = sorted(w for w, d in vc.DIRECTION_WORDS.items() if d[0] != 0 and ok(w))
+    return _Grammar(
+        direction_groups=tuple(tuple(sorted(p for p in g if ok(p))) for _, g in sorted(groups.items())),
+        lateral=tuple(lateral), stop=tuple(p for p in stop if ok(p)),
+        resume=tuple(p for p in resume if ok(p)), clean=tuple(p for p in clean if ok(p)))
+
+
+def _alts(items) -> str:
+    return " | ".join(items)
+
+
+def build_grammar(known_words: "set[str] | None" = None) -> str:
+    """JSGF text of the command grammar (words outside ``known_words`` left out)."""
+    g = _vocabulary(known_words)
+    lines = ["#JSGF V1.0;", "grammar lapcam;"]
+    names = []
+    for i, group in enumerate(g.direction_groups):
+        if group:
+            names.append(f"<dir{i}>")
+            lines.append(f"<dir{i}> = {_alts(group)};")
+    # a direction word may be repeated with the same meaning: "further away", "left left"
+    lines.append(f"<direction> = {_alts(f'{n} [{n}]' for n in names)};")
+    lines.append(f"<lateral> = {_alts(g.lateral)};")
+    lines.append(f"<lead> = {_alts(_LEAD)};")
+    lines.append(f"<towards> = {_alts(_TOWARDS)};")
+    lines.append(f"<move> = [<lead>] <direction> [{_alts(_DIR_TAIL)}]"
+                 f" | [<lead>] <towards> <lateral> [{_alts(_DIR_TAIL)}];")
+    lines.append(f"<halt> = ({_alts(g.stop)}) [{_alts(_STOP_TAIL)}];")
+    lines.append(f"<resume> = ({_alts(g.resume)}) [{_alts(_RESUME_TAIL)}];")
+    lines.append(f"<clean> = ({_alts(g.clean)}) [{_alts(_CLEAN_OBJECT)}] [{_alts(_CLEAN_TAIL)}];")
+    lines.append(f"public <command> = [{_alts(_OPENERS)}] (<move> | <halt> | <resume> | <clean>);")
+    return "\n".join(lines) + "\n"
+
+
+def grammar_sentences(known_words: "set[str] | None" = None) -> Iterator[str]:
+    """Every sentence of ``build_grammar`` (finite: about 50 000), for tests."""
+    g = _vocabulary(known_words)
+
+    def opt(items):
+        return ("",) + tuple(items)
+
+    def join(*parts):
+        return " ".join(p for p in parts if p)
+
+    directions = [join(a, b) for group in g.direction_groups for a in group for b in opt(group)]
+    moves = [join(lead, d, tail) for lead in opt(_LEAD) for d in directions for tail in opt(_DIR_TAIL)]
+    moves += [join(lead, t, lat, tail) for lead in opt(_LEAD) for t in _TOWARDS for lat in g.lateral
+              for tail in opt(_DIR_TAIL)]
+    halts = [join(s, t) for s in g.stop for t in opt(_STOP_TAIL)]
+    resumes = [join(r, t) for r in g.resume for t in opt(_RESUME_TAIL)]
+    cleans = [join(c, o, t) for c in g.clean for o in opt(_CLEAN_OBJECT) for t in opt(_CLEAN_TAIL)]
+    for opener, body in itertools.product(opt(_OPENERS), itertools.chain(moves, halts, resumes, cleans)):
+        yield join(opener, body)
+
+
+def grammar_words() -> set[str]:
+    """Every word the grammar may use (before pronunciation checks)."""
+    g = _vocabulary()
+    words: set[str] = set()
+    for group in (*g.direction_groups, g.lateral, g.stop, g.resume, g.clean, _LEAD, _TOWARDS, _OPENERS,
+                  _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
+        for phrase in group:
+            words.update(phrase.split())
+    return words
+
+
+# --------------------------------------------------------------------------- audio helpers
+
+def to_float_mono(pcm) -> np.ndarray:
+    """int16 (or other integer) PCM or float in [-1, 1] -> float64 on the int16 scale.
+
+    2-D input is (samples, channels) and is averaged.  Raises ValueError on anything
+    else (wrong dtype, 3-D, non-finite samples)."""
+    a = np.asarray(pcm)
+    if a.ndim not in (1, 2):
+        raise ValueError(f"audio must be 1-D (or samples x channels), got shape {a.shape}")
+    if a.dtype == np.int16:
+        x = a.astype(np.float64)
+    elif np.issubdtype(a.dtype, np.integer):
+        x = a.astype(np.float64) * (32768.0 / (float(np.iinfo(a.dtype).max) + 1.0))
+    elif np.issubdtype(a.dtype, np.floating):
+        x = a.astype(np.float64)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("audio contains NaN or inf")
+        x *= 32768.0
+    else:
+        raise ValueError(f"unsupported audio dtype {a.dtype}")
+    return x.mean(axis=1) if x.ndim == 2 else x
+
+
+def resample(x: np.ndarray, rate_in: int, rate_out: int = MODEL_RATE) -> np.ndarray:
+    """Polyphase resampling (scipy), exact for any integer rates."""
+    if rate_in == rate_out or len(x) == 0:
+        return x
+    from scipy.signal import resample_poly
+    g = gcd(int(rate_in), int(rate_out))
+    return resample_poly(x, rate_out // g, rate_in // g)
+
+
+def _frame_db(x: np.ndarray, n: int) -> np.ndarray:
+    """Energy of consecutive n-sample frames in dB re 1 (int16 scale: 90.3 dB = full scale)."""
+    m = len(x) // n
+    if m == 0:
+        return np.full(1, 10 * math.log10(np.mean(x ** 2) + 1e-3)) if len(x) else np.zeros(0)
+    return 10 * np.log10(np.mean(x[:m * n].reshape(m, n) ** 2, axis=1) + 1e-3)
+
+
+_FULL_SCALE_DB = 20 * math.log10(32768.0)
+
+
+def _pink(n: int, rng: np.random.Generator) -> np.ndarray:
+    spec = np.fft.rfft(rng.standard_normal(n))
+    f = np.arange(len(spec), dtype=np.float64)
+    f[0] = 1.0
+    y = np.fft.irfft(spec / np.sqrt(f), n)
+    return y / (np.std(y) + 1e-12)
+
+
+# --------------------------------------------------------------------------- recogniser
+
+@dataclass(frozen=True)
+class AsrParams:
+    min_confidence: float = 0.5       # below -> rejected (empty text)
+    gap_at_half: float = 22.0         # per-frame score gap (phone loop - grammar) where confidence = 0.5
+    gap_scale: float = 1.5            # width of the logistic (score units per frame)
+    min_speech_dbfs: float = -50.0    # loudest 10 ms frame quieter than this -> silence
+    speech_over_floor_db: float = 12.0  # a frame is speech this far above the noise floor ...
+    speech_below_peak_db: float = 30.0  # ... and no further than this below the loudest frame
+    min_speech_s: float = 0.12        # less speech than this -> rejected
+    max_utterance_s: float = 4.0      # longer (after trimming) -> rejected: commands are short
+    margin_s: float = 0.15            # context kept before / after the speech
+    target_rms: float = 3000.0        # speech level after scaling (int16 scale)
+    noise_floor_snr_db: float = 20.0  # top the floor up to this far below the speech (pink noise)
+    seed: int = 1                     # noise seed: the same input gives the same result
+    wip: float = 0.2                  # pocketsphinx word insertion penalty (tuned, default 0.65)
+    model_dir: str = ""               # acoustic model; "" = pocketsphinx's bundled en-us
+    dictionary: str = ""              # pronunciation dictionary; "" = the bundled cmudict-en-us
+
+    def __post_init__(self) -> None:
+        for name in ("gap_scale", "min_speech_s", "max_utterance_s", "target_rms", "wip"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v}")
+        for name in ("min_confidence", "gap_at_half", "min_speech_dbfs", "speech_over_floor_db",
+                     "speech_below_peak_db", "margin_s", "noise_floor_snr_db"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError("min_confidence must be in [0, 1]")
+        if self.margin_s < 0:
+            raise ValueError("margin_s must be >= 0")
+
+
+class Recognition(NamedTuple):
+    text: str            # "" = rejected (silence, no match, low confidence)
+    confidence: float    # 0..1
+    latency_ms: float    # wall time of the whole call
+
+
+@dataclass(frozen=True)
+class RecognitionDetail:
+    text: str
+    confidence: float
+    latency_ms: float
+    hypothesis: str = ""      # the grammar's best sentence, also when rejected
+    reason: str = ""          # why rejected ("" when accepted)
+    speech_s: float = 0.0     # duration decoded (after trimming)
+    gap: float = float("nan")  # per-frame score gap behind the confidence
+
+    def as_tuple(self) -> Recognition:
+        return Recognition(self.text, self.confidence, self.latency_ms)
+
+
+def _missing_pron(word: str, lookup) -> str | None:
+    """A pronunciation for a vocabulary word the dictionary lacks, derived from a sibling."""
+    if word.endswith("nt") and lookup(word[:-1] + "'t"):          # dont -> don't
+        return lookup(word[:-1] + "'t")
+    if word.endswith("s") and lookup(word[:-1]):                   # leftwards -> leftward + Z
+        return lookup(word[:-1]) + " Z"
+    return None
+
+
+class CommandRecognizer:
+    """pocketsphinx with the command grammar and a phone-loop confidence (fully offline)."""
+
+    def __init__(self, params: AsrParams | None = None):
+        import pocketsphinx  # optional dependency: imported only when the audio path is used
+
+        self.params = p = params or AsrParams()
+        base = pocketsphinx.get_model_path()
+        hmm = p.model_dir or os.path.join(base, "en-us", "en-us")
+        dic = p.dictionary or os.path.join(base, "en-us", "cmudict-en-us.dict")
+        config = pocketsphinx.Config(hmm=hmm, dict=dic, lm=None, loglevel="FATAL")
+        config["bestpath"] = False
+        config["wip"] = p.wip
+        config["samprate"] = float(MODEL_RATE)
+        self._ps = pocketsphinx
+        self._decoder = pocketsphinx.Decoder(config)
+        self._logmath = self._decoder.get_logmath()
+        self.added_pronunciations: dict[str, str] = {}
+        self.skipped_words: list[str] = []
+        known = set()
+        for w in sorted(grammar_words()):
+            if self._decoder.lookup_word(w) is not None:
+                known.add(w)
+                continue
+            pron = _missing_pron(w, self._decoder.lookup_word)
+            if pron is None:
+                self.skipped_words.append(w)
+                continue
+            self._decoder.add_word(w, pron, False)
+            self.added_pronunciations[w] = pron
+            known.add(w)
+        self.grammar = build_grammar(known)
+        self.known_words = frozenset(known)
+        self._decoder.add_jsgf_string("commands", self.grammar)
+        self._decoder.add_allphone_file("phones", None)   # uniform phone loop: the confidence reference
+        self._lock = threading.Lock()
+        # warm up: the first decode of each search builds its structures (~2 s), not a command's problem
+        warm = (_pink(MODEL_RATE // 2, np.random.default_rng(0)) * 300).astype(np.int16)
+        for search in ("commands", "phones"):
+            self._decode(warm, search)
+
+    # ---------------------------------------------------------------- public API
+    def recognize(self, pcm, sample_rate: int) -> Recognition:
+        """(text, confidence, latency_ms); text "" when rejected.  Never raises on bad audio."""
+        return self.recognize_detailed(pcm, sample_rate).as_tuple()
+
+    def recognize_detailed(self, pcm, sample_rate: int) -> RecognitionDetail:
+        t0 = time.perf_counter()
+
+        def done(**kw) -> RecognitionDetail:
+            kw.setdefault("text", "")
+            kw.setdefault("confidence", 0.0)
+            return RecognitionDetail(latency_ms=(time.perf_counter() - t0) * 1e3, **kw)
+
+        try:
+            rate = int(sample_rate)
+            if rate != sample_rate or not 4000 <= rate <= 192000:
+                return done(reason=f"unsupported sample rate {sample_rate!r}")
+            x = to_float_mono(pcm)
+        except (TypeError, ValueError) as exc:
+            return done(reason=f"bad audio: {exc}")
+        if len(x) == 0:
+            return done(reason="empty audio")
+        x = resample(x, rate)
+        seg, why = self._endpoint(x)
+        if seg is None:
+            return done(reason=why)
+        speech_s = len(seg) / MODEL_RATE
+        if speech_s > self.params.max_utterance_s:
+            return done(reason=f"too long for a command ({speech_s:.1f} s > {self.params.max_utterance_s:.1f} s)",
+                        speech_s=speech_s)
+        audio = self._condition(seg)
+        with self._lock:
+            hyp, score, n = self._decode(audio, "commands")
+            if not hyp:
+                return done(reason="no grammar sentence matches", speech_s=speech_s)
+            _, ref, _ = self._decode(audio, "phones")
+        gap = (ref - score) / max(n, 1)
+        z = (gap - self.params.gap_at_half) / self.params.gap_scale
+        conf = 1.0 / (1.0 + math.exp(min(max(z, -60.0), 60.0)))
+        if conf < self.params.min_confidence:
+            return done(confidence=conf, hypothesis=hyp, reason=f"low confidence {conf:.2f}",
+                        speech_s=speech_s, gap=gap)
+        return done(text=hyp, confidence=conf, hypothesis=hyp, speech_s=speech_s, gap=gap)
+
+    # ---------------------------------------------------------------- steps
+    def _endpoint(self, x: np.ndarray) -> tuple[np.ndarray | None, str]:
+        p = self.params
+        n = MODEL_RATE // 100
+        e = _frame_db(x, n)
+        peak = float(e.max())
+        if peak - _FULL_SCALE_DB < p.min_speech_dbfs:
+            return None, f"silence (loudest frame {peak - _FULL_SCALE_DB:.0f} dBFS)"
+        floor = float(np.percentile(e, 10))
+        thr = max(floor + p.speech_over_floor_db, peak - p.speech_below_peak_db)
+        on = np.nonzero(e > thr)[0]
+        if len(on) * n / MODEL_RATE < p.min_speech_s:
+            return None, f"no speech ({len(on) * 10} ms above the noise floor)"
+        m = int(p.margin_s * MODEL_RATE)
+        a = max(0, on[0] * n - m)
+        b = min(len(x), (on[-1] + 1) * n + m)
+        return x[a:b], ""
+
+    def _condition(self, x: np.ndarray) -> np.ndarray:
+        p = self.params
+        e = _frame_db(x, MODEL_RATE // 100)
+        speech_p = 10 ** (np.percentile(e, 90) / 10)
+        noise_p = 10 ** (np.percentile(e, 10) / 10)
+        g = p.target_rms / math.sqrt(speech_p)
+        y = x * g
+        want = p.target_rms ** 2 / 10 ** (p.noise_floor_snr_db / 10)
+        have = noise_p * g * g
+        if want > have:
+            y = y + _pink(len(y), np.random.default_rng(p.seed)) * math.sqrt(want - have)
+        return np.clip(np.round(y), -32768, 32767).astype(np.int16)
+
+    def _decode(self, audio: np.ndarray, search: str) -> tuple[str, float, int]:
+        d = self._decoder
+        d.activate_search(search)
+        d.start_utt()
+        d.process_raw(audio.tobytes(), False, True)
+        d.end_utt()
+        h = d.hyp()
+        if h is None or not h.hypstr.strip():
+            return "", float("-inf"), d.n_frames()
+        score = self._logmath.log(h.score) if h.score > 0 else -1e12
+        return " ".join(h.hypstr.split()), float(score), d.n_frames()
+
+
+# --------------------------------------------------------------------------- endpointing (streams)
+
+@dataclass(frozen=True)
+class EndpointerParams:
+    frame_s: float = 0.02            # analysis frame
+    start_db: float = 10.0           # speech starts this far above the tracked noise floor ...
+    min_start_dbfs: float = -55.0    # ... and above this absolute level
+    start_frames: int = 3            # consecutive loud frames to start (60 ms)
+    end_silence_s: float = 0.5       # this much quiet ends an utterance
+    pre_roll_s: float = 0.25         # audio kept from before the start
+    min_utterance_s: float = 0.15    # shorter bursts (clicks) are dropped
+    max_utterance_s: float = 5.0     # longer: cut and emitted (the recogniser then rejects it)
+    floor_init_dbfs: float = -70.0   # initial noise-floor estimate
+    floor_rise_db_per_s: float = 3.0  # the floor follows a louder background this slowly
+
+    def __post_init__(self) -> None:
+        if not (0.005 <= self.frame_s <= 0.1):
+            raise ValueError("frame_s must be in [0.005, 0.1]")
+        if self.start_frames < 1 or self.end_silence_s <= 0 or self.max_utterance_s <= self.min_utterance_s:
+            raise ValueError("bad endpointer timing parameters")
+
+
+class EnergyEndpointer:
+    """Cuts a stream of PCM chunks into utterances by frame energy (no rclpy).
+
+    A frame is loud when it is ``start_db`` above the noise floor (tracked: it drops to
+    any quieter frame at once and rises slowly, so speech does not lift it) and above
+    ``min_start_dbfs``.  ``start_frames`` loud frames in a row start an utterance (with
+    ``pre_roll_s`` of audio before it); ``end_silence_s`` without a loud frame ends it;
+    bursts whose speech part is shorter than ``min_utterance_s`` are dropped.  ``feed``
+    returns the finished utterances (float, int16 scale, at the stream's rate)."""
+
+    def __init__(self, sample_rate: int, params: EndpointerParams | None = None):
+        if int(sample_rate) != sample_rate or sample_rate < 4000:
+            raise ValueError(f"bad sample rate {sample_rate!r}")
+        self.rate = int(sample_rate)
+        self.p = p = params or EndpointerParams()
+        self.n = max(1, int(round(p.frame_s * self.rate)))
+        self.floor_db = p.floor_init_dbfs + _FULL_SCALE_DB
+        self._pending = np.zeros(0)
+        self._pre: list[np.ndarray] = []
+        self._pre_max = max(1, int(round(p.pre_roll_s / p.frame_s))) + p.start_frames
+        self._utt: list[np.ndarray] = []
+        self._loud_run = 0
+        self._first_loud = 0      # index in _utt of the first loud frame
+        self._last_loud = 0       # index in _utt of the last loud frame
+        self.in_speech = False
+
+    def feed(self, chunk) -> list[np.ndarray]:
+        x = to_float_mono(chunk)
+        buf = np.concatenate([self._pending, x])
+        m = len(buf) // self.n
+        self._pending = buf[m * self.n:]
+        out: list[np.ndarray] = []
+        p = self.p
+        rise = p.floor_rise_db_per_s * p.frame_s
+        for i in range(m):
+            f = buf[i * self.n:(i + 1) * self.n]
+            e = 10 * math.log10(float(np.mean(f * f)) + 1e-3)
+            loud = e > self.floor_db + p.start_db and e - _FULL_SCALE_DB > p.min_start_dbfs
+            if not self.in_speech:
+                self.floor_db = e if e < self.floor_db else self.floor_db + min(rise, e - self.floor_db)
+                self._pre.append(f)
+                if len(self._pre) > self._pre_max:
+                    self._pre.pop(0)
+                self._loud_run = self._loud_run + 1 if loud else 0
+                if self._loud_run >= p.start_frames:
+                    self.in_speech = True
+                    self._utt = self._pre
+                    self._pre = []
+                    self._first_loud = len(self._utt) - p.start_frames
+                    self._last_loud = len(self._utt) - 1
+                continue
+            self._utt.append(f)
+            if loud:
+                self._last_loud = len(self._utt) - 1
+            quiet_s = (len(self._utt) - 1 - self._last_loud) * p.frame_s
+            if quiet_s >= p.end_silence_s or len(self._utt) * p.frame_s >= p.max_utterance_s:
+                utt = self._finish()
+                if utt is not None:
+                    out.append(utt)
+        return out
+
+    def flush(self) -> list[np.ndarray]:
+        """End of stream: the utterance in progress, if any."""
+        if not self.in_speech:
+            return []
+        utt = self._finish()
+        return [utt] if utt is not None else []
+
+    def _finish(self) -> np.ndarray | None:
+        speech_s = (self._last_loud - self._first_loud + 1) * self.p.frame_s
+        utt = np.concatenate(self._utt) if self._utt else np.zeros(0)
+        self._utt, self.in_speech, self._loud_run = [], False, 0
+        if speech_s < self.p.min_utterance_s:
+            return None
+        return utt

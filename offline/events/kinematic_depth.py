@@ -1,0 +1,145 @@
+"""Working distance from images *and* the arm's joint states (kinematic context).
+
+Why: z(t) of the paper is the depth of the surgical region at the image centre.  The
+flow-scale cue of signals.py only sees the camera moving along its axis; when the
+view pans over a fold the centre depth changes with no magnification at all (on the
+simulated procedures about a quarter of the true depth events are such).  With the
+camera poses from the joint states (forward kinematics of the arm + scope URDF,
+lapcam_nodes.core.kinematics) the tissue at the image centre can be triangulated:
+
+- keyframe k: grey image, camera pose (R_k, p_k);
+- when the camera has moved by a baseline >= ``kt_baseline_m`` from the keyframe, DIS
+  flow from the keyframe to the current frame gives correspondences; grid points that
+  land within ``kt_centre_px`` of the current image centre (textured, off the
+  instruments) are triangulated (midpoint of the two viewing rays), and the median of
+  their depth along the current optical axis is z(t) (metres, absolute); the current
+  frame becomes the keyframe;
+- between triangulations z is carried along by the camera's own axial motion
+  (z -= delta p . z_axis): the tissue is static apart from the instruments' local
+  deformation, so this is exact for pure advance / retreat and still views.
+
+Without joint states or camera info the parser falls back to the image-only cue.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+__all__ = ["PoseSource", "triangulate_midpoint", "KinematicDepth"]
+
+
+class PoseSource:
+    """Camera pose (R, p) in the robot base frame from joint positions (Pinocchio)."""
+
+    def __init__(self, urdf_path: str | Path | None, joint_names: Sequence[str]) -> None:
+        from lapcam_nodes.core.kinematics import DEFAULT_URDF, ScopeKinematics
+
+        self.kin = ScopeKinematics(urdf_path or DEFAULT_URDF, list(joint_names))
+
+    def pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.kin.update(np.asarray(q, float))
+        return self.kin.R_cam.copy(), self.kin.p_cam.copy()
+
+
+def triangulate_midpoint(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoints of the closest points of rays o1 + s d1 and o2 + u d2 (d: N x 3).
+
+    Returns (X: N x 3, sin of the angle between the rays: N); parallel rays give NaN.
+    """
+    w0 = o1[None, :] - o2[None, :]
+    a = np.einsum("ij,ij->i", d1, d1)
+    b = np.einsum("ij,ij->i", d1, d2)
+    c = np.einsum("ij,ij->i", d2, d2)
+    d = d1 @ w0[0]
+    e = d2 @ w0[0]
+    den = a * c - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(den > 1e-12, (b * e - c * d) / den, np.nan)
+        u = np.where(den > 1e-12, (a * e - b * d) / den, np.nan)
+    X = 0.5 * ((o1[None, :] + s[:, None] * d1) + (o2[None, :] + u[:, None] * d2))
+    cross = np.linalg.norm(np.cross(d1, d2), axis=1)
+    sin = cross / np.maximum(np.sqrt(a * c), 1e-12)
+    return X, sin
+
+
+@dataclass
+class _Key:
+    grey: np.ndarray
+    R: np.ndarray
+    p: np.ndarray
+    ok: np.ndarray     # grid points usable in the keyframe (textured, in the field, off the tools)
+
+
+class KinematicDepth:
+    """Streaming z(t) at the image centre by triangulation against a keyframe."""
+
+    def __init__(self, K_work: np.ndarray, grid_pts: np.ndarray, size: tuple[int, int],
+                 baseline_m: float, centre_px: float, min_points: int, min_sin: float = 0.02,
+                 preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> None:
+        self.K = np.asarray(K_work, float)
+        self.Kinv = np.linalg.inv(self.K)
+        self.pts = np.asarray(grid_pts, np.float32)
+        self.W, self.H = size
+        self.baseline = baseline_m
+        self.centre_px = centre_px
+        self.min_points = min_points
+        self.min_sin = min_sin
+        self._dis = cv2.DISOpticalFlow_create(preset)
+        self._key: _Key | None = None
+        self._z: float | None = None
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._ix = np.clip(self.pts[:, 0].astype(int), 0, self.W - 1)
+        self._iy = np.clip(self.pts[:, 1].astype(int), 0, self.H - 1)
+
+    def _rays(self, uv: np.ndarray, R: np.ndarray) -> np.ndarray:
+        h = np.column_stack([uv, np.ones(len(uv))]) @ self.Kinv.T
+        return h @ R.T
+
+    def update(self, grey: np.ndarray, R: np.ndarray, p: np.ndarray, usable: np.ndarray
+               ) -> tuple[float, bool]:
+        """(z in m or NaN while unknown, measured-by-triangulation this frame)."""
+        measured = False
+        if self._z is not None and self._last is not None:
+            # carry z along the camera's own motion along its axis
+            self._z -= float((p - self._last[1]) @ R[:, 2])
+        self._last = (R, p)
+        if self._key is None:
+            self._key = _Key(grey, R, p, usable)
+            return (self._z if self._z is not None else float("nan")), False
+        k = self._key
+        if float(np.linalg.norm(p - k.p)) < self.baseline:
+            return (self._z if self._z is not None else float("nan")), False
+        flow = self._dis.calc(k.grey, grey, None)
+        fl = flow[self._iy, self._ix]
+        x2 = self.pts + fl
+        c = np.hypot(x2[:, 0] - self.W / 2.0, x2[:, 1] - self.H / 2.0) <= self.centre_px
+        sel = k.ok & c
+        if sel.sum() >= self.min_points:
+            X, sin = triangulate_midpoint(k.p, self._rays(self.pts[sel], k.R), p, self._rays(x2[sel], R))
+            z2 = (X - p) @ R[:, 2]
+            z1 = (X - k.p) @ k.R[:, 2]
+            good = np.isfinite(z2) & (z2 > 0.005) & (z1 > 0.005) & (sin >= self.min_sin)
+            if good.sum() >= self.min_points:
+                self._z = float(np.median(z2[good]))
+                measured = True
+        self._key = _Key(grey, R, p, usable)
+        return (self._z if self._z is not None else float("nan")), measured
+
+    @staticmethod
+    def scale_K(K: np.ndarray, in_size: tuple[int, int], work_size: tuple[int, int]) -> np.ndarray:
+        sx = work_size[0] / in_size[0]
+        sy = work_size[1] / in_size[1]
+        K = np.asarray(K, float).reshape(3, 3).copy()
+        K[0, :] *= sx
+        K[1, :] *= sy
+        return K
+
+
+def _unused() -> None:  # pragma: no cover - keeps math imported for type checkers
+    math.pi
