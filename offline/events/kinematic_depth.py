@@ -22,7 +22,6 @@ Without joint states or camera info the parser falls back to the image-only cue.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -139,7 +138,3 @@ class KinematicDepth:
         K[0, :] *= sx
         K[1, :] *= sy
         return K
-
-
-def _unused() -> None:  # pragma: no cover - keeps math imported for type checkers
-    math.pi

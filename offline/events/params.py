@@ -56,6 +56,12 @@ class SignalParams:
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
+    kinematic_depth: bool = True        # z(t) by triangulation with camera poses from the joint
+                                        # states (kinematic_depth.py) when the bag has them
+    urdf_path: str = ""                 # arm + scope URDF ("" = lapcam_nodes.core.kinematics default)
+    kt_baseline_m: float = 0.003        # camera travel that triggers a triangulation
+    kt_centre_px: float = 40.0          # z is the median depth of the tissue this close to the centre
+    kt_min_points: int = 12
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)
     depth_filter_order: int = 2         # Butterworth order (zero-phase filtfilt)
     motion_smooth_s: float = 0.0        # optional moving-average of (du, dv) (0: off)

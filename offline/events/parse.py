@@ -77,8 +77,14 @@ def _image_topic(reader: BagReader, wanted: str) -> str:
 
 
 def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_truncated: bool = False,
-                    joints: list | None = None) -> Iterator[tuple[float, np.ndarray]]:
-    """(t, rgb) per image message; joint states are appended to ``joints`` as (t, q)."""
+                    joints: list | None = None, on_joints=None, on_info=None
+                    ) -> Iterator[tuple[float, np.ndarray]]:
+    """(t, rgb) per image message, in file (time) order.
+
+    Joint states are appended to ``joints`` as (t, q) and/or passed to
+    ``on_joints(t, q, names)`` as they come; the first camera info's K goes to
+    ``on_info(K)``.
+    """
     from lapcam_nodes.image_codec import image_to_rgb
 
     p = params or EventParams()
@@ -95,8 +101,13 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
             raise EventParseError(msg)
     img_topic = _image_topic(reader, p.signals.image_topic)
     topics = [img_topic]
-    if p.signals.joint_topic in reader.topics():
+    all_topics = reader.topics()
+    if p.signals.joint_topic in all_topics:
         topics.append(p.signals.joint_topic)
+    info_topic = img_topic.rsplit("/", 1)[0] + "/camera_info"
+    if on_info is not None and all_topics.get(info_topic) == "sensor_msgs/msg/CameraInfo":
+        topics.append(info_topic)
+    have_info = False
     last_t = -math.inf
     for topic, _ty, t_ns, msg in reader.decoded(topics, tolerate_truncation=allow_truncated):
         st = getattr(msg, "header", None)
@@ -114,8 +125,16 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
             except ValueError as exc:
                 raise EventParseError(f"{path}: bad image at t={t:.3f}: {exc}") from exc
             yield t, rgb
-        elif joints is not None:
-            joints.append((t, list(msg.position)))
+        elif topic == info_topic:
+            if not have_info and on_info is not None and len(msg.k) == 9 and float(msg.k[0]) > 0:
+                on_info(list(msg.k))
+                have_info = True
+        else:
+            q = list(msg.position)
+            if joints is not None:
+                joints.append((t, q))
+            if on_joints is not None and q:
+                on_joints(t, q, list(msg.name))
 
 
 def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event]:
@@ -209,24 +228,23 @@ def parse_bag(path: str | Path, params: EventParams | None = None, allow_truncat
     p = params or EventParams()
     t_wall = time.perf_counter()
     ex = SignalExtractor(p.signals)
-    joints: list = []
     n = 0
     try:
-        for t, rgb in iter_bag_frames(path, p, allow_truncated, joints):
+        for t, rgb in iter_bag_frames(path, p, allow_truncated, on_joints=ex.add_joint_state,
+                                      on_info=ex.set_camera_info):
             ex.update(t, rgb)
             n += 1
     except BagError as exc:
         raise EventParseError(f"{path}: {exc}") from exc
     if n < 2:
         raise EventParseError(f"{path}: {n} image(s); need at least 2 frames")
-    for t, q in joints:
-        ex.add_joint_state(t, q)
     truncated = False
     try:
         truncated = BagReader(path).check().truncated
     except BagError:
         pass
-    return _finish(str(path), ex, p, t_wall, {"truncated": bool(truncated)})
+    return _finish(str(path), ex, p, t_wall, {"truncated": bool(truncated),
+                                              "kinematic_depth": ex._kd_failed or "on"})
 
 
 def parse_video(path: str | Path, params: EventParams | None = None, fps: float | None = None,

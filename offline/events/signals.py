@@ -44,7 +44,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -106,6 +106,10 @@ class Signals:
     saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
     dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
     n_tips: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # instrument tips S_def looked at
+    z_kt: np.ndarray = field(default_factory=lambda: np.zeros(0))         # triangulated centre depth (m)
+    kt_measured: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    logz_img: np.ndarray = field(default_factory=lambda: np.zeros(0))     # image-only log z~ (low-passed)
+    depth_source: str = "image"                                           # what logz / z are: image | kinematic
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -127,6 +131,7 @@ class Signals:
         d["input_size"] = np.asarray(self.input_size)
         d["work_size"] = np.asarray(self.work_size)
         d["t0"] = np.asarray(self.t0)
+        d["depth_source"] = np.asarray(self.depth_source)
         np.savez_compressed(path, **d)
 
     @classmethod
@@ -136,6 +141,8 @@ class Signals:
         d["input_size"] = tuple(int(x) for x in d["input_size"])
         d["work_size"] = tuple(int(x) for x in d["work_size"])
         d["t0"] = float(d["t0"])
+        if "depth_source" in d:
+            d["depth_source"] = str(d["depth_source"])
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
@@ -191,6 +198,11 @@ class SignalExtractor:
         self.work_size: tuple[int, int] | None = None
         self._joint_t: list[float] = []
         self._joint_q: list[np.ndarray] = []
+        self._joint_names: list[str] | None = None
+        self._K_in: np.ndarray | None = None
+        self._kd = None              # KinematicDepth, set up at the first frame when possible
+        self._poses = None           # PoseSource
+        self._kd_failed = ""
 
     # ------------------------------------------------------------------ helpers
     def _to_work(self, rgb: np.ndarray) -> np.ndarray:
@@ -242,9 +254,40 @@ class SignalExtractor:
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
 
     # ------------------------------------------------------------------ API
-    def add_joint_state(self, t: float, q: Iterable[float]) -> None:
+    def add_joint_state(self, t: float, q: Iterable[float], names: Sequence[str] | None = None) -> None:
+        """Joint positions at time t (in time order with the frames: the pose of a frame is
+        the latest joint state at or before it)."""
         self._joint_t.append(float(t))
         self._joint_q.append(np.asarray(list(q), float))
+        if names is not None and self._joint_names is None:
+            self._joint_names = list(names)
+
+    def set_camera_info(self, K: Sequence[float]) -> None:
+        """The pinhole K (3x3 or 9 values) of the recorded frames (for kinematic depth)."""
+        if self._K_in is None:
+            self._K_in = np.asarray(K, float).reshape(3, 3)
+
+    def _kinematic_z(self, t: float, grey: np.ndarray, maps: dict[str, Any]) -> tuple[float, bool]:
+        p = self.p
+        if not p.kinematic_depth or self._kd_failed or self._K_in is None or not self._joint_q:
+            return float("nan"), False
+        if self._kd is None:
+            try:
+                from .kinematic_depth import KinematicDepth, PoseSource
+
+                names = self._joint_names or [f"joint{k}" for k in range(1, self._joint_q[-1].size + 1)]
+                self._poses = PoseSource(p.urdf_path or None, names)
+                K = KinematicDepth.scale_K(self._K_in, self.input_size, self.work_size)
+                self._kd = KinematicDepth(K, self._grid["pts"], self.work_size, p.kt_baseline_m,
+                                          p.kt_centre_px, p.kt_min_points)
+            except (ValueError, OSError, RuntimeError, ImportError) as exc:
+                self._kd_failed = f"kinematic depth off: {exc}"
+                return float("nan"), False
+        if t - self._joint_t[-1] > 0.1:
+            return float("nan"), False                   # no recent joint state
+        R, pc = self._poses.pose(self._joint_q[-1])
+        usable = maps["fov"] & maps["tex"] & ~maps["tool"]
+        return self._kd.update(grey, R, pc, usable)
 
     def update(self, t: float, rgb: np.ndarray) -> None:
         """One frame at time ``t`` (s): H x W x 3 uint8 RGB."""
@@ -328,12 +371,13 @@ class SignalExtractor:
                                 s_raw, near, ref = sr, nr, rf
         if not tips:
             s_raw, near = 0.0, 0.0
+        z_kt, kt_meas = self._kinematic_z(t, grey, maps)
         self._prev = maps
         self._rows.append((t, det.visible, det.u if det.visible else np.nan,
                            det.v if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
-                           bright, sat, dch, len(tips)))
+                           bright, sat, dch, len(tips), z_kt, kt_meas))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -380,7 +424,16 @@ class SignalExtractor:
             ker = np.ones(k) / k
             du, dv = np.convolve(du, ker, "same"), np.convolve(dv, ker, "same")
         logz_raw = -np.cumsum(np.where(ok, dlogs, 0.0))
-        logz = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
+        logz_img = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
+        z_kt = a(23)
+        kt_meas = a(24, bool)
+        logz, source = logz_img, "image"
+        if kt_meas.sum() >= 3 and np.isfinite(z_kt).any():
+            zk = _fill_nan(np.where(z_kt > 0, z_kt, np.nan))
+            idx = np.flatnonzero(np.isfinite(np.where(z_kt > 0, z_kt, np.nan)))
+            zk[: idx[0]] = zk[idx[0]]                      # before the first measurement: hold it
+            logz, source = lowpass(np.log(np.clip(zk, 1e-4, None)), fs, p.depth_cutoff_hz,
+                                   p.depth_filter_order), "kinematic"
         rate = np.gradient(logz, t) if n > 1 else np.zeros(n)
         jt = np.asarray(self._joint_t, float) - t0
         jq = np.vstack(self._joint_q) if self._joint_q and len({q.size for q in self._joint_q}) == 1 \
@@ -395,6 +448,7 @@ class SignalExtractor:
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
+            z_kt=z_kt, kt_measured=kt_meas, logz_img=logz_img, depth_source=source,
             joint_t=jt, joint_q=jq)
 
 
