@@ -139,7 +139,7 @@ class ViewQualityParams:
     yellow_min_value: int = 100
     motion_gate: bool = True          # count a frame toward persistence only when the view moved
     motion_cell_change: float = 2.0   # grey levels of local-mean change that make a cell "changed"
-    motion_min_fraction: float = 0.03 # the view moved when this fraction of the non-degraded cells changed
+    motion_min_fraction: float = 0.01 # the view moved when this fraction of the non-degraded cells changed
                                       # since the last frame (real video: >= 0.065 in 95 % of frames; the
                                       # simulator with a still camera and a moving tool: <= 0.011)
     persist_window_s: float = 0.8     # K_w (paper)

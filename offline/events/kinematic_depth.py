@@ -13,7 +13,10 @@ lapcam_nodes.core.kinematics) the tissue at the image centre can be triangulated
   land within ``kt_centre_px`` of the current image centre (textured, off the
   instruments) are triangulated (midpoint of the two viewing rays), and the median of
   their depth along the current optical axis is z(t) (metres, absolute); the current
-  frame becomes the keyframe;
+  frame becomes the keyframe.  A keyframe older than ``max_key_age_s`` (0.5 s) is
+  renewed without a measurement: over longer times the instruments' deformation of the
+  tissue (a press close to the scope shifts much of the view by ~10 px) would read as
+  parallax;
 - between triangulations z is carried along by the camera's own axial motion
   (z -= delta p . z_axis): the tissue is static apart from the instruments' local
   deformation, so this is exact for pure advance / retreat and still views.
@@ -49,7 +52,9 @@ def triangulate_midpoint(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.
                          ) -> tuple[np.ndarray, np.ndarray]:
     """Midpoints of the closest points of rays o1 + s d1 and o2 + u d2 (d: N x 3).
 
-    Returns (X: N x 3, sin of the angle between the rays: N); parallel rays give NaN.
+    Returns (X: N x 3, sin of the angle between the rays: N, gap: N = distance between the
+    rays' closest points, which is 0 for a static point seen from exact poses); parallel
+    rays give NaN.
     """
     w0 = o1[None, :] - o2[None, :]
     a = np.einsum("ij,ij->i", d1, d1)
@@ -61,10 +66,12 @@ def triangulate_midpoint(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(den > 1e-12, (b * e - c * d) / den, np.nan)
         u = np.where(den > 1e-12, (a * e - b * d) / den, np.nan)
-    X = 0.5 * ((o1[None, :] + s[:, None] * d1) + (o2[None, :] + u[:, None] * d2))
+    P1 = o1[None, :] + s[:, None] * d1
+    P2 = o2[None, :] + u[:, None] * d2
+    X = 0.5 * (P1 + P2)
     cross = np.linalg.norm(np.cross(d1, d2), axis=1)
     sin = cross / np.maximum(np.sqrt(a * c), 1e-12)
-    return X, sin
+    return X, sin, np.linalg.norm(P1 - P2, axis=1)
 
 
 @dataclass
@@ -73,6 +80,7 @@ class _Key:
     R: np.ndarray
     p: np.ndarray
     ok: np.ndarray     # grid points usable in the keyframe (textured, in the field, off the tools)
+    t: float = 0.0
 
 
 class KinematicDepth:
@@ -80,6 +88,7 @@ class KinematicDepth:
 
     def __init__(self, K_work: np.ndarray, grid_pts: np.ndarray, size: tuple[int, int],
                  baseline_m: float, centre_px: float, min_points: int, min_sin: float = 0.02,
+                 max_key_age_s: float = 0.5, max_gap_px: float = 1.0,
                  preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> None:
         self.K = np.asarray(K_work, float)
         self.Kinv = np.linalg.inv(self.K)
@@ -89,8 +98,11 @@ class KinematicDepth:
         self.centre_px = centre_px
         self.min_points = min_points
         self.min_sin = min_sin
+        self.max_key_age = max_key_age_s
+        self.max_gap_px = max_gap_px
         self._dis = cv2.DISOpticalFlow_create(preset)
         self._key: _Key | None = None
+        self.debug = False
         self._z: float | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._ix = np.clip(self.pts[:, 0].astype(int), 0, self.W - 1)
@@ -100,8 +112,8 @@ class KinematicDepth:
         h = np.column_stack([uv, np.ones(len(uv))]) @ self.Kinv.T
         return h @ R.T
 
-    def update(self, grey: np.ndarray, R: np.ndarray, p: np.ndarray, usable: np.ndarray
-               ) -> tuple[float, bool]:
+    def update(self, grey: np.ndarray, R: np.ndarray, p: np.ndarray, usable: np.ndarray,
+               t: float = 0.0) -> tuple[float, bool]:
         """(z in m or NaN while unknown, measured-by-triangulation this frame)."""
         measured = False
         if self._z is not None and self._last is not None:
@@ -109,10 +121,14 @@ class KinematicDepth:
             self._z -= float((p - self._last[1]) @ R[:, 2])
         self._last = (R, p)
         if self._key is None:
-            self._key = _Key(grey, R, p, usable)
+            self._key = _Key(grey, R, p, usable, t)
             return (self._z if self._z is not None else float("nan")), False
         k = self._key
         if float(np.linalg.norm(p - k.p)) < self.baseline:
+            if t - k.t > self.max_key_age:
+                # an old keyframe sees the instruments' deformation of the tissue (a press
+                # near the scope moves the whole view by pixels) as parallax: renew it
+                self._key = _Key(grey, R, p, usable, t)
             return (self._z if self._z is not None else float("nan")), False
         flow = self._dis.calc(k.grey, grey, None)
         fl = flow[self._iy, self._ix]
@@ -120,14 +136,26 @@ class KinematicDepth:
         c = np.hypot(x2[:, 0] - self.W / 2.0, x2[:, 1] - self.H / 2.0) <= self.centre_px
         sel = k.ok & c
         if sel.sum() >= self.min_points:
-            X, sin = triangulate_midpoint(k.p, self._rays(self.pts[sel], k.R), p, self._rays(x2[sel], R))
+            X, sin, gap = triangulate_midpoint(k.p, self._rays(self.pts[sel], k.R), p,
+                                               self._rays(x2[sel], R))
             z2 = (X - p) @ R[:, 2]
             z1 = (X - k.p) @ k.R[:, 2]
-            good = np.isfinite(z2) & (z2 > 0.005) & (z1 > 0.005) & (sin >= self.min_sin)
+            # epipolar consistency: the rays of a static point meet; tissue that the
+            # instruments moved between the two frames does not (gap in px at its depth)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                gap_px = gap * self.K[0, 0] / np.maximum(z2, 1e-6)
+            good = (np.isfinite(z2) & (z2 > 0.005) & (z1 > 0.005) & (sin >= self.min_sin)
+                    & (gap_px <= self.max_gap_px))
             if good.sum() >= self.min_points:
                 self._z = float(np.median(z2[good]))
                 measured = True
-        self._key = _Key(grey, R, p, usable)
+            if self.debug:
+                print(f"kt: baseline {np.linalg.norm(p - k.p) * 1000:.1f} mm, n {sel.sum()} good {good.sum()} "
+                      f"z p25/50/75 {np.percentile(z2[good], [25, 50, 75]) * 1000 if good.any() else None} "
+                      f"flow med {np.median(np.hypot(fl[sel, 0], fl[sel, 1])):.1f} sin med {np.median(sin):.3f}")
+        if self.debug:
+            self.last_pair = (k, R, p, fl, sel)
+        self._key = _Key(grey, R, p, usable, t)
         return (self._z if self._z is not None else float("nan")), measured
 
     @staticmethod

@@ -56,10 +56,12 @@ class SignalParams:
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
-    kinematic_depth: bool = True        # z(t) by triangulation with camera poses from the joint
-                                        # states (kinematic_depth.py) when the bag has them
+    kinematic_depth: bool = False       # z(t) by triangulation with camera poses from the joint
+                                        # states (kinematic_depth.py) when the bag has them (off:
+                                        # on the simulator it was not better, docs/events.md)
     urdf_path: str = ""                 # arm + scope URDF ("" = lapcam_nodes.core.kinematics default)
-    kt_baseline_m: float = 0.003        # camera travel that triggers a triangulation
+    kt_baseline_m: float = 0.0025       # camera travel that triggers a triangulation ...
+    kt_max_key_age_s: float = 0.5       # ... within this time (else the keyframe is renewed)
     kt_centre_px: float = 40.0          # z is the median depth of the tissue this close to the centre
     kt_min_points: int = 12
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)

@@ -279,7 +279,7 @@ class SignalExtractor:
                 self._poses = PoseSource(p.urdf_path or None, names)
                 K = KinematicDepth.scale_K(self._K_in, self.input_size, self.work_size)
                 self._kd = KinematicDepth(K, self._grid["pts"], self.work_size, p.kt_baseline_m,
-                                          p.kt_centre_px, p.kt_min_points)
+                                          p.kt_centre_px, p.kt_min_points, max_key_age_s=p.kt_max_key_age_s)
             except (ValueError, OSError, RuntimeError, ImportError) as exc:
                 self._kd_failed = f"kinematic depth off: {exc}"
                 return float("nan"), False
@@ -287,7 +287,7 @@ class SignalExtractor:
             return float("nan"), False                   # no recent joint state
         R, pc = self._poses.pose(self._joint_q[-1])
         usable = maps["fov"] & maps["tex"] & ~maps["tool"]
-        return self._kd.update(grey, R, pc, usable)
+        return self._kd.update(grey, R, pc, usable, t)
 
     def update(self, t: float, rgb: np.ndarray) -> None:
         """One frame at time ``t`` (s): H x W x 3 uint8 RGB."""
