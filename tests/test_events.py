@@ -135,6 +135,28 @@ def test_withdrawal_links_contamination_to_cleaning():
     assert got == []
 
 
+def test_triangulation_midpoint_exact():
+    from offline.events.kinematic_depth import KinematicDepth, triangulate_midpoint
+
+    rng = np.random.default_rng(1)
+    K = np.array([[222.0, 0, 170.0], [0, 222.0, 128.0], [0, 0, 1]])
+    th = 0.05
+    R1 = np.eye(3)
+    R2 = np.array([[math.cos(th), 0, math.sin(th)], [0, 1, 0], [-math.sin(th), 0, math.cos(th)]])
+    p1, p2 = np.zeros(3), np.array([0.004, 0.001, 0.0])
+    X = np.column_stack([rng.uniform(-0.02, 0.02, 50), rng.uniform(-0.02, 0.02, 50), rng.uniform(0.04, 0.1, 50)])
+
+    def rays(R, p):
+        xc = (X - p) @ R                      # camera coordinates (R: camera -> world)
+        uv = (xc / xc[:, 2:3]) @ K.T
+        return (uv @ np.linalg.inv(K).T) @ R.T
+
+    Xh, sin, gap = triangulate_midpoint(p1, rays(R1, p1), p2, rays(R2, p2))
+    assert np.allclose(Xh, X, atol=1e-9) and np.all(gap < 1e-9) and np.all(sin > 0)
+    Ks = KinematicDepth.scale_K(K, (320, 240), (640, 480))
+    assert Ks[0, 0] == pytest.approx(444.0) and Ks[1, 2] == pytest.approx(256.0)
+
+
 # ------------------------------------------------------------------ evaluation math
 def test_matching_and_prf1_by_hand():
     # truth: A [0, 2], B [4, 6];  pred: [0, 2] (tIoU 1 with A), [4.5, 6.5] (0.6 with B), [8, 9] (FP)
