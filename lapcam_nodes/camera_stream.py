@@ -17,7 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from lapcam_nodes import topics
-from lapcam_nodes.common import SENSOR_QOS, declare, resolve_path, run
+from lapcam_nodes.common import CAMERA_PARAMS, SENSOR_QOS, declare, resolve_path, run
 from lapcam_nodes.image_codec import camera_info, rgb_to_image, validate_image
 from sim.camera_model import CameraModel
 
@@ -27,8 +27,7 @@ class CameraStream(Node):
         super().__init__("camera_stream")
         p = declare(self, source="topic", input_topic="/sim/camera/image_raw", video_path="",
                     device_index=0, fps=0.0, loop=False, resize=False,
-                    width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
-                    frame_id="camera_optical", image_topic=topics.IMAGE, camera_info_topic=topics.CAMERA_INFO)
+                    **CAMERA_PARAMS, image_topic=topics.IMAGE, camera_info_topic=topics.CAMERA_INFO)
         self.p = p
         self.size = (int(p["width"]), int(p["height"]))
         self.K = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"]).K

@@ -25,6 +25,17 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: config/robot.yaml keys, shared by the simulator, the controller and the supervisor.
+ROBOT_PARAMS = dict(
+    urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
+    scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
+    scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
+    initial_joint_positions=[0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])
+#: config/camera.yaml keys (the renderer, camera_stream's CameraInfo and the controller's K).
+CAMERA_PARAMS = dict(width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
+                     frame_id="camera_optical")
+
+
 def stamp_to_sec(stamp) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run,
+from lapcam_nodes.common import (CAMERA_PARAMS, LATCHED_QOS, ROBOT_PARAMS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run,
                                  set_realtime_priority)
 from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, param_defaults, params_from_flat
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -34,14 +34,7 @@ class IbvsRcmControllerNode(Node):
         super().__init__("ibvs_rcm_controller")
         p = declare(
             self,
-            # robot (config/robot.yaml)
-            urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
-            scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
-            scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
-            initial_joint_positions=[0.0] * 7,
-            # camera (config/camera.yaml)
-            width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
-            frame_id="camera_optical",
+            **ROBOT_PARAMS, **CAMERA_PARAMS,
             # controller (config/controller.yaml)
             **param_defaults(),
             realtime_priority=0, command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,

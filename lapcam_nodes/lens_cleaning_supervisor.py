@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ViewQuality
 from lapcam_nodes import topics
-from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
+from lapcam_nodes.common import ROBOT_PARAMS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
 from lapcam_nodes.core import cleaning as cl
 from lapcam_nodes.core.lens_cleaning import CleaningOutput, LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -36,9 +36,7 @@ class LensCleaningSupervisor(Node):
         d = cl.CleaningParams()
         p = declare(
             self,
-            urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
-            scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
-            scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15],
+            **ROBOT_PARAMS,
             trigger_hold_s=d.trigger_hold_s, retract_lambda=d.retract_lambda,
             retract_tolerance=d.retract_tolerance, wait_timeout_s=d.wait_timeout_s,
             restore_pos_tol_m=d.restore_pos_tol_m, restore_ang_tol_deg=d.restore_ang_tol_deg,

@@ -36,8 +36,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small", action="store_true", help="320x240 instead of 640x480")
     ap.add_argument("--onset", type=float, default=4.0)
-    ap.add_argument("--coverage", type=float, default=0.3,
-                    help="splatter size (0.2 reads as S_cont ~0.10, under tau_cont 0.12)")
+    ap.add_argument("--coverage", type=float, default=0.4,
+                    help="splatter size (soft edges: 0.2 reads as S_cont ~0.10 and 0.3 as 0.11, under tau_cont 0.12)")
     ap.add_argument("--duration", type=float, default=45.0)
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args(argv)

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 
 from lapcam_msgs.msg import SimTruth
 from lapcam_nodes import topics
-from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS, declare, resolve_path
+from lapcam_nodes.common import CAMERA_PARAMS, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, declare, resolve_path
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
 from sim.camera_model import CameraModel
 from sim.world import SimWorld, WorldConfig
@@ -46,12 +46,7 @@ class SimNode(Node):
         super().__init__("sim")
         p = declare(
             self,
-            urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
-            scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
-            scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
-            initial_joint_positions=[0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0],
-            width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
-            frame_id="camera_optical",
+            **ROBOT_PARAMS, **CAMERA_PARAMS,
             scenario="sweep", seed=0, view_angle_deg=0.0, duration=0.0,
             physics_rate=100.0, camera_rate=30.0, use_wall_time=False, lockstep=True,
             lockstep_timeout=0.5, command_timeout=0.1, publish_truth=True,

@@ -3,6 +3,7 @@ camera_stream serves a real video file and rejects frames that do not fit its co
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -90,11 +91,11 @@ def test_camera_stream_video_and_rejection(procs, ros_context, realdata):
     assert (info.width, info.height) == (256, 256) and info.k[2] == 128.0 and info.k[0] == info.k[4]
     good.stop()
     # A config that does not match the file: every frame rejected with a clear reason, nothing published.
-    n = len(images)
+    t_bad = time.time()  # frames stamped after this could only come from the mismatched stream
     bad = procs("lapcam_nodes.camera_stream",
                 ["--params-file", "config/camera.yaml", "-p", "source:=video", "-p", f"video_path:={video}"],
                 "camera_mismatch")
     wait_until(node, ex, lambda: "frame rejected: 256x256, camera config says 640x480" in bad.log(), 60,
                "a logged rejection")
     assert bad.alive()
-    assert len(images) == n
+    assert not [m for m in images if m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > t_bad]
