@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from lapcam_nodes.core import voice_commands as vc
 from lapcam_nodes.core.voice_commands import (
-    VoiceArbiter, VoiceCommand, VoiceParams, VoiceRejection, parse_command,
+    VoiceCommand, VoiceParams, VoiceRejection, parse_command,
 )
 
 # ------------------------------------------------------------------ the documentation
@@ -314,91 +314,3 @@ def test_fuzz_one_command_plus_one_garbage_word_is_never_motion(cmd, junk, befor
     res = parse_command(text)
     if isinstance(res, VoiceCommand):
         assert res.kind == "stop", (text, res)
-
-
-# ------------------------------------------------------------------ arbiter
-
-def _cmd(text):
-    res = parse_command(text)
-    assert isinstance(res, VoiceCommand)
-    return res
-
-
-def test_direction_expires_after_ttl() -> None:
-    a = VoiceArbiter()
-    assert a.active(0.0) is None
-    a.submit(_cmd("left"), 10.0)
-    assert a.active(10.0) == (-1, 0, 0)
-    assert a.active(11.99) == (-1, 0, 0)
-    assert a.active(12.0) is None
-    assert a.active(11.0) is None          # expired directions do not come back
-
-
-def test_new_direction_replaces_old() -> None:
-    p = VoiceParams(direction_ttl_s=1.0)
-    a = VoiceArbiter(p)
-    a.submit(parse_command("left", p), 0.0)
-    a.submit(parse_command("closer", p), 0.5)
-    assert a.active(0.6) == (0, 0, 1)
-    assert a.active(1.4) == (0, 0, 1)
-    assert a.active(1.5) is None
-
-
-def test_clock_going_back_never_extends_a_direction() -> None:
-    a = VoiceArbiter()
-    a.submit(_cmd("up"), 100.0)
-    assert a.active(99.0) is None
-    assert a.active(101.0) == (0, -1, 0)
-
-
-def test_stop_latches_until_resume() -> None:
-    a = VoiceArbiter()
-    a.submit(_cmd("right"), 0.0)
-    a.submit(_cmd("please stop"), 0.5)
-    assert a.active(0.6) == "stop"
-    assert a.active(1e6) == "stop"         # latched: no expiry
-    assert "ignored" in a.submit(_cmd("left"), 10.0)
-    assert a.active(10.1) == "stop"
-    assert "rejected" in a.submit(parse_command("resume left"), 11.0)
-    assert a.active(11.1) == "stop"
-    assert a.submit(_cmd("resume"), 12.0) == "stop released"
-    assert a.active(12.1) is None          # the old direction does not come back
-    a.submit(_cmd("down"), 13.0)
-    assert a.active(13.5) == (0, 1, 0)
-    a.submit(_cmd("freeze"), 14.0)
-    assert a.active(14.0) == "stop"
-    a.submit(_cmd("auto"), 15.0)
-    assert a.active(15.0) is None
-
-
-def test_rejections_change_nothing() -> None:
-    a = VoiceArbiter()
-    a.submit(_cmd("left"), 0.0)
-    for text in ("left right", "don't move", b"stop", "", "x" * 100):
-        assert a.submit(parse_command(text), 0.5).startswith("rejected")
-    assert a.active(0.6) == (-1, 0, 0)
-    assert "ignored" in a.submit("left", 0.7)        # not a parsed command
-    assert "invalid" in a.submit(VoiceCommand("direction", 2, 0, 0), 0.7)
-    assert "invalid" in a.submit(VoiceCommand("direction", 0, 0, 0), 0.7)
-    assert "unknown" in a.submit(VoiceCommand("jump"), 0.7)
-    assert a.active(0.8) == (-1, 0, 0)
-
-
-def test_clean_request_is_taken_once() -> None:
-    a = VoiceArbiter()
-    assert not a.take_clean_request()
-    a.submit(_cmd("clean the lens"), 1.0)
-    assert a.take_clean_request()
-    assert not a.take_clean_request()
-    a.submit(_cmd("stop"), 2.0)
-    a.submit(_cmd("clean"), 2.5)              # passed on even while stopped: the controller arbitrates
-    assert a.take_clean_request() and a.active(3.0) == "stop"
-
-
-@pytest.mark.parametrize("t", [math.nan, math.inf, -math.inf, None, "now"])
-def test_arbiter_bad_time_raises(t) -> None:
-    a = VoiceArbiter()
-    with pytest.raises(ValueError):
-        a.submit(_cmd("left"), t)
-    with pytest.raises(ValueError):
-        a.active(t)

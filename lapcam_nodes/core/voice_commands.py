@@ -55,10 +55,9 @@ normalised text; ``ttl_s`` is ``direction_ttl_s`` for directions, ``None`` for
 stop / resume / clean, which do not expire) or ``VoiceRejection(text, reason)``.
 ``parse_command`` never raises, whatever it is given.
 
-``VoiceArbiter`` keeps the state: stop is latched until resume (directions are
-ignored while latched); a direction replaces the previous one and expires after
-its ttl; a clean request waits until taken.  ``active(t)`` returns
-``"stop"``, ``(du, dv, dz)`` or ``None`` (no voice override).
+The latch and expiry live in one place, the controller's arbitration
+(lapcam_nodes/core/controller.py): speech_override forwards directions with their
+ttl and "stop"/"resume" as a latched hold.
 """
 from __future__ import annotations
 
@@ -74,7 +73,6 @@ __all__ = [
     "VoiceRejection",
     "parse_command",
     "parse",
-    "VoiceArbiter",
     "DIRECTION_WORDS",
     "STOP_WORDS",
     "RESUME_WORDS",
@@ -263,85 +261,3 @@ def _parse(text: object, p: VoiceParams) -> VoiceResult:
         du, dv, dz = d
         return VoiceCommand("direction", du, dv, dz, text=norm, ttl_s=p.direction_ttl_s)
     return VoiceCommand(key, text=norm, ttl_s=None)
-
-
-# --------------------------------------------------------------------------- arbiter
-
-@dataclass
-class _Direction:
-    d: tuple[int, int, int]
-    t0: float
-    ttl: float
-
-
-class VoiceArbiter:
-    """Latched stop, expiring directions, pending clean request.
-
-    Times are seconds on one monotonic clock.  A direction is active only for
-    t0 <= t < t0 + ttl, so a clock that jumps back never extends it.
-    """
-
-    def __init__(self, params: VoiceParams | None = None) -> None:
-        self.params = params or VoiceParams()
-        self.stopped = False
-        self._direction: _Direction | None = None
-        self._clean_pending = False
-
-    @staticmethod
-    def _check_t(t: float) -> float:
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"t must be a number, got {t!r}") from None
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t}")
-        return t
-
-    def submit(self, cmd: VoiceResult, t: float) -> str:
-        """Apply a parsed command at time t; returns what happened (for the log)."""
-        t = self._check_t(t)
-        if isinstance(cmd, VoiceRejection):
-            return f"rejected: {cmd.reason}"
-        if not isinstance(cmd, VoiceCommand):
-            return f"ignored: not a voice command ({type(cmd).__name__})"
-        if cmd.kind == "stop":
-            self.stopped = True
-            self._direction = None
-            return "stop latched (say 'resume' to release)"
-        if cmd.kind == "resume":
-            was = self.stopped
-            self.stopped = False
-            self._direction = None
-            return "stop released" if was else "resume (no stop was latched)"
-        if cmd.kind == "clean":
-            self._clean_pending = True
-            return "lens cleaning requested"
-        if cmd.kind == "direction":
-            if self.stopped:
-                return "ignored: stop is latched (say 'resume' first)"
-            d = (int(cmd.du), int(cmd.dv), int(cmd.dz))
-            if any(v not in (-1, 0, 1) for v in d) or d == (0, 0, 0):
-                return f"ignored: invalid direction {d}"
-            ttl = self.params.direction_ttl_s if cmd.ttl_s is None else float(cmd.ttl_s)
-            if not (ttl > 0 and math.isfinite(ttl)):
-                return f"ignored: invalid ttl {cmd.ttl_s}"
-            self._direction = _Direction(d, t, ttl)
-            return f"direction {d} for {ttl:.1f} s"
-        return f"ignored: unknown kind {cmd.kind!r}"
-
-    def active(self, t: float) -> tuple[int, int, int] | str | None:
-        """``"stop"`` while latched, the live direction, or None (no override)."""
-        t = self._check_t(t)
-        if self.stopped:
-            return "stop"
-        d = self._direction
-        if d is not None and d.t0 <= t < d.t0 + d.ttl:
-            return d.d
-        if d is not None and t >= d.t0 + d.ttl:
-            self._direction = None
-        return None
-
-    def take_clean_request(self) -> bool:
-        """True once per clean request (the caller starts the cleaning sequence)."""
-        pending, self._clean_pending = self._clean_pending, False
-        return pending
