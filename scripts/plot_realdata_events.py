@@ -48,11 +48,12 @@ def main() -> int:
     sig = res.signals
     fps = res.info["fps"]
     frame = np.round(sig.t * fps).astype(int)
-    v = visibility_series(sig.t, sig.focus, sig.contrast, params.visibility)
+    seg = np.cumsum(sig.cut.astype(int))           # references never span a hard cut
+    v = visibility_series(sig.t, sig.focus, sig.contrast, params.visibility, None, sig.saturation, seg)
     cuts = [int(i) for i in np.flatnonzero(sig.cut)]
 
     fig, axs = plt.subplots(5, 1, figsize=(9, 8.2), sharex=True)
-    rows = [(sig.focus, "F (focus)"), (sig.contrast, "C (std/mean)"), (v, "V vs offline ref"),
+    rows = [(sig.focus, "F (focus)"), (sig.contrast, "C (std/mean)"), (v, "visibility score"),
             (sig.s_cont, "S_cont"), (sig.sdef, "S_def")]
     for ax, (y, lab) in zip(axs, rows):
         ax.plot(frame, y, lw=0.8, color="k")

@@ -57,8 +57,9 @@ def test_interaction_exact_and_bridged():
     assert got[0][:2] == pytest.approx((2.0, 4.0))
     # a 0.3 s stasis inside one manipulation is bridged; a 0.4 s contact is too short (T_min)
     sdef2 = _box(t, 2.0, 3.0, 5.0, 0.5) + _box(t, 3.3, 4.5, 4.5) + _box(t, 7.0, 7.4, 5.0)
-    got = detect_interaction(t, sdef2, speed, vis)
+    got = detect_interaction(t, sdef2, speed, vis, InteractionParams(bridge_s=0.5))
     assert [g[:2] for g in got] == [pytest.approx((2.0, 4.5))]
+    assert len(detect_interaction(t, sdef2, speed, vis, InteractionParams(bridge_s=0.0))) == 2
     # no kinematic intent (tool still): no event; no tip visible: no event
     assert detect_interaction(t, sdef, np.zeros(t.size), vis) == []
     assert detect_interaction(t, sdef, speed, np.zeros(t.size, bool)) == []
@@ -155,6 +156,22 @@ def test_triangulation_midpoint_exact():
     assert np.allclose(Xh, X, atol=1e-9) and np.all(gap < 1e-9) and np.all(sin > 0)
     Ks = KinematicDepth.scale_K(K, (320, 240), (640, 480))
     assert Ks[0, 0] == pytest.approx(444.0) and Ks[1, 2] == pytest.approx(256.0)
+
+
+def test_fused_depth_recovers_start_distance():
+    from offline.events.kinematic_depth import fused_log_depth
+
+    t = _t(20)
+    travel = np.interp(t, [0, 4, 6, 12, 14, 20], [0, 0, 0.02, 0.02, -0.01, -0.01])   # m, forward +
+    z_true = 0.08 - travel
+    rng = np.random.default_rng(0)
+    logz_img = np.log(z_true / 0.08) + rng.normal(0, 0.002, t.size)   # relative, noisy, like z~
+    lz, z0 = fused_log_depth(t, travel, logz_img, np.ones(t.size, bool))
+    assert z0 == pytest.approx(0.08, rel=0.05)
+    assert np.max(np.abs(np.exp(lz) - z_true)) < 0.005
+    # no axial travel: no scale, the image cue is returned
+    lz, z0 = fused_log_depth(t, np.zeros(t.size), logz_img, np.ones(t.size, bool))
+    assert math.isnan(z0) and np.allclose(lz, logz_img)
 
 
 # ------------------------------------------------------------------ evaluation math
@@ -339,12 +356,12 @@ def test_smoke_pairs_ranked_by_visibility_score():
 def test_real_video_smoky_stretch_gives_visibility_event():
     from offline.events.parse import parse_video
 
-    start = 780                                   # frames 780-999; dense smoke around 850-907
-    res = parse_video(VIDEO, start_frame=start, max_frames=220)
+    start = 190                                   # frames 190-309: a smoke puff over frames ~237-258
+    res = parse_video(VIDEO, start_frame=start, max_frames=120)
     fps = res.info["fps"]
     assert fps == pytest.approx(33.33, abs=0.1)
     cuts = [start + int(i) - 1 for i in np.flatnonzero(res.signals.cut)]
-    assert cuts == [790, 907, 942, 981, 987]      # the README's hard cuts in this stretch
+    assert cuts == [194, 227, 302]                # the README's hard cuts in this stretch
     vis = [(start + e.t_s * fps, start + e.t_e * fps) for e in res.events if e.type == "visibility"]
-    assert any(a <= 895 and b >= 870 for a, b in vis), vis
+    assert any(a <= 250 and b >= 245 for a, b in vis), vis
     assert not any(e.type == "contamination" for e in res.events)

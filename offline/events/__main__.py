@@ -117,8 +117,14 @@ def evaluate_dir(directory: str | Path, events_dir: str | Path | None = None, pa
         t0 = float(doc["info"].get("t0", 0.0))
         dur = float(truth.get("duration", np.inf))
         offset = t0 if t0 <= dur + 1.0 else 0.0   # sim clock from ~0: truth is on the bag clock
-        e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None,
-                         sig.z if sig is not None else None, t_offset=offset)
+        z_used = None
+        if sig is not None:
+            from .depth import depth_signal
+            from .params import EventParams as _EP
+
+            pp = params or _EP()
+            z_used = np.exp(depth_signal(sig, pp.depth, pp.signals.urdf_path)[0])
+        e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None, z_used, t_offset=offset)
         evals.append(e)
         per_bag.append({"bag": b.name, "classes": {c: v.as_dict() for c, v in e.classes.items()},
                         "depth_mae_mm": e.depth_mae_mm, "depth_scale": e.depth_scale,

@@ -17,7 +17,42 @@ import numpy as np
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import DepthParams
 
-__all__ = ["detect_depth"]
+__all__ = ["detect_depth", "depth_signal"]
+
+
+def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "") -> tuple[np.ndarray, str, float]:
+    """(log z, source, Z0) for a signals.Signals: the fused kinematic + image signal when
+    ``p.source == "fused"`` and the bag had joint states, else the image cue (log z~).
+
+    Fused: z(t) = Z0 - s(t) in metres (s: camera travel along its axis from the joint
+    states, Z0 from the image cue), low-passed like the image cue.  Cached on ``sig``.
+    """
+    from .signals import lowpass
+
+    p = p or DepthParams()
+    if p.source not in ("fused", "image"):
+        raise ValueError(f"depth source must be 'fused' or 'image', not {p.source!r}")
+    if p.source == "image" or sig.joint_q.size == 0 or sig.joint_t.size < 2:
+        return sig.logz, "image", float("nan")
+    cache = getattr(sig, "_fused_cache", None)
+    if cache is None:
+        from .kinematic_depth import camera_axial_travel, fused_log_depth
+
+        try:
+            travel = camera_axial_travel(sig.t, sig.joint_t, sig.joint_q, urdf_path or None,
+                                         sig.joint_names or None)
+        except (ValueError, OSError, RuntimeError) as exc:   # joints that do not fit the URDF
+            cache = (sig.logz, "image", float("nan"))
+            sig._fused_cache = cache
+            return cache
+        lz, z0 = fused_log_depth(sig.t, travel, sig.logz, sig.motion_ok)
+        if np.isfinite(z0):
+            lz = lowpass(lz, sig.fps, 2.5, 2)
+            cache = (lz, "fused", z0)
+        else:
+            cache = (sig.logz, "image", float("nan"))
+        sig._fused_cache = cache
+    return cache
 
 
 def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None

@@ -1,8 +1,11 @@
 """Interaction-driven events (paper, Section III-A "Interaction-Driven Events").
 
 An interaction is declared over a maximal interval where, simultaneously,
-(1) tissue response: the smoothed contrastive deformation S_def is above tau_def
-    (hysteresis: it stays active down to tau_def_exit),
+(1) tissue response: the score max(S_def, w x non-rigidity) is above tau_def
+    (hysteresis: it stays active down to tau_def_exit); S_def is the smoothed
+    contrastive deformation, non-rigidity = 1 - the camera-motion fit's inlier fraction
+    while a tip is seen (a press close to the scope deforms much of the view, which
+    S_def's own reference region then also sees; w = ``nonrigid_weight``),
 (2) kinematic intent: the tip speed |p_dot| exceeds tau_p (held for
     ``intent_hold_s`` after the tip slows, so brief stasis inside one manipulation
     does not split it; the grasper-aperture term of the paper is not observable),

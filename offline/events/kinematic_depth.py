@@ -166,3 +166,66 @@ class KinematicDepth:
         K[0, :] *= sx
         K[1, :] *= sy
         return K
+
+
+def camera_axial_travel(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
+                        urdf_path: str | Path | None = None,
+                        joint_names: Sequence[str] | None = None) -> np.ndarray:
+    """s(t): the camera's travel along its own optical axis (m, forward positive, s(t0) = 0).
+
+    Pose of each frame from the latest joint state at or before it (forward kinematics);
+    s accumulates (p_i - p_{i-1}) . z_axis_i, so it is exact for advance / retreat and
+    insensitive to sideways motion and rotation.
+    """
+    t = np.asarray(t, float)
+    jt = np.asarray(joint_t, float)
+    jq = np.asarray(joint_q, float)
+    names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
+    ps = PoseSource(urdf_path, names)
+    idx = np.clip(np.searchsorted(jt, t + 1e-6, side="right") - 1, 0, len(jt) - 1)
+    s = np.zeros(t.size)
+    prev = None
+    for i, j in enumerate(idx):
+        R, p = ps.pose(jq[j])
+        if prev is not None:
+            s[i] = s[i - 1] + float((p - prev) @ R[:, 2])
+        prev = p
+    return s
+
+
+def fused_log_depth(t: np.ndarray, travel: np.ndarray, logz_img: np.ndarray, motion_ok: np.ndarray,
+                    window_s: float = 0.5, min_travel_m: float = 0.002) -> tuple[np.ndarray, float]:
+    """log z(t) = log(Z0 - s(t)): the camera's axial travel s from the kinematics, with the
+    unknown start distance Z0 from the images.
+
+    Over windows of ``window_s`` in which the camera travelled >= ``min_travel_m`` along its
+    axis with valid image motion, the image cue says d log z = -ds / z, so each window gives
+    z = -ds / d log z~ and Z0 = s + z; Z0 is the travel-weighted median of those.  Returns
+    (log z, Z0); Z0 is NaN (and log z the image cue) when no window qualifies.
+    """
+    t = np.asarray(t, float)
+    s = np.asarray(travel, float)
+    lz = np.asarray(logz_img, float)
+    ok = np.asarray(motion_ok, bool)
+    if t.size < 3:
+        return lz.copy(), float("nan")
+    dt = float(np.median(np.diff(t)))
+    k = max(1, int(round(window_s / dt)))
+    z0s, w = [], []
+    for i in range(0, t.size - k, max(1, k // 2)):
+        j = i + k
+        ds = s[j] - s[i]
+        dl = lz[j] - lz[i]
+        if abs(ds) < min_travel_m or not ok[i:j + 1].all() or dl * ds >= 0:
+            continue
+        z = -ds / dl
+        if 0.005 < z < 0.5:
+            z0s.append(s[j] + z)
+            w.append(abs(ds))
+    if not z0s:
+        return lz.copy(), float("nan")
+    order = np.argsort(z0s)
+    cw = np.cumsum(np.asarray(w)[order])
+    z0 = float(np.asarray(z0s)[order][np.searchsorted(cw, cw[-1] / 2.0)])
+    z = np.clip(z0 - s, 0.2 * z0, None)           # never through the tissue
+    return np.log(z), z0

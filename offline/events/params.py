@@ -6,8 +6,10 @@ view-quality signals of ``lapcam_nodes.core.view_quality`` are defined too.  The
 paper's r_act = 60 px at a 512 px short side is therefore 30 px here.  Times are in
 seconds (never frames), so the values hold at any frame rate.
 
-Values marked "paper" are Section III-A's; the others are this implementation's
-choices (tuned on the simulated tuning procedures only, see docs/events.md).
+Values marked "paper" are Section III-A's; the detector thresholds are tuned on the
+eight simulated tuning procedures only (seeds 0-7, ``python -m offline.events tune``,
+then T_min kept at the paper's 0.6 s and the haze weight held at 0.7 so that F and C
+stay in the visibility score; see docs/events.md).
 """
 from __future__ import annotations
 
@@ -78,14 +80,15 @@ class InteractionParams:
     """Interaction-driven events (interaction.py)."""
 
     tau_def: float = 2.0                # S_def (smoothed ratio) above: tissue response
-    tau_def_exit: float = 1.4           # hysteresis: stay active down to this
-    tau_p: float = 15.0                 # tip speed above (working px / s): kinematic intent
-    intent_hold_s: float = 0.5          # intent stays true this long after the tip slows
+    tau_def_exit: float = 0.8           # hysteresis: stay active down to this
+    tau_p: float = 5.0                  # tip speed above (working px / s): kinematic intent
+    intent_hold_s: float = 1.0          # intent stays true this long after the tip slows
     t_min_s: float = 0.6                # T_min (paper)
     energy_min: float = 2.0             # sum of S_def dt over the interval (s) above
-    bridge_s: float = 0.5               # gaps up to this are bridged (hysteresis bridging)
+    bridge_s: float = 0.0               # gaps up to this are bridged (tuned: 0, the exit
+                                        # threshold alone bridges; press and pull are separate events)
     min_visible_frac: float = 0.5       # tip visible in at least this fraction of the interval
-    nonrigid_weight: float = 0.0        # score = max(S_def, w x (1 - RANSAC inlier fraction)) while
+    nonrigid_weight: float = 2.0        # score = max(S_def, w x (1 - RANSAC inlier fraction)) while
                                         # a tip is seen: a press dimple close to the scope deforms
                                         # much of the view, which the ratio's reference also sees
 
@@ -94,11 +97,15 @@ class InteractionParams:
 class DepthParams:
     """Depth-change events (depth.py)."""
 
-    tau_z: float = 0.10                 # |d log z~ / dt| above (1/s): moving along the axis
-    tau_z_exit: float = 0.05            # hysteresis: the interval extends while above this
+    tau_z: float = 0.07                 # |d log z / dt| above (1/s): moving along the axis
+    tau_z_exit: float = 0.03            # hysteresis: the interval extends while above this
     t_min_s: float = 0.6                # T_min (paper)
     delta_min_frac: float = 0.08        # |z~(t_e) - z~(t_s)| > 0.08 median(z~) (paper)
     bridge_s: float = 0.3               # same-direction gaps up to this are bridged
+    source: str = "fused"               # "fused": log z = log(Z0 - s(t)), s the camera's axial travel
+                                        # from the joint states, Z0 from the image cue (kinematic_depth.
+                                        # fused_log_depth); "image": the flow-scale cue alone (also the
+                                        # fallback when a bag has no joint states)
 
 
 @dataclass
@@ -107,14 +114,14 @@ class VisibilityParams:
 
     ref_window_s: float = 60.0          # F_ref, C_ref: percentile over a centred window this wide
     ref_percentile: float = 90.0        # of F and C (the clear-view reference)
-    enter: float = 0.70                 # V = sqrt(F/F_ref C/C_ref) below: degraded
-    exit: float = 0.78                  # hysteresis: degraded until V rises above this
+    enter: float = 0.70                 # score (V, or V with the haze term) below: degraded
+    exit: float = 0.75                  # hysteresis: degraded until the score rises above this
     t_min_s: float = 0.6                # T_min (paper)
     bridge_s: float = 0.4
     smooth_s: float = 0.2               # moving median of V before thresholds
     severe: float = 0.40                # subtype "severe" when min V below this, else "mild"
     exclude_contaminated: bool = True   # frames with a contamination event are not smoke
-    haze_weight: float = 0.5            # score = V^(1-w) (Sat / Sat_ref)^w; 0: F and C only (paper)
+    haze_weight: float = 0.7            # score = V^(1-w) (Sat / Sat_ref)^w; 0: F and C only (paper)
 
 
 @dataclass

@@ -26,7 +26,7 @@ from offline.bag import BagReader
 from offline.bag.schema import BagError
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
-from .depth import detect_depth
+from .depth import depth_signal, detect_depth
 from .interaction import detect_interaction
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
@@ -157,13 +157,16 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     cont = link_withdrawals(cont_raw, withdrawals, p.contamination, t, sig.dlogz_dt, sat_rel)
     # offline references exclude contaminated frames and the withdrawn scope
     use = ~cont_mask & ~out_mask
-    f_ref = rolling_reference(t, sig.focus, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
-    c_ref = rolling_reference(t, sig.contrast, p.visibility.ref_window_s, p.visibility.ref_percentile, use)
+    seg = np.cumsum(np.asarray(sig.cut, int))     # scene id: references never span a hard cut
+    f_ref = rolling_reference(t, sig.focus, p.visibility.ref_window_s, p.visibility.ref_percentile, use,
+                              segment=seg)
+    c_ref = rolling_reference(t, sig.contrast, p.visibility.ref_window_s, p.visibility.ref_percentile, use,
+                              segment=seg)
     with np.errstate(divide="ignore", invalid="ignore"):
         f_rel = np.where(f_ref > 0, sig.focus / f_ref, np.nan)
         c_rel = np.where(c_ref > 0, sig.contrast / c_ref, np.nan)
     v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use,
-                          sig.saturation if sig.saturation.size == t.size else None)
+                          sig.saturation if sig.saturation.size == t.size else None, seg)
     excl = out_mask.copy()                       # a dark, withdrawn scope is not smoke
     if p.visibility.exclude_contaminated and cont:
         for a, b, _ in cont:
@@ -173,7 +176,8 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
                       max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)
     inter = detect_interaction(t, sig.sdef, sig.tip_speed, seen, p.interaction, nonrigid)
-    dep = detect_depth(t, sig.logz, p.depth)
+    logz, _src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path)
+    dep = detect_depth(t, logz, p.depth)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
              "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}
@@ -181,7 +185,7 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     for etype, found in (("interaction", inter), ("depth", dep), ("visibility", vis),
                          ("contamination", cont)):
         for a, b, sub in _split_at_cuts(found, t, cut_t, t_min[etype]):
-            x, m = event_features(sig, etype, a, b, f_rel, c_rel, v)
+            x, m = event_features(sig, etype, a, b, f_rel, c_rel, v, logz)
             events.append(Event(etype, sub, float(a), float(b), x, m))
     events.sort(key=lambda e: (e.t_s, e.type))
     return events

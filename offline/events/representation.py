@@ -109,11 +109,14 @@ def _q(x: np.ndarray, q: float) -> float:
 
 
 def event_features(sig: Any, etype: str, t_s: float, t_e: float,
-                   f_rel: np.ndarray, c_rel: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                   f_rel: np.ndarray, c_rel: np.ndarray, v: np.ndarray,
+                   logz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """x_k (masked) and its mask for one interval; ``sig`` is a signals.Signals.
 
-    f_rel, c_rel, v: F / F_ref, C / C_ref and V per frame (visibility.py references).
+    f_rel, c_rel, v: F / F_ref, C / C_ref and V per frame (visibility.py references);
+    logz: the depth signal used (default the image cue sig.logz).
     """
+    logz = sig.logz if logz is None else logz
     t = sig.t
     sel = (t >= t_s - 1e-9) & (t <= t_e + 1e-9)
     if not sel.any():
@@ -121,8 +124,8 @@ def event_features(sig: Any, etype: str, t_s: float, t_e: float,
         sel[int(np.argmin(np.abs(t - t_s)))] = True
     sp, ac, sd = sig.tip_speed[sel], sig.tip_acc[sel], sig.sdef[sel]
     dt = np.gradient(t)[sel] if t.size > 1 else np.ones(1)
-    du, dv, dz = aggregate_motion(t, sig.du, sig.dv, sig.z, t_s, t_e)
-    lzs, lze = float(np.interp(t_s, t, sig.logz)), float(np.interp(t_e, t, sig.logz))
+    du, dv, dz = aggregate_motion(t, sig.du, sig.dv, np.exp(logz), t_s, t_e)
+    lzs, lze = float(np.interp(t_s, t, logz)), float(np.interp(t_e, t, logz))
     dur = max(t_e - t_s, 1e-9)
     vals = {
         "speed_mean": float(sp.mean()), "speed_peak": float(sp.max()), "speed_var": float(sp.var()),

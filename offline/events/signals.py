@@ -110,6 +110,7 @@ class Signals:
     kt_measured: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     logz_img: np.ndarray = field(default_factory=lambda: np.zeros(0))     # image-only log z~ (low-passed)
     depth_source: str = "image"                                           # what logz / z are: image | kinematic
+    joint_names: tuple = ()                                               # of joint_q's columns
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -132,6 +133,7 @@ class Signals:
         d["work_size"] = np.asarray(self.work_size)
         d["t0"] = np.asarray(self.t0)
         d["depth_source"] = np.asarray(self.depth_source)
+        d["joint_names"] = np.asarray(list(self.joint_names), dtype=str)
         np.savez_compressed(path, **d)
 
     @classmethod
@@ -143,6 +145,8 @@ class Signals:
         d["t0"] = float(d["t0"])
         if "depth_source" in d:
             d["depth_source"] = str(d["depth_source"])
+        if "joint_names" in d:
+            d["joint_names"] = tuple(str(x) for x in d["joint_names"])
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
@@ -449,6 +453,7 @@ class SignalExtractor:
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
             z_kt=z_kt, kt_measured=kt_meas, logz_img=logz_img, depth_source=source,
+            joint_names=tuple(self._joint_names or ()),
             joint_t=jt, joint_q=jq)
 
 

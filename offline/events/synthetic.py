@@ -220,7 +220,9 @@ def write_bag(path: str | Path, spec: SynthSpec, t0_s: float = 100.0, with_truth
             stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
             w.write("/camera/image_raw", serialize_message(rgb_to_image(rgb, stamp, "camera_optical")), ns)
             w.write("/camera/camera_info", serialize_message(camera_info(K, W, H, stamp, "camera_optical")), ns)
-            js = JointState(name=[f"joint{k}" for k in range(1, 8)], position=[0.01 * i] + [0.0] * 6)
+            # the arm holds still (home pose): the synthetic "camera motion" is image-space only
+            js = JointState(name=[f"joint{k}" for k in range(1, 8)],
+                            position=[0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])
             js.header.stamp = stamp
             w.write("/joint_states", serialize_message(js), ns)
     if with_truth:

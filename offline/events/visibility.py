@@ -5,7 +5,8 @@ F(t) and C(t) come from lapcam_nodes.core.view_quality (the one implementation).
 Offline the whole recording is known, so the clear-view references F_ref, C_ref are
 the ``ref_percentile`` (90th) of F and C over a *centred* window of ``ref_window_s``
 (60 s; the online monitor can only use a trailing one), leaving out frames inside
-contamination events.  The degradation score is view_quality's
+contamination events, and never across a hard cut (another scene is no reference
+for this one: edited footage such as the real test video).  The degradation score is view_quality's
 V = sqrt((F / F_ref)(C / C_ref)): under a uniform haze both ratios shrink by the same
 factor, so "V < tau" is the paper's "F < tau_F and C < tau_C" with equal relative
 thresholds, and less noisy.  V is smoothed by a moving median (``smooth_s``); an
@@ -53,10 +54,24 @@ def visibility_score(img: np.ndarray, params: vq.ViewQualityParams | None = None
 
 
 def rolling_reference(t: np.ndarray, x: np.ndarray, window_s: float, pct: float,
-                      use: np.ndarray | None = None, step_s: float = 0.5) -> np.ndarray:
-    """Percentile of x over a centred window, evaluated every step_s and interpolated."""
+                      use: np.ndarray | None = None, step_s: float = 0.5,
+                      segment: np.ndarray | None = None) -> np.ndarray:
+    """Percentile of x over a centred window, evaluated every step_s and interpolated.
+
+    ``segment``: an id per frame (e.g. the cumulative count of hard cuts); the reference
+    of a frame then only uses frames of its own segment (another scene is no reference).
+    """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
+    if segment is not None:
+        seg = np.asarray(segment)
+        if seg.size == t.size and seg.size and seg.min() != seg.max():
+            out = np.empty(t.size)
+            for g in np.unique(seg):
+                m = seg == g
+                out[m] = rolling_reference(t[m], x[m], window_s, pct,
+                                           None if use is None else np.asarray(use, bool)[m], step_s)
+            return out
     ok = np.isfinite(x) & (x > 0)
     if use is not None:
         ok &= np.asarray(use, bool)
@@ -77,21 +92,21 @@ def rolling_reference(t: np.ndarray, x: np.ndarray, window_s: float, pct: float,
 
 def visibility_series(t: np.ndarray, focus: np.ndarray, contrast: np.ndarray,
                       p: VisibilityParams | None = None, use: np.ndarray | None = None,
-                      sat: np.ndarray | None = None) -> np.ndarray:
+                      sat: np.ndarray | None = None, segment: np.ndarray | None = None) -> np.ndarray:
     """Score(t) against the offline references (NaN-free; 0 where F or C is not positive).
 
     V = view_quality.visibility(F, C, F_ref, C_ref); with ``sat`` and haze_weight w > 0 the
     score is V^(1-w) (Sat / Sat_ref)^w (smoke is a grey-white veil: it desaturates).
     """
     p = p or VisibilityParams()
-    f_ref = rolling_reference(t, focus, p.ref_window_s, p.ref_percentile, use)
-    c_ref = rolling_reference(t, contrast, p.ref_window_s, p.ref_percentile, use)
+    f_ref = rolling_reference(t, focus, p.ref_window_s, p.ref_percentile, use, segment=segment)
+    c_ref = rolling_reference(t, contrast, p.ref_window_s, p.ref_percentile, use, segment=segment)
     v = np.array([vq.visibility(float(f), float(c), float(fr), float(cr))
                   for f, c, fr, cr in zip(focus, contrast, f_ref, c_ref)])
     w = p.haze_weight
     if sat is None or w <= 0 or len(sat) != len(v):
         return v
-    s_ref = rolling_reference(t, sat, p.ref_window_s, p.ref_percentile, use)
+    s_ref = rolling_reference(t, sat, p.ref_window_s, p.ref_percentile, use, segment=segment)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = np.clip(np.nan_to_num(np.asarray(sat, float) / s_ref, nan=0.0), 0.0, None)
     return np.where((v > 0) & (h > 0), v ** (1.0 - w) * h ** w, 0.0)
