@@ -71,18 +71,12 @@ TIP_TOL_PX = 20.0          # label tolerance at 256 px: labels are eyeballed (+-
 
 # ------------------------------------------------------------------ helpers
 def read_video(path: Path) -> tuple[list[np.ndarray], float]:
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise SystemExit(f"cannot open {path}")
-    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-    frames = []
-    while True:
-        ok, bgr = cap.read()
-        if not ok:
-            break
-        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-    cap.release()
-    return frames, float(fps)
+    from offline.video import read_rgb_frames
+
+    try:
+        return read_rgb_frames(path)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
 
 
 def read_labels(path: Path) -> dict[int, tuple[int, list[tuple[float, float]]]]:

@@ -70,15 +70,9 @@ def main() -> dict:
           f"F {sum(r[1] < r[2] for r in rows)}/25, C {sum(r[3] < r[4] for r in rows)}/25")
 
     # the video
-    cap = cv2.VideoCapture(str(args.realdata / "cholec_smoke_1000f_256px.mp4"))
-    fps = cap.get(cv2.CAP_PROP_FPS) or 1000 / 30
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        frames.append(cv2.cvtColor(f, cv2.COLOR_BGR2RGB))
-    cap.release()
+    from offline.video import read_rgb_frames
+
+    frames, fps = read_rgb_frames(args.realdata / "cholec_smoke_1000f_256px.mp4")
     paste = blob_paster()
     clean, dirty = vq.ViewQualityMonitor(), vq.ViewQualityMonitor()
     sc, sd = [], []

@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from offline.video import read_rgb_frames
+
 from lapcam_nodes.core.cleaning import (
     FAILED, IDLE, REINSERTING, RESTORING, RETRACTING, VERIFYING, WAITING,
     CleaningCommand, CleaningParams, CleaningSupervisor, quat_angle_deg,
@@ -384,18 +386,11 @@ def test_with_the_view_quality_monitor_on_real_video(realdata) -> None:
     """Real video + a synthetic blood blob -> ViewQualityMonitor -> CleaningSupervisor.
     The blob is wiped off 1 s after the scope is out; the sequence must complete once
     and not trigger again."""
-    import cv2
     from test_view_quality import Blob  # tests/ is on sys.path (conftest)
 
     from lapcam_nodes.core.view_quality import ViewQualityMonitor
 
-    cap = cv2.VideoCapture(str(realdata / "cholec_smoke_1000f_256px.mp4"))
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        frames.append(cv2.cvtColor(f, cv2.COLOR_BGR2RGB))
+    frames, _ = read_rgb_frames(realdata / "cholec_smoke_1000f_256px.mp4")
     frames = frames[303:]
     fps = 1000.0 / 30.0
     blob, mon, sup, plant = Blob(), ViewQualityMonitor(), CleaningSupervisor(), Plant()

@@ -14,6 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
+from offline.video import read_rgb_frames
+
 from lapcam_nodes.core.tool_tracker import (
     TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip, validate_image)
 
@@ -270,15 +272,7 @@ def test_tracker_ignores_one_frame_false_positive():
 
 # ----------------------------------------------------------------------------- real footage
 def _read_video(path: Path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, bgr = cap.read()
-        if not ok:
-            break
-        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-    cap.release()
-    return frames
+    return read_rgb_frames(path)[0]
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from offline.video import read_rgb_frames
+
 from lapcam_nodes.core import view_quality as vq
 from lapcam_nodes.core.view_quality import (
     CLEAR, CONTAMINATED, MILD, SEVERE, ViewQualityMonitor, ViewQualityParams,
@@ -21,14 +23,7 @@ SEGMENTS = [(303, 403), (600, 700), (791, 891)]
 
 @pytest.fixture(scope="module")
 def video(realdata: Path) -> np.ndarray:
-    cap = cv2.VideoCapture(str(realdata / "cholec_smoke_1000f_256px.mp4"))
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        frames.append(cv2.cvtColor(f, cv2.COLOR_BGR2RGB))
-    cap.release()
+    frames, _ = read_rgb_frames(realdata / "cholec_smoke_1000f_256px.mp4")
     assert len(frames) == 1000
     return np.stack(frames)
 
