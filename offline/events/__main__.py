@@ -123,7 +123,8 @@ def evaluate_dir(directory: str | Path, events_dir: str | Path | None = None, pa
             from .params import EventParams as _EP
 
             pp = params or _EP()
-            z_used = np.exp(depth_signal(sig, pp.depth, pp.signals.urdf_path)[0])
+            z_used = np.exp(depth_signal(sig, pp.depth, pp.signals.urdf_path, pp.signals.depth_cutoff_hz,
+                                         pp.signals.depth_filter_order)[0])
         e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None, z_used, t_offset=offset)
         evals.append(e)
         per_bag.append({"bag": b.name, "classes": {c: v.as_dict() for c, v in e.classes.items()},

@@ -20,7 +20,8 @@ from .params import DepthParams
 __all__ = ["detect_depth", "depth_signal"]
 
 
-def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "") -> tuple[np.ndarray, str, float]:
+def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_hz: float = 2.5,
+                 order: int = 2) -> tuple[np.ndarray, str, float]:
     """(log z, source, Z0) for a signals.Signals: the fused kinematic + image signal when
     ``p.source == "fused"`` and the bag had joint states, else the image cue (log z~).
 
@@ -41,13 +42,13 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "") -> tupl
         try:
             travel = camera_axial_travel(sig.t, sig.joint_t, sig.joint_q, urdf_path or None,
                                          sig.joint_names or None)
-        except (ValueError, OSError, RuntimeError) as exc:   # joints that do not fit the URDF
+        except (ValueError, OSError, RuntimeError):   # joints that do not fit the URDF
             cache = (sig.logz, "image", float("nan"))
             sig._fused_cache = cache
             return cache
         lz, z0 = fused_log_depth(sig.t, travel, sig.logz, sig.motion_ok)
         if np.isfinite(z0):
-            lz = lowpass(lz, sig.fps, 2.5, 2)
+            lz = lowpass(lz, sig.fps, cutoff_hz, order)
             cache = (lz, "fused", z0)
         else:
             cache = (sig.logz, "image", float("nan"))

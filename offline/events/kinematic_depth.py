@@ -1,6 +1,16 @@
 """Working distance from images *and* the arm's joint states (kinematic context).
 
-Why: z(t) of the paper is the depth of the surgical region at the image centre.  The
+Two tools:
+
+1. ``camera_axial_travel`` + ``fused_log_depth`` (used by default, depth.depth_signal):
+   the camera's travel s(t) along its own optical axis from forward kinematics, and
+   z(t) = Z0 - s(t) with the start distance Z0 from the image cue's log-scale changes.
+   Metric, and exact in smoke and while the scope is out for cleaning (flow fails there).
+2. ``KinematicDepth`` (optional, ``SignalParams.kinematic_depth``, off): triangulation
+   of the tissue at the image centre, described below.  On the simulator it was not
+   better than the image cue (docs/events.md), so it is off by default.
+
+Why triangulation: z(t) of the paper is the depth of the surgical region at the image centre.  The
 flow-scale cue of signals.py only sees the camera moving along its axis; when the
 view pans over a fold the centre depth changes with no magnification at all (on the
 simulated procedures about a quarter of the true depth events are such).  With the

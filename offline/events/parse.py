@@ -176,7 +176,8 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
                       max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)
     inter = detect_interaction(t, sig.sdef, sig.tip_speed, seen, p.interaction, nonrigid)
-    logz, _src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path)
+    logz, _src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
+                                   p.signals.depth_filter_order)
     dep = detect_depth(t, logz, p.depth)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,

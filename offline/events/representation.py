@@ -17,7 +17,8 @@ state
   50/90 % quantiles and max of S_cont;
 - ``time``: duration (s);
 action (``act``, Appendix A): Delta u, Delta v (sum of the background translation,
-working px), Delta z = z~(t_e) - z~(t_s) (relative working distance).
+working px), Delta z = z(t_e) - z(t_s) of the depth signal used (metres for the fused
+depth, relative units for the image cue z~).
 
 Normalisation (``normalize``), hierarchical as in the paper: (1) within-video z-score
 of every dimension over that video's events where it applies; (2) dataset-level
