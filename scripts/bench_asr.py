@@ -205,6 +205,19 @@ def run(args) -> str:
         sv = summarize_commands([r for r in allc if r["voice"] == v])
         lines.append(f"    {v:26s}{_pct(sv['ok'], sv['n']):24s}{sv['rejected']:8d}{sv['wrong']:7d}  "
                      f"({sv['wrong_direction']})")
+    us = [v for v in voices if v.startswith("en-us")]
+    if us and len(us) < len(voices):
+        lines.append(f"  US-English voices only ({', '.join(us)}; the model's language):")
+        for noisy in (False, True):
+            su = summarize_commands([r for r in res[("cmd", noisy)] if r["voice"] in us])
+            lines.append(f"    {'noisy' if noisy else 'clean':26s}{_pct(su['ok'], su['n']):24s}{su['rejected']:8d}"
+                         f"{su['wrong']:7d}  ({su['wrong_direction']})")
+    stops = [r for r in allc if r["want"] and r["want"][0] == "stop"]
+    heard_stop = sum(r["got"] == r["want"] for r in stops)
+    other = [r for r in stops if r["got"] is not None and r["got"] != r["want"]]
+    lines.append(f"  stop phrases: heard as stop {_pct(heard_stop, len(stops))}; heard as another command "
+                 f"{len(other)} ({', '.join(sorted({r['heard'] for r in other})) or '-'}); rejected "
+                 f"{sum(r['got'] is None for r in stops)}")
     lines.append("")
     lines.append(f"latency per utterance (ms, whole recognize call, {len(lat)} utterances): "
                  f"p50 {np.percentile(lat, 50):.0f}, p99 {np.percentile(lat, 99):.0f}, max {lat.max():.0f}")

@@ -25,6 +25,19 @@ if [ "$(cat "$STAMPS/deps" 2>/dev/null)" != "$deps_hash" ]; then
   echo "$deps_hash" > "$STAMPS/deps"
 fi
 
+# espeak-ng and sox (Debian) synthesise the test utterances of the offline audio path
+# (tests/test_asr.py, scripts/bench_asr.py). Installed only as root with apt-get; the
+# check is two lookups in PATH, so a rerun with both present costs nothing.
+if ! command -v espeak-ng >/dev/null 2>&1 || ! command -v sox >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "[setup] installing espeak-ng and sox (apt-get)"
+    { apt-get install -y -qq --no-install-recommends espeak-ng sox >/dev/null 2>&1 || \
+      { apt-get update -qq >/dev/null 2>&1 && \
+        apt-get install -y -qq --no-install-recommends espeak-ng sox >/dev/null 2>&1; }; } || \
+      echo "[setup] could not install espeak-ng/sox: tests/test_asr.py will skip its speech tests"
+  fi
+fi
+
 msgs_hash=$(_hash "$ROOT"/msgs/CMakeLists.txt "$ROOT"/msgs/package.xml "$ROOT"/msgs/msg/*.msg)
 if [ "$(cat "$STAMPS/msgs" 2>/dev/null)" != "$msgs_hash" ] || \
    ! "$VENV/bin/python" -c "import lapcam_msgs.msg" 2>/dev/null; then

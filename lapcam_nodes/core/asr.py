@@ -4,8 +4,9 @@ Why a grammar: the surgeon's vocabulary is closed (lapcam_nodes.core.voice_comma
 and pocketsphinx's general English language model is unusable for it (1-2 of 18
 synthetic commands), while a JSGF grammar of the command words gets most of them.
 The grammar is generated here FROM the word tables of voice_commands (directions,
-stop, resume, clean words and phrases, and fillers), so the two cannot drift apart:
-every sentence the grammar can produce parses to exactly one command
+stop, resume, clean words and phrases, fillers and negations), so the two cannot
+drift apart: every sentence the grammar can produce parses to exactly one command,
+except those with a leading negation, which the parser rejects
 (``grammar_sentences()`` enumerates them for the tests).  The recogniser only
 produces text; the caller sends it through the same ``parse_command`` as typed text
 (the audio path publishes on /lapcam/voice/text, nothing else).
@@ -28,16 +29,21 @@ Pipeline of ``CommandRecognizer.recognize(pcm, sample_rate)``:
 4. Decode with the grammar (bestpath off: with a grammar it costs ~1 s and may
    leave the grammar).  No grammar match -> rejected.
 5. Confidence: the same audio decoded by a free phone loop (uniform phone
-   probabilities) scores at least as well as any grammar sentence; the gap per frame
-   is small when the audio is one of the sentences and large when it is something
-   else ("hello there", coughs, talk).  confidence = 1 / (1 + exp((gap - gap_at_half)
-   / gap_scale)); below ``min_confidence`` -> rejected (text "").
+   probabilities) scores better than any grammar sentence; the gap is small when the
+   audio is one of the sentences and large when it is something else ("hello there",
+   talk, coughs).  gap = (phone-loop score - grammar score) / (frames +
+   ``gap_context_frames``): per frame, but with 0.6 s of context added so that short
+   utterances are not judged on a few frames and long talk weighs more.  confidence =
+   1 / (1 + exp((gap - gap_at_half) / gap_scale)); below ``min_confidence`` ->
+   rejected (text "").  The grammar also accepts a leading negation ("don't go left"),
+   so that it is heard and the parser rejects it, and this absorbs the start of much
+   talk that is not a command.
 
 Rejections return ``("", confidence, latency_ms)``; ``recognize_detailed`` also gives
 the raw grammar hypothesis and the reason.  Thresholds were tuned on espeak-ng
 synthetic speech with a separate set of non-command phrases (scripts/bench_asr.py;
-figures in benchmarks/asr.txt and docs/voice.md).  Not thread-safe per instance
-(a lock serialises calls).
+figures in benchmarks/asr.txt and docs/voice.md).  One decoder per instance; a lock
+serialises calls from several threads.
 """
 from __future__ import annotations
 
@@ -46,7 +52,7 @@ import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from math import gcd
 from typing import Iterator, NamedTuple
 
@@ -72,17 +78,19 @@ MODEL_RATE = 16000
 # --------------------------------------------------------------------------- grammar
 # Carrier phrases around the command words.  Which filler goes where is grammar design
 # (what people say); the words themselves must be voice_commands fillers, checked below,
-# so the grammar can never produce a word the parser rejects.
-_LEAD = ("go", "move", "move the camera", "move the scope", "camera", "scope", "pull",
-         "go a bit", "move a bit", "move a little", "a bit", "a little", "a little bit",
-         "slightly", "move slightly", "a bit more", "a little more")
+# so the grammar can never produce a word the parser does not know.  Kept small on
+# purpose: every extra path is also a way for talk that is not a command to fit.
+_LEAD = ("go", "move", "move the camera", "camera", "pull", "a bit", "a little",
+         "move a bit", "move a little", "slightly")
 _TOWARDS = ("to the", "towards the", "toward the")          # "a little to the left"
-_OPENERS = ("please", "okay", "ok", "now")
-_STOP_TAIL = ("still", "it", "here", "now", "please")      # "hold still", "stop here"
+_OPENERS = ("please",)
+_STOP_TAIL = ("still", "please")                          # "hold still", "stop please"
 _RESUME_TAIL = ("please", "now")
 _CLEAN_OBJECT = ("the lens", "lens", "the scope", "the camera")
 _CLEAN_TAIL = ("please", "now")
 _DIR_TAIL = ("please",)
+# "further away": the one idiom of two direction words (same meaning) the grammar allows
+_AWAY_IDIOM = ("further", "farther", "back")
 
 
 def _check_fillers() -> None:
@@ -91,6 +99,9 @@ def _check_fillers() -> None:
             for w in phrase.split():
                 if w not in vc.FILLERS:
                     raise AssertionError(f"grammar carrier word {w!r} is not a voice_commands filler")
+    for w in _AWAY_IDIOM:
+        if vc.DIRECTION_WORDS.get(w) != vc.DIRECTION_WORDS.get("away"):
+            raise AssertionError(f"{w!r} does not mean the same as 'away' in voice_commands")
 
 
 _check_fillers()
@@ -100,10 +111,12 @@ _check_fillers()
 class _Grammar:
     """The command grammar as data: rendered to JSGF and enumerable for tests."""
     direction_groups: tuple[tuple[str, ...], ...]   # words/phrases with the same (du, dv, dz)
+    away_idiom: tuple[str, ...]                     # "<word> away"
     lateral: tuple[str, ...]                        # left/right words (take "to the")
     stop: tuple[str, ...]
     resume: tuple[str, ...]
     clean: tuple[str, ...]
+    negations: tuple[str, ...]
 
 
 def _vocabulary(known: "set[str] | None" = None) -> _Grammar:
@@ -128,10 +141,12 @@ def _vocabulary(known: "set[str] | None" = None) -> _Grammar:
         elif meaning in ("clean", *vc.CLEAN_WORDS):
             clean.append(phrase)
     lateral = sorted(w for w, d in vc.DIRECTION_WORDS.items() if d[0] != 0 and ok(w))
+    away = tuple(w for w in _AWAY_IDIOM if ok(w)) if ok("away") else ()
     return _Grammar(
         direction_groups=tuple(tuple(sorted(p for p in g if ok(p))) for _, g in sorted(groups.items())),
-        lateral=tuple(lateral), stop=tuple(p for p in stop if ok(p)),
-        resume=tuple(p for p in resume if ok(p)), clean=tuple(p for p in clean if ok(p)))
+        away_idiom=away, lateral=tuple(lateral), stop=tuple(p for p in stop if ok(p)),
+        resume=tuple(p for p in resume if ok(p)), clean=tuple(p for p in clean if ok(p)),
+        negations=tuple(sorted(w for w in vc.NEGATIONS if ok(w))))
 
 
 def _alts(items) -> str:
@@ -139,7 +154,12 @@ def _alts(items) -> str:
 
 
 def build_grammar(known_words: "set[str] | None" = None) -> str:
-    """JSGF text of the command grammar (words outside ``known_words`` left out)."""
+    """JSGF text of the command grammar (words outside ``known_words`` left out).
+
+    The optional leading negation ("don't go left", "not left") is there so that the
+    recogniser hears it: the parser then rejects the utterance (rule 3), instead of the
+    recogniser dropping the "don't" and sending "go left".  It also absorbs the start of
+    talk that is not a command."""
     g = _vocabulary(known_words)
     lines = ["#JSGF V1.0;", "grammar lapcam;"]
     names = []
@@ -147,8 +167,9 @@ def build_grammar(known_words: "set[str] | None" = None) -> str:
         if group:
             names.append(f"<dir{i}>")
             lines.append(f"<dir{i}> = {_alts(group)};")
-    # a direction word may be repeated with the same meaning: "further away", "left left"
-    lines.append(f"<direction> = {_alts(f'{n} [{n}]' for n in names)};")
+    if g.away_idiom:
+        names.append(f"({_alts(g.away_idiom)}) away")
+    lines.append(f"<direction> = {_alts(names)};")
     lines.append(f"<lateral> = {_alts(g.lateral)};")
     lines.append(f"<lead> = {_alts(_LEAD)};")
     lines.append(f"<towards> = {_alts(_TOWARDS)};")
@@ -157,12 +178,16 @@ def build_grammar(known_words: "set[str] | None" = None) -> str:
     lines.append(f"<halt> = ({_alts(g.stop)}) [{_alts(_STOP_TAIL)}];")
     lines.append(f"<resume> = ({_alts(g.resume)}) [{_alts(_RESUME_TAIL)}];")
     lines.append(f"<clean> = ({_alts(g.clean)}) [{_alts(_CLEAN_OBJECT)}] [{_alts(_CLEAN_TAIL)}];")
-    lines.append(f"public <command> = [{_alts(_OPENERS)}] (<move> | <halt> | <resume> | <clean>);")
+    neg = ""
+    if g.negations:
+        lines.append(f"<negation> = {_alts(g.negations)};")
+        neg = "[<negation>] "
+    lines.append(f"public <command> = {neg}[{_alts(_OPENERS)}] (<move> | <halt> | <resume> | <clean>);")
     return "\n".join(lines) + "\n"
 
 
-def grammar_sentences(known_words: "set[str] | None" = None) -> Iterator[str]:
-    """Every sentence of ``build_grammar`` (finite: about 50 000), for tests."""
+def grammar_sentences(known_words: "set[str] | None" = None, negated: bool = False) -> Iterator[str]:
+    """Every sentence of ``build_grammar`` without (or, ``negated``, with) the leading negation."""
     g = _vocabulary(known_words)
 
     def opt(items):
@@ -171,23 +196,25 @@ def grammar_sentences(known_words: "set[str] | None" = None) -> Iterator[str]:
     def join(*parts):
         return " ".join(p for p in parts if p)
 
-    directions = [join(a, b) for group in g.direction_groups for a in group for b in opt(group)]
+    directions = [p for group in g.direction_groups for p in group] + [f"{w} away" for w in g.away_idiom]
     moves = [join(lead, d, tail) for lead in opt(_LEAD) for d in directions for tail in opt(_DIR_TAIL)]
     moves += [join(lead, t, lat, tail) for lead in opt(_LEAD) for t in _TOWARDS for lat in g.lateral
               for tail in opt(_DIR_TAIL)]
     halts = [join(s, t) for s in g.stop for t in opt(_STOP_TAIL)]
     resumes = [join(r, t) for r in g.resume for t in opt(_RESUME_TAIL)]
     cleans = [join(c, o, t) for c in g.clean for o in opt(_CLEAN_OBJECT) for t in opt(_CLEAN_TAIL)]
-    for opener, body in itertools.product(opt(_OPENERS), itertools.chain(moves, halts, resumes, cleans)):
-        yield join(opener, body)
+    prefixes = g.negations if negated else ("",)
+    for neg, opener, body in itertools.product(prefixes, opt(_OPENERS),
+                                               itertools.chain(moves, halts, resumes, cleans)):
+        yield join(neg, opener, body)
 
 
 def grammar_words() -> set[str]:
     """Every word the grammar may use (before pronunciation checks)."""
     g = _vocabulary()
-    words: set[str] = set()
-    for group in (*g.direction_groups, g.lateral, g.stop, g.resume, g.clean, _LEAD, _TOWARDS, _OPENERS,
-                  _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
+    words: set[str] = {"away"}
+    for group in (*g.direction_groups, g.away_idiom, g.lateral, g.stop, g.resume, g.clean, g.negations, _LEAD,
+                  _TOWARDS, _OPENERS, _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
         for phrase in group:
             words.update(phrase.split())
     return words
@@ -250,14 +277,15 @@ def _pink(n: int, rng: np.random.Generator) -> np.ndarray:
 @dataclass(frozen=True)
 class AsrParams:
     min_confidence: float = 0.5       # below -> rejected (empty text)
-    gap_at_half: float = 22.0         # per-frame score gap (phone loop - grammar) where confidence = 0.5
-    gap_scale: float = 1.5            # width of the logistic (score units per frame)
+    gap_at_half: float = 18.0         # score gap (phone loop - grammar) per frame where confidence = 0.5
+    gap_scale: float = 1.0            # width of the logistic (score units per frame)
+    gap_context_frames: int = 60      # added to the frame count: the gap is not judged on a few frames
     min_speech_dbfs: float = -50.0    # loudest 10 ms frame quieter than this -> silence
-    speech_over_floor_db: float = 12.0  # a frame is speech this far above the noise floor ...
+    speech_over_floor_db: float = 8.0   # a frame is speech this far above the noise floor ...
     speech_below_peak_db: float = 30.0  # ... and no further than this below the loudest frame
     min_speech_s: float = 0.12        # less speech than this -> rejected
     max_utterance_s: float = 4.0      # longer (after trimming) -> rejected: commands are short
-    margin_s: float = 0.15            # context kept before / after the speech
+    margin_s: float = 0.25            # context kept before / after the speech
     target_rms: float = 3000.0        # speech level after scaling (int16 scale)
     noise_floor_snr_db: float = 20.0  # top the floor up to this far below the speech (pink noise)
     seed: int = 1                     # noise seed: the same input gives the same result
@@ -266,6 +294,8 @@ class AsrParams:
     dictionary: str = ""              # pronunciation dictionary; "" = the bundled cmudict-en-us
 
     def __post_init__(self) -> None:
+        if self.gap_context_frames < 0:
+            raise ValueError("gap_context_frames must be >= 0")
         for name in ("gap_scale", "min_speech_s", "max_utterance_s", "target_rms", "wip"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -345,10 +375,11 @@ class CommandRecognizer:
         self._decoder.add_jsgf_string("commands", self.grammar)
         self._decoder.add_allphone_file("phones", None)   # uniform phone loop: the confidence reference
         self._lock = threading.Lock()
-        # warm up: the first decode of each search builds its structures (~2 s), not a command's problem
-        warm = (_pink(MODEL_RATE // 2, np.random.default_rng(0)) * 300).astype(np.int16)
+        # warm up (imports scipy.signal, first decode of each search), not the first command's problem
+        warm = _pink(MODEL_RATE // 2, np.random.default_rng(0)) * 300
+        resample(warm, 2 * MODEL_RATE)
         for search in ("commands", "phones"):
-            self._decode(warm, search)
+            self._decode(warm.astype(np.int16), search)
 
     # ---------------------------------------------------------------- public API
     def recognize(self, pcm, sample_rate: int) -> Recognition:
@@ -386,7 +417,7 @@ class CommandRecognizer:
             if not hyp:
                 return done(reason="no grammar sentence matches", speech_s=speech_s)
             _, ref, _ = self._decode(audio, "phones")
-        gap = (ref - score) / max(n, 1)
+        gap = (ref - score) / max(n + self.params.gap_context_frames, 1)
         z = (gap - self.params.gap_at_half) / self.params.gap_scale
         conf = 1.0 / (1.0 + math.exp(min(max(z, -60.0), 60.0)))
         if conf < self.params.min_confidence:
@@ -463,12 +494,16 @@ class EndpointerParams:
 class EnergyEndpointer:
     """Cuts a stream of PCM chunks into utterances by frame energy (no rclpy).
 
-    A frame is loud when it is ``start_db`` above the noise floor (tracked: it drops to
-    any quieter frame at once and rises slowly, so speech does not lift it) and above
-    ``min_start_dbfs``.  ``start_frames`` loud frames in a row start an utterance (with
-    ``pre_roll_s`` of audio before it); ``end_silence_s`` without a loud frame ends it;
-    bursts whose speech part is shorter than ``min_utterance_s`` are dropped.  ``feed``
-    returns the finished utterances (float, int16 scale, at the stream's rate)."""
+    A frame is loud when it is ``start_db`` above the noise floor and above
+    ``min_start_dbfs``.  The floor is tracked between utterances: it drops to any quieter
+    frame at once (but not below ``min_start_dbfs - start_db``, so digital silence does
+    not make a quiet room "loud") and rises slowly, so speech does not lift it; an
+    utterance cut at ``max_utterance_s`` was most likely a louder background (suction,
+    a fan), and the floor jumps to its 20th-percentile level.  ``start_frames`` loud
+    frames in a row start an utterance (with ``pre_roll_s`` of audio before it);
+    ``end_silence_s`` without a loud frame ends it; bursts whose speech part is shorter
+    than ``min_utterance_s`` are dropped.  ``feed`` returns the finished utterances
+    (float, int16 scale, at the stream's rate)."""
 
     def __init__(self, sample_rate: int, params: EndpointerParams | None = None):
         if int(sample_rate) != sample_rate or sample_rate < 4000:
@@ -481,6 +516,8 @@ class EnergyEndpointer:
         self._pre: list[np.ndarray] = []
         self._pre_max = max(1, int(round(p.pre_roll_s / p.frame_s))) + p.start_frames
         self._utt: list[np.ndarray] = []
+        self._energies: list[float] = []
+        self._floor_min = p.min_start_dbfs - p.start_db + _FULL_SCALE_DB
         self._loud_run = 0
         self._first_loud = 0      # index in _utt of the first loud frame
         self._last_loud = 0       # index in _utt of the last loud frame
@@ -500,9 +537,12 @@ class EnergyEndpointer:
             loud = e > self.floor_db + p.start_db and e - _FULL_SCALE_DB > p.min_start_dbfs
             if not self.in_speech:
                 self.floor_db = e if e < self.floor_db else self.floor_db + min(rise, e - self.floor_db)
+                self.floor_db = max(self.floor_db, self._floor_min)
                 self._pre.append(f)
+                self._energies.append(e)
                 if len(self._pre) > self._pre_max:
                     self._pre.pop(0)
+                    self._energies.pop(0)
                 self._loud_run = self._loud_run + 1 if loud else 0
                 if self._loud_run >= p.start_frames:
                     self.in_speech = True
@@ -512,10 +552,13 @@ class EnergyEndpointer:
                     self._last_loud = len(self._utt) - 1
                 continue
             self._utt.append(f)
+            self._energies.append(e)
             if loud:
                 self._last_loud = len(self._utt) - 1
             quiet_s = (len(self._utt) - 1 - self._last_loud) * p.frame_s
             if quiet_s >= p.end_silence_s or len(self._utt) * p.frame_s >= p.max_utterance_s:
+                if quiet_s < p.end_silence_s:   # cut at the maximum length: re-estimate the floor
+                    self.floor_db = max(self.floor_db, float(np.percentile(self._energies, 20)))
                 utt = self._finish()
                 if utt is not None:
                     out.append(utt)
@@ -531,7 +574,7 @@ class EnergyEndpointer:
     def _finish(self) -> np.ndarray | None:
         speech_s = (self._last_loud - self._first_loud + 1) * self.p.frame_s
         utt = np.concatenate(self._utt) if self._utt else np.zeros(0)
-        self._utt, self.in_speech, self._loud_run = [], False, 0
+        self._utt, self._energies, self.in_speech, self._loud_run = [], [], False, 0
         if speech_s < self.p.min_utterance_s:
             return None
         return utt
