@@ -49,7 +49,7 @@ def _key(text: str):
 @pytest.mark.timeout(60)
 def test_grammar_is_generated_from_the_vocabulary(rec):
     g = rec.grammar
-    for word in set(vc.DIRECTION_WORDS) | vc.STOP_WORDS | vc.RESUME_WORDS | vc.CLEAN_WORDS:
+    for word in (set(vc.DIRECTION_WORDS) | vc.STOP_WORDS | vc.RESUME_WORDS | vc.CLEAN_WORDS) - asr.AUDIO_LEFT_OUT:
         assert f" {word} " in g.replace(";", " ").replace("(", " ").replace(")", " ") or word in rec.skipped_words, word
     for phrase in vc.PHRASES:
         assert " ".join(phrase) in g
@@ -60,6 +60,10 @@ def test_grammar_is_generated_from_the_vocabulary(rec):
     assert len(sentences) > 1000
     bad = [s for s in sentences if not isinstance(vc.parse_command(s), vc.VoiceCommand)]
     assert not bad, bad[:10]
+    # the confusable single words are text-only: no spoken sentence is "auto" or "pause" alone
+    assert "pause" not in g.split() and not any(s.split()[-1:] == ["auto"] and "to" not in s.split()
+                                                for s in sentences)
+    assert "back to auto" in sentences and "please resume" in sentences
     # ... except with a leading negation, which the parser rejects (or, "don't stop", stops)
     negated = list(asr.grammar_sentences(rec.known_words, negated=True))[::97]
     for s in negated:
@@ -177,6 +181,8 @@ def test_command_accuracy_us_voices(rec):
     # a misheard stop must not become motion: count wrong directions separately
     wrong_dirs = [r for r in rows if r["got"] and r["got"] != r["want"] and r["got"][0] == "direction"]
     assert len(wrong_dirs) <= 0.05 * len(rows), wrong_dirs
+    # and a stop must never be heard as a resume
+    assert not [r for r in rows if r["want"][0] == "stop" and r["got"] and r["got"][0] == "resume"]
 
 
 @needs_tts
@@ -186,6 +192,7 @@ def test_command_accuracy_british_voice(rec):
     recognised less well (documented in docs/voice.md); this guards against regressions."""
     rows = _run_set(rec, B.COMMANDS, GB_SET, noisy_too=False)
     assert _report(rows, "en-gb, clean") >= 0.65
+    assert not [r for r in rows if r["want"][0] == "stop" and r["got"] and r["got"][0] == "resume"]
 
 
 @needs_tts

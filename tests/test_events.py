@@ -136,26 +136,70 @@ def test_withdrawal_links_contamination_to_cleaning():
     assert got == []
 
 
-def test_triangulation_midpoint_exact():
-    from offline.events.kinematic_depth import KinematicDepth, triangulate_midpoint
+def _rot_y(th: float) -> np.ndarray:
+    return np.array([[math.cos(th), 0, math.sin(th)], [0, 1, 0], [-math.sin(th), 0, math.cos(th)]])
 
-    rng = np.random.default_rng(1)
+
+def test_plane_parallax_recovers_centre_depth():
+    """Exact flow of a slanted plane under a known pivot-like motion: rho at the centre."""
+    from offline.events.kinematic_depth import parallax_rel_sd, plane_parallax, scale_K
+
     K = np.array([[222.0, 0, 170.0], [0, 222.0, 128.0], [0, 0, 1]])
-    th = 0.05
-    R1 = np.eye(3)
-    R2 = np.array([[math.cos(th), 0, math.sin(th)], [0, 1, 0], [-math.sin(th), 0, math.cos(th)]])
-    p1, p2 = np.zeros(3), np.array([0.004, 0.001, 0.0])
-    X = np.column_stack([rng.uniform(-0.02, 0.02, 50), rng.uniform(-0.02, 0.02, 50), rng.uniform(0.04, 0.1, 50)])
-
-    def rays(R, p):
-        xc = (X - p) @ R                      # camera coordinates (R: camera -> world)
-        uv = (xc / xc[:, 2:3]) @ K.T
-        return (uv @ np.linalg.inv(K).T) @ R.T
-
-    Xh, sin, gap = triangulate_midpoint(p1, rays(R1, p1), p2, rays(R2, p2))
-    assert np.allclose(Xh, X, atol=1e-9) and np.all(gap < 1e-9) and np.all(sin > 0)
-    Ks = KinematicDepth.scale_K(K, (320, 240), (640, 480))
+    gx, gy = np.meshgrid(np.arange(10, 340, 8.0), np.arange(10, 250, 8.0))
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    x = (pts[:, 0] - 170.0) / 222.0
+    y = (pts[:, 1] - 128.0) / 222.0
+    z_c = 0.07
+    rho = 1.0 / z_c + 3.0 * x - 2.0 * y                    # a slanted plane: 1/Z affine in x, y
+    X1 = np.column_stack([x, y, np.ones_like(x)]) / rho[:, None]
+    R21 = _rot_y(0.01)
+    t21 = np.array([-0.0012, 0.0003, 0.0004])              # the lens swings with the rotation
+    X2 = X1 @ R21.T + t21
+    uv2 = (X2 / X2[:, 2:3]) @ K.T
+    flow = uv2[:, :2] - pts
+    fit = plane_parallax(pts, flow, K, R21, t21)
+    assert fit.rho == pytest.approx(1.0 / z_c, rel=0.02) and fit.n > 0.9 * len(pts)
+    assert fit.parallax_px > 1.0 and fit.sd > 0
+    assert parallax_rel_sd(np.array([3.0]))[0] == pytest.approx(math.hypot(0.1, 0.03))
+    # instruments in front of the tissue (a blob of much nearer points) are trimmed
+    near = np.hypot(pts[:, 0] - 170, pts[:, 1] - 128) < 30
+    X1b = X1.copy()
+    X1b[near] *= 0.4
+    uv2b = ((X1b @ R21.T + t21) / (X1b @ R21.T + t21)[:, 2:3]) @ K.T
+    fit_b = plane_parallax(pts, uv2b[:, :2] - pts, K, R21, t21)
+    assert fit_b.rho == pytest.approx(1.0 / z_c, rel=0.05)
+    # no translation: no parallax, no measurement; too few points: none either
+    assert math.isnan(plane_parallax(pts, flow, K, R21, np.zeros(3)).rho)
+    assert math.isnan(plane_parallax(pts[:10], flow[:10], K, R21, t21).rho)
+    Ks = scale_K(K, (320, 240), (640, 480))
     assert Ks[0, 0] == pytest.approx(444.0) and Ks[1, 2] == pytest.approx(256.0)
+
+
+def test_surface_offset_smoother_follows_relief_and_axis():
+    """z = y - s: axial travel moves z exactly; panning over a step moves it via parallax."""
+    from offline.events.kinematic_depth import surface_offset_smoother
+
+    n = 300
+    t = np.arange(n) / 15.0
+    Ax = np.tile([0.0, 0.0, -1.0], (n, 1))                   # looking down
+    P = np.zeros((n, 3))
+    P[:, 2] = 0.15 - np.interp(t, [0, 4, 6, 20], [0, 0, 0.02, 0.02])   # advance 20 mm at 4-6 s
+    P[:, 0] = np.interp(t, [0, 10, 14, 20], [0, 0, 0.03, 0.03])        # pan 30 mm at 10-14 s
+    height = np.where(P[:, 0] > 0.015, 0.06, 0.08)                      # the tissue steps down 20 mm
+    z_true = P[:, 2] - height                                           # 70 mm at the start
+    rng = np.random.default_rng(3)
+    rho = np.full(n, np.nan)
+    moving = (np.gradient(P[:, 0]) > 0) | (np.abs(np.gradient(P[:, 2])) > 0)
+    rho[moving] = 1.0 / (z_true[moving] * (1 + rng.normal(0, 0.03, moving.sum())))
+    rho[moving.nonzero()[0][::7]] = 200.0                      # gross outliers (5 mm)
+    z, zsd = surface_offset_smoother(P, Ax, rho, np.full(n, 0.05))
+    assert np.all(np.isfinite(z)) and np.all(zsd > 0)
+    assert np.median(np.abs(z - z_true)) < 0.002
+    assert abs(z[:60].mean() - z_true[:60].mean()) < 0.003   # before any motion: from the later fixes
+    assert abs((z[100] - z[50]) - (z_true[100] - z_true[50])) < 0.002    # the advance, exactly
+    assert abs((z[250] - z[140]) - (z_true[250] - z_true[140])) < 0.004  # the step, from parallax
+    # nothing measured: NaN, the caller falls back
+    assert np.all(np.isnan(surface_offset_smoother(P, Ax, np.full(n, np.nan), np.full(n, np.nan))[0]))
 
 
 def test_fused_depth_recovers_start_distance():
@@ -247,6 +291,10 @@ def test_params_round_trip():
     assert q == p and q.depth.tau_z == 0.2
     with pytest.raises(KeyError):
         p.replace(depth={"nope": 1})
+    # config/events.json is the documented default parameter set: it must stay the defaults
+    cfg = Path(__file__).resolve().parents[1] / "config" / "events.json"
+    assert EventParams.from_dict(json.loads(cfg.read_text())) == EventParams(), (
+        "config/events.json differs from EventParams(): regenerate it (docs/events.md)")
 
 
 # ------------------------------------------------------------------ bags end to end

@@ -91,6 +91,12 @@ _CLEAN_TAIL = ("please", "now")
 _DIR_TAIL = ("please",)
 # "further away": the one idiom of two direction words (same meaning) the grammar allows
 _AWAY_IDIOM = ("further", "farther", "back")
+# Single words the parser knows but the audio grammar leaves out: short words the acoustic
+# model confuses with commands of the opposite meaning.  With them, en-gb "stop", "please
+# stop", "back" and "higher" were heard as "auto" (a stop heard as a resume is the worst
+# mistake this path can make) and "back" as "pause" (benchmarks/asr.txt, before).  Spoken,
+# "resume", "continue", "automatic" and "back to auto" resume; typed text still takes both.
+AUDIO_LEFT_OUT = frozenset({"auto", "pause"})
 
 
 def _check_fillers() -> None:
@@ -122,6 +128,8 @@ class _Grammar:
 def _vocabulary(known: "set[str] | None" = None) -> _Grammar:
     """Command words and phrases from voice_commands; words not in ``known`` dropped."""
     def ok(phrase: str) -> bool:
+        if phrase in AUDIO_LEFT_OUT:
+            return False
         return known is None or all(w in known for w in phrase.split())
 
     groups: dict[tuple[int, int, int], list[str]] = {}

@@ -520,6 +520,7 @@ class ToolTipTracker:
         self._pending: np.ndarray | None = None  # tentative new track
         self._pending_n = 0
         self._last_det: TipDetection | None = None
+        self.last_candidates: list[TipDetection] = []
 
     @property
     def tracking(self) -> bool:
@@ -533,6 +534,7 @@ class ToolTipTracker:
         cands = detect_candidates(image_rgb, self.params)   # validates the image
         if self._t_last is not None and t < self._t_last:
             self.reset()
+        self.last_candidates = cands        # every candidate of this frame, for callers that want more than one
         dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last = t
         return self._step([c for c in cands if c.visible], t, dt)

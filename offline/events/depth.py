@@ -22,11 +22,13 @@ __all__ = ["detect_depth", "depth_signal"]
 
 def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_hz: float = 2.5,
                  order: int = 2) -> tuple[np.ndarray, str, float]:
-    """(log z, source, Z0) for a signals.Signals: the fused kinematic + image signal when
-    ``p.source == "fused"`` and the bag had joint states, else the image cue (log z~).
+    """(log z, source, Z0) for a signals.Signals.
 
-    Fused: z(t) = Z0 - s(t) in metres (s: camera travel along its axis from the joint
-    states, Z0 from the image cue), low-passed like the image cue.  Cached on ``sig``.
+    ``p.source == "fused"`` and the bag had joint states: z(t) in metres from the camera's
+    axial travel plus the motion-parallax measurements of the tissue at the image centre
+    (kinematic_depth.surface_offset_smoother; source "parallax"); with too few parallax
+    measurements z = Z0 - s(t), Z0 from the image scale (source "fused"); else, or with
+    ``p.source == "image"``, the image cue log z~.  Low-passed; cached on ``sig``.
     """
     from .signals import lowpass
 
@@ -35,25 +37,33 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
         raise ValueError(f"depth source must be 'fused' or 'image', not {p.source!r}")
     if p.source == "image" or sig.joint_q.size == 0 or sig.joint_t.size < 2:
         return sig.logz, "image", float("nan")
+    key = (p.par_slope, p.par_min_measurements, p.par_flow_noise_px, p.par_rel_floor, cutoff_hz, order)
     cache = getattr(sig, "_fused_cache", None)
-    if cache is None:
-        from .kinematic_depth import camera_axial_travel, fused_log_depth
+    if cache is not None and cache[0] == key:
+        return cache[1]
+    from .kinematic_depth import (axial_travel, camera_track, fused_log_depth, parallax_rel_sd,
+                                  surface_offset_smoother)
 
-        try:
-            travel = camera_axial_travel(sig.t, sig.joint_t, sig.joint_q, urdf_path or None,
-                                         sig.joint_names or None)
-        except (ValueError, OSError, RuntimeError):   # joints that do not fit the URDF
-            cache = (sig.logz, "image", float("nan"))
-            sig._fused_cache = cache
-            return cache
-        lz, z0 = fused_log_depth(sig.t, travel, sig.logz, sig.motion_ok)
-        if np.isfinite(z0):
-            lz = lowpass(lz, sig.fps, cutoff_hz, order)
-            cache = (lz, "fused", z0)
-        else:
-            cache = (sig.logz, "image", float("nan"))
-        sig._fused_cache = cache
-    return cache
+    try:
+        P, Ax = camera_track(sig.t, sig.joint_t, sig.joint_q, urdf_path or None, sig.joint_names or None)
+    except (ValueError, OSError, RuntimeError):      # joints that do not fit the URDF
+        out = (sig.logz, "image", float("nan"))
+        sig._fused_cache = (key, out)
+        return out
+    rho = sig.par_rho if sig.par_rho.size == sig.n else np.full(sig.n, np.nan)
+    px = sig.par_px if sig.par_px.size == sig.n else np.zeros(sig.n)
+    rel = parallax_rel_sd(px, p.par_flow_noise_px, p.par_rel_floor)
+    n_meas = int((np.isfinite(rho) & (rho > 0) & np.isfinite(rel)).sum())
+    if n_meas >= p.par_min_measurements:
+        z, _ = surface_offset_smoother(P, Ax, rho, rel, slope=p.par_slope)
+        z = np.clip(z, 0.2 * float(np.nanmedian(z)), None)     # never through the tissue
+        out = (lowpass(np.log(z), sig.fps, cutoff_hz, order), "parallax", float(z[0]))
+    else:
+        lz, z0 = fused_log_depth(sig.t, axial_travel(P, Ax), sig.logz, sig.motion_ok)
+        out = ((lowpass(lz, sig.fps, cutoff_hz, order), "fused", z0) if np.isfinite(z0)
+               else (sig.logz, "image", float("nan")))
+    sig._fused_cache = (key, out)
+    return out
 
 
 def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None

@@ -1,35 +1,27 @@
 """Working distance from images *and* the arm's joint states (kinematic context).
 
-Two tools:
+z(t) of the paper is the distance to the tissue at the image centre.  It changes for
+two reasons: the scope moves along its axis (advance / retreat), and the view pans
+over tissue that is nearer or farther (a fold, a slope).  The image's scale change
+(signals.py) sees the first only; on the simulated procedures about a fifth of the
+true depth events are of the second kind.  With the camera poses from the joint
+states (forward kinematics of the arm + scope URDF, lapcam_nodes.core.kinematics):
 
-1. ``camera_axial_travel`` + ``fused_log_depth`` (used by default, depth.depth_signal):
-   the camera's travel s(t) along its own optical axis from forward kinematics, and
-   z(t) = Z0 - s(t) with the start distance Z0 from the image cue's log-scale changes.
-   Metric, and exact in smoke and while the scope is out for cleaning (flow fails there).
-2. ``KinematicDepth`` (optional, ``SignalParams.kinematic_depth``, off): triangulation
-   of the tissue at the image centre, described below.  On the simulator it was not
-   better than the image cue (docs/events.md), so it is off by default.
-
-Why triangulation: z(t) of the paper is the depth of the surgical region at the image centre.  The
-flow-scale cue of signals.py only sees the camera moving along its axis; when the
-view pans over a fold the centre depth changes with no magnification at all (on the
-simulated procedures about a quarter of the true depth events are such).  With the
-camera poses from the joint states (forward kinematics of the arm + scope URDF,
-lapcam_nodes.core.kinematics) the tissue at the image centre can be triangulated:
-
-- keyframe k: grey image, camera pose (R_k, p_k);
-- when the camera has moved by a baseline >= ``kt_baseline_m`` from the keyframe, DIS
-  flow from the keyframe to the current frame gives correspondences; grid points that
-  land within ``kt_centre_px`` of the current image centre (textured, off the
-  instruments) are triangulated (midpoint of the two viewing rays), and the median of
-  their depth along the current optical axis is z(t) (metres, absolute); the current
-  frame becomes the keyframe.  A keyframe older than ``max_key_age_s`` (0.5 s) is
-  renewed without a measurement: over longer times the instruments' deformation of the
-  tissue (a press close to the scope shifts much of the view by ~10 px) would read as
-  parallax;
-- between triangulations z is carried along by the camera's own axial motion
-  (z -= delta p . z_axis): the tissue is static apart from the instruments' local
-  deformation, so this is exact for pure advance / retreat and still views.
+- ``camera_axial_travel``: s(t), the camera's travel along its own optical axis.
+- ``plane_parallax``: per frame pair, the inverse depth of the tissue at the image
+  centre from motion parallax.  The rotation between the frames is known, so the flow
+  left after removing it is rho(x) (t_xy - x t_z): proportional to the inverse depth
+  rho of each point.  rho(x, y) = a + b x + c y is the inverse depth of a plane, fitted
+  by weighted, iteratively trimmed least squares over the textured background (off the
+  instruments, weighted towards the centre); a = 1 / z at the centre, with its standard
+  error.  A pivot about the trocar always translates the lens, so every pan measures.
+- ``surface_offset_smoother``: y = z + s is where the tissue under the centre lies along
+  the axis; it changes only when the viewed point moves over the tissue.  A Kalman
+  filter + RTS smoother on y (process noise proportional to the viewed point's lateral
+  travel, measurements 1/rho + s, outliers down-weighted in a second pass) gives
+  z(t) = y(t) - s(t): exact along the axis, and following the relief while panning.
+- ``fused_log_depth``: the older z = Z0 - s(t) (Z0 from the image scale), the fallback
+  when no parallax was measured (a bag without camera info, a scope that never pans).
 
 Without joint states or camera info the parser falls back to the image-only cue.
 """
@@ -39,10 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-import cv2
 import numpy as np
 
-__all__ = ["PoseSource", "triangulate_midpoint", "KinematicDepth"]
+__all__ = ["PoseSource", "ParallaxFit", "plane_parallax", "parallax_rel_sd", "scale_K", "camera_track",
+           "camera_axial_travel", "surface_offset_smoother", "fused_log_depth"]
 
 
 class PoseSource:
@@ -58,149 +50,189 @@ class PoseSource:
         return self.kin.R_cam.copy(), self.kin.p_cam.copy()
 
 
-def triangulate_midpoint(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray
-                         ) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoints of the closest points of rays o1 + s d1 and o2 + u d2 (d: N x 3).
-
-    Returns (X: N x 3, sin of the angle between the rays: N, gap: N = distance between the
-    rays' closest points, which is 0 for a static point seen from exact poses); parallel
-    rays give NaN.
-    """
-    w0 = o1[None, :] - o2[None, :]
-    a = np.einsum("ij,ij->i", d1, d1)
-    b = np.einsum("ij,ij->i", d1, d2)
-    c = np.einsum("ij,ij->i", d2, d2)
-    d = d1 @ w0[0]
-    e = d2 @ w0[0]
-    den = a * c - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(den > 1e-12, (b * e - c * d) / den, np.nan)
-        u = np.where(den > 1e-12, (a * e - b * d) / den, np.nan)
-    P1 = o1[None, :] + s[:, None] * d1
-    P2 = o2[None, :] + u[:, None] * d2
-    X = 0.5 * (P1 + P2)
-    cross = np.linalg.norm(np.cross(d1, d2), axis=1)
-    sin = cross / np.maximum(np.sqrt(a * c), 1e-12)
-    return X, sin, np.linalg.norm(P1 - P2, axis=1)
+def scale_K(K: np.ndarray, in_size: tuple[int, int], work_size: tuple[int, int]) -> np.ndarray:
+    """K of the recorded frames rescaled to the working resolution."""
+    K = np.asarray(K, float).reshape(3, 3).copy()
+    K[0, :] *= work_size[0] / in_size[0]
+    K[1, :] *= work_size[1] / in_size[1]
+    return K
 
 
 @dataclass
-class _Key:
-    grey: np.ndarray
-    R: np.ndarray
-    p: np.ndarray
-    ok: np.ndarray     # grid points usable in the keyframe (textured, in the field, off the tools)
-    t: float = 0.0
+class ParallaxFit:
+    rho: float = float("nan")        # inverse depth at the image centre (1/m), frame 1
+    sd: float = float("nan")         # its standard error
+    n: int = 0                       # points kept
+    parallax_px: float = 0.0         # median translational flow the fit explained (px)
 
 
-class KinematicDepth:
-    """Streaming z(t) at the image centre by triangulation against a keyframe."""
+def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.ndarray,
+                   t21: np.ndarray, weights: np.ndarray | None = None, min_points: int = 40,
+                   min_parallax_px: float = 0.3, trim_px: float = 0.6, iters: int = 3,
+                   z_range_m: tuple[float, float] = (0.005, 0.3)) -> ParallaxFit:
+    """Inverse depth at the image centre from the flow between two frames of known motion.
 
-    def __init__(self, K_work: np.ndarray, grid_pts: np.ndarray, size: tuple[int, int],
-                 baseline_m: float, centre_px: float, min_points: int, min_sin: float = 0.02,
-                 max_key_age_s: float = 0.5, max_gap_px: float = 1.0,
-                 preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> None:
-        self.K = np.asarray(K_work, float)
-        self.Kinv = np.linalg.inv(self.K)
-        self.pts = np.asarray(grid_pts, np.float32)
-        self.W, self.H = size
-        self.baseline = baseline_m
-        self.centre_px = centre_px
-        self.min_points = min_points
-        self.min_sin = min_sin
-        self.max_key_age = max_key_age_s
-        self.max_gap_px = max_gap_px
-        self._dis = cv2.DISOpticalFlow_create(preset)
-        self._key: _Key | None = None
-        self.debug = False
-        self._z: float | None = None
-        self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._ix = np.clip(self.pts[:, 0].astype(int), 0, self.W - 1)
-        self._iy = np.clip(self.pts[:, 1].astype(int), 0, self.H - 1)
-
-    def _rays(self, uv: np.ndarray, R: np.ndarray) -> np.ndarray:
-        h = np.column_stack([uv, np.ones(len(uv))]) @ self.Kinv.T
-        return h @ R.T
-
-    def update(self, grey: np.ndarray, R: np.ndarray, p: np.ndarray, usable: np.ndarray,
-               t: float = 0.0) -> tuple[float, bool]:
-        """(z in m or NaN while unknown, measured-by-triangulation this frame)."""
-        measured = False
-        if self._z is not None and self._last is not None:
-            # carry z along the camera's own motion along its axis
-            self._z -= float((p - self._last[1]) @ R[:, 2])
-        self._last = (R, p)
-        if self._key is None:
-            self._key = _Key(grey, R, p, usable, t)
-            return (self._z if self._z is not None else float("nan")), False
-        k = self._key
-        if float(np.linalg.norm(p - k.p)) < self.baseline:
-            if t - k.t > self.max_key_age:
-                # an old keyframe sees the instruments' deformation of the tissue (a press
-                # near the scope moves the whole view by pixels) as parallax: renew it
-                self._key = _Key(grey, R, p, usable, t)
-            return (self._z if self._z is not None else float("nan")), False
-        flow = self._dis.calc(k.grey, grey, None)
-        fl = flow[self._iy, self._ix]
-        x2 = self.pts + fl
-        c = np.hypot(x2[:, 0] - self.W / 2.0, x2[:, 1] - self.H / 2.0) <= self.centre_px
-        sel = k.ok & c
-        if sel.sum() >= self.min_points:
-            X, sin, gap = triangulate_midpoint(k.p, self._rays(self.pts[sel], k.R), p,
-                                               self._rays(x2[sel], R))
-            z2 = (X - p) @ R[:, 2]
-            z1 = (X - k.p) @ k.R[:, 2]
-            # epipolar consistency: the rays of a static point meet; tissue that the
-            # instruments moved between the two frames does not (gap in px at its depth)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                gap_px = gap * self.K[0, 0] / np.maximum(z2, 1e-6)
-            good = (np.isfinite(z2) & (z2 > 0.005) & (z1 > 0.005) & (sin >= self.min_sin)
-                    & (gap_px <= self.max_gap_px))
-            if good.sum() >= self.min_points:
-                self._z = float(np.median(z2[good]))
-                measured = True
-            if self.debug:
-                print(f"kt: baseline {np.linalg.norm(p - k.p) * 1000:.1f} mm, n {sel.sum()} good {good.sum()} "
-                      f"z p25/50/75 {np.percentile(z2[good], [25, 50, 75]) * 1000 if good.any() else None} "
-                      f"flow med {np.median(np.hypot(fl[sel, 0], fl[sel, 1])):.1f} sin med {np.median(sin):.3f}")
-        if self.debug:
-            self.last_pair = (k, R, p, fl, sel)
-        self._key = _Key(grey, R, p, usable, t)
-        return (self._z if self._z is not None else float("nan")), measured
-
-    @staticmethod
-    def scale_K(K: np.ndarray, in_size: tuple[int, int], work_size: tuple[int, int]) -> np.ndarray:
-        sx = work_size[0] / in_size[0]
-        sy = work_size[1] / in_size[1]
-        K = np.asarray(K, float).reshape(3, 3).copy()
-        K[0, :] *= sx
-        K[1, :] *= sy
-        return K
-
-
-def camera_axial_travel(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
-                        urdf_path: str | Path | None = None,
-                        joint_names: Sequence[str] | None = None) -> np.ndarray:
-    """s(t): the camera's travel along its own optical axis (m, forward positive, s(t0) = 0).
-
-    Pose of each frame from the latest joint state at or before it (forward kinematics);
-    s accumulates (p_i - p_{i-1}) . z_axis_i, so it is exact for advance / retreat and
-    insensitive to sideways motion and rotation.
+    pts, flow: N x 2 (px, frame 1 -> 2); X_2 = R21 X_1 + t21 (camera frames, OpenCV axes).
+    Fails (rho NaN) with fewer than ``min_points`` points, a translation too small to give
+    ``min_parallax_px`` of parallax at the fitted depth, or a depth outside ``z_range_m``.
+    ``sd`` is the fit's own standard error: far too optimistic (flow errors are spatially
+    correlated, tissue is not a plane), so the smoother models the error from
+    ``parallax_px`` instead (``parallax_rel_sd``).
     """
+    pts = np.asarray(pts, float)
+    flow = np.asarray(flow, float)
+    n = len(pts)
+    if n < min_points:
+        return ParallaxFit(n=n)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    x = (pts[:, 0] - cx) / fx
+    y = (pts[:, 1] - cy) / fy
+    X = np.column_stack([x, y, np.ones(n)]) @ np.asarray(R21, float).T
+    xr, yr = X[:, 0] / X[:, 2], X[:, 1] / X[:, 2]
+    t = np.asarray(t21, float)
+    # first order in rho: x_2 = x_rot + rho (t_xy - x_rot t_z) / X_z
+    bx = (t[0] - xr * t[2]) / X[:, 2]
+    by = (t[1] - yr * t[2]) / X[:, 2]
+    # residual flow after the rotation, in px
+    rx = (x + flow[:, 0] / fx - xr) * fx
+    ry = (y + flow[:, 1] / fy - yr) * fy
+    A = np.vstack([np.column_stack([bx * fx, bx * fx * x, bx * fx * y]),
+                   np.column_stack([by * fy, by * fy * x, by * fy * y])])
+    r = np.concatenate([rx, ry])
+    w = np.ones(n) if weights is None else np.asarray(weights, float)
+    keep = np.isfinite(r[:n]) & np.isfinite(r[n:]) & (w > 0)
+    coef = None
+    for _ in range(iters):
+        if keep.sum() < min_points:
+            return ParallaxFit(n=int(keep.sum()))
+        ww = np.concatenate([w * keep, w * keep])
+        Aw = A * ww[:, None]
+        N = A.T @ Aw
+        try:
+            coef = np.linalg.solve(N, Aw.T @ r)
+        except np.linalg.LinAlgError:
+            return ParallaxFit(n=int(keep.sum()))
+        e = r - A @ coef
+        em = np.hypot(e[:n], e[n:])
+        mad = float(np.median(em[keep]))
+        keep = keep & (em <= max(trim_px, 3.0 * mad))
+    if coef is None or keep.sum() < min_points:
+        return ParallaxFit(n=int(keep.sum()))
+    # sandwich covariance of the weighted fit, residual variance from the kept points
+    ww = np.concatenate([w * keep, w * keep])
+    e = r - A @ coef
+    s2 = float(np.sum((e * e)[ww > 0]) / max(1, int((ww > 0).sum()) - 3))
+    try:
+        Ninv = np.linalg.inv(A.T @ (A * ww[:, None]))
+    except np.linalg.LinAlgError:
+        return ParallaxFit(n=int(keep.sum()))
+    cov = s2 * Ninv @ (A.T @ (A * (ww * ww)[:, None])) @ Ninv
+    rho = float(coef[0])
+    par = float(np.median(np.hypot(bx[keep] * fx, by[keep] * fy))) * abs(rho)
+    if (not np.isfinite(rho) or par < min_parallax_px
+            or not 1.0 / z_range_m[1] <= rho <= 1.0 / z_range_m[0]):
+        return ParallaxFit(n=int(keep.sum()), parallax_px=par)
+    return ParallaxFit(rho, float(np.sqrt(max(cov[0, 0], 0.0))), int(keep.sum()), par)
+
+
+def parallax_rel_sd(parallax_px: np.ndarray, flow_noise_px: float = 0.3, rel_floor: float = 0.03
+                    ) -> np.ndarray:
+    """Relative error of a parallax depth: a systematic flow error of ``flow_noise_px`` against
+    the parallax it distorts, plus a floor (the tissue is not a plane)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.hypot(flow_noise_px / np.asarray(parallax_px, float), rel_floor)
+
+
+def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
+                 urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position p (N x 3) and optical axis a (N x 3) at each frame time, from the
+    latest joint state at or before it (forward kinematics)."""
     t = np.asarray(t, float)
     jt = np.asarray(joint_t, float)
     jq = np.asarray(joint_q, float)
     names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
     ps = PoseSource(urdf_path, names)
     idx = np.clip(np.searchsorted(jt, t + 1e-6, side="right") - 1, 0, len(jt) - 1)
-    s = np.zeros(t.size)
-    prev = None
+    P = np.zeros((t.size, 3))
+    Ax = np.zeros((t.size, 3))
     for i, j in enumerate(idx):
         R, p = ps.pose(jq[j])
-        if prev is not None:
-            s[i] = s[i - 1] + float((p - prev) @ R[:, 2])
-        prev = p
+        P[i], Ax[i] = p, R[:, 2]
+    return P, Ax
+
+
+def axial_travel(P: np.ndarray, Ax: np.ndarray) -> np.ndarray:
+    """s: accumulated (p_i - p_{i-1}) . a_i (m, forward positive, s_0 = 0): exact for advance /
+    retreat, insensitive to sideways motion and rotation."""
+    s = np.zeros(len(P))
+    if len(P) > 1:
+        s[1:] = np.cumsum(np.einsum("ij,ij->i", np.diff(P, axis=0), Ax[1:]))
     return s
+
+
+def camera_axial_travel(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
+                        urdf_path: str | Path | None = None,
+                        joint_names: Sequence[str] | None = None) -> np.ndarray:
+    """s(t): the camera's travel along its own optical axis (m, forward positive, s(t0) = 0)."""
+    return axial_travel(*camera_track(t, joint_t, joint_q, urdf_path, joint_names))
+
+
+def surface_offset_smoother(P: np.ndarray, Ax: np.ndarray, rho: np.ndarray, rel_sd: np.ndarray,
+                            slope: float = 0.5, floor_m: float = 2e-4, z_nominal: float | None = None,
+                            outlier_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """z(t) (m) at the image centre from the axial travel and the parallax measurements.
+
+    State y = z + s (the tissue's position along the axis, s = axial travel); it random-walks
+    with a step of ``slope`` x the viewed point's sideways travel (plus ``floor_m`` per frame),
+    and is measured as 1 / rho + s with a relative error ``rel_sd``.  Kalman filter, RTS smoother, and a second pass in which
+    measurements beyond ``outlier_sigma`` get their variance inflated (three re-weighting passes).  Returns (z, sd of z);
+    NaN everywhere when there is no measurement.
+    """
+    n = len(P)
+    s = axial_travel(P, Ax)
+    ok = np.isfinite(rho) & (rho > 0) & np.isfinite(rel_sd)
+    if n == 0 or not ok.any():
+        return np.full(n, np.nan), np.full(n, np.nan)
+    m = np.where(ok, 1.0 / np.where(ok, rho, 1.0), np.nan) + s
+    zn = float(np.median(1.0 / rho[ok])) if z_nominal is None else z_nominal
+    # sd of z = z x (relative sd of rho), with the typical z: a gross near outlier must not
+    # earn a small variance from its own small depth
+    R = np.where(ok, (zn * np.where(ok, rel_sd, 0.0)) ** 2, np.inf)
+    view = P + zn * Ax                                         # the viewed point, roughly
+    d = np.zeros(n)
+    if n > 1:
+        dv = np.diff(view, axis=0)
+        d[1:] = np.linalg.norm(dv - np.einsum("ij,ij->i", dv, Ax[1:])[:, None] * Ax[1:], axis=1)
+    Q = (slope * d) ** 2 + floor_m ** 2
+
+    def rts(Rm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        y, Pv = np.zeros(n), np.zeros(n)
+        yp, Pp = np.zeros(n), np.zeros(n)
+        cur_y, cur_P = float(m[np.flatnonzero(ok)[0]]), 1.0        # 1 m^2: uninformative
+        for i in range(n):
+            cur_P += Q[i]
+            yp[i], Pp[i] = cur_y, cur_P
+            if np.isfinite(Rm[i]):
+                k = cur_P / (cur_P + Rm[i])
+                cur_y += k * (m[i] - cur_y)
+                cur_P *= 1.0 - k
+            y[i], Pv[i] = cur_y, cur_P
+        for i in range(n - 2, -1, -1):
+            g = Pv[i] / Pp[i + 1]
+            y[i] += g * (y[i + 1] - yp[i + 1])
+            Pv[i] += g * g * (Pv[i + 1] - Pp[i + 1])
+        return y, Pv
+
+    Rk = R
+    for _ in range(3):
+        y, Pv = rts(Rk)
+        with np.errstate(invalid="ignore"):
+            z_res = np.abs(m - y) / np.sqrt(R + Pv)
+        Rk = np.where(ok & (z_res > outlier_sigma), R * (z_res / outlier_sigma) ** 2, R)
+    y, Pv = rts(Rk)
+    z = y - s
+    return z, np.sqrt(Pv)
 
 
 def fused_log_depth(t: np.ndarray, travel: np.ndarray, logz_img: np.ndarray, motion_ok: np.ndarray,

@@ -1,7 +1,8 @@
 """Parse many bags in parallel with Dask (local processes, or a distributed cluster).
 
 ``parse_dir(DIR, out_dir, workers=N)`` starts a ``distributed.LocalCluster`` of N
-single-threaded worker processes bound to 127.0.0.1 (no dashboard), or connects to
+single-threaded worker processes bound to 127.0.0.1 (the scheduler's HTTP endpoint
+on 127.0.0.1 at a free port, no dashboard), or connects to
 an existing scheduler when ``address`` ("tcp://host:port") is given, maps
 ``parse_one`` over the bags and shows a tqdm progress bar as they complete.  Each
 bag gives ``<out_dir>/<name>.events.json`` and ``<name>.signals.npz``; a bag that
@@ -84,7 +85,8 @@ def parse_dir(directory: str | Path, out_dir: str | Path | None = None, workers:
         n_cores = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()) or workers
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
+                               # the scheduler's small HTTP endpoint: localhost, any free port
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                silence_logs=logging.ERROR)
         client = Client(cluster)
         n_cores = workers

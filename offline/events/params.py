@@ -58,14 +58,14 @@ class SignalParams:
     sg_window_s: float = 0.33           # Savitzky-Golay window (S_def, tip trajectory)
     sg_order: int = 2
     tip_max_gap_s: float = 0.3          # tip dropouts shorter than this are interpolated
-    kinematic_depth: bool = False       # z(t) by triangulation with camera poses from the joint
-                                        # states (kinematic_depth.py) when the bag has them (off:
-                                        # on the simulator it was not better, docs/events.md)
     urdf_path: str = ""                 # arm + scope URDF ("" = lapcam_nodes.core.kinematics default)
-    kt_baseline_m: float = 0.0025       # camera travel that triggers a triangulation ...
-    kt_max_key_age_s: float = 0.5       # ... within this time (else the keyframe is renewed)
-    kt_centre_px: float = 40.0          # z is the median depth of the tissue this close to the centre
-    kt_min_points: int = 12
+    parallax: bool = True               # inverse depth at the image centre from motion parallax with
+                                        # camera poses from the joint states (kinematic_depth.py)
+    par_centre_sigma_px: float = 160.0  # the plane fit weights points by a Gaussian of this radius
+                                        # (wide: the instrument the camera follows sits at the centre)
+    par_min_points: int = 60            # fewer background points kept: no measurement
+    par_min_px: float = 0.3             # less translational parallax than this (px): no measurement
+    par_trim_px: float = 0.6            # residuals beyond max(this, 3 MAD) are trimmed (px)
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)
     depth_filter_order: int = 2         # Butterworth order (zero-phase filtfilt)
     motion_smooth_s: float = 0.0        # optional moving-average of (du, dv) (0: off)
@@ -97,7 +97,7 @@ class InteractionParams:
 class DepthParams:
     """Depth-change events (depth.py)."""
 
-    tau_z: float = 0.07                 # |d log z / dt| above (1/s): moving along the axis
+    tau_z: float = 0.03                 # |d log z / dt| above (1/s): moving along the axis
     tau_z_exit: float = 0.03            # hysteresis: the interval extends while above this
     t_min_s: float = 0.6                # T_min (paper)
     delta_min_frac: float = 0.08        # |z~(t_e) - z~(t_s)| > 0.08 median(z~) (paper)
@@ -106,6 +106,11 @@ class DepthParams:
                                         # from the joint states, Z0 from the image cue (kinematic_depth.
                                         # fused_log_depth); "image": the flow-scale cue alone (also the
                                         # fallback when a bag has no joint states)
+    par_slope: float = 1.0              # the tissue's height under the centre changes by up to this x
+                                        # the viewed point's sideways travel (smoother process noise)
+    par_min_measurements: int = 30      # fewer parallax measurements: z = Z0 - s(t) (older fusion)
+    par_flow_noise_px: float = 0.05     # parallax depth error: this flow error against the parallax ...
+    par_rel_floor: float = 0.02         # ... plus this relative floor (kinematic_depth.parallax_rel_sd)
 
 
 @dataclass

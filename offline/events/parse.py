@@ -249,7 +249,7 @@ def parse_bag(path: str | Path, params: EventParams | None = None, allow_truncat
     except BagError:
         pass
     return _finish(str(path), ex, p, t_wall, {"truncated": bool(truncated),
-                                              "kinematic_depth": ex._kd_failed or "on"})
+                                              "parallax_depth": ex.parallax_off or "on"})
 
 
 def parse_video(path: str | Path, params: EventParams | None = None, fps: float | None = None,

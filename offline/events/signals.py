@@ -50,7 +50,7 @@ import cv2
 import numpy as np
 from scipy.signal import butter, filtfilt, savgol_filter
 
-from lapcam_nodes.core.tool_tracker import ToolTipTracker, detect_candidates
+from lapcam_nodes.core.tool_tracker import ToolTipTracker
 from lapcam_nodes.core.view_quality import ViewQualityMonitor
 
 from .camera_motion import fit_similarity, model_flow
@@ -106,10 +106,11 @@ class Signals:
     saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
     dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
     n_tips: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # instrument tips S_def looked at
-    z_kt: np.ndarray = field(default_factory=lambda: np.zeros(0))         # triangulated centre depth (m)
-    kt_measured: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    par_rho: np.ndarray = field(default_factory=lambda: np.zeros(0))      # parallax inverse depth at the
+                                                                          # centre, frame i -> i+1 (1/m; NaN: none)
+    par_px: np.ndarray = field(default_factory=lambda: np.zeros(0))       # the parallax it came from (px)
     logz_img: np.ndarray = field(default_factory=lambda: np.zeros(0))     # image-only log z~ (low-passed)
-    depth_source: str = "image"                                           # what logz / z are: image | kinematic
+    depth_source: str = "image"                                           # what logz / z are (image)
     joint_names: tuple = ()                                               # of joint_q's columns
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -184,6 +185,34 @@ def _fill_nan(x: np.ndarray, fill: float = 0.0) -> np.ndarray:
     return x
 
 
+def _tip_kinematics(t: np.ndarray, u: np.ndarray, v: np.ndarray, vis: np.ndarray, sgw: int, order: int,
+                    max_gap_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(visible with short dropouts bridged, speed, acceleration) of a tip track: a
+    Savitzky-Golay fit within each visible run."""
+    from .intervals import runs
+
+    n = t.size
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0 / 30.0
+    vis_f = vis.copy()
+    for i0, i1 in runs(~vis):
+        if i0 > 0 and i1 < n and (t[i1] - t[i0 - 1]) <= max_gap_s + dt:
+            vis_f[i0:i1] = True
+    speed = np.zeros(n)
+    acc = np.zeros(n)
+    for i0, i1 in runs(vis_f):
+        if i1 - i0 < 3:
+            continue
+        seg = slice(i0, i1)
+        uu, vv = _fill_nan(u[seg]), _fill_nan(v[seg])
+        su = savgol(uu, sgw, order, deriv=1, delta=dt)
+        sv = savgol(vv, sgw, order, deriv=1, delta=dt)
+        speed[seg] = np.hypot(su, sv)
+        au = savgol(uu, sgw, order, deriv=2, delta=dt) if sgw > 3 else np.gradient(su, dt)
+        av = savgol(vv, sgw, order, deriv=2, delta=dt) if sgw > 3 else np.gradient(sv, dt)
+        acc[seg] = np.hypot(au, av)
+    return vis_f, speed, acc
+
+
 class SignalExtractor:
     """Streaming per-frame signal extraction (one recording, frames in time order)."""
 
@@ -204,9 +233,9 @@ class SignalExtractor:
         self._joint_q: list[np.ndarray] = []
         self._joint_names: list[str] | None = None
         self._K_in: np.ndarray | None = None
-        self._kd = None              # KinematicDepth, set up at the first frame when possible
-        self._poses = None           # PoseSource
-        self._kd_failed = ""
+        self._poses = None           # PoseSource, set up at the first frame when possible
+        self._K_work: np.ndarray | None = None
+        self.parallax_off = ""       # why parallax depth is not measured ("" = it is)
 
     # ------------------------------------------------------------------ helpers
     def _to_work(self, rgb: np.ndarray) -> np.ndarray:
@@ -271,27 +300,40 @@ class SignalExtractor:
         if self._K_in is None:
             self._K_in = np.asarray(K, float).reshape(3, 3)
 
-    def _kinematic_z(self, t: float, grey: np.ndarray, maps: dict[str, Any]) -> tuple[float, bool]:
+    def _camera_pose(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(R, p) of the camera at frame time t from the latest joint state, or None."""
         p = self.p
-        if not p.kinematic_depth or self._kd_failed or self._K_in is None or not self._joint_q:
-            return float("nan"), False
-        if self._kd is None:
+        if not p.parallax or self.parallax_off or self._K_in is None or not self._joint_q:
+            return None
+        if self._poses is None:
             try:
-                from .kinematic_depth import KinematicDepth, PoseSource
+                from .kinematic_depth import PoseSource, scale_K
 
                 names = self._joint_names or [f"joint{k}" for k in range(1, self._joint_q[-1].size + 1)]
                 self._poses = PoseSource(p.urdf_path or None, names)
-                K = KinematicDepth.scale_K(self._K_in, self.input_size, self.work_size)
-                self._kd = KinematicDepth(K, self._grid["pts"], self.work_size, p.kt_baseline_m,
-                                          p.kt_centre_px, p.kt_min_points, max_key_age_s=p.kt_max_key_age_s)
+                self._K_work = scale_K(self._K_in, self.input_size, self.work_size)
             except (ValueError, OSError, RuntimeError, ImportError) as exc:
-                self._kd_failed = f"kinematic depth off: {exc}"
-                return float("nan"), False
+                self.parallax_off = f"parallax depth off: {exc}"
+                return None
         if t - self._joint_t[-1] > 0.1:
-            return float("nan"), False                   # no recent joint state
-        R, pc = self._poses.pose(self._joint_q[-1])
-        usable = maps["fov"] & maps["tex"] & ~maps["tool"]
-        return self._kd.update(grey, R, pc, usable, t)
+            return None                                   # no recent joint state
+        try:
+            return self._poses.pose(self._joint_q[-1])
+        except (ValueError, RuntimeError) as exc:        # joints that do not fit the URDF
+            self.parallax_off = f"parallax depth off: {exc}"
+            return None
+
+    def _parallax(self, prev: dict[str, Any], pose: tuple | None, fl: np.ndarray, bg: np.ndarray):
+        from .kinematic_depth import ParallaxFit, plane_parallax
+
+        if pose is None or prev.get("pose") is None:
+            return ParallaxFit()
+        (R1, p1), (R2, p2) = prev["pose"], pose
+        G, p, K = self._grid, self.p, self._K_work
+        d2 = (G["gx"][bg] - K[0, 2]) ** 2 + (G["gy"][bg] - K[1, 2]) ** 2
+        w = np.exp(-0.5 * d2 / p.par_centre_sigma_px ** 2)
+        return plane_parallax(G["pts"][bg], fl[bg], K, R2.T @ R1, R2.T @ (p1 - p2), w,
+                              p.par_min_points, p.par_min_px, p.par_trim_px)
 
     def update(self, t: float, rgb: np.ndarray) -> None:
         """One frame at time ``t`` (s): H x W x 3 uint8 RGB."""
@@ -315,7 +357,8 @@ class SignalExtractor:
             self._setup_grid(W, H)
         grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
         det = self.tracker.update(work, t)
-        others = [c for c in detect_candidates(work, p.tracker) if c.visible] if p.max_tips > 1 else []
+        # the tracker's own candidates of this frame (one detection pass, not two)
+        others = [c for c in self.tracker.last_candidates if c.visible] if p.max_tips > 1 else []
         tips: list[tuple[float, float]] = [(det.u, det.v)] if det.visible else []
         contours = [det.contour] if det.visible and det.contour is not None else []
         for c in others:
@@ -341,6 +384,8 @@ class SignalExtractor:
         else:
             sat = dch = 0.0
         prev = self._prev
+        pose = self._camera_pose(t)
+        par_rho, par_px = float("nan"), 0.0
         if prev is not None:
             diff = float(cv2.absdiff(prev["grey"], grey).mean())
             cut = diff > p.cut_grey_diff
@@ -354,6 +399,8 @@ class SignalExtractor:
                 idx = np.flatnonzero(bg)
                 if idx.size > p.max_fit_points:      # an even subset is plenty for 4 parameters
                     idx = idx[np.linspace(0, idx.size - 1, p.max_fit_points).astype(int)]
+                pf = self._parallax(prev, pose, fl, bg)
+                par_rho, par_px = pf.rho, pf.parallax_px
                 fit = fit_similarity(G["pts"][idx], fl[idx], (W / 2.0, H / 2.0), p.ransac_thresh_px,
                                      p.min_bg_points, p.min_inlier_frac, p.max_scale_step)
                 if fit.ok:
@@ -375,13 +422,13 @@ class SignalExtractor:
                                 s_raw, near, ref = sr, nr, rf
         if not tips:
             s_raw, near = 0.0, 0.0
-        z_kt, kt_meas = self._kinematic_z(t, grey, maps)
+        maps["pose"] = pose
         self._prev = maps
         self._rows.append((t, det.visible, det.u if det.visible else np.nan,
                            det.v if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
-                           bright, sat, dch, len(tips), z_kt, kt_meas))
+                           bright, sat, dch, len(tips), par_rho, par_px))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -398,29 +445,9 @@ class SignalExtractor:
         sgw = max(3, int(round(p.sg_window_s * fs)))
         vis = a(1, bool)
         u, v = a(2), a(3)
-        # tip trajectory: bridge short dropouts, smooth, differentiate within visible runs
-        from .intervals import runs
-        vis_f = vis.copy()
-        for i0, i1 in runs(~vis):
-            if i0 > 0 and i1 < n and (t[i1] - t[i0 - 1]) <= p.tip_max_gap_s + dt:
-                vis_f[i0:i1] = True
-        speed = np.zeros(n)
-        acc = np.zeros(n)
-        for i0, i1 in runs(vis_f):
-            seg = slice(i0, i1)
-            uu, vv = _fill_nan(u[seg]), _fill_nan(v[seg])
-            if i1 - i0 < 3:
-                continue
-            su = savgol(uu, sgw, p.sg_order, deriv=1, delta=dt)
-            sv = savgol(vv, sgw, p.sg_order, deriv=1, delta=dt)
-            speed[seg] = np.hypot(su, sv)
-            au = savgol(uu, sgw, p.sg_order, deriv=2, delta=dt) if sgw > 3 else np.gradient(su, dt)
-            av = savgol(vv, sgw, p.sg_order, deriv=2, delta=dt) if sgw > 3 else np.gradient(sv, dt)
-            acc[seg] = np.hypot(au, av)
+        vis_f, speed, acc = _tip_kinematics(t, u, v, vis, sgw, p.sg_order, p.tip_max_gap_s)
         s_raw = a(5)
-        s_raw_f = s_raw.copy()
-        s_raw_f[~vis_f] = 0.0
-        sdef = np.clip(savgol(_fill_nan(s_raw_f), sgw, p.sg_order), 0.0, None)
+        sdef = np.clip(savgol(_fill_nan(np.where(vis_f, s_raw, 0.0)), sgw, p.sg_order), 0.0, None)
         du, dv, dlogs = a(8), a(9), a(10)
         ok = a(11, bool)
         if p.motion_smooth_s > 0:
@@ -429,15 +456,10 @@ class SignalExtractor:
             du, dv = np.convolve(du, ker, "same"), np.convolve(dv, ker, "same")
         logz_raw = -np.cumsum(np.where(ok, dlogs, 0.0))
         logz_img = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
-        z_kt = a(23)
-        kt_meas = a(24, bool)
+        # a pair's parallax describes its first frame: row i measured i-1 -> i
+        par_rho = np.append(a(23)[1:], np.nan)
+        par_px = np.append(a(24)[1:], 0.0)
         logz, source = logz_img, "image"
-        if kt_meas.sum() >= 3 and np.isfinite(z_kt).any():
-            zk = _fill_nan(np.where(z_kt > 0, z_kt, np.nan))
-            idx = np.flatnonzero(np.isfinite(np.where(z_kt > 0, z_kt, np.nan)))
-            zk[: idx[0]] = zk[idx[0]]                      # before the first measurement: hold it
-            logz, source = lowpass(np.log(np.clip(zk, 1e-4, None)), fs, p.depth_cutoff_hz,
-                                   p.depth_filter_order), "kinematic"
         rate = np.gradient(logz, t) if n > 1 else np.zeros(n)
         jt = np.asarray(self._joint_t, float) - t0
         jq = np.vstack(self._joint_q) if self._joint_q and len({q.size for q in self._joint_q}) == 1 \
@@ -452,7 +474,7 @@ class SignalExtractor:
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
-            z_kt=z_kt, kt_measured=kt_meas, logz_img=logz_img, depth_source=source,
+            par_rho=par_rho, par_px=par_px, logz_img=logz_img, depth_source=source,
             joint_names=tuple(self._joint_names or ()),
             joint_t=jt, joint_q=jq)
 

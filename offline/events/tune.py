@@ -47,6 +47,9 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "bridge_s": [0.0, 0.3, 0.6, 1.0, 2.0],
         "t_min_s": [0.3, 0.6, 1.0],
         "delta_min_frac": [0.04, 0.08, 0.12],
+        "par_slope": [0.5, 1.0, 2.0],
+        "par_flow_noise_px": [0.05, 0.1, 0.3],
+        "par_rel_floor": [0.02, 0.03, 0.05],
     },
     "interaction": {
         "tau_def": [1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0],
