@@ -159,7 +159,7 @@ def test_plane_parallax_recovers_centre_depth():
     flow = uv2[:, :2] - pts
     fit = plane_parallax(pts, flow, K, R21, t21)
     assert fit.rho == pytest.approx(1.0 / z_c, rel=0.02) and fit.n > 0.9 * len(pts)
-    assert fit.parallax_px > 1.0 and fit.sd > 0
+    assert fit.parallax_px > 1.0
     assert parallax_rel_sd(np.array([3.0]))[0] == pytest.approx(math.hypot(0.1, 0.03))
     # instruments in front of the tissue (a blob of much nearer points) are trimmed
     near = np.hypot(pts[:, 0] - 170, pts[:, 1] - 128) < 30

@@ -7,18 +7,20 @@ over tissue that is nearer or farther (a fold, a slope).  The image's scale chan
 true depth events are of the second kind.  With the camera poses from the joint
 states (forward kinematics of the arm + scope URDF, lapcam_nodes.core.kinematics):
 
-- ``camera_axial_travel``: s(t), the camera's travel along its own optical axis.
+- ``camera_track`` + ``axial_travel``: the camera's positions and optical axes, and s(t),
+  its travel along its own axis.
 - ``plane_parallax``: per frame pair, the inverse depth of the tissue at the image
   centre from motion parallax.  The rotation between the frames is known, so the flow
   left after removing it is rho(x) (t_xy - x t_z): proportional to the inverse depth
   rho of each point.  rho(x, y) = a + b x + c y is the inverse depth of a plane, fitted
   by weighted, iteratively trimmed least squares over the textured background (off the
-  instruments, weighted towards the centre); a = 1 / z at the centre, with its standard
-  error.  A pivot about the trocar always translates the lens, so every pan measures.
+  instruments, weighted towards the centre); a = 1 / z at the centre.  A pivot about the
+  trocar always translates the lens, so every pan measures.
 - ``surface_offset_smoother``: y = z + s is where the tissue under the centre lies along
   the axis; it changes only when the viewed point moves over the tissue.  A Kalman
   filter + RTS smoother on y (process noise proportional to the viewed point's lateral
-  travel, measurements 1/rho + s, outliers down-weighted in a second pass) gives
+  travel, measurements 1/rho + s with an error model from the parallax in pixels,
+  outliers down-weighted in re-weighting passes) gives
   z(t) = y(t) - s(t): exact along the axis, and following the relief while panning.
 - ``fused_log_depth``: the older z = Z0 - s(t) (Z0 from the image scale), the fallback
   when no parallax was measured (a bag without camera info, a scope that never pans).
@@ -34,7 +36,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["PoseSource", "ParallaxFit", "plane_parallax", "parallax_rel_sd", "scale_K", "camera_track",
-           "camera_axial_travel", "surface_offset_smoother", "fused_log_depth"]
+           "axial_travel", "surface_offset_smoother", "fused_log_depth"]
 
 
 class PoseSource:
@@ -61,7 +63,6 @@ def scale_K(K: np.ndarray, in_size: tuple[int, int], work_size: tuple[int, int])
 @dataclass
 class ParallaxFit:
     rho: float = float("nan")        # inverse depth at the image centre (1/m), frame 1
-    sd: float = float("nan")         # its standard error
     n: int = 0                       # points kept
     parallax_px: float = 0.0         # median translational flow the fit explained (px)
 
@@ -75,8 +76,8 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
     pts, flow: N x 2 (px, frame 1 -> 2); X_2 = R21 X_1 + t21 (camera frames, OpenCV axes).
     Fails (rho NaN) with fewer than ``min_points`` points, a translation too small to give
     ``min_parallax_px`` of parallax at the fitted depth, or a depth outside ``z_range_m``.
-    ``sd`` is the fit's own standard error: far too optimistic (flow errors are spatially
-    correlated, tissue is not a plane), so the smoother models the error from
+    No standard error is returned: the fit's own is far too optimistic (flow errors are
+    spatially correlated, tissue is not a plane); the smoother models the error from
     ``parallax_px`` instead (``parallax_rel_sd``).
     """
     pts = np.asarray(pts, float)
@@ -118,21 +119,12 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
         keep = keep & (em <= max(trim_px, 3.0 * mad))
     if coef is None or keep.sum() < min_points:
         return ParallaxFit(n=int(keep.sum()))
-    # sandwich covariance of the weighted fit, residual variance from the kept points
-    ww = np.concatenate([w * keep, w * keep])
-    e = r - A @ coef
-    s2 = float(np.sum((e * e)[ww > 0]) / max(1, int((ww > 0).sum()) - 3))
-    try:
-        Ninv = np.linalg.inv(A.T @ (A * ww[:, None]))
-    except np.linalg.LinAlgError:
-        return ParallaxFit(n=int(keep.sum()))
-    cov = s2 * Ninv @ (A.T @ (A * (ww * ww)[:, None])) @ Ninv
     rho = float(coef[0])
     par = float(np.median(np.hypot(bx[keep] * fx, by[keep] * fy))) * abs(rho)
     if (not np.isfinite(rho) or par < min_parallax_px
             or not 1.0 / z_range_m[1] <= rho <= 1.0 / z_range_m[0]):
         return ParallaxFit(n=int(keep.sum()), parallax_px=par)
-    return ParallaxFit(rho, float(np.sqrt(max(cov[0, 0], 0.0))), int(keep.sum()), par)
+    return ParallaxFit(rho, int(keep.sum()), par)
 
 
 def parallax_rel_sd(parallax_px: np.ndarray, flow_noise_px: float = 0.3, rel_floor: float = 0.03
@@ -171,15 +163,8 @@ def axial_travel(P: np.ndarray, Ax: np.ndarray) -> np.ndarray:
     return s
 
 
-def camera_axial_travel(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
-                        urdf_path: str | Path | None = None,
-                        joint_names: Sequence[str] | None = None) -> np.ndarray:
-    """s(t): the camera's travel along its own optical axis (m, forward positive, s(t0) = 0)."""
-    return axial_travel(*camera_track(t, joint_t, joint_q, urdf_path, joint_names))
-
-
 def surface_offset_smoother(P: np.ndarray, Ax: np.ndarray, rho: np.ndarray, rel_sd: np.ndarray,
-                            slope: float = 0.5, floor_m: float = 2e-4, z_nominal: float | None = None,
+                            slope: float = 1.0, floor_m: float = 2e-4, z_nominal: float | None = None,
                             outlier_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
     """z(t) (m) at the image centre from the axial travel and the parallax measurements.
 
