@@ -198,6 +198,15 @@ def test_surface_offset_smoother_follows_relief_and_axis():
     assert abs(z[:60].mean() - z_true[:60].mean()) < 0.003   # before any motion: from the later fixes
     assert abs((z[100] - z[50]) - (z_true[100] - z_true[50])) < 0.002    # the advance, exactly
     assert abs((z[250] - z[140]) - (z_true[250] - z_true[140])) < 0.004  # the step, from parallax
+    # invalid joint states (NaN) are skipped: the pose holds, nothing else is lost
+    from offline.events.kinematic_depth import camera_track
+
+    q = np.zeros((50, 7))
+    q[20:30, 2] = np.nan
+    P_, A_ = camera_track(np.arange(50) * 0.01, np.arange(50) * 0.01, q)
+    assert np.all(np.isfinite(P_)) and np.allclose(P_[25], P_[19])
+    with pytest.raises(ValueError):
+        camera_track(np.arange(5) * 0.01, np.arange(5) * 0.01, np.full((5, 7), np.nan))
     # nothing measured: NaN, the caller falls back
     assert np.all(np.isnan(surface_offset_smoother(P, Ax, np.full(n, np.nan), np.full(n, np.nan))[0]))
 

@@ -139,10 +139,15 @@ def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
                  urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Camera position p (N x 3) and optical axis a (N x 3) at each frame time, from the
-    latest joint state at or before it (forward kinematics)."""
+    latest valid joint state at or before it (forward kinematics).  Joint states with a
+    non-finite value are skipped (the pose holds over them); none valid: ValueError."""
     t = np.asarray(t, float)
     jt = np.asarray(joint_t, float)
     jq = np.asarray(joint_q, float)
+    valid = np.isfinite(jt) & np.isfinite(jq).all(axis=1) if jq.ndim == 2 else np.zeros(0, bool)
+    if not valid.any():
+        raise ValueError("no finite joint state")
+    jt, jq = jt[valid], jq[valid]
     names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
     ps = PoseSource(urdf_path, names)
     idx = np.clip(np.searchsorted(jt, t + 1e-6, side="right") - 1, 0, len(jt) - 1)

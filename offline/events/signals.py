@@ -315,8 +315,8 @@ class SignalExtractor:
             except (ValueError, OSError, RuntimeError, ImportError) as exc:
                 self.parallax_off = f"parallax depth off: {exc}"
                 return None
-        if t - self._joint_t[-1] > 0.1:
-            return None                                   # no recent joint state
+        if t - self._joint_t[-1] > 0.1 or not np.isfinite(self._joint_q[-1]).all():
+            return None                                   # no recent, valid joint state
         try:
             return self._poses.pose(self._joint_q[-1])
         except (ValueError, RuntimeError) as exc:        # joints that do not fit the URDF
