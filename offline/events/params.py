@@ -102,10 +102,11 @@ class DepthParams:
     t_min_s: float = 0.6                # T_min (paper)
     delta_min_frac: float = 0.08        # |z~(t_e) - z~(t_s)| > 0.08 median(z~) (paper)
     bridge_s: float = 0.3               # same-direction gaps up to this are bridged
-    source: str = "fused"               # "fused": log z = log(Z0 - s(t)), s the camera's axial travel
-                                        # from the joint states, Z0 from the image cue (kinematic_depth.
-                                        # fused_log_depth); "image": the flow-scale cue alone (also the
-                                        # fallback when a bag has no joint states)
+    source: str = "fused"               # "fused": z from the joint states' camera poses: axial travel +
+                                        # motion parallax at the centre (kinematic_depth.surface_offset_
+                                        # smoother), or z = Z0 - s(t) with too few parallax measurements;
+                                        # "image": the flow-scale cue alone (also the fallback when a
+                                        # bag has no joint states)
     par_slope: float = 1.0              # the tissue's height under the centre changes by up to this x
                                         # the viewed point's sideways travel (smoother process noise)
     par_min_measurements: int = 30      # fewer parallax measurements: z = Z0 - s(t) (older fusion)

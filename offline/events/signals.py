@@ -109,8 +109,6 @@ class Signals:
     par_rho: np.ndarray = field(default_factory=lambda: np.zeros(0))      # parallax inverse depth at the
                                                                           # centre, frame i -> i+1 (1/m; NaN: none)
     par_px: np.ndarray = field(default_factory=lambda: np.zeros(0))       # the parallax it came from (px)
-    logz_img: np.ndarray = field(default_factory=lambda: np.zeros(0))     # image-only log z~ (low-passed)
-    depth_source: str = "image"                                           # what logz / z are (image)
     joint_names: tuple = ()                                               # of joint_q's columns
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -133,7 +131,6 @@ class Signals:
         d["input_size"] = np.asarray(self.input_size)
         d["work_size"] = np.asarray(self.work_size)
         d["t0"] = np.asarray(self.t0)
-        d["depth_source"] = np.asarray(self.depth_source)
         d["joint_names"] = np.asarray(list(self.joint_names), dtype=str)
         np.savez_compressed(path, **d)
 
@@ -144,8 +141,6 @@ class Signals:
         d["input_size"] = tuple(int(x) for x in d["input_size"])
         d["work_size"] = tuple(int(x) for x in d["work_size"])
         d["t0"] = float(d["t0"])
-        if "depth_source" in d:
-            d["depth_source"] = str(d["depth_source"])
         if "joint_names" in d:
             d["joint_names"] = tuple(str(x) for x in d["joint_names"])
         names = {f.name for f in dataclasses.fields(cls)}
@@ -455,11 +450,10 @@ class SignalExtractor:
             ker = np.ones(k) / k
             du, dv = np.convolve(du, ker, "same"), np.convolve(dv, ker, "same")
         logz_raw = -np.cumsum(np.where(ok, dlogs, 0.0))
-        logz_img = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
+        logz = lowpass(logz_raw, fs, p.depth_cutoff_hz, p.depth_filter_order)
         # a pair's parallax describes its first frame: row i measured i-1 -> i
         par_rho = np.append(a(23)[1:], np.nan)
         par_px = np.append(a(24)[1:], 0.0)
-        logz, source = logz_img, "image"
         rate = np.gradient(logz, t) if n > 1 else np.zeros(n)
         jt = np.asarray(self._joint_t, float) - t0
         jq = np.vstack(self._joint_q) if self._joint_q and len({q.size for q in self._joint_q}) == 1 \
@@ -474,7 +468,7 @@ class SignalExtractor:
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
-            par_rho=par_rho, par_px=par_px, logz_img=logz_img, depth_source=source,
+            par_rho=par_rho, par_px=par_px,
             joint_names=tuple(self._joint_names or ()),
             joint_t=jt, joint_q=jq)
 
