@@ -20,6 +20,9 @@ with two more task rows:
   slides the shaft through the trocar), 3.4 and 7.6 mm with config/controller.yaml's
   lambda_weight = 10, k_lambda = 3; 0.1 mm with this row.
   Expert data with that coupling would label every lateral move a depth change.
+  (Since then the product law has the same depth row for direction commands,
+  ``IbvsRcmLaw.compute(hold_depth=True)``; the procedures were generated with this law,
+  which is kept so that they stay reproducible, and for its roll row.)
 * roll row ``omega_z = droll * roll_rate``: the optical-axis rotation is otherwise free
   (the feature + RCM task does not constrain it) and drifted by up to 37 degrees. The
   DirectionCommand message has an optional roll axis (``has_roll``, ``droll``) that
@@ -124,9 +127,10 @@ class ExpertLaw:
         self.droll = 0
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar, q=None, q_lower=None,
-                q_upper=None) -> LawOutput:
+                q_upper=None, hold_depth: bool = True) -> LawOutput:
         """Same signature as IbvsRcmLaw.compute (q and its limits feed the product law's optional
-        joint-limit term, which this law does not use)."""
+        joint-limit term, which this law does not use; it always has the depth row, so
+        ``hold_depth`` changes nothing)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
         f, f_d = np.asarray(f, float), np.asarray(f_d, float)

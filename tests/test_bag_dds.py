@@ -21,6 +21,7 @@ import struct
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -542,8 +543,9 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     shift at a motion onset by more, for a tick or two. Tolerance: over the ticks where
     the recorded command moves the arm (|qdot| >= 1e-3 rad/s), the median of
     |qdot_replay - qdot_recorded| is <= 10 % of the median |qdot_recorded|, the total
-    (L1) difference <= 25 % of the total command, and the modes agree at >= 90 % of ticks
-    (compared from the live controller's first tracking tick on).
+    (L1) difference <= 25 % of the total command, and the modes agree at >= 90 % of the
+    ticks where either controller moves the arm (compared from the live controller's first
+    tracking tick on).
     Half speed because this 2-core machine runs the tracker, controller, player and
     recorder together; under load the controller still skips ticks (not compared; at
     least 40 % of the ticks and 150 must be).
@@ -590,7 +592,12 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
             pairs.append((status0[int(t0[i])], m))
     # a starved controller skips ticks (its timer does not catch up); those are not compared
     assert len(pairs) >= max(150, 0.4 * len(t0)), (len(pairs), len(t0))
-    same_mode = float(np.mean([a.mode == b.mode for a, b in pairs]))
+    # modes are compared where either controller moves the arm: where both command ~0 (a
+    # converged deadband tick live, a hold in the replay, or the reverse), a different
+    # label is no different motion. Under CI load 25 % of the ticks were such once.
+    live_or_replay_moves = [max(np.linalg.norm(a.joint_velocity_cmd), np.linalg.norm(b.joint_velocity_cmd)) >= 1e-3
+                            for a, b in pairs]
+    same_mode = float(np.mean([a.mode == b.mode for (a, b), mv in zip(pairs, live_or_replay_moves) if mv]))
     q0 = np.array([a.joint_velocity_cmd for a, _ in pairs if a.mode == 1])
     q1 = np.array([b.joint_velocity_cmd for a, b in pairs if a.mode == 1])
     n0, d = np.linalg.norm(q0, axis=1), np.linalg.norm(q1 - q0, axis=1)
@@ -600,6 +607,9 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     l1 = float(d.sum() / n0.sum())
     print(f"replay vs recorded: from t = {t_track * 1e-9:.2f} s, {len(pairs)} of {len(t0)} ticks matched, modes agree {100 * same_mode:.1f} %, "
           f"{moving.sum()} moving ticks: median |dq|/median |q| {100 * med:.1f} %, L1 {100 * l1:.1f} %")
+    print("mode mismatches (live mode, live reason, replay mode, replay reason, either moving):",
+          Counter((a.mode, a.reason, b.mode, b.reason, mv) for (a, b), mv in zip(pairs, live_or_replay_moves)
+                  if a.mode != b.mode).most_common(8))
     assert same_mode >= 0.9
     assert med <= 0.10
     assert l1 <= 0.25

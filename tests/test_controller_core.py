@@ -160,3 +160,43 @@ def test_closed_loop_on_kinematics_centres_a_fixed_point_within_limits():
         rcm.append(out.rcm_error_mm)
     assert errs[0] > 100 and errs[-1] < c.p.feature_deadband_px + 1.0
     assert max(rcm) < 0.5
+
+
+def _direction_run(schedule):
+    """Directions streamed every cycle on kinematics, ``schedule`` = [(du, dv, dz, seconds)];
+    a tissue point 80 mm ahead is the tool.  Returns its depth, lambda and pixel per cycle."""
+    c = make(mode="predictor")
+    kin = ScopeKinematics(ROBOT["urdf_path"], ROBOT["joint_names"])
+    kin.update(Q0)
+    target = kin.T_cam[:3, :3] @ np.array([0.0, 0.0, 0.08]) + kin.T_cam[:3, 3]
+    q, dt, depth, lam, uv = Q0.copy(), 0.01, [], [], []
+    k = 0
+    for du, dv, dz, seconds in schedule:
+        for _ in range(int(round(seconds / dt))):
+            kin.update(q)
+            pc = kin.T_cam[:3, :3].T @ (target - kin.T_cam[:3, 3])
+            uv.append(CAM.project(pc))
+            feed(c, k * dt, q=q, tool=tuple(uv[-1]))
+            c.set_direction(k * dt, du, dv, dz, "predictor", ttl=0.5)
+            out = c.step(k * dt)
+            assert out.mode == MODE_TRACKING and out.qp_ok
+            depth.append(pc[2])
+            lam.append(out.lam)
+            q = q + dt * out.qdot
+            k += 1
+    return np.array(depth), np.array(lam), np.array(uv)
+
+
+def test_lateral_directions_hold_the_depth():
+    """A lateral direction pans; it must not slide the shaft through the trocar.  Before the
+    law's depth row (ibvs.py, hold_depth) 2 s of du = +1 took the camera 46 mm closer."""
+    L = ROBOT["scope_length"]
+    for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        depth, lam, uv = _direction_run([(du, dv, 0, 2.0)])
+        assert np.linalg.norm(uv[-1] - uv[0]) > 100            # the view did pan
+        assert abs(lam[-1] - lam[0]) * L < 1e-3
+        assert abs(depth[-1] - depth[0]) < 3e-3                 # pivot geometry only
+    # dz still moves the depth, and the depth then holds where the command left it
+    depth, lam, _ = _direction_run([(0, 0, 1, 1.0), (1, 0, 0, 1.0)])
+    assert depth[0] - depth[99] > 3e-3                          # advanced (~5 mm in 1 s)
+    assert abs(lam[-1] - lam[100]) * L < 1e-3                   # then held while panning

@@ -162,6 +162,9 @@ class ControllerCore:
         self.lambda_home = float(lambda_initial)
         self.lam_d_baseline = (params.lambda_desired if math.isfinite(params.lambda_desired)
                                else self.lambda_home)
+        # Depth held by a stream of directions: where the last dz != 0 command left lambda
+        # (the law's depth row servoes to it; lambda_d = lambda would let it drift).
+        self.lam_hold: float | None = None
         self.q: np.ndarray | None = None
         self.q_received = -math.inf
         self.image_received = -math.inf
@@ -297,6 +300,8 @@ class ControllerCore:
 
         # Arbitration: pick f_d and lambda_d, or hold.
         x_ref = None
+        hold_depth = False                               # directions: depth is a task row (ibvs.py)
+        held, self.lam_hold = self.lam_hold, None        # kept only by the direction branch
         if self.cleaning_hold:
             return self._hold(MODE_CLEANING, self.cleaning_hold, **info)
         if self.cleaning_q is not None:
@@ -312,8 +317,13 @@ class ControllerCore:
             if cmd is not None:
                 # d is camera motion (+u: view moves right), so the feature must move the other way.
                 f_d = f - np.array([self.p.s_u * cmd.du, self.p.s_v * cmd.dv])
-                lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
+                if cmd.dz != 0 or held is None:
+                    lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
+                    self.lam_hold = lam
+                else:
+                    lam_d = self.lam_hold = held
                 source, mode = cmd.source, MODE_TRACKING
+                hold_depth = True
             elif self.p.mode == "baseline":
                 if not tool_ok:
                     why = "tool stale" if self.tool is not None and self.tool.visible else "tool not visible"
@@ -328,6 +338,8 @@ class ControllerCore:
         if x_ref is None:
             jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
                   if self.p.gains.k_joint_limits > 0 else {})
+            if hold_depth:
+                jl["hold_depth"] = True
             law = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar, **jl)
             x_ref = np.concatenate([law.qdot, [law.lam_dot]])
         J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)

@@ -103,7 +103,8 @@ class IbvsRcmGains:
 class LawOutput:
     qdot: np.ndarray   # (n,) rad/s
     lam_dot: float     # 1/s
-    J: np.ndarray      # (5, n+1) augmented Jacobian [[J_v, 0]; J_rcm] (pixel rows in px)
+    J: np.ndarray      # (5, n+1) augmented Jacobian [[J_v, 0]; J_rcm] (pixel rows in px), without
+                       # the depth row
     e_t: np.ndarray    # (5,) [f_d - f (px); p_trocar - p_rcm (m)]
 
 
@@ -116,13 +117,20 @@ class IbvsRcmLaw:
     is exactly J's pseudo-inverse (row scaling does not change the minimum-norm
     solution of a full-row-rank system); the scaling only makes `damping` mean the
     same thing for both tasks.
+
+    ``hold_depth=True`` adds a sixth task row lam_dot = k_lambda (lam_d - lam): the depth is
+    then a task, not a null-space wish.  Used for direction commands (voice, predictor):
+    there f_d moves every cycle, and in the paper's law the minimum-norm solution of the
+    feature + RCM rows slides the shaft through the trocar to do it (measured on kinematics:
+    2 s of "left" took the camera 46 mm closer to the tissue; with the row, 1.7 mm:
+    tests/test_controller_core.py).  The reactive baseline keeps the paper's law.
     """
 
     def __init__(self, gains: IbvsRcmGains | None = None):
         self.gains = gains if gains is not None else IbvsRcmGains()
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
-                q=None, q_lower=None, q_upper=None) -> LawOutput:
+                q=None, q_lower=None, q_upper=None, hold_depth: bool = False) -> LawOutput:
         """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
@@ -132,9 +140,11 @@ class IbvsRcmLaw:
 
         x_d, y_d = pixel_to_normalized(f_d, K)
         J_v = K[:2, :2] @ interaction_matrix(x_d, y_d, z_d) @ kin.J_cam  # pixel velocity per qdot
-        J = np.zeros((5, n + 1))
+        J = np.zeros((6 if hold_depth else 5, n + 1))
         J[:2, :n] = J_v
-        J[2:] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        J[2:5] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        if hold_depth:
+            J[5, n] = 1.0
 
         e_t = np.empty(5)
         e_t[:2] = f_d - f
@@ -144,21 +154,24 @@ class IbvsRcmLaw:
             # Garbage in (e.g. a NaN feature): NaN out, which the safety filter rejects
             # (hold), rather than an exception from the SVD in the control loop.
             nan = np.full(n, np.nan)
-            return LawOutput(qdot=nan, lam_dot=math.nan, J=J, e_t=e_t)
-        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0])
+            return LawOutput(qdot=nan, lam_dot=math.nan, J=J[:5], e_t=e_t)
+        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0, 1.0])[: J.shape[0]]
         c = np.ones(n + 1)
         c[-1] = 1.0 / g.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
-        J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5)
-        gains = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
-        x = J_pinv @ (gains * e_t)
+        J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5|6)
+        rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]]) * e_t
+        if hold_depth:
+            rhs = np.append(rhs, g.k_lambda * (lam_d - lam))
+        x = J_pinv @ rhs
         # Null-space term (I - J# J) omega: lambda toward lambda_d (the paper) and,
         # optionally, joints toward mid-range (also valid with the weighted J#, whose
         # projector is C (I - (WJC)# WJC) C^-1).
         omega = np.zeros(n + 1)
-        omega[-1] = g.k_lambda * (lam_d - lam)
+        if not hold_depth:
+            omega[-1] = g.k_lambda * (lam_d - lam)
         if g.k_joint_limits > 0 and q is not None:
             # -grad of sum(((q - mid) / range)^2): toward mid-range, only where it costs no task.
             mid, rng = 0.5 * (q_upper + q_lower), (q_upper - q_lower)
             omega[:n] = -g.k_joint_limits * 2.0 * (np.asarray(q) - mid) / rng ** 2 * rng.mean()
         x += omega - J_pinv @ (J @ omega)
-        return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J, e_t=e_t)
+        return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J[:5], e_t=e_t)
