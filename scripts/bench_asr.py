@@ -193,25 +193,23 @@ def run(args) -> str:
     lines.append("scoring:  recognised text -> parse_command -> the same command as the phrase's own parse")
     lines.append("")
     lines.append("command utterances            correct                 rejected  wrong  (wrong: a direction)")
+    def row(label: str, rows: list) -> str:
+        c = summarize_commands(rows)
+        return f"{label:30s}{_pct(c['ok'], c['n']):24s}{c['rejected']:8d}{c['wrong']:7d}  ({c['wrong_direction']})"
+
     for noisy in (False, True):
-        s = summarize_commands(res[("cmd", noisy)])
-        lines.append(f"  {'noisy' if noisy else 'clean':28s}{_pct(s['ok'], s['n']):24s}{s['rejected']:8d}"
-                     f"{s['wrong']:7d}  ({s['wrong_direction']})")
+        lines.append(row(f"  {'noisy' if noisy else 'clean'}", res[("cmd", noisy)]))
     allc = res[("cmd", False)] + res[("cmd", True)]
     s = summarize_commands(allc)
-    lines.append(f"  {'all':28s}{_pct(s['ok'], s['n']):24s}{s['rejected']:8d}{s['wrong']:7d}  ({s['wrong_direction']})")
+    lines.append(row("  all", allc))
     lines.append("  per voice (clean + noisy, all speeds):")
     for v in voices:
-        sv = summarize_commands([r for r in allc if r["voice"] == v])
-        lines.append(f"    {v:26s}{_pct(sv['ok'], sv['n']):24s}{sv['rejected']:8d}{sv['wrong']:7d}  "
-                     f"({sv['wrong_direction']})")
+        lines.append(row(f"    {v}", [r for r in allc if r["voice"] == v]))
     us = [v for v in voices if v.startswith("en-us")]
     if us and len(us) < len(voices):
         lines.append(f"  US-English voices only ({', '.join(us)}; the model's language):")
         for noisy in (False, True):
-            su = summarize_commands([r for r in res[("cmd", noisy)] if r["voice"] in us])
-            lines.append(f"    {'noisy' if noisy else 'clean':26s}{_pct(su['ok'], su['n']):24s}{su['rejected']:8d}"
-                         f"{su['wrong']:7d}  ({su['wrong_direction']})")
+            lines.append(row(f"    {'noisy' if noisy else 'clean'}", [r for r in res[("cmd", noisy)] if r["voice"] in us]))
     stops = [r for r in allc if r["want"] and r["want"][0] == "stop"]
     heard_stop = sum(r["got"] == r["want"] for r in stops)
     other = [r for r in stops if r["got"] is not None and r["got"] != r["want"]]
