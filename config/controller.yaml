@@ -23,7 +23,8 @@
     # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, weighting and damping of J#.
     k_f: [1.5, 1.5]
     k_rcm: [5.0, 5.0, 5.0]
-    k_lambda: 3.0
+    k_lambda: 3.0                # 1/s: lambda toward lambda_d, in the null space (baseline) or as a task
+                                 # row that holds the depth while direction commands drive (voice, predictor)
     lambda_weight: 10.0          # cost of sliding lambda in J#'s minimum norm. 1 is the paper's plain J#,
                                  # which also uses depth to centre the image: on the 60 s sweep the camera
                                  # then travelled 94 mm in z; with 10, 18 mm (python -m sim.closed_loop --set lambda_weight=1)

@@ -122,7 +122,7 @@ class IbvsRcmLaw:
     then a task, not a null-space wish.  Used for direction commands (voice, predictor):
     there f_d moves every cycle, and in the paper's law the minimum-norm solution of the
     feature + RCM rows slides the shaft through the trocar to do it (measured on kinematics:
-    2 s of "left" took the camera 46 mm closer to the tissue; with the row, 1.7 mm:
+    2 s of "left" took the camera 46 mm closer to the tissue; with the row, 1.8 mm:
     tests/test_controller_core.py).  The reactive baseline keeps the paper's law.
     """
 
