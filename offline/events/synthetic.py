@@ -22,7 +22,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-__all__ = ["SynthEvent", "SynthSpec", "render", "write_bag", "default_spec"]
+__all__ = ["SynthEvent", "SynthSpec", "render", "write_bag"]
 
 
 def _min_jerk(s: np.ndarray | float) -> np.ndarray:
@@ -47,19 +47,6 @@ class SynthSpec:
     seed: int = 0
     events: list[SynthEvent] = field(default_factory=list)
     z0: float = 0.08     # m, working distance at the start (truth.json only)
-
-
-def default_spec(seed: int = 0, duration: float = 16.0) -> SynthSpec:
-    """One of each event type, well separated."""
-    return SynthSpec(duration=duration, seed=seed, events=[
-        SynthEvent("interaction", 1.5, 4.0),
-        SynthEvent("idle_tool", 4.6, 5.6),
-        SynthEvent("depth", 6.0, 7.5, amount=-0.25, subtype="advance"),
-        SynthEvent("visibility", 8.5, 10.5, amount=0.6, subtype="smoke"),
-        SynthEvent("depth", 11.0, 12.3, amount=0.3, subtype="retreat"),
-        SynthEvent("contamination", 13.0, 15.0, subtype="blob"),
-        SynthEvent("pan", 12.6, 15.6, amount=40.0),   # the view moves behind the blob
-    ])
 
 
 def _texture(size: int, rng: np.random.Generator) -> np.ndarray:
