@@ -20,6 +20,11 @@
     s_z_mm: 5.0                  # mm of insertion change per depth step
     lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
+    max_direction_rate_hz: 50.0  # direction commands accepted per second and channel (predictor topic,
+                                 # voice topic); more is a flood: dropped, counted, logged once a second
+    shutdown_brake_s: 1.0        # on SIGINT/SIGTERM: brake to rest at the acceleration limit (at most
+                                 # this long), then send zero, then exit
+    heartbeat_topic: /lapcam/controller/heartbeat   # std_msgs/UInt64, one per cycle, for the arm side
     # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, weighting and damping of J#.
     k_f: [1.5, 1.5]
     k_rcm: [5.0, 5.0, 5.0]

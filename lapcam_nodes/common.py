@@ -1,14 +1,20 @@
-"""Small helpers every lapcam node shares: QoS, parameter files, start-up."""
+"""Small helpers every lapcam node shares: QoS, parameter files, health, start-up."""
 from __future__ import annotations
 
 import os
 import signal
 import sys
+import time
+from collections import deque
 from typing import Callable
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
@@ -86,23 +92,103 @@ def set_realtime_priority(priority: int) -> str:
         return f"SCHED_FIFO {priority} not permitted ({e}); normal scheduling"
 
 
-def run(node_factory: Callable[[], Node], args=None) -> int:
-    """Spin a node until SIGINT/SIGTERM; shut down cleanly so files get closed."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = node_factory()
+DIAGNOSTICS_TOPIC = "/diagnostics"
+OK, WARN, ERROR, STALE = (bytes([i]) for i in range(4))   # DiagnosticStatus levels
 
-    def _stop(*_):
-        raise KeyboardInterrupt
+
+class RateMeter:
+    """Events per second and their latencies over a sliding window (for diagnostics)."""
+
+    def __init__(self, window_s: float = 5.0):
+        self.window_s = window_s
+        self._t: deque[float] = deque()
+        self._lat: deque[float] = deque()
+        self.count = 0
+
+    def tick(self, latency_ms: float = float("nan")) -> None:
+        now = time.monotonic()
+        self._t.append(now)
+        self._lat.append(latency_ms)
+        self.count += 1
+        while self._t and now - self._t[0] > self.window_s:
+            self._t.popleft()
+            self._lat.popleft()
+
+    def rate(self) -> float:
+        now = time.monotonic()
+        while self._t and now - self._t[0] > self.window_s:
+            self._t.popleft()
+            self._lat.popleft()
+        return len(self._t) / self.window_s
+
+    def latency_ms(self, pct: float) -> float:
+        lat = sorted(x for x in self._lat if x == x)
+        return lat[min(len(lat) - 1, int(pct / 100.0 * len(lat)))] if lat else float("nan")
+
+
+class Health:
+    """Publishes one DiagnosticStatus for this node on /diagnostics at 1 Hz, the standard way
+    ROS users watch a robot. The timer runs on the steady clock, so a node on simulated time
+    still reports while /clock stands still. ``report()`` returns (level, message, {key: value})."""
+
+    def __init__(self, node: Node, report: Callable[[], tuple[bytes, str, dict]], period_s: float = 1.0):
+        self.node, self.report = node, report
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        try:
+            level, message, values = self.report()
+        except Exception as e:  # a broken report must not take the node down
+            level, message, values = ERROR, f"health report failed: {e}", {}
+        st = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(), message=message,
+                              hardware_id="lapcam",
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
+
+
+def diagnostic_values(msg: DiagnosticArray, name: str) -> dict[str, str] | None:
+    """The key/values a node named ``name`` (fully qualified) reported in ``msg``, or None."""
+    for st in msg.status:
+        if st.name == name:
+            return {kv.key: kv.value for kv in st.values}
+    return None
+
+
+def run(node_factory: Callable[[], Node], args=None) -> int:
+    """Spin a node until SIGINT/SIGTERM, then shut down cleanly: ``node.close()`` runs while
+    the context is still alive, so a node can still publish on the way out (the controller
+    brakes to rest and sends zero) and files get closed.
+
+    rclpy's own signal handlers are off (they shut the context down before close() could
+    publish); SIGINT/SIGTERM set a flag (raising from a handler can land inside rclpy's C++
+    calls and surface as an unrelated error), and the spin loop wakes at least every 0.1 s
+    to see it, even in a node with nothing to do."""
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = node_factory()
+    stop = {"signal": None}
+
+    def _stop(signum, _frame):
+        stop["signal"] = signum
 
     signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        while rclpy.ok() and stop["signal"] is None:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not cut close() short
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         close = getattr(node, "close", None)
         if close is not None:
             close()
+        executor.remove_node(node)
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

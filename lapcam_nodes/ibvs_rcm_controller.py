@@ -5,6 +5,14 @@ into `set_*` calls (stamped with the node clock, so staleness works in sim and w
 time alike), runs `step` on a timer and publishes the joint command in
 ros2_control's forward-command convention plus a ControllerStatus every cycle.
 
+Fail-safe duties of the shell: a cycle that raises brakes and reports (the loop goes
+on); on SIGINT/SIGTERM/shutdown it brakes to rest and sends zero before it exits; a
+heartbeat (std_msgs/UInt64, one per cycle) lets the arm side watch it; the channel of
+a direction is the topic it came on, never its `source` field; health on /diagnostics,
+whose key/values (voice_stop, cleaning_state, estop) let a restarted speech_override
+or supervisor recover the latches the controller holds. A kill -9 runs none of this:
+that is the arm side's command watchdog (README, "Running on a real arm").
+
     python -m lapcam_nodes.ibvs_rcm_controller --ros-args \
         --params-file config/robot.yaml --params-file config/camera.yaml \
         --params-file config/controller.yaml
@@ -13,18 +21,20 @@ from __future__ import annotations
 
 import math
 import time
+import traceback
 
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray, UInt64
 from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import (CAMERA_PARAMS, LATCHED_QOS, ROBOT_PARAMS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run,
-                                 set_realtime_priority)
-from lapcam_nodes.core.controller import MODE_TRACKING, ControllerCore, param_defaults, params_from_flat
+from lapcam_nodes.common import (CAMERA_PARAMS, ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN,
+                                 Health, RateMeter, declare, now_sec, resolve_path, run, set_realtime_priority)
+from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, ControllerCore,
+                                          param_defaults, params_from_flat)
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from sim.camera_model import CameraModel
 
@@ -42,6 +52,7 @@ class IbvsRcmControllerNode(Node):
             tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
             voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
             cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
+            heartbeat_topic=topics.CONTROLLER_HEARTBEAT, shutdown_brake_s=1.0,
         )
         self.params = p
         cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
@@ -59,18 +70,28 @@ class IbvsRcmControllerNode(Node):
         self.q_cmd: np.ndarray | None = None
         self.dt = 1.0 / cp.rate_hz
 
+        self.cycle_errors = 0
+        self.last_error = ""
+        self.heartbeat = 0
+        self.out = None
+        self.cycles = RateMeter()
         self.cmd_pub = self.create_publisher(Float64MultiArray, p["command_topic"], RELIABLE_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, p["status_topic"], RELIABLE_QOS)
+        self.heartbeat_pub = self.create_publisher(UInt64, p["heartbeat_topic"], RELIABLE_QOS)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state, SENSOR_QOS)
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_camera_info, SENSOR_QOS)
         self.create_subscription(ToolObservation, p["tool_topic"], self.on_tool, SENSOR_QOS)
-        self.create_subscription(DirectionCommand, p["direction_topic"], self.on_direction, RELIABLE_QOS)
-        self.create_subscription(DirectionCommand, p["voice_topic"], self.on_direction, RELIABLE_QOS)
+        # The channel (and so the priority) is the topic; the message's own `source` is not trusted.
+        self.create_subscription(DirectionCommand, p["direction_topic"],
+                                 lambda m: self.on_direction(m, PREDICTOR), RELIABLE_QOS)
+        self.create_subscription(DirectionCommand, p["voice_topic"], lambda m: self.on_direction(m, VOICE),
+                                 RELIABLE_QOS)
         self.create_subscription(Bool, p["voice_hold_topic"], self.on_voice_hold, LATCHED_QOS)
         self.create_subscription(Bool, p["estop_topic"], self.on_estop, LATCHED_QOS)
         self.create_subscription(CleaningState, p["cleaning_topic"], self.on_cleaning, LATCHED_QOS)
         self.create_service(Trigger, topics.ESTOP_RESET, self.on_reset)
         self.create_timer(self.dt, self.on_timer)
+        self.health = Health(self, self.report)
         self.get_logger().info(set_realtime_priority(int(p["realtime_priority"])))
         self.get_logger().info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, command {p['command_interface']} "
                                f"on {p['command_topic']}")
@@ -108,50 +129,100 @@ class IbvsRcmControllerNode(Node):
         self.core.set_voice_stop(msg.data)
         self.get_logger().info("voice stop: holding" if msg.data else "voice resume")
 
-    def on_direction(self, msg: DirectionCommand):
-        self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, msg.source or "predictor",
-                                float(msg.ttl), msg.strategy_name)
+    def on_direction(self, msg: DirectionCommand, channel: str):
+        self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, channel, float(msg.ttl), msg.strategy_name)
         self._log_rejections()
 
     def on_estop(self, msg: Bool):
+        self.core.set_estop(msg.data)
         if msg.data:
-            self.core.trigger_estop()
             self.get_logger().error("E-STOP received: holding until reset")
+        else:
+            self.get_logger().info("e-stop input released: a reset may now clear the latch")
 
     def on_cleaning(self, msg: CleaningState):
         self.core.set_cleaning_state(msg.state, msg.lambda_target, msg.joint_target, msg.reason)
         self._log_rejections()
 
     def on_reset(self, _req, resp):
-        resp.message = self.core.reset()
-        resp.success = True
+        resp.success, resp.message = self.core.reset()
         self.get_logger().warning(resp.message)
         return resp
 
     # ----- cycle -----------------------------------------------------------------
     def on_timer(self):
         t0 = time.perf_counter()
-        out = self.core.step(now_sec(self))
+        try:
+            out = self.core.step(now_sec(self))
+        except Exception as e:  # hold and report; the loop must not stop silently
+            self.cycle_errors += 1
+            self.last_error = f"{type(e).__name__}: {e}"
+            if self.cycle_errors <= 3 or self.cycle_errors % 100 == 0:
+                self.get_logger().error(f"cycle error #{self.cycle_errors}, braking: "
+                                        f"{traceback.format_exc(limit=3)}")
+            out = self.core.brake_on_error(f"cycle error: {self.last_error}")
         compute_ms = 1e3 * (time.perf_counter() - t0)
+        self.cycles.tick(compute_ms)
+        self.out = out
+        self._send(out.qdot, out.mode == MODE_TRACKING)
+        self._publish_status(out, compute_ms)
+
+    def _send(self, qdot: np.ndarray, tracking: bool) -> None:
         cmd = Float64MultiArray()
         if self.position_mode:
-            # Position-streaming arms: integrate the filtered velocity from the measured pose.
-            q = self.core.q if self.core.q is not None else None
+            # Position-streaming arms: integrate the sent velocity from the measured pose.
+            q = self.core.q
             if q is None:
-                return self._publish_status(out, compute_ms)
-            if out.mode != MODE_TRACKING or self.q_cmd is None:
+                return
+            if self.q_cmd is None or (not tracking and not qdot.any()):
                 self.q_cmd = q.copy()
-            self.q_cmd = self.q_cmd + self.dt * out.qdot
+            self.q_cmd = self.q_cmd + self.dt * qdot
             cmd.data = self.q_cmd.tolist()
         else:
-            cmd.data = out.qdot.tolist()
+            cmd.data = qdot.tolist()
         self.cmd_pub.publish(cmd)
-        self._publish_status(out, compute_ms)
+        self.heartbeat += 1
+        self.heartbeat_pub.publish(UInt64(data=self.heartbeat))
+
+    def close(self):
+        """Brake to rest within the acceleration limit at the control rate, then send zero."""
+        deadline = time.monotonic() + float(self.params["shutdown_brake_s"])
+        try:
+            while time.monotonic() < deadline:
+                out = self.core.brake_on_error("shutting down")
+                self._send(out.qdot, False)
+                if not out.qdot.any():
+                    break
+                time.sleep(self.dt)
+            if not self.position_mode:
+                self.cmd_pub.publish(Float64MultiArray(data=[0.0] * len(self.joint_names)))
+        except Exception as e:  # the context may already be gone (external shutdown)
+            print(f"ibvs_rcm_controller: could not send the final stop: {e}")
+
+    def report(self):
+        c, out = self.core, self.out
+        latches = c.latches()
+        if c.estop or c.fault or self.cycle_errors and out is not None and out.reason.startswith("cycle error"):
+            level = ERROR
+        elif out is None or out.mode != MODE_TRACKING:
+            level = WARN
+        else:
+            level = OK
+        msg = "starting" if out is None else (out.reason or f"tracking ({out.source})")
+        values = dict(latches, rate_hz=f"{self.cycles.rate():.1f}", compute_ms_p50=f"{self.cycles.latency_ms(50):.2f}",
+                      compute_ms_p99=f"{self.cycles.latency_ms(99):.2f}", cycle_errors=self.cycle_errors,
+                      last_error=self.last_error, clock_jumps=c.clock_jumps,
+                      dropped_predictor=c.dropped[PREDICTOR], dropped_voice=c.dropped[VOICE],
+                      braking=out.braking if out is not None else "", heartbeat=self.heartbeat)
+        return level, msg, values
 
     def _publish_status(self, out, compute_ms: float):
         s = ControllerStatus()
         s.header.stamp = self.get_clock().now().to_msg()
-        s.mode, s.reason, s.active_source = out.mode, out.reason, out.source
+        reason = out.reason
+        if out.braking in ("QP", "scaled"):
+            reason = f"{reason} [braking: {'braking QP on the RCM' if out.braking == 'QP' else 'scaled last command'}]"
+        s.mode, s.reason, s.active_source = out.mode, reason, out.source
         s.feature = [float(x) for x in out.feature]
         s.feature_desired = [float(x) for x in out.feature_desired]
         s.lambda_ratio, s.lambda_desired = float(out.lam), float(out.lam_d)

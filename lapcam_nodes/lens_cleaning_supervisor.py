@@ -8,21 +8,31 @@ retract along the shaft under the RCM, wait for the cleaning (confirmed by voice
 by the /lapcam/cleaning/confirm service, or a timeout), re-insert, restore the
 stored pose, check that F and C recovered. Its CleaningState (latched) is what the
 controller obeys while a sequence runs.
+
+Latches: a FAILED sequence is released only by /lapcam/cleaning/acknowledge. A restarted
+supervisor publishes no state until it has heard the controller's /diagnostics: if the
+controller still obeys FAILED or an unfinished sequence, the new supervisor starts in
+FAILED (the stored pose is lost with the old process), so a restart never releases a
+hold. A surgeon's voice stop pauses the sequence (its timers stand still and nothing
+starts); the controller holds the arm, and the sequence goes on after "resume".
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ViewQuality
 from lapcam_nodes import topics
-from lapcam_nodes.common import ROBOT_PARAMS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, declare, now_sec, resolve_path, run
+from lapcam_nodes.common import (DIAGNOSTICS_TOPIC, ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN,
+                                 Health, RateMeter, declare, diagnostic_values, now_sec, resolve_path, run)
 from lapcam_nodes.core import cleaning as cl
 from lapcam_nodes.core.lens_cleaning import CleaningOutput, LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -43,7 +53,8 @@ class LensCleaningSupervisor(Node):
             verify_s=d.verify_s, verify_timeout_s=d.verify_timeout_s, max_attempts=d.max_attempts,
             update_rate=20.0, image_topic=topics.IMAGE, joint_states_topic=topics.JOINT_STATES,
             quality_topic=topics.VIEW_QUALITY, state_topic=topics.CLEANING_STATE,
-            request_topic=topics.CLEANING_REQUEST)
+            request_topic=topics.CLEANING_REQUEST, voice_hold_topic=topics.VOICE_HOLD,
+            controller_name="/ibvs_rcm_controller")
         kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), p["joint_names"], p["scope_base_frame"],
                               p["scope_tip_frame"], p["camera_frame"])
         self.core = LensCleaningCore(cl.CleaningParams(
@@ -63,13 +74,39 @@ class LensCleaningSupervisor(Node):
         self.create_subscription(Image, p["image_topic"], self.on_image, SENSOR_QOS)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joints, SENSOR_QOS)
         self.create_subscription(String, p["request_topic"], self.on_request, RELIABLE_QOS)
+        self.create_subscription(Bool, p["voice_hold_topic"], self.on_voice_hold, LATCHED_QOS)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics, 10)
+        self.controller_name = p["controller_name"]
+        self.recovered = False             # nothing is published before the controller has been heard
+        self.voice_stop = False
+        self.paused_s = 0.0                # time spent paused by a voice stop (the sequence's clock skips it)
+        self._last_tick: float | None = None
+        self.frames = RateMeter()
         self.create_service(Trigger, topics.CLEANING_CONFIRM, self.on_confirm)
         self.create_service(Trigger, topics.CLEANING_ACK, self.on_ack)
         self.create_timer(1.0 / p["update_rate"], self.on_timer)
         # Re-announce the state on the wall clock too, so a late joiner is never left guessing.
         self.create_timer(1.0, self.publish_state, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.out = CleaningOutput(cl.IDLE, "starting", 0.0, math.nan, None, False)
+        self.last_quality = None
+        Health(self, self.report)
+
+    def on_diagnostics(self, msg: DiagnosticArray):
+        values = diagnostic_values(msg, self.controller_name)
+        if values is None or self.recovered:
+            return
+        self.recovered = True
+        obeyed = int(values.get("cleaning_state", "0"))
+        if obeyed != cl.IDLE:
+            why = (f"supervisor restarted while the controller obeyed {cl.STATE_NAMES.get(obeyed, obeyed)}; "
+                   "acknowledge to continue")
+            self.core.sup.recover_failed(why, now_sec(self))
+            self.out = CleaningOutput(cl.FAILED, why, 0.0, math.nan, None, True)
+            self.get_logger().error(f"cleaning: FAILED: {why}")
         self.publish_state()
+
+    def on_voice_hold(self, msg: Bool):
+        self.voice_stop = bool(msg.data)
 
     def on_image(self, msg: Image):
         try:
@@ -77,6 +114,8 @@ class LensCleaningSupervisor(Node):
         except ValueError as e:
             self.get_logger().warning(f"frame rejected: {e}", throttle_duration_sec=1.0)
             return
+        self.frames.tick()
+        self.last_quality = s
         q = ViewQuality(focus=float(s.focus), contrast=float(s.contrast), contamination=float(s.contamination),
                         level=int(s.level), reason=s.reason)
         q.header = msg.header
@@ -109,9 +148,15 @@ class LensCleaningSupervisor(Node):
         return resp
 
     def on_timer(self):
-        if self.q is None:
+        now = now_sec(self)
+        dt = 0.0 if self._last_tick is None else max(0.0, now - self._last_tick)
+        self._last_tick = now
+        if self.voice_stop:
+            self.paused_s += dt                # the surgeon's stop: nothing advances or starts
             return
-        self.out = self.core.update(now_sec(self), self.q, self.confirmed)
+        if self.q is None or not self.recovered:
+            return
+        self.out = self.core.update(now - self.paused_s, self.q, self.confirmed)
         if self.core.state != cl.WAITING:
             self.confirmed = False
         if self.out.transition or self.core.state != self.last_state:
@@ -119,7 +164,19 @@ class LensCleaningSupervisor(Node):
             self.publish_state()
         self.last_state = self.core.state
 
+    def report(self):
+        state = cl.STATE_NAMES[self.core.state]
+        level = ERROR if self.core.state == cl.FAILED else (WARN if self.core.state != cl.IDLE or self.voice_stop
+                                                            or not self.recovered else OK)
+        vq = self.last_quality
+        msg = f"{state}: {self.out.reason}" if self.recovered else "waiting for the controller (state not published)"
+        return level, msg, dict(state=state, paused_by_voice_stop=self.voice_stop, paused_s=f"{self.paused_s:.1f}",
+                                frame_rate_hz=f"{self.frames.rate():.1f}",
+                                contamination=f"{vq.contamination:.3f}" if vq else "", level=int(vq.level) if vq else "")
+
     def publish_state(self):
+        if not self.recovered:
+            return                             # start-up publishes nothing that could release a hold
         o = self.out
         m = CleaningState(state=o.state, reason=o.reason, elapsed=o.elapsed, lambda_target=o.lambda_target)
         m.header.stamp = self.get_clock().now().to_msg()

@@ -23,3 +23,4 @@ CLEANING_REQUEST = "/lapcam/cleaning/request"  # std_msgs/String: start (or, whi
 CLEANING_CONFIRM = "/lapcam/cleaning/confirm"  # std_srvs/Trigger: the lens has been cleaned
 CLEANING_ACK = "/lapcam/cleaning/acknowledge"  # std_srvs/Trigger: leave FAILED
 SIM_TRUTH = "/sim/truth"                     # evaluation only
+CONTROLLER_HEARTBEAT = "/lapcam/controller/heartbeat"  # std_msgs/UInt64, one per control cycle

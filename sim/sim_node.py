@@ -10,8 +10,10 @@ controller: after publishing the state of step k it waits (up to
 ``lockstep_timeout`` of wall time) for the next joint command, then steps. The loop
 is then reproducible and the renderer's speed only sets the real-time factor.
 ``use_wall_time:=true`` paces it by the wall clock instead and does not wait.
-A command older than ``command_timeout`` (sim time) counts as zero: a dead
-controller leaves the simulated arm still, like a real driver's watchdog.
+Command watchdog, as a real arm's driver must have one: once the last command is older
+than ``command_timeout`` (sim time), the arm brakes to rest at ``watchdog_decel``
+(rad/s^2, the controller's acceleration limit) and stays there until commands resume:
+a controller killed with -9 publishes nothing, and its last command must not stay in force.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ class SimNode(Node):
             **ROBOT_PARAMS, **CAMERA_PARAMS,
             scenario="sweep", seed=0, view_angle_deg=0.0, duration=0.0,
             physics_rate=100.0, camera_rate=30.0, use_wall_time=False, lockstep=True,
-            lockstep_timeout=0.5, command_timeout=0.1, publish_truth=True,
+            lockstep_timeout=0.5, command_timeout=0.03, watchdog_decel=2.0, publish_truth=True,
             command_topic=topics.VELOCITY_COMMAND, joint_states_topic=topics.JOINT_STATES,
             image_topic="/sim/camera/image_raw", camera_info_topic="/sim/camera/camera_info",
             truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""],
@@ -69,6 +71,8 @@ class SimNode(Node):
         self.qdot_cmd = np.zeros(len(cfg.joint_names))
         self.cmd_t = -math.inf
         self.cmd_count = 0
+        self.watchdog_trips = 0
+        self.watchdog_on = False
         self.frames = 0
         self.sim_time = not p["use_wall_time"]
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.sim_time else None
@@ -137,8 +141,20 @@ class SimNode(Node):
         return m
 
     def advance(self):
-        stale = self.world.t - self.cmd_t > self.p["command_timeout"]
-        self.world.step(self.dt, np.zeros_like(self.qdot_cmd) if stale else self.qdot_cmd)
+        age = self.world.t - self.cmd_t
+        if age > self.p["command_timeout"] + 1e-9:
+            if not self.watchdog_on:
+                self.watchdog_on = True
+                self.watchdog_trips += 1
+                self.get_logger().warning(f"command watchdog: no command for {age:.3f} s: braking to rest")
+            a = self.p["watchdog_decel"] * self.dt
+            qd = self.world.qdot
+            self.world.step(self.dt, np.clip(np.zeros_like(qd), qd - a, qd + a))
+        else:
+            if self.watchdog_on:
+                self.watchdog_on = False
+                self.get_logger().info("command watchdog: commands resumed")
+            self.world.step(self.dt, self.qdot_cmd)
 
     def _missing(self) -> set[str]:
         nodes = {n.lstrip("/") for n in self.p["wait_for_nodes"] if n}

@@ -1,5 +1,5 @@
 """Arbitration end to end over DDS, with the real speech_override and controller processes:
-e-stop > cleaning sequence > voice stop > voice direction > predictor > hold. Malformed
+e-stop > voice stop > cleaning sequence > voice direction > predictor > hold. Malformed
 voice text is answered with a rejection and never changes what the arm does."""
 from __future__ import annotations
 
@@ -29,11 +29,12 @@ def stack(tmp_path):
 
 
 def test_arbitration_order(stack, ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import String
 
     from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand
     from lapcam_nodes import topics
-    from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS
+    from lapcam_nodes.common import LATCHED_QOS, RELIABLE_QOS, diagnostic_values
 
     ctl, speech = stack
     ctx, ex = ros_context
@@ -94,19 +95,35 @@ def test_arbitration_order(stack, ros_context):
     assert say("stop").startswith("ok")
     rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop over voice and predictor")
 
+    # The surgeon's stop outranks an automatic cleaning: the arm holds until resume, then the
+    # sequence goes on. (The controller reports the cleaning state it was given on /diagnostics.)
     retract = CleaningState(state=CleaningState.RETRACTING, reason="test", lambda_target=0.9)
     clean_pub.publish(retract)
+    diag = []
+    n.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 10)
+    wait_until(n, ex, lambda: any((diagnostic_values(d, "/ibvs_rcm_controller") or {}).get("cleaning_state") == "1"
+                                  for d in diag), 10, "the controller to have the cleaning state")
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop over cleaning")
+    assert say("resume").startswith("ok")
     rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_CLEANING and s.active_source == "cleaning", 10,
-                    "cleaning over voice stop")
+                    "cleaning after resume")
 
     rig.estop_pub.publish(rig.Bool(data=True))
     rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_ESTOP, 10, "e-stop over cleaning")
-    fut = rig.reset_client.call_async(rig.Trigger.Request())
-    wait_until(n, ex, fut.done, 10, "reset")
+    rig.estop_pub.publish(rig.Bool(data=False))
+    for _ in range(20):   # the release may reach the controller after the reset request: retry
+        fut = rig.reset_client.call_async(rig.Trigger.Request())
+        wait_until(n, ex, fut.done, 10, "reset")
+        if fut.result().success:
+            break
+        assert "still reads pressed" in fut.result().message
+        ex.spin_once(timeout_sec=0.1)
     rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_CLEANING, 10, "cleaning again after reset")
 
+    assert say("stop").startswith("ok")
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop during the cleaning")
     clean_pub.publish(CleaningState(state=CleaningState.IDLE, reason="done", lambda_target=float("nan")))
-    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop again after cleaning")
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop after the cleaning")
     assert say("resume").startswith("ok")
     rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor after resume")
 

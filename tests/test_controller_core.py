@@ -84,13 +84,24 @@ def test_invalid_inputs_rejected_and_never_move():
 def test_estop_latches_until_reset():
     c = make()
     feed(c, 0.0)
-    c.trigger_estop()
+    c.set_estop(True)
     for k in range(5):
         feed(c, 0.01 * k)
         out = c.step(0.01 * k)
         assert out.mode == MODE_ESTOP and not out.qdot.any()
-    assert "e-stop" in c.reset()
+    ok, why = c.reset()                      # the button still reads pressed: refused, and said why
+    assert not ok and "still reads pressed" in why
+    out = c.step(0.04)
+    assert out.mode == MODE_ESTOP and "reset refused" in out.reason
+    c.set_estop(False)                       # released: now the reset may clear the latch
+    assert c.step(0.04).mode == MODE_ESTOP
+    ok, why = c.reset()
+    assert ok and "e-stop" in why
     assert c.step(0.04).mode == MODE_TRACKING
+    c.set_estop(True)                        # a new press needs a new release
+    c.set_estop(False)
+    c.set_estop(True)
+    assert not c.reset()[0]
 
 
 def test_rcm_fault_latches():
@@ -118,14 +129,17 @@ def test_arbitration_order():
     assert out.source == "voice" and out.feature_desired[1] == pytest.approx(300.0 + 40.0)
     c.set_voice_stop(True)
     assert c.step(0.0).reason.startswith("voice stop")
-    c.set_cleaning(0.9)
+    c.set_cleaning(0.9)                      # the surgeon's stop outranks an automatic cleaning
+    out = c.step(0.0)
+    assert out.mode == MODE_HOLD and out.reason.startswith("voice stop")
+    c.set_voice_stop(False)                  # resume: the sequence goes on
     out = c.step(0.0)
     assert out.mode == MODE_CLEANING and out.lam_d == 0.9
-    c.trigger_estop()
+    c.set_estop(True)
     assert c.step(0.0).mode == MODE_ESTOP
-    c.reset()
+    c.set_estop(False)
+    assert c.reset()[0]
     c.set_cleaning(None)
-    c.set_voice_stop(False)
     # "stop" dropped the pending voice direction; a new one expires after its TTL (2 s)
     feed(c, 1.0)
     assert c.step(1.0).reason == "no fresh direction command"

@@ -146,16 +146,25 @@ def test_estop_latches_until_reset(controller, rig):
     rig.wait_status(tracking, 30, "tracking")
     rig.estop_pub.publish(rig.Bool(data=True))
     rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_ESTOP, 10, "e-stop")
+    assert rig.reset_client.wait_for_service(timeout_sec=10)
+
+    def reset():
+        fut = rig.reset_client.call_async(rig.Trigger.Request())
+        wait_until(rig.node, rig.ex, fut.done, 10, "reset service reply")
+        return fut.result()
+
+    r = reset()                                   # the button still reads pressed: refused
+    assert not r.success and "still reads pressed" in r.message
+    rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_ESTOP and "reset refused" in s.reason, 10,
+                    "the refusal in the status")
     rig.estop_pub.publish(rig.Bool(data=False))  # releasing the button does not release the latch
     n0 = len(rig.status)
     wait_until(rig.node, rig.ex, lambda: len(rig.status) > n0 + 50, 10, "50 more cycles")
     assert all(s.mode == ControllerStatus.MODE_ESTOP for s in rig.status[n0 + 5:])
     assert rig.next_commands_zero(20)
 
-    assert rig.reset_client.wait_for_service(timeout_sec=10)
-    fut = rig.reset_client.call_async(rig.Trigger.Request())
-    wait_until(rig.node, rig.ex, fut.done, 10, "reset service reply")
-    assert fut.result().success and "e-stop" in fut.result().message
+    r = reset()
+    assert r.success and "e-stop" in r.message
     rig.wait_status(tracking, 10, "tracking after reset")
 
 

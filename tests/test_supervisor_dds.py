@@ -17,6 +17,7 @@ pytestmark = [pytest.mark.dds, pytest.mark.timeout(180)]
 
 def test_contamination_starts_withdrawal(tmp_path, ros_context, realdata):
     import yaml
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.node import Node
     from sensor_msgs.msg import Image, JointState
 
@@ -60,9 +61,14 @@ def test_contamination_starts_withdrawal(tmp_path, ros_context, realdata):
             k["i"] += 1
 
         node.create_timer(1 / 30, tick)
+        # play the controller's health report: the supervisor publishes no state before it has heard it
+        diag_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        diag = DiagnosticArray(status=[DiagnosticStatus(name="/ibvs_rcm_controller", values=[
+            KeyValue(key="cleaning_state", value="0"), KeyValue(key="voice_stop", value="False")])])
+        node.create_timer(0.5, lambda: diag_pub.publish(diag))
         wait_until(node, ex, lambda: len(quality) >= 60, 60, f"view quality (log: {sup.log()[-1500:]})")
         assert all(np.isfinite([q.focus, q.contrast, q.contamination]).all() for q in quality)
-        assert states and states[-1].state == CleaningState.IDLE
+        wait_until(node, ex, lambda: states and states[-1].state == CleaningState.IDLE, 20, "IDLE published")
 
         bad = Image(height=4, width=4, encoding="yuv422", step=8, data=bytes(32))
         img_pub.publish(bad)

@@ -202,6 +202,11 @@ class CleaningSupervisor:
         self._reset_sequence()
         return "IDLE"
 
+    def recover_failed(self, reason: str, t: float | None = None) -> None:
+        """Start in FAILED: a restarted supervisor whose controller still obeys a failed or
+        unfinished sequence (its stored pose is lost) holds until acknowledge()."""
+        self._fail(reason, t)
+
     def update(self, t: float, quality_level: object, lam: object, scope_pose: object,
                cleaning_confirmed: object = False) -> CleaningCommand:
         p = self.p

@@ -6,13 +6,30 @@ latch, the RCM-error fault, arbitration between command sources, and the mapping
 of discrete directions to setpoint shifts (Appendix B). The node only feeds it
 timestamps and messages and publishes what it returns.
 
-Arbitration, highest first: e-stop (latched) > RCM fault (latched) > cleaning
-sequence > voice stop > voice direction > predictor direction > reactive baseline
-(when selected) > hold. Stale or invalid input means hold (zero joint velocity).
+Arbitration, highest first: e-stop (latched) > RCM fault (latched) > voice stop >
+cleaning sequence > voice direction > predictor direction > reactive baseline (when
+selected) > hold. Stale or invalid input means hold.
+
+Latches are released only by their owner: the e-stop by `reset()` once its input has
+been heard released; the voice stop by the surgeon's resume. Priority comes from the
+channel a direction arrived on (the node passes it from the topic), never from a field
+the sender fills in, and each channel is rate-limited.
+
+Holds decelerate (`_brake`): the last command sent, scaled down by the most the joint
+acceleration limit allows per cycle. A scaled command is consistent with the pivot to
+first order (J_rcm s x = s J_rcm x); where the state is known the braking QP (the
+filter with the scaled command as reference, RCM equality kept) refines it. An instant
+zero would break the acceleration limit; the filter's own joint-space ramp is not used
+because it can leave the RCM (measured: 2.3 mm in 5 cycles).
+
+Freshness is judged on the time the node passes in; when that time goes backwards
+(a wall-clock step, a looping bag's /clock) every input is reset to stale, so old data
+never looks fresh, and the controller holds until fresh input arrives.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -43,6 +60,7 @@ class ControllerParams:
     s_z_mm: float = 5.0                # mm of insertion per depth step
     lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
     rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
+    max_direction_rate_hz: float = 50.0  # per channel (predictor, voice); more is a flood: dropped
     k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
     gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
     limits: SafetyLimits = field(default_factory=SafetyLimits)
@@ -55,7 +73,7 @@ def param_defaults() -> dict:
     out = {k: getattr(d, k) for k in (
         "rate_hz", "mode", "joint_state_timeout", "image_timeout", "tool_timeout", "direction_timeout",
         "voice_timeout", "min_tool_confidence", "z_d", "feature_deadband_px", "s_u", "s_v", "s_z_mm",
-        "lambda_desired", "rcm_fault_mm", "k_joint")}
+        "lambda_desired", "rcm_fault_mm", "max_direction_rate_hz", "k_joint")}
     out.update(k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, lambda_weight=g.lambda_weight,
                k_joint_limits=g.k_joint_limits, damping=g.damping)
     out.update({"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
@@ -87,6 +105,12 @@ def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
     return ControllerParams(**scalars, gains=gains, limits=limits)
 
 
+
+#: A time this much earlier than the latest one seen counts as the clock going backwards.
+CLOCK_BACK_TOLERANCE_S = 1e-3
+VOICE, PREDICTOR = "voice", "predictor"
+
+
 @dataclass
 class Direction:
     du: int
@@ -113,7 +137,7 @@ class ToolSample:
 
 @dataclass
 class Output:
-    """One cycle's decision: the command plus everything ControllerStatus reports."""
+    """One cycle's decision: the command actually to send plus what ControllerStatus reports."""
 
     qdot: np.ndarray
     mode: int
@@ -125,9 +149,9 @@ class Output:
     lam_d: float = math.nan
     rcm_error_mm: float = math.nan
     tip_speed: float = 0.0
-    compute_ms: float = 0.0
     qp_ok: bool = True
     qp_max_violation: float = 0.0
+    braking: str = ""                  # how a hold stopped: "at rest", "QP", "scaled"
 
 
 def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray) -> float:
@@ -142,6 +166,18 @@ def _finite(*xs) -> bool:
 
 def _valid_direction(*ds) -> bool:
     return all(isinstance(d, (int, np.integer)) and int(d) in (-1, 0, 1) for d in ds)
+
+
+def _age_ok(t: float, received: float, timeout: float) -> bool:
+    return 0.0 <= t - received <= timeout
+
+
+class _Hold(Exception):
+    """Raised by a step of the cycle that decides to hold; carries the hold's fields."""
+
+    def __init__(self, mode: int, reason: str, emergency: bool = False, **info):
+        super().__init__(reason)
+        self.mode, self.reason, self.emergency, self.info = mode, reason, emergency, info
 
 
 class ControllerCore:
@@ -175,17 +211,45 @@ class ControllerCore:
         self.cleaning_lambda: float | None = None
         self.cleaning_q: np.ndarray | None = None
         self.cleaning_hold = ""
+        self.cleaning_state = 0            # the CleaningState being obeyed (reported, for recovery)
         self.estop = False
+        self.estop_released = True         # e-stop input heard released since the last press
+        self.reset_refused = ""
         self.fault = ""
-        self.qdot_prev = np.zeros(self.n)
+        self.t_last = -math.inf
+        self.clock_note = ""               # set when time went backwards, until motion resumes
+        self.clock_jumps = 0
+        self.x_prev = np.zeros(self.n + 1)  # the last command sent, [qdot; lam_dot]
+        self._a_dt = self.filter._a_max * self.filter.dt
+        self._accepted = {VOICE: deque(), PREDICTOR: deque()}
+        self.dropped = {VOICE: 0, PREDICTOR: 0}
         self.rejections: list[str] = []   # drained by the node into its log
+
+    @property
+    def qdot_prev(self) -> np.ndarray:
+        return self.x_prev[: self.n]
 
     # ----- inputs -------------------------------------------------------------
     def _reject(self, why: str) -> bool:
         self.rejections.append(why)
         return False
 
+    def _observe_clock(self, t: float) -> None:
+        if t < self.t_last - CLOCK_BACK_TOLERANCE_S:
+            self.clock_jumps += 1
+            self.clock_note = f"clock went back {self.t_last - t:.3f} s: inputs reset to stale"
+            self.rejections.append(f"clock: {self.clock_note}")
+            self.q_received = self.image_received = -math.inf
+            self.tool = self.predictor = self.voice = None
+            self.lam_hold = None
+            for q in self._accepted.values():
+                q.clear()
+            self.t_last = t
+        else:
+            self.t_last = max(self.t_last, t)
+
     def set_joint_state(self, t: float, names: list[str], q) -> bool:
+        self._observe_clock(t)
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,) or not _finite(q):
             return self._reject(f"joint_states rejected: need {self.n} finite positions, got {q.tolist()}")
@@ -196,6 +260,7 @@ class ControllerCore:
         return True
 
     def set_image(self, t: float, width: int, height: int) -> bool:
+        self._observe_clock(t)
         if (width, height) != (self.width, self.height):
             return self._reject(f"image rejected: {width}x{height}, expected {self.width}x{self.height}")
         self.image_received = t
@@ -203,6 +268,7 @@ class ControllerCore:
 
     def set_tool(self, t: float, visible: bool, u: float, v: float, confidence: float,
                  depth: float = math.nan) -> bool:
+        self._observe_clock(t)
         if visible:
             if not _finite(u, v, confidence):
                 return self._reject("tool observation rejected: non-finite pixel or confidence")
@@ -217,15 +283,28 @@ class ControllerCore:
 
     def set_direction(self, t: float, du, dv, dz, source: str, ttl: float = 0.0,
                       strategy: str = "") -> bool:
+        """``source`` is the channel the command came on (the node passes "voice" for the voice
+        topic and "predictor" for the predictor topic); anything but "voice" has predictor priority."""
+        self._observe_clock(t)
+        channel = VOICE if source == VOICE else PREDICTOR
         if not _valid_direction(du, dv, dz):
             return self._reject(f"direction rejected: ({du}, {dv}, {dz}) not in {{-1, 0, +1}}")
         if not _finite(ttl) or ttl < 0.0 or ttl > 30.0:
             return self._reject(f"direction rejected: ttl {ttl} s")
-        if source == "voice":
-            self.voice = Direction(int(du), int(dv), int(dz), source, t, ttl or self.p.voice_timeout, strategy)
+        window = self._accepted[channel]
+        while window and t - window[0] >= 1.0:
+            window.popleft()
+        if len(window) >= self.p.max_direction_rate_hz:
+            self.dropped[channel] += 1
+            return self._reject(f"direction flood: more than {self.p.max_direction_rate_hz:.0f} commands/s "
+                                f"on the {channel} channel, dropped ({self.dropped[channel]} so far)")
+        window.append(t)
+        d = Direction(int(du), int(dv), int(dz), source, t,
+                      ttl or (self.p.voice_timeout if channel == VOICE else self.p.direction_timeout), strategy)
+        if channel == VOICE:
+            self.voice = d
         else:
-            self.predictor = Direction(int(du), int(dv), int(dz), source, t, ttl or self.p.direction_timeout,
-                                       strategy)
+            self.predictor = d
         return True
 
     def set_voice_stop(self, stop: bool) -> None:
@@ -251,119 +330,184 @@ class ControllerCore:
     def set_cleaning_state(self, state: int, lambda_target: float, joint_target, reason: str) -> bool:
         """Map a CleaningState (IDLE=0 ... VERIFYING=5, FAILED=6) onto set_cleaning."""
         if state == 0:
-            return self.set_cleaning(None)
-        if state == 6:
-            return self.set_cleaning(None, hold_reason=f"cleaning failed: {reason}")
-        lam = float(lambda_target) if _finite(lambda_target) else None
-        joints = list(joint_target) if joint_target is not None else []
-        return self.set_cleaning(lam, joints or None,
-                                 hold_reason="" if lam is not None or joints else f"cleaning: {reason}")
+            ok = self.set_cleaning(None)
+        elif state == 6:
+            ok = self.set_cleaning(None, hold_reason=f"cleaning failed: {reason}")
+        else:
+            lam = float(lambda_target) if _finite(lambda_target) else None
+            joints = list(joint_target) if joint_target is not None else []
+            ok = self.set_cleaning(lam, joints or None,
+                                   hold_reason="" if lam is not None or joints else f"cleaning: {reason}")
+        if ok:
+            self.cleaning_state = int(state)
+        return ok
 
-    def trigger_estop(self) -> None:
-        self.estop = True
+    def set_estop(self, pressed: bool) -> None:
+        """The e-stop input: a press latches; a release only allows a later reset."""
+        if pressed:
+            self.estop, self.estop_released, self.reset_refused = True, False, ""
+        else:
+            self.estop_released = True
 
-    def reset(self) -> str:
-        """Explicit reset: clears the e-stop latch and an RCM fault."""
+    def reset(self) -> tuple[bool, str]:
+        """Explicit reset: clears the e-stop latch (once its input reads released) and an RCM fault."""
+        if self.estop and not self.estop_released:
+            self.reset_refused = ("reset refused: the e-stop input still reads pressed "
+                                  "(not heard released since the press)")
+            return False, f"e-stop {self.reset_refused}"
         was = "e-stop" if self.estop else (f"fault ({self.fault})" if self.fault else "nothing")
-        self.estop, self.fault = False, ""
-        return f"reset {was}"
+        self.estop, self.fault, self.reset_refused = False, "", ""
+        return True, f"reset {was}"
+
+    def latches(self) -> dict[str, object]:
+        """What holds the arm now, for diagnostics and for restarted nodes to recover from."""
+        return {"estop": self.estop, "estop_input_released": self.estop_released, "fault": self.fault,
+                "voice_stop": self.voice_stop, "cleaning_state": self.cleaning_state}
 
     # ----- one control cycle ---------------------------------------------------
-    def _hold(self, mode: int, reason: str, **kw) -> Output:
-        self.qdot_prev = np.zeros(self.n)
-        return Output(np.zeros(self.n), mode, reason, "none", **kw)
+    def _brake(self, use_qp: bool, state: dict | None = None) -> tuple[np.ndarray, str]:
+        """The braking command (module docstring): zero once at rest."""
+        v = self.x_prev[: self.n]
+        speed = np.abs(v)
+        if not speed.any() and self.x_prev[-1] == 0.0:
+            return np.zeros(self.n + 1), "at rest"
+        with np.errstate(divide="ignore"):
+            s = max(0.0, 1.0 - float(np.min(np.where(speed > 0, self._a_dt / np.maximum(speed, 1e-300),
+                                                     np.inf))))
+        scaled = s * self.x_prev
+        if s == 0.0:
+            return np.zeros(self.n + 1), "at rest"
+        if use_qp and state is not None:
+            res = self.filter.filter(x_ref=scaled, qdot_prev=self.x_prev[: self.n], **state)
+            if res.ok and np.linalg.norm(res.x[: self.n]) <= np.linalg.norm(v) + 1e-12:
+                return res.x.copy(), "QP"
+        return scaled, "scaled"
+
+    def _held(self, h: _Hold, state: dict | None) -> Output:
+        use_qp = not h.emergency and state is not None
+        x, how = self._brake(use_qp, state)
+        self.x_prev = x
+        reason = h.reason
+        if h.mode == MODE_ESTOP and self.reset_refused:
+            reason = f"{reason} ({self.reset_refused})"
+        if self.clock_note and h.mode == MODE_HOLD:
+            reason = f"{reason} ({self.clock_note})"
+        tip = float(np.linalg.norm(self.kin.J_tip @ x[: self.n])) if state is not None else 0.0
+        return Output(x[: self.n].copy(), h.mode, reason, "none", tip_speed=tip, braking=how, **h.info)
+
+    def brake_on_error(self, reason: str) -> Output:
+        """For a node whose cycle raised, or that is shutting down: brake without the model."""
+        x, how = self._brake(use_qp=False)
+        self.x_prev = x
+        return Output(x[: self.n].copy(), MODE_HOLD, reason, "none", braking=how)
 
     def step(self, t: float) -> Output:
-        if self.estop:
-            return self._hold(MODE_ESTOP, "e-stop latched: reset required")
-        if self.fault:
-            return self._hold(MODE_FAULT, f"fault latched: {self.fault}; reset required")
-        if self.q is None or t - self.q_received > self.p.joint_state_timeout:
-            return self._hold(MODE_HOLD, "joint_states stale")
-        if t - self.image_received > self.p.image_timeout:
-            return self._hold(MODE_HOLD, "image stale")
+        self._observe_clock(t)
+        state = None
+        try:
+            self._check_latches()
+            self._check_fresh(t)
+            state, info = self._pivot_state()
+            target = self._arbitrate(t, state["lam"], info)
+            return self._track(target, state, info)
+        except _Hold as h:
+            return self._held(h, state)
 
+    def _check_latches(self) -> None:
+        if self.estop:
+            raise _Hold(MODE_ESTOP, "e-stop latched: reset required", emergency=True)
+        if self.fault:
+            raise _Hold(MODE_FAULT, f"fault latched: {self.fault}; reset required", emergency=True)
+
+    def _check_fresh(self, t: float) -> None:
+        if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
+            raise _Hold(MODE_HOLD, "joint_states stale")
+        if not _age_ok(t, self.image_received, self.p.image_timeout):
+            raise _Hold(MODE_HOLD, "image stale")
+
+    def _pivot_state(self) -> tuple[dict, dict]:
+        """Kinematics at q, the RCM check (a latched fault past rcm_fault_mm) and the filter's state."""
         self.kin.update(self.q)
         lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
         p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
         rcm_mm = 1000.0 * float(np.linalg.norm(p_rcm - self.trocar))
         if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
             self.fault = f"RCM error {rcm_mm:.2f} mm > {self.p.rcm_fault_mm} mm"
-            return self._hold(MODE_FAULT, self.fault, lam=lam, rcm_error_mm=rcm_mm)
+            raise _Hold(MODE_FAULT, self.fault, emergency=True, lam=lam, rcm_error_mm=rcm_mm)
+        J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
+        state = dict(q=self.q, lam=lam, J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
+                     J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
+        return state, dict(lam=lam, rcm_error_mm=rcm_mm)
 
+    def _arbitrate(self, t: float, lam: float, info: dict) -> dict:
+        """The target of this cycle: source, mode, f, f_d, z_d, lambda_d (or a joint reference)."""
         centre = np.array([self.width / 2.0, self.height / 2.0])
-        tool_ok = (self.tool is not None and t - self.tool.received <= self.p.tool_timeout
+        tool_ok = (self.tool is not None and _age_ok(t, self.tool.received, self.p.tool_timeout)
                    and self.tool.visible and self.tool.confidence >= self.p.min_tool_confidence)
         f = np.array([self.tool.u, self.tool.v]) if tool_ok else centre
         z_d = self.tool.depth if tool_ok and math.isfinite(self.tool.depth) else self.p.z_d
-        info = dict(lam=lam, rcm_error_mm=rcm_mm, feature=tuple(f))
-
-        # Arbitration: pick f_d and lambda_d, or hold.
-        x_ref = None
-        hold_depth = False                               # directions: depth is a task row (ibvs.py)
+        info["feature"] = tuple(f)
         held, self.lam_hold = self.lam_hold, None        # kept only by the direction branch
+        target = dict(f=f, z_d=z_d, x_ref=None, hold_depth=False)
+        if self.voice_stop:
+            raise _Hold(MODE_HOLD, "voice stop: say 'resume'", **info)
         if self.cleaning_hold:
-            return self._hold(MODE_CLEANING, self.cleaning_hold, **info)
+            raise _Hold(MODE_CLEANING, self.cleaning_hold, **info)
         if self.cleaning_q is not None:
             # Restoring the stored pose: joint-space servo; the filter keeps it on the RCM.
-            source, f_d, lam_d, mode = "cleaning", f, lam, MODE_CLEANING
-            x_ref = np.concatenate([self.p.k_joint * (self.cleaning_q - self.q), [0.0]])
-        elif self.cleaning_lambda is not None:
-            source, f_d, lam_d, mode = "cleaning", f, self.cleaning_lambda, MODE_CLEANING
-        elif self.voice_stop:
-            return self._hold(MODE_HOLD, "voice stop: say 'resume'", **info)
-        else:
-            cmd = next((d for d in (self.voice, self.predictor) if d is not None and d.fresh(t)), None)
-            if cmd is not None:
-                # d is camera motion (+u: view moves right), so the feature must move the other way.
-                f_d = f - np.array([self.p.s_u * cmd.du, self.p.s_v * cmd.dv])
-                if cmd.dz != 0 or held is None:
-                    lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
-                    self.lam_hold = lam
-                else:
-                    lam_d = self.lam_hold = held
-                source, mode = cmd.source, MODE_TRACKING
-                hold_depth = True
-            elif self.p.mode == "baseline":
-                if not tool_ok:
-                    why = "tool stale" if self.tool is not None and self.tool.visible else "tool not visible"
-                    return self._hold(MODE_HOLD, why, **info)
-                f_d, lam_d, source, mode = centre, self.lam_d_baseline, "baseline", MODE_TRACKING
-                if np.linalg.norm(f - f_d) < self.p.feature_deadband_px:
-                    f_d = f
+            return dict(target, source="cleaning", mode=MODE_CLEANING, f_d=f, lam_d=lam,
+                        x_ref=np.concatenate([self.p.k_joint * (self.cleaning_q - self.q), [0.0]]))
+        if self.cleaning_lambda is not None:
+            return dict(target, source="cleaning", mode=MODE_CLEANING, f_d=f, lam_d=self.cleaning_lambda)
+        cmd = next((d for d in (self.voice, self.predictor) if d is not None and d.fresh(t)), None)
+        if cmd is not None:
+            # d is camera motion (+u: view moves right), so the feature must move the other way.
+            f_d = f - np.array([self.p.s_u * cmd.du, self.p.s_v * cmd.dv])
+            if cmd.dz != 0 or held is None:
+                lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
+                self.lam_hold = lam
             else:
-                return self._hold(MODE_HOLD, "no fresh direction command", **info)
+                lam_d = self.lam_hold = held
+            return dict(target, source=cmd.source, mode=MODE_TRACKING, f_d=f_d, lam_d=lam_d, hold_depth=True)
+        if self.p.mode == "baseline":
+            if not tool_ok:
+                why = "tool stale" if self.tool is not None and self.tool.visible else "tool not visible"
+                raise _Hold(MODE_HOLD, why, **info)
+            f_d = f if np.linalg.norm(f - centre) < self.p.feature_deadband_px else centre
+            return dict(target, source="baseline", mode=MODE_TRACKING, f_d=f_d, lam_d=self.lam_d_baseline)
+        raise _Hold(MODE_HOLD, "no fresh direction command", **info)
 
-        law = None
+    def _track(self, target: dict, state: dict, info: dict) -> Output:
+        """Law (unless the target is a joint reference), filter, and the vetoes on its answer."""
+        f, f_d, lam_d, lam = target["f"], target["f_d"], target["lam_d"], state["lam"]
+        info = dict(info, feature_desired=tuple(f_d), lam_d=lam_d)
+        law, x_ref = None, target["x_ref"]
         if x_ref is None:
             jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
                   if self.p.gains.k_joint_limits > 0 else {})
-            if hold_depth:
+            if target["hold_depth"]:
                 jl["hold_depth"] = True
-            law = self.law.compute(self.kin, self.K, f, f_d, z_d, lam, lam_d, self.trocar, **jl)
+            law = self.law.compute(self.kin, self.K, f, f_d, target["z_d"], lam, lam_d, self.trocar, **jl)
             x_ref = np.concatenate([law.qdot, [law.lam_dot]])
-        J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
-        res = self.filter.filter(x_ref=x_ref, q=self.q, qdot_prev=self.qdot_prev, lam=lam,
-                                 J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
-                                 J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
+        res = self.filter.filter(x_ref=x_ref, qdot_prev=self.x_prev[: self.n], **state)
         if not res.ok:
-            # Zero, not the filter's decelerating ramp: a ramp that the solver could not make
-            # consistent with the RCM drags the shaft through the abdominal wall (measured:
-            # 2.3 mm in 5 cycles); stopping now keeps the pivot.
-            return self._hold(MODE_HOLD, f"safety filter: {res.status}", feature_desired=tuple(f_d),
-                              lam_d=lam_d, qp_ok=False, qp_max_violation=res.max_violation, **info)
+            # Brake from the last feasible command (scaled: consistent with the pivot), not the
+            # filter's joint-space ramp, which dragged the shaft 2.3 mm through the wall in 5 cycles.
+            self.x_prev = self._brake(use_qp=False)[0]
+            return Output(self.x_prev[: self.n].copy(), MODE_HOLD, f"safety filter: {res.status}", "none",
+                          qp_ok=False, qp_max_violation=res.max_violation, braking="scaled", **info)
         qdot = res.x[: self.n]
         if law is not None:
             # Never let the filter's nearest feasible command work against the task (near a
             # joint limit it can: the projection is in joint space): hold instead.
             e_f = np.asarray(f_d) - f
             if np.linalg.norm(e_f) > self.p.feature_deadband_px and float(law.J[:2, : self.n] @ qdot @ e_f) < 0:
-                return self._hold(MODE_HOLD, "safety filter: its command would move the view away from the target",
-                                  feature_desired=tuple(f_d), lam_d=lam_d, **info)
+                raise _Hold(MODE_HOLD, "safety filter: its command would move the view away from the target",
+                            **info)
             if x_ref[-1] * res.x[-1] < 0 and abs(x_ref[-1]) > 0.01 and abs(res.x[-1]) > 0.002:
-                return self._hold(MODE_HOLD, "safety filter: its command would reverse the depth motion",
-                                  feature_desired=tuple(f_d), lam_d=lam_d, **info)
-        self.qdot_prev = qdot
-        return Output(qdot, mode, "", source, feature_desired=tuple(f_d), lam_d=lam_d,
+                raise _Hold(MODE_HOLD, "safety filter: its command would reverse the depth motion", **info)
+        self.x_prev = res.x.copy()
+        self.clock_note = ""
+        return Output(qdot.copy(), target["mode"], "", target["source"],
                       tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,
                       qp_max_violation=res.max_violation, **info)
