@@ -48,7 +48,9 @@ class LensCleaningSupervisor(Node):
             self,
             **ROBOT_PARAMS,
             trigger_hold_s=d.trigger_hold_s, retract_lambda=d.retract_lambda,
-            retract_tolerance=d.retract_tolerance, wait_timeout_s=d.wait_timeout_s,
+            retract_tolerance=d.retract_tolerance, retract_timeout_s=d.retract_timeout_s,
+            wait_timeout_s=d.wait_timeout_s, reinsert_timeout_s=d.reinsert_timeout_s,
+            restore_timeout_s=d.restore_timeout_s,
             restore_pos_tol_m=d.restore_pos_tol_m, restore_ang_tol_deg=d.restore_ang_tol_deg,
             verify_s=d.verify_s, verify_timeout_s=d.verify_timeout_s, max_attempts=d.max_attempts,
             update_rate=20.0, image_topic=topics.IMAGE, joint_states_topic=topics.JOINT_STATES,
@@ -59,7 +61,9 @@ class LensCleaningSupervisor(Node):
                               p["scope_tip_frame"], p["camera_frame"])
         self.core = LensCleaningCore(cl.CleaningParams(
             trigger_hold_s=p["trigger_hold_s"], retract_lambda=p["retract_lambda"],
-            retract_tolerance=p["retract_tolerance"], wait_timeout_s=p["wait_timeout_s"],
+            retract_tolerance=p["retract_tolerance"], retract_timeout_s=p["retract_timeout_s"],
+            wait_timeout_s=p["wait_timeout_s"], reinsert_timeout_s=p["reinsert_timeout_s"],
+            restore_timeout_s=p["restore_timeout_s"],
             scope_length_m=p["scope_length"], restore_pos_tol_m=p["restore_pos_tol_m"],
             restore_ang_tol_deg=p["restore_ang_tol_deg"], verify_s=p["verify_s"],
             verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])), kin, p["trocar_xyz"],

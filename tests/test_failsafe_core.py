@@ -127,14 +127,20 @@ def test_clock_going_back_resets_freshness_and_holds_until_fresh_input():
     t_back = 5.0                                    # /clock rewound by a looping bag
     out = c.step(t_back)
     assert out.mode == MODE_HOLD and "clock went back" in out.reason
-    assert out.reason.startswith("joint_states stale")
-    # old samples do not look fresh on the rewound clock, however long we wait
-    for j in range(1, 30):
+    assert out.reason.startswith("resynchronising")
+    # old samples do not look fresh on the rewound clock, however long we wait; and even fresh
+    # ones wait out one staleness window on the new timeline
+    for j in range(1, 60):
         c.set_image(t_back + j * DT, CAM.width, CAM.height)
-        assert c.step(t_back + j * DT).mode == MODE_HOLD
+        if j < 10:
+            c.set_joint_state(t_back + j * DT, ROBOT["joint_names"], plant.q)
+            c.set_tool(t_back + j * DT, True, *plant.tip_pixel(), 0.9)
+        out = c.step(t_back + j * DT)
+        assert out.mode == MODE_HOLD, j
+        assert out.reason.startswith("resynchronising" if j < 30 else "joint_states stale")
     # fresh inputs on the new timeline: tracking resumes (resynchronised)
-    feed(c, t_back + 0.5, q=plant.q, tool=plant.tip_pixel())
-    out = c.step(t_back + 0.5)
+    feed(c, t_back + 0.6, q=plant.q, tool=plant.tip_pixel())
+    out = c.step(t_back + 0.6)
     assert out.mode == MODE_TRACKING and "clock" not in out.reason
     assert c.clock_jumps == 1
 

@@ -24,7 +24,8 @@ because it can leave the RCM (measured: 2.3 mm in 5 cycles).
 
 Freshness is judged on the time the node passes in; when that time goes backwards
 (a wall-clock step, a looping bag's /clock) every input is reset to stale, so old data
-never looks fresh, and the controller holds until fresh input arrives.
+never looks fresh, and the controller holds for one staleness window on the new timeline
+(resynchronising) and until fresh input arrives.
 """
 from __future__ import annotations
 
@@ -219,6 +220,7 @@ class ControllerCore:
         self.t_last = -math.inf
         self.clock_note = ""               # set when time went backwards, until motion resumes
         self.clock_jumps = 0
+        self.resync_until = -math.inf
         self.x_prev = np.zeros(self.n + 1)  # the last command sent, [qdot; lam_dot]
         self._a_dt = self.filter._a_max * self.filter.dt
         self._accepted = {VOICE: deque(), PREDICTOR: deque()}
@@ -239,6 +241,9 @@ class ControllerCore:
             self.clock_jumps += 1
             self.clock_note = f"clock went back {self.t_last - t:.3f} s: inputs reset to stale"
             self.rejections.append(f"clock: {self.clock_note}")
+            # hold for one staleness window on the new timeline, so nothing stamped on the old one
+            # (still in a queue) can count as fresh
+            self.resync_until = t + max(self.p.joint_state_timeout, self.p.image_timeout, self.p.tool_timeout)
             self.q_received = self.image_received = -math.inf
             self.tool = self.predictor = self.voice = None
             self.lam_hold = None
@@ -420,6 +425,8 @@ class ControllerCore:
             raise _Hold(MODE_FAULT, f"fault latched: {self.fault}; reset required", emergency=True)
 
     def _check_fresh(self, t: float) -> None:
+        if t < self.resync_until:
+            raise _Hold(MODE_HOLD, "resynchronising")
         if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
             raise _Hold(MODE_HOLD, "joint_states stale")
         if not _age_ok(t, self.image_received, self.p.image_timeout):
