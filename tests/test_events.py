@@ -21,8 +21,6 @@ from offline.events.representation import FEATURE_NAMES, STATE_DIM, Event, norma
 from offline.events.visibility import detect_visibility, visibility_score
 from lapcam_nodes.core.view_quality import ViewQualityParams
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
-VIDEO = REAL / "cholec_smoke_1000f_256px.mp4"
 FPS = 30.0
 
 
@@ -398,23 +396,21 @@ def test_truncated_bag_clear_error(tiny_bag, tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ real data
-@pytest.mark.skipif(not (REAL / "smoke_pairs").is_dir(), reason="real data not available")
-def test_smoke_pairs_ranked_by_visibility_score():
+def test_smoke_pairs_ranked_by_visibility_score(realdata):
     worse = 0
     for n in range(1, 26):
-        sm = cv2.imread(str(REAL / "smoke_pairs" / "smoky" / f"{n}.jpg"))[:, :, ::-1]
-        cl = cv2.imread(str(REAL / "smoke_pairs" / "clear" / f"{n}.jpg"))[:, :, ::-1]
+        sm = cv2.imread(str(realdata / "smoke_pairs" / "smoky" / f"{n}.jpg"))[:, :, ::-1]
+        cl = cv2.imread(str(realdata / "smoke_pairs" / "clear" / f"{n}.jpg"))[:, :, ::-1]
         worse += visibility_score(np.ascontiguousarray(sm)) < visibility_score(np.ascontiguousarray(cl))
     assert worse == 25
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.skipif(not VIDEO.is_file(), reason="real video not available")
-def test_real_video_smoky_stretch_gives_visibility_event():
+def test_real_video_smoky_stretch_gives_visibility_event(realdata):
     from offline.events.parse import parse_video
 
     start = 190                                   # frames 190-309: a smoke puff over frames ~237-258
-    res = parse_video(VIDEO, start_frame=start, max_frames=120)
+    res = parse_video(realdata / "cholec_smoke_1000f_256px.mp4", start_frame=start, max_frames=120)
     fps = res.info["fps"]
     assert fps == pytest.approx(33.33, abs=0.1)
     cuts = [start + int(i) - 1 for i in np.flatnonzero(res.signals.cut)]
