@@ -37,7 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from lapcam_nodes.common import declare
+from lapcam_nodes.common import OK, WARN, Health, declare
 from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagWriter
 from offline.bag.writer import qos_from_rclpy
@@ -115,8 +115,16 @@ class BagRecorder(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p["discovery_period"], self.discover, clock=steady)
         self.create_timer(float(p["flush_period"]), self.writer.flush, clock=steady)
+        Health(self, self.health)
         self.get_logger().info(f"recording {'all topics' if self.want_all else sorted(self.want)} "
                                f"to {p['output']}")
+
+    def health(self):
+        gaps = sum(s.gaps for s in self.stats.values() if s.published is not None)
+        lost = sum(s.lost_events for s in self.stats.values())
+        n = sum(s.recorded for s in self.stats.values())
+        return ((WARN if gaps or lost else OK), f"{n} messages on {len(self.stats)} topics to {self.output}",
+                dict(messages=n, topics=len(self.stats), dropped=gaps, dds_lost=lost))
 
     def wanted(self, topic: str) -> bool:
         if any(r.match(topic) for r in self.exclude):

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from lapcam_nodes import topics
-from lapcam_nodes.common import CAMERA_PARAMS, SENSOR_QOS, declare, resolve_path, run
+from lapcam_nodes.common import OK, WARN, Health, RateMeter, CAMERA_PARAMS, SENSOR_QOS, declare, resolve_path, run
 from lapcam_nodes.image_codec import camera_info, rgb_to_image, validate_image
 from sim.camera_model import CameraModel
 
@@ -35,6 +35,11 @@ class CameraStream(Node):
         self.info_pub = self.create_publisher(CameraInfo, p["camera_info_topic"], SENSOR_QOS)
         self.published = 0
         self.rejected = 0
+        self.rate = RateMeter()
+        Health(self, lambda: ((OK if self.rate.rate() > 0 else WARN),
+                              f"{self.rate.rate():.1f} frames/s ({self.p['source']})",
+                              dict(published=self.published, rejected=self.rejected,
+                                   rate_hz=f"{self.rate.rate():.1f}")))
         self.cap = None
         if p["source"] == "topic":
             self.create_subscription(Image, p["input_topic"], self.on_image, SENSOR_QOS)
@@ -56,6 +61,7 @@ class CameraStream(Node):
         self.image_pub.publish(msg)
         self.info_pub.publish(info)
         self.published += 1
+        self.rate.tick()
 
     def on_image(self, msg: Image):
         try:

@@ -1,20 +1,21 @@
 """tool_tracker: instrument-tip pixel, confidence and visibility from each image.
 
 Wraps lapcam_nodes.core.tool_tracker.ToolTipTracker. The observation carries the
-image's stamp, so the controller can tell a fresh tip on a stale image. Frames
-that fail validation are logged and produce no observation (the controller then
-holds once its tool timeout passes).
+image's header (stamp and frame). Frames that fail validation are logged and produce
+no observation (the controller then holds once its tool timeout passes). Health on
+/diagnostics: frame rate, tracking latency, share of frames with the tip visible.
 """
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from lapcam_msgs.msg import ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import SENSOR_QOS, declare, run, stamp_to_sec
+from lapcam_nodes.common import OK, SENSOR_QOS, WARN, Health, RateMeter, declare, run, stamp_to_sec
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
 from lapcam_nodes.image_codec import image_to_rgb
 
@@ -26,14 +27,29 @@ class ToolTrackerNode(Node):
         self.tracker = ToolTipTracker(TrackerParams())
         self.pub = self.create_publisher(ToolObservation, p["tool_topic"], SENSOR_QOS)
         self.create_subscription(Image, p["image_topic"], self.on_image, SENSOR_QOS)
+        self.frames, self.visible, self.rejected = RateMeter(), RateMeter(), 0
+        Health(self, self.report)
+
+    def report(self):
+        rate, vis = self.frames.rate(), self.visible.rate()
+        share = vis / rate if rate > 0 else 0.0
+        return ((OK if rate > 0 else WARN), f"{rate:.1f} frames/s, tip visible in {100 * share:.0f} %",
+                dict(rate_hz=f"{rate:.1f}", latency_ms_p50=f"{self.frames.latency_ms(50):.1f}",
+                     latency_ms_p99=f"{self.frames.latency_ms(99):.1f}", visible_share=f"{share:.2f}",
+                     rejected=self.rejected))
 
     def on_image(self, msg: Image):
+        t0 = time.perf_counter()
         try:
             rgb = image_to_rgb(msg)
             det = self.tracker.update(rgb, stamp_to_sec(msg.header.stamp))
         except ValueError as e:
+            self.rejected += 1
             self.get_logger().warning(f"frame rejected: {e}", throttle_duration_sec=1.0)
             return
+        self.frames.tick(1e3 * (time.perf_counter() - t0))
+        if det.visible:
+            self.visible.tick()
         out = ToolObservation()
         out.header = msg.header
         out.visible = bool(det.visible)

@@ -32,7 +32,8 @@ from std_msgs.msg import Float64MultiArray
 
 from lapcam_msgs.msg import SimTruth
 from lapcam_nodes import topics
-from lapcam_nodes.common import CAMERA_PARAMS, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, declare, resolve_path
+from lapcam_nodes.common import (CAMERA_PARAMS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare,
+                                 resolve_path)
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
 from sim.camera_model import CameraModel
 from sim.world import SimWorld, WorldConfig
@@ -81,6 +82,10 @@ class SimNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, p["camera_info_topic"], SENSOR_QOS)
         self.truth_pub = self.create_publisher(SimTruth, p["truth_topic"], RELIABLE_QOS)
         self.create_subscription(Float64MultiArray, p["command_topic"], self.on_command, RELIABLE_QOS)
+        Health(self, lambda: ((WARN if self.watchdog_on else OK),
+                              "command watchdog braking" if self.watchdog_on else f"t = {self.world.t:.2f} s",
+                              dict(sim_time=f"{self.world.t:.3f}", frames=self.frames, commands=self.cmd_count,
+                                   watchdog_trips=self.watchdog_trips)))
         self.get_logger().info(f"scenario {p['scenario']} seed {p['seed']}, "
                                f"{'sim time, lockstep' if self.sim_time and p['lockstep'] else 'wall time'}, "
                                f"camera {self.cam.width}x{self.cam.height} at {p['camera_rate']:.0f} Hz")
