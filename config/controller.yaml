@@ -22,6 +22,8 @@
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
     max_direction_rate_hz: 50.0  # direction commands accepted per second and channel (predictor topic,
                                  # voice topic); more is a flood: dropped, counted, logged once a second
+    cleaning_timeout: 1.0        # s: an active CleaningState not re-announced within this holds
+                                 # (the supervisor re-announces it at its update rate while active)
     shutdown_brake_s: 1.0        # on SIGINT/SIGTERM: brake to rest at the acceleration limit (at most
                                  # this long), then send zero, then exit
     heartbeat_topic: /lapcam/controller/heartbeat   # std_msgs/UInt64, one per cycle, for the arm side

@@ -74,7 +74,10 @@ class IbvsRcmControllerNode(Node):
         self.last_error = ""
         self.heartbeat = 0
         self.out = None
-        self.cycles = RateMeter()
+        self.cycles = RateMeter(60.0)      # compute time per cycle (figures over the last minute)
+        self.periods = RateMeter(60.0)     # wall time between cycles
+        self.missed = 0                    # cycles later than 1.5 periods
+        self._t_prev_cycle: float | None = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, p["command_topic"], RELIABLE_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, p["status_topic"], RELIABLE_QOS)
         self.heartbeat_pub = self.create_publisher(UInt64, p["heartbeat_topic"], RELIABLE_QOS)
@@ -141,7 +144,7 @@ class IbvsRcmControllerNode(Node):
             self.get_logger().info("e-stop input released: a reset may now clear the latch")
 
     def on_cleaning(self, msg: CleaningState):
-        self.core.set_cleaning_state(msg.state, msg.lambda_target, msg.joint_target, msg.reason)
+        self.core.set_cleaning_state(msg.state, msg.lambda_target, msg.joint_target, msg.reason, now_sec(self))
         self._log_rejections()
 
     def on_reset(self, _req, resp):
@@ -152,6 +155,11 @@ class IbvsRcmControllerNode(Node):
     # ----- cycle -----------------------------------------------------------------
     def on_timer(self):
         t0 = time.perf_counter()
+        if self._t_prev_cycle is not None:
+            period = t0 - self._t_prev_cycle
+            self.periods.tick(1e3 * period)
+            self.missed += period > 1.5 * self.dt
+        self._t_prev_cycle = t0
         try:
             out = self.core.step(now_sec(self))
         except Exception as e:  # hold and report; the loop must not stop silently
@@ -210,7 +218,10 @@ class IbvsRcmControllerNode(Node):
             level = OK
         msg = "starting" if out is None else (out.reason or f"tracking ({out.source})")
         values = dict(latches, rate_hz=f"{self.cycles.rate():.1f}", compute_ms_p50=f"{self.cycles.latency_ms(50):.2f}",
-                      compute_ms_p99=f"{self.cycles.latency_ms(99):.2f}", cycle_errors=self.cycle_errors,
+                      compute_ms_p99=f"{self.cycles.latency_ms(99):.2f}",
+                      period_ms_p50=f"{self.periods.latency_ms(50):.2f}",
+                      period_ms_p99=f"{self.periods.latency_ms(99):.2f}", missed_deadlines=self.missed,
+                      cycle_errors=self.cycle_errors,
                       last_error=self.last_error, clock_jumps=c.clock_jumps,
                       dropped_predictor=c.dropped[PREDICTOR], dropped_voice=c.dropped[VOICE],
                       braking=out.braking if out is not None else "", heartbeat=self.heartbeat)

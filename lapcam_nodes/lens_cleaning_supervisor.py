@@ -157,15 +157,19 @@ class LensCleaningSupervisor(Node):
         self._last_tick = now
         if self.voice_stop:
             self.paused_s += dt                # the surgeon's stop: nothing advances or starts
-            return
-        if self.q is None or not self.recovered:
-            return
+        elif self.q is not None and self.recovered:
+            self._update(now)
+        if self.core.state != cl.IDLE:
+            self.publish_state()               # re-announced while active: the controller holds if it stops
+
+    def _update(self, now: float):
         self.out = self.core.update(now - self.paused_s, self.q, self.confirmed)
         if self.core.state != cl.WAITING:
             self.confirmed = False
         if self.out.transition or self.core.state != self.last_state:
             self.get_logger().info(f"cleaning: {self.out.state_name}: {self.out.reason}")
-            self.publish_state()
+            if self.core.state == cl.IDLE:
+                self.publish_state()
         self.last_state = self.core.state
 
     def report(self):

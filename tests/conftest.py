@@ -25,6 +25,10 @@ def realdata() -> Path:
     return REALDATA
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "realdata: reads the real recordings (LAPCAM_REALDATA, default ../shared/realdata)")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if "realdata" in getattr(item, "fixturenames", ()):

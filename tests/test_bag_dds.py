@@ -316,9 +316,12 @@ def test_sigterm_closes_bag_cleanly(node, procs, tmp_path):
     wait_on_disk(n, ex, bag, len(sent), 20, rec)
     assert rec.stop(signal.SIGTERM) == 0
     r = BagReader(bag)
-    assert r.complete and r.check(verify=True).ok and r.message_count == len(sent)
+    # "all" also records the recorder's own /diagnostics
+    chatter = sum(1 for _ in r.messages(["/chatter"]))
+    assert r.complete and r.check(verify=True).ok and chatter == len(sent)
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert meta["message_count"] == len(sent) and "lapcam.provisional" not in meta["custom_data"]
+    assert meta["message_count"] == r.message_count and "lapcam.provisional" not in meta["custom_data"]
+    assert {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]} <= {"/chatter", "/diagnostics"}
     got = anyreader_messages(bag)
     assert [m.data for tp, _, m in got if tp == "/chatter"] == [s.data for _, s in sent]
     assert f"/chatter={len(sent)} of {len(sent)} published" in logtext(rec)

@@ -62,6 +62,7 @@ class ControllerParams:
     lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
     rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
     max_direction_rate_hz: float = 50.0  # per channel (predictor, voice); more is a flood: dropped
+    cleaning_timeout: float = 1.0      # s: an active cleaning state older than this holds (supervisor silent)
     k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
     gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
     limits: SafetyLimits = field(default_factory=SafetyLimits)
@@ -74,7 +75,7 @@ def param_defaults() -> dict:
     out = {k: getattr(d, k) for k in (
         "rate_hz", "mode", "joint_state_timeout", "image_timeout", "tool_timeout", "direction_timeout",
         "voice_timeout", "min_tool_confidence", "z_d", "feature_deadband_px", "s_u", "s_v", "s_z_mm",
-        "lambda_desired", "rcm_fault_mm", "max_direction_rate_hz", "k_joint")}
+        "lambda_desired", "rcm_fault_mm", "max_direction_rate_hz", "cleaning_timeout", "k_joint")}
     out.update(k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, lambda_weight=g.lambda_weight,
                k_joint_limits=g.k_joint_limits, damping=g.damping)
     out.update({"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
@@ -213,6 +214,7 @@ class ControllerCore:
         self.cleaning_q: np.ndarray | None = None
         self.cleaning_hold = ""
         self.cleaning_state = 0            # the CleaningState being obeyed (reported, for recovery)
+        self.cleaning_received: float | None = None  # node time of that state (None: not tracked)
         self.estop = False
         self.estop_released = True         # e-stop input heard released since the last press
         self.reset_refused = ""
@@ -246,6 +248,8 @@ class ControllerCore:
             self.resync_until = t + max(self.p.joint_state_timeout, self.p.image_timeout, self.p.tool_timeout)
             self.q_received = self.image_received = -math.inf
             self.tool = self.predictor = self.voice = None
+            if self.cleaning_received is not None:
+                self.cleaning_received = -math.inf
             self.lam_hold = None
             for q in self._accepted.values():
                 q.clear()
@@ -332,8 +336,10 @@ class ControllerCore:
         self.cleaning_lambda, self.cleaning_q, self.cleaning_hold = lambda_target, joint_target, hold_reason
         return True
 
-    def set_cleaning_state(self, state: int, lambda_target: float, joint_target, reason: str) -> bool:
-        """Map a CleaningState (IDLE=0 ... VERIFYING=5, FAILED=6) onto set_cleaning."""
+    def set_cleaning_state(self, state: int, lambda_target: float, joint_target, reason: str,
+                           t: float | None = None) -> bool:
+        """Map a CleaningState (IDLE=0 ... VERIFYING=5, FAILED=6) onto set_cleaning. With ``t``
+        (the node), an active state that is not re-announced within cleaning_timeout holds."""
         if state == 0:
             ok = self.set_cleaning(None)
         elif state == 6:
@@ -345,6 +351,9 @@ class ControllerCore:
                                    hold_reason="" if lam is not None or joints else f"cleaning: {reason}")
         if ok:
             self.cleaning_state = int(state)
+            if t is not None:
+                self._observe_clock(t)
+                self.cleaning_received = t
         return ok
 
     def set_estop(self, pressed: bool) -> None:
@@ -458,6 +467,9 @@ class ControllerCore:
         target = dict(f=f, z_d=z_d, x_ref=None, hold_depth=False)
         if self.voice_stop:
             raise _Hold(MODE_HOLD, "voice stop: say 'resume'", **info)
+        if (self.cleaning_state != 0 and self.cleaning_received is not None
+                and not _age_ok(t, self.cleaning_received, self.p.cleaning_timeout)):
+            raise _Hold(MODE_CLEANING, "cleaning supervisor silent: holding", **info)
         if self.cleaning_hold:
             raise _Hold(MODE_CLEANING, self.cleaning_hold, **info)
         if self.cleaning_q is not None:
