@@ -20,8 +20,9 @@
     s_z_mm: 5.0                  # mm of insertion change per depth step
     lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
-    max_direction_rate_hz: 50.0  # direction commands accepted per second and channel (predictor topic,
-                                 # voice topic); more is a flood: dropped, counted, logged once a second
+    max_direction_rate_hz: 200.0 # per channel (predictor topic, voice topic): a command closer than
+                                 # 1/rate to the last accepted one is a flood: dropped, counted, logged
+                                 # once a second (streams at the 100 Hz control rate pass)
     cleaning_timeout: 1.0        # s: an active CleaningState not re-announced within this holds
                                  # (the supervisor re-announces it at its update rate while active)
     shutdown_brake_s: 1.0        # on SIGINT/SIGTERM: brake to rest at the acceleration limit (at most

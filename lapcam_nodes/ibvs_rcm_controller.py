@@ -24,6 +24,7 @@ import time
 import traceback
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Bool, Float64MultiArray, UInt64
@@ -204,6 +205,7 @@ class IbvsRcmControllerNode(Node):
                 time.sleep(self.dt)
             if not self.position_mode:
                 self.cmd_pub.publish(Float64MultiArray(data=[0.0] * len(self.joint_names)))
+            self.cmd_pub.wait_for_all_acked(Duration(seconds=0.5))   # delivered before the process ends
         except Exception as e:  # the context may already be gone (external shutdown)
             print(f"ibvs_rcm_controller: could not send the final stop: {e}")
 

@@ -37,7 +37,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -419,7 +418,7 @@ def main() -> int:
                          "under SCHED_FIFO at this priority (0: skip)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "bags.txt"))
     args = ap.parse_args()
-    from dds_utils import claim_domain_id, ros_env
+    from lapcam_nodes.launch import claim_domain_id, ros_env
 
     env = ros_env(claim_domain_id())
     env.pop("LAPCAM_LOGDIR", None)

@@ -6,90 +6,11 @@ Processes started here are stopped by their id (process group) when the test end
 """
 from __future__ import annotations
 
-import fcntl
-import os
-import random
-import signal
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 from typing import Callable
 
-REPO = Path(__file__).resolve().parent.parent
-_LOCK_HANDLE = None
-
-
-def claim_domain_id() -> int:
-    """Take a domain id no other live test run holds (lock released at exit)."""
-    global _LOCK_HANDLE
-    if _LOCK_HANDLE is not None:
-        return int(os.environ["ROS_DOMAIN_ID"])
-    ids = list(range(1, 101))
-    random.Random(os.getpid() ^ int(time.time())).shuffle(ids)
-    for i in ids:
-        f = open(Path(tempfile.gettempdir()) / f"lapcam-ros-domain-{i}.lock", "w")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.close()
-            continue
-        _LOCK_HANDLE = f
-        return i
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
-
-
-def ros_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(
-        ROS_DOMAIN_ID=str(domain_id),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_localhost.xml"),
-        RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
-        PYTHONUNBUFFERED="1",
-        PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
-    )
-    return env
-
-
-class NodeProcess:
-    """A node (or any command) in its own process group, stopped by its id."""
-
-    def __init__(self, args: list[str], env: dict[str, str], log_dir: Path, name: str):
-        self.name = name
-        self.log_path = Path(log_dir) / f"{name}.log"
-        self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(args, env=env, cwd=REPO, stdout=self._log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
-
-    @classmethod
-    def module(cls, module: str, ros_args: list[str], env, log_dir, name=None):
-        args = [sys.executable, "-m", module, "--ros-args", *ros_args]
-        return cls(args, env, log_dir, name or module.rsplit(".", 1)[-1])
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def log(self) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text(errors="replace")
-
-    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            for s, wait in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-                try:
-                    os.killpg(self.proc.pid, s)
-                except ProcessLookupError:
-                    break
-                try:
-                    self.proc.wait(wait)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-        self._log.close()
-        return self.proc.returncode
+# One implementation of the domain claim and of node processes, shared with the scripts.
+from lapcam_nodes.launch import REPO, NodeProcess, claim_domain_id, ros_env  # noqa: F401
 
 
 def wait_until(node, executor, predicate: Callable[[], bool], timeout: float, what: str) -> None:

@@ -148,13 +148,16 @@ def test_clock_going_back_resets_freshness_and_holds_until_fresh_input():
 def test_direction_flood_is_rate_limited_per_channel():
     c = make(mode="predictor")
     feed(c, 0.0)
-    accepted = sum(c.set_direction(0.0 + i * 1e-4, 1, 0, 0, "predictor") for i in range(10_000))
-    assert accepted == c.p.max_direction_rate_hz
+    accepted = sum(c.set_direction(0.0 + i * 1e-4, 1, 0, 0, "predictor") for i in range(10_000))  # 10 kHz for 1 s
+    assert accepted == pytest.approx(c.p.max_direction_rate_hz, abs=1)
     assert c.dropped["predictor"] == 10_000 - accepted
+    # a stream at the control rate (100 Hz) passes untouched
+    c2 = make(mode="predictor")
+    assert all(c2.set_direction(k * DT, 1, 0, 0, "predictor") for k in range(300))
     assert any("flood" in r for r in c.rejections)
     # the voice channel has its own budget: a predictor flood does not silence the surgeon
     assert c.set_direction(0.5, 0, 1, 0, "voice")
-    # a second later the predictor channel accepts again
+    # once the flood stops the predictor channel accepts again
     assert c.set_direction(1.5, 1, 0, 0, "predictor")
 
 

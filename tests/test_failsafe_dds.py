@@ -180,7 +180,9 @@ def test_restarted_supervisor_keeps_a_failed_cleaning_until_acknowledged(tmp_pat
                f"the new supervisor's state (log: {sup2.log()[-1000:]})")
     assert all(m.state == CleaningState.FAILED for m in states[n_states:]), [m.state for m in states[n_states:]]
     assert "restarted" in states[-1].reason
-    assert all(s.reason.startswith("cleaning failed") for s in rig.status[k:])
+    # held throughout: first on the dead supervisor's FAILED, then "supervisor silent", then the new FAILED
+    assert all(s.mode != 1 for s in rig.status[k:]), {s.reason for s in rig.status[k:]}
+    assert {s.reason.split(":")[0] for s in rig.status[k:]} <= {"cleaning failed", "cleaning supervisor silent"}
 
     ack = rig.node.create_client(Trigger, topics.CLEANING_ACK)
     assert ack.wait_for_service(timeout_sec=20)
@@ -245,4 +247,44 @@ def test_command_watchdog_brakes_when_commands_stop(tmp_path, procs, ros_context
     tail = np.array(out[k - 1:])
     assert np.abs(np.diff(tail, axis=0)).max() <= 2.0 / 100.0 + 1e-9
     assert "braking to rest" in wd.log()
+    node.destroy_node()
+
+
+def test_sim_watchdog_brakes_the_arm_when_commands_stop(tmp_path, procs, ros_context):
+    """What a kill -9 of the controller leaves: no command at all. The sim, standing in for the
+    arm's driver, must brake to rest at its watchdog deceleration, not keep the last command."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS, stamp_to_sec
+
+    sim = NodeProcess.module("sim.sim_node", ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
+                                              "-p", "width:=160", "-p", "height:=120", "--params-file", "config/sim.yaml",
+                                              "-p", "use_wall_time:=true", "-p", "camera_rate:=2.0",
+                                              "-p", "publish_truth:=false"], dict(os.environ), tmp_path, "sim")
+    procs.append(sim)
+    ctx, ex = ros_context
+    node = Node("controller_stand_in", context=ctx)
+    ex.add_node(node)
+    js: list = []
+    node.create_subscription(JointState, topics.JOINT_STATES,
+                             lambda m: js.append((stamp_to_sec(m.header.stamp), np.array(m.velocity))), SENSOR_QOS)
+    pub = node.create_publisher(Float64MultiArray, topics.VELOCITY_COMMAND, RELIABLE_QOS)
+    wait_until(node, ex, lambda: pub.get_subscription_count() > 0 and js, 60, f"the sim (log: {sim.log()[-1500:]})")
+    cmd = Float64MultiArray(data=[0.15, -0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    timer = node.create_timer(0.01, lambda: pub.publish(cmd))
+    wait_until(node, ex, lambda: np.allclose(js[-1][1], cmd.data, atol=1e-6), 20, "the arm moving")
+    timer.cancel()                              # the controller dies: nothing more arrives
+    k = len(js)
+    wait_until(node, ex, lambda: len(js) > k + 5 and not js[-1][1].any(), 20, "the arm at rest")
+    v = np.array([x[1] for x in js[k - 1:]])
+    t = np.array([x[0] for x in js[k - 1:]])
+    # one message per 10 ms physics step (wall stamps jitter; a dropped message spans two steps)
+    n_steps = np.maximum(1, np.round(np.diff(t) / 0.01))
+    dv = np.abs(np.diff(v, axis=0)).max(axis=1)
+    assert np.all(dv <= n_steps * 2.0 * 0.01 + 1e-9), f"watchdog braking: steps {dv.max():.4f} rad/s"
+    assert len(v) >= 4, "braking from 0.15 rad/s at 2 rad/s^2 takes several steps"
+    assert "command watchdog: no command" in sim.log()
     node.destroy_node()

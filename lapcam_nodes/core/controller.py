@@ -30,7 +30,6 @@ never looks fresh, and the controller holds for one staleness window on the new 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -61,7 +60,8 @@ class ControllerParams:
     s_z_mm: float = 5.0                # mm of insertion per depth step
     lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
     rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
-    max_direction_rate_hz: float = 50.0  # per channel (predictor, voice); more is a flood: dropped
+    max_direction_rate_hz: float = 200.0  # per channel (predictor, voice): commands closer together
+                                          # than 1/rate are a flood: dropped, counted, logged
     cleaning_timeout: float = 1.0      # s: an active cleaning state older than this holds (supervisor silent)
     k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
     gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
@@ -225,7 +225,7 @@ class ControllerCore:
         self.resync_until = -math.inf
         self.x_prev = np.zeros(self.n + 1)  # the last command sent, [qdot; lam_dot]
         self._a_dt = self.filter._a_max * self.filter.dt
-        self._accepted = {VOICE: deque(), PREDICTOR: deque()}
+        self._accepted = {VOICE: -math.inf, PREDICTOR: -math.inf}   # time of the last accepted command
         self.dropped = {VOICE: 0, PREDICTOR: 0}
         self.rejections: list[str] = []   # drained by the node into its log
 
@@ -251,8 +251,7 @@ class ControllerCore:
             if self.cleaning_received is not None:
                 self.cleaning_received = -math.inf
             self.lam_hold = None
-            for q in self._accepted.values():
-                q.clear()
+            self._accepted = dict.fromkeys(self._accepted, -math.inf)
             self.t_last = t
         else:
             self.t_last = max(self.t_last, t)
@@ -300,14 +299,11 @@ class ControllerCore:
             return self._reject(f"direction rejected: ({du}, {dv}, {dz}) not in {{-1, 0, +1}}")
         if not _finite(ttl) or ttl < 0.0 or ttl > 30.0:
             return self._reject(f"direction rejected: ttl {ttl} s")
-        window = self._accepted[channel]
-        while window and t - window[0] >= 1.0:
-            window.popleft()
-        if len(window) >= self.p.max_direction_rate_hz:
+        if 0.0 <= t - self._accepted[channel] < 1.0 / self.p.max_direction_rate_hz:
             self.dropped[channel] += 1
             return self._reject(f"direction flood: more than {self.p.max_direction_rate_hz:.0f} commands/s "
                                 f"on the {channel} channel, dropped ({self.dropped[channel]} so far)")
-        window.append(t)
+        self._accepted[channel] = t
         d = Direction(int(du), int(dv), int(dz), source, t,
                       ttl or (self.p.voice_timeout if channel == VOICE else self.p.direction_timeout), strategy)
         if channel == VOICE:
