@@ -25,13 +25,17 @@ first messages are not lost to discovery), or after ``startup_timeout`` s.
 """
 from __future__ import annotations
 
+import logging
 import os
 import queue
 import re
 import signal
+import struct
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
 
 import numpy as np
 import rclpy
@@ -41,14 +45,17 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_full_topic_name import validate_full_topic_name
 from rosgraph_msgs.msg import Clock
 
 from lapcam_nodes.common import declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
-from offline.bag import BagError, BagReader
+from offline.bag import BagError, BagReader, installed_type_hash, schema_text
+from offline.bag.schema import cdr_sizer, normalize_type_name
 
 CLOCK_TOPIC = "/clock"
 PREFETCH = 64  # messages read ahead (a 640x480 image is 0.9 MB)
+MAX_DEPTH = 1000  # a latched topic's recorded depth is kept up to this (a damaged bag may say 2**63)
 
 
 def _qos(offered_yaml: str) -> QoSProfile:
@@ -60,7 +67,7 @@ def _qos(offered_yaml: str) -> QoSProfile:
     best_effort, latched, depth = False, None, 0
     try:
         profiles = yaml.safe_load(offered_yaml) or []
-    except yaml.YAMLError:
+    except Exception:  # YAMLError, RecursionError on a damaged bag's text
         profiles = []
     for pr in profiles if isinstance(profiles, list) else []:
         if not isinstance(pr, dict):
@@ -70,8 +77,8 @@ def _qos(offered_yaml: str) -> QoSProfile:
         this_latched = dur in ("1", "transient_local")
         latched = this_latched if latched is None else (latched and this_latched)
         try:
-            depth = max(depth, int(pr.get("depth", 0) or 0))
-        except (TypeError, ValueError):
+            depth = max(depth, min(int(pr.get("depth", 0) or 0), MAX_DEPTH))
+        except (TypeError, ValueError, OverflowError):
             pass
     latched = bool(latched)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST,
@@ -100,6 +107,107 @@ def parse_remap(items: list[str]) -> dict[str, str]:
     return out
 
 
+_TYPE_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*/(msg/)?[A-Za-z][A-Za-z0-9_]*$")
+
+
+@dataclass
+class PlayTopic:
+    name: str
+    out: str
+    type: str
+    cls: type
+    qos: QoSProfile
+    count: int
+    sizer: Callable[[bytes], int] | None  # exact CDR length of the installed type
+
+
+@dataclass
+class BagPlan:
+    """What the player will publish, decided before any publisher exists.
+
+    Why apart from the node: every check on the bag's own records (names, types, type
+    hashes, encodings, QoS) happens here, so a damaged bag ends in one BagError line or
+    skipped topics with a warning each, and the bag fuzzer (offline/bag/fuzz.py) runs
+    exactly this path without DDS.
+    """
+
+    reader: BagReader
+    topics: dict[str, PlayTopic]
+    t_first: int
+    t_last: int
+    warnings: list[str] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)  # messages not of their type
+
+    def messages(self, start_ns: int | None = None, end_ns: int | None = None,
+                 warn: Callable[[str], None] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
+        """The bag's messages on the played topics; a payload that does not parse as its
+        installed type (shorter than the schema needs) is skipped, never published."""
+        for item in self.reader.messages(topics=list(self.topics), start_ns=start_ns, end_ns=end_ns):
+            pt = self.topics[item[0]]
+            if pt.sizer is not None:
+                try:
+                    ok = pt.sizer(item[3]) <= len(item[3])
+                except (ValueError, IndexError, struct.error):
+                    ok = False
+                if not ok:
+                    n = self.skipped[pt.name] = self.skipped.get(pt.name, 0) + 1
+                    if n == 1 and warn is not None:
+                        warn(f"{pt.name}: a message does not parse as {pt.type}; such messages are skipped")
+                    continue
+            yield item
+
+
+def load_bag(bag: str, want: set[str] | None = None, exclude: list[re.Pattern] | None = None,
+             remap: dict[str, str] | None = None) -> BagPlan:
+    """Open ``bag`` and choose what to play; BagError (one line naming the bag) if nothing can be."""
+    want, exclude, remap = want or set(), exclude or [], remap or {}
+    reader = BagReader(bag)
+    info = reader.topic_info()
+    warnings = []
+    unknown = want - set(info)
+    if unknown:
+        warnings.append(f"topics not in the bag: {sorted(unknown)}")
+    topics: dict[str, PlayTopic] = {}
+    skipped = 0
+    for name, ti in sorted(info.items()):
+        if (want and name not in want) or name == CLOCK_TOPIC or any(r.match(name) for r in exclude):
+            continue
+        out = remap.get(name, name)
+        why = ""
+        try:
+            validate_full_topic_name(out)
+        except Exception:  # rclpy's InvalidTopicNameException and friends
+            why = f"{out!r} is not a valid topic name"
+        if not why and ti.serialization_format != "cdr":
+            why = f"serialization format {ti.serialization_format!r} is not cdr"
+        if not why and not _TYPE_RE.match(ti.type):
+            why = f"{ti.type!r} is not a ROS message type name"
+        cls = None
+        if not why:
+            try:
+                cls = get_message(ti.type)
+            except LookupError:
+                why = f"type {ti.type} is not installed here"
+        if not why and ti.type_hash and installed_type_hash(ti.type) not in ("", ti.type_hash):
+            why = f"the recorded {ti.type} is not the installed one (type hash differs)"
+        if why:
+            warnings.append(f"skipping {name!r}: {why}")
+            skipped += 1
+            continue
+        try:
+            sizer = cdr_sizer(normalize_type_name(ti.type), schema_text(ti.type))
+        except BagError:  # no .msg file for an installed class: publish unchecked
+            sizer = None
+        topics[name] = PlayTopic(name, out, ti.type, cls, _qos(ti.offered_qos_profiles), ti.count, sizer)
+    if not topics:
+        raise BagError(f"{bag}: nothing to play (no topic left after filters"
+                       f"{f'; {skipped} skipped, e.g. {warnings[-1]}' if skipped else ''})")
+    t_first, t_last = reader.time_range()
+    if t_first is None:
+        raise BagError(f"{bag} has no messages")
+    return BagPlan(reader, topics, t_first, t_last, warnings)
+
+
 class BagPlayer(Node):
     def __init__(self):
         super().__init__("bag_player")
@@ -115,40 +223,28 @@ class BagPlayer(Node):
         if not p["clock_rate"] > 0:
             raise ValueError("clock_rate must be > 0")
         self.p = p
-        self.reader = BagReader(str(resolve_path(p["bag"])))
-        want = {t for t in p["topics"] if t}
-        exclude = [_pattern(x) for x in p["exclude"] if x]
-        remap = parse_remap(p["remap"])
-        info = self.reader.topic_info()
-        unknown = want - set(info)
-        if unknown:
-            self.get_logger().warning(f"topics not in the bag: {sorted(unknown)}")
+        try:
+            plan = load_bag(str(resolve_path(p["bag"])), {t for t in p["topics"] if t},
+                            [_pattern(x) for x in p["exclude"] if x], parse_remap(p["remap"]))
+        except OSError as e:  # a bag folder that cannot be listed or read
+            raise BagError(f"{p['bag']}: {e.strerror or e}") from None
+        for w in plan.warnings:
+            self.get_logger().warning(w)
+        self.reader = plan.reader
+        self.plan = plan
         self.pubs = {}
         self.counts: dict[str, int] = {}
-        for name, ti in sorted(info.items()):
-            if (want and name not in want) or name == CLOCK_TOPIC or any(r.match(name) for r in exclude):
-                continue
-            try:
-                cls = get_message(ti.type)
-            except LookupError:
-                self.get_logger().warning(f"skipping {name}: type {ti.type} is not installed here")
-                continue
-            out = remap.get(name, name)
-            self.pubs[name] = self.create_publisher(cls, out, _qos(ti.offered_qos_profiles))
+        for name, pt in plan.topics.items():
+            self.pubs[name] = self.create_publisher(pt.cls, pt.out, pt.qos)
             self.counts[name] = 0
-            self.get_logger().info(f"{name}{' -> ' + out if out != name else ''} [{ti.type}] {ti.count} messages")
-        if not self.pubs:
-            raise ValueError("nothing to play (no topic left after filters)")
+            self.get_logger().info(f"{name}{' -> ' + pt.out if pt.out != name else ''} [{pt.type}] {pt.count} messages")
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10) if p["publish_clock"] else None
         self.lateness_ms: list[float] = []
         self.last_clock_ns: int | None = None
         self.stopped = False
-        t_first, t_last = self.reader.time_range()
-        if t_first is None:
-            raise BagError(f"{p['bag']} has no messages")
-        self.t_first, self.t_last = t_first, t_last
+        self.t_first, self.t_last = plan.t_first, plan.t_last
         self.get_logger().info(
-            f"playing {p['bag']}: {len(self.pubs)} topics, {(t_last - t_first) * 1e-9:.2f} s at {p['rate']}x"
+            f"playing {p['bag']}: {len(self.pubs)} topics, {(self.t_last - self.t_first) * 1e-9:.2f} s at {p['rate']}x"
             f" from +{p['start_offset']:.2f} s{', looped' if p['loop'] else ''}"
             f"{', /clock' if self.clock_pub else ''}")
 
@@ -212,7 +308,7 @@ class BagPlayer(Node):
             except OSError:
                 pass
         try:
-            for item in self.reader.messages(topics=list(self.pubs), start_ns=start_ns, end_ns=end_ns):
+            for item in self.plan.messages(start_ns, end_ns, warn=self.get_logger().warning):
                 while not stop.is_set():
                     try:
                         out.put(item, timeout=0.1)
@@ -305,11 +401,13 @@ def main(args=None) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     sys.setswitchinterval(0.0005)  # the reader thread must not hold the GIL past a due message
+    # the bag reader reports damage it read past (skipped chunks, a cut) through logging
+    logging.basicConfig(level=logging.WARNING, format="[WARN] [bag_player.reader]: %(message)s")
     try:
         node = BagPlayer()
         node.run()
     except (BagError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {(str(e).splitlines() or [type(e).__name__])[0]}", file=sys.stderr)
         return 2
     finally:
         if node is not None:

@@ -71,7 +71,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         out.write("Topic information:\n")
     state = "closed properly" if reader.complete else "NOT closed (no footer)"
     out.write(f"{'State:':<{label}}{state}\n")
-    if rep.truncated or rep.corrupt_chunks:
+    if not rep.ok:
         for p in rep.problems:
             out.write(f"warning: {p}\n")
         out.write(f"warning: {rep.messages} messages readable; run "
@@ -112,7 +112,7 @@ def cmd_cat(args: argparse.Namespace) -> int:
         if args.limit and n >= args.limit:
             break
     rep = reader.last_report
-    if rep.truncated or rep.corrupt_chunks:
+    if not rep.ok:
         for p in rep.problems:
             sys.stderr.write(f"warning: {p}\n")
     return 0

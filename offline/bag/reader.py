@@ -122,10 +122,11 @@ class ReadReport:
     truncated: bool = False
     corrupt_chunks: int = 0
     problems: list[str] = field(default_factory=list)
+    summary_damaged: bool = False  # a summary was there but failed its checks (data intact)
 
     @property
     def ok(self) -> bool:
-        return not self.truncated and not self.corrupt_chunks
+        return not self.truncated and not self.corrupt_chunks and not self.summary_damaged
 
 
 class _Cut(Exception):
@@ -136,15 +137,40 @@ def _read(cls: Any, body: Any, *args: Any) -> Any:
     return cls.read(ReadDataStream(io.BytesIO(bytes(body))), *args)
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
+def _decompress(compression: str, data: bytes, size: int) -> bytes | bytearray:
+    """Decompress a chunk, never producing more than the ``size`` it claims.
+
+    Why streamed: a damaged chunk may claim any uncompressed size (up to 2**64) and a
+    damaged frame may expand far beyond it; output is built in 1 MiB pieces and the
+    chunk is rejected as soon as it outgrows its own claim, so memory stays bounded by
+    what the chunk really holds."""
     if compression == "":
         return data
+    piece = 1 << 20
+    out = bytearray()
     if compression == "zstd":
         import zstandard
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        reader = zstandard.ZstdDecompressor().stream_reader(data)
+        while True:
+            got = reader.read(min(piece, size + 1 - len(out)) or 1)
+            if not got:
+                return out
+            out += got
+            if len(out) > size:
+                raise ValueError(f"decompresses to more than the {size} bytes it claims")
     if compression == "lz4":
         import lz4.frame
-        return lz4.frame.decompress(data)
+        dec = lz4.frame.LZ4FrameDecompressor()
+        buf = data
+        while not dec.eof:
+            got = dec.decompress(buf, max_length=piece)
+            buf = b""
+            out += got
+            if len(out) > size:
+                raise ValueError(f"decompresses to more than the {size} bytes it claims")
+            if not got and dec.needs_input:
+                raise ValueError("lz4 frame ends early")
+        return out
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
@@ -164,8 +190,6 @@ def _parse_chunk(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
     off += 8
     if off + dlen > len(body):
         raise ValueError("chunk data runs past the record")
-    if usize > 1 << 34:
-        raise ValueError(f"implausible uncompressed size {usize}")
     try:
         data = _decompress(compression, body[off:off + dlen], usize)
     except ValueError:
@@ -202,61 +226,92 @@ class _McapFile:
             self.size = path.stat().st_size
         except FileNotFoundError:
             raise BagNotFoundError(f"no such file: {path}") from None
+        except OSError as exc:
+            raise BagError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        if not path.is_file():
+            raise BagError(f"{path}: not a regular file")
         if self.size == 0:
             raise BagEmptyError(f"{path}: empty file (0 bytes)")
-        with path.open("rb") as f:
+        try:
+            f = path.open("rb")
+        except OSError as exc:
+            raise BagError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        with f:
             head = f.read(8)
             if head != MAGIC[:len(head)]:
                 raise BagCorruptError(f"{path}: not an MCAP file (bad magic)")
             if len(head) < 8:
                 raise BagEmptyError(f"{path}: file ends inside the MCAP magic ({self.size} bytes)")
             self.header: tuple[str, str] | None = None
+            header_len: int | None = None
             if self.size >= 17:
-                op, length = _REC_HEAD.unpack(f.read(9))
+                op, header_len = _REC_HEAD.unpack(f.read(9))
                 if op != _OP_HEADER:
                     raise BagCorruptError(f"{path}: first record is not an MCAP header")
-                if 17 + length <= self.size:
+                if 17 + header_len <= self.size:
                     try:
-                        h = _read(Header, f.read(length))
+                        h = _read(Header, f.read(header_len))
                     except _PARSE_ERRORS:
                         raise BagCorruptError(f"{path}: damaged MCAP header record") from None
                     self.header = (h.profile, h.library)
+            self.data_start = 17 + header_len if self.header else 8
             self.schemas: dict[int, SchemaInfo] = {}
             self.channels: dict[int, ChannelInfo] = {}
             self._raw_channels: dict[int, Channel] = {}
             self.metadata: dict[str, dict[str, str]] = {}
             self.statistics: Statistics | None = None
             self.chunk_index: dict[int, ChunkIndex] = {}
+            self._verified: set[tuple[str, int]] = set()
             self.complete = False
             self.has_summary = False
+            self.footer_offset: int | None = None
+            self.summary_start: int | None = None  # as the footer says (even if damaged)
+            self.summary_problem = ""  # why a present summary was not used
             self._read_footer(f)
         if self.header is None:
+            if self.complete and header_len is not None:
+                raise BagCorruptError(f"{path}: damaged MCAP header record (length {header_len} "
+                                      f"runs past the end of the {self.size}-byte file)")
             raise BagEmptyError(f"{path}: file ends inside the MCAP header ({self.size} bytes)")
         self._scan_stats: tuple[dict[int, int], int | None, int | None, ReadReport] | None = None
 
     # -- summary
     def _read_footer(self, f: io.BufferedReader) -> None:
+        """Footer, then the summary if its CRC holds. Why the CRC: a bit flip in the
+        statistics or chunk index would otherwise silently skip chunks or stretch the
+        timeline; a summary that fails any check is ignored (the data section is read
+        by a linear scan instead, so nothing before the damage is lost)."""
         if self.size < 8 + _FOOTER_LEN + 8:
             return
-        f.seek(self.size - 8 - _FOOTER_LEN)
+        footer = self.size - 8 - _FOOTER_LEN
+        f.seek(footer)
         tail = f.read(_FOOTER_LEN + 8)
         if tail[-8:] != MAGIC:
             return
         op, length = _REC_HEAD.unpack_from(tail, 0)
         if op != _OP_FOOTER or length != 20:
             return
-        summary_start, _summary_offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
+        summary_start, _summary_offset_start, crc = struct.unpack_from("<QQI", tail, 9)
         self.complete = True
+        self.footer_offset = footer
+        if summary_start != 0 and not self.data_start <= summary_start <= footer:
+            self.summary_problem = f"footer points outside the file ({summary_start}); summary ignored"
+            return
+        if crc:
+            start = summary_start or footer
+            f.seek(start)
+            if zlib.crc32(f.read(footer + 25 - start)) != crc:
+                self.summary_problem = "summary CRC mismatch; summary ignored"
+                return
         if summary_start == 0:
             return
-        end = self.size - 8 - _FOOTER_LEN
-        if not 8 <= summary_start <= end:
-            raise BagCorruptError(f"{self.path}: footer points outside the file")
         f.seek(summary_start)
-        blob = f.read(end - summary_start)
+        blob = f.read(footer - summary_start)
         pos = 0
         try:
             while pos < len(blob):
+                if pos + 9 > len(blob):
+                    raise ValueError("summary record header runs past the footer")
                 op, length = _REC_HEAD.unpack_from(blob, pos)
                 pos += 9
                 if pos + length > len(blob):
@@ -264,9 +319,9 @@ class _McapFile:
                 body = blob[pos:pos + length]
                 pos += length
                 if op == _OP_SCHEMA:
-                    self._add_schema(_read(Schema, body))
+                    self._add_schema(_read(Schema, body), verified=bool(crc))
                 elif op == _OP_CHANNEL:
-                    self._add_channel(_read(Channel, body))
+                    self._add_channel(_read(Channel, body), verified=bool(crc))
                 elif op == _OP_STATISTICS:
                     self.statistics = _read(Statistics, body)
                 elif op == _OP_CHUNK_INDEX:
@@ -276,8 +331,17 @@ class _McapFile:
                     mi = _read(MetadataIndex, body)
                     self._read_metadata_at(f, mi.offset, mi.length)
         except _PARSE_ERRORS as exc:
-            raise BagCorruptError(f"{self.path}: damaged summary section ({exc})") from None
+            self.summary_problem = f"damaged summary section ({exc}); summary ignored"
+            self.schemas.clear()
+            self.channels.clear()
+            self._raw_channels.clear()
+            self.metadata.clear()
+            self.statistics = None
+            self.chunk_index.clear()
+            self._verified.clear()
+            return
         self.has_summary = True
+        self.summary_start = summary_start
 
     def _read_metadata_at(self, f: io.BufferedReader, offset: int, length: int) -> None:
         if offset + length > self.size or length < 9:
@@ -290,19 +354,35 @@ class _McapFile:
         md = _read(Metadata, rec[9:9 + blen])
         self.metadata[md.name] = dict(md.metadata)
 
-    def _add_schema(self, s: Schema) -> None:
-        if s.id in self.schemas:
+    def _add_schema(self, s: Schema, verified: bool = False) -> None:
+        """First record of an id wins, except that a CRC-checked copy (inside a chunk,
+        or in a summary whose CRC held) replaces an unchecked one that differs: our
+        writer also puts each schema/channel record bare into the data section, where a
+        bit flip is not caught."""
+        info = SchemaInfo(s.id, s.name, s.encoding, bytes(s.data).decode("utf-8", errors="replace"))
+        old = self.schemas.get(s.id)
+        if old is not None and (old == info or not verified or ("s", s.id) in self._verified):
+            if verified:
+                self._verified.add(("s", s.id))
             return
-        self.schemas[s.id] = SchemaInfo(s.id, s.name, s.encoding,
-                                        bytes(s.data).decode("utf-8", errors="replace"))
+        self.schemas[s.id] = info
+        if verified:
+            self._verified.add(("s", s.id))
         # channels seen before their schema (not in valid files) get it now
         for cid, raw in list(self._raw_channels.items()):
-            if raw.schema_id == s.id and self.channels[cid].schema is None:
+            if raw.schema_id == s.id:
                 self._add_channel(raw, force=True)
 
-    def _add_channel(self, c: Channel, force: bool = False) -> None:
-        if c.id in self.channels and not force:
-            return
+    def _add_channel(self, c: Channel, force: bool = False, verified: bool = False) -> None:
+        old = self.channels.get(c.id)
+        if old is not None and not force:
+            same = (self._raw_channels[c.id] == c)
+            if same or not verified or ("c", c.id) in self._verified:
+                if verified and same:
+                    self._verified.add(("c", c.id))
+                return
+        if verified:
+            self._verified.add(("c", c.id))
         self._raw_channels[c.id] = c
         self.channels[c.id] = ChannelInfo(c.id, c.topic, c.message_encoding, dict(c.metadata),
                                           self.schemas.get(c.schema_id))
@@ -318,12 +398,25 @@ class _McapFile:
         want_data: bool = True,
     ) -> Iterator[RawMessage]:
         """Messages in file order. Truncation/corruption goes into ``report`` (tolerant)
-        or raises after the last good message (``strict``)."""
+        or raises after the last good message (``strict``).
+
+        Where the framing breaks (a damaged record length, garbage between records), the
+        scan resumes at the next intact chunk (found through the chunk index, or by
+        searching for a chunk record whose fields and CRC hold), so one damaged record
+        costs only itself; a cut file stops at its last complete chunk."""
         rep = report if report is not None else ReadReport()
+        name = self.path.name
+        if self.summary_problem:
+            rep.summary_damaged = True
+            rep.problems.append(f"{name}: {self.summary_problem} (read by a linear scan)")
         can_skip = self.has_summary  # all channels known up front: chunks may be skipped
         wanted_ids: set[int] | None = None
         if topics is not None and can_skip:
             wanted_ids = {cid for cid, ch in self.channels.items() if ch.topic in topics}
+        # the data section ends where the summary (or the footer) starts
+        data_end = self.size
+        if self.complete:
+            data_end = self.summary_start or self.footer_offset or self.size
 
         def want(ch: ChannelInfo, t: int) -> bool:
             if topics is not None and ch.topic not in topics:
@@ -344,32 +437,63 @@ class _McapFile:
         def corrupt(msg: str) -> None:
             rep.corrupt_chunks += 1
             rep.problems.append(msg)
-            if strict:
-                raise BagCorruptError(msg)
+            if strict:  # msg starts with the file name: give the whole path
+                raise BagCorruptError(f"{self.path.parent}/{msg}")
 
         with self.path.open("rb", buffering=1024 * 1024) as f:
-            pos = 8
-            f.seek(pos)
+
+            def lost_frame(pos: int, why: str, truncation: str | None) -> int | None:
+                """Framing broke at ``pos``: the next chunk to resume at, or None (stop).
+                ``truncation``: the message if this is a plain cut (unclosed file, and
+                nothing intact follows)."""
+                nxt = self._resync(f, pos, data_end)
+                if nxt is not None:
+                    corrupt(f"{name}: {why}; resumed at the next chunk (offset {nxt})")
+                    return nxt
+                if truncation is not None and not self.complete:
+                    cut(truncation)
+                else:
+                    corrupt(f"{name}: {why}; nothing readable after it")
+                return None
+
+            pos = self.data_start
             while True:
-                if pos == self.size:
-                    if self.complete:
-                        raise BagCorruptError(f"{self.path}: data section overruns the footer")
-                    cut(f"{self.path.name}: file ends at {pos} bytes without footer "
+                nxt: int | None = -1
+                if pos >= data_end and self.complete:
+                    if pos == data_end and data_end == self.footer_offset:
+                        return  # a file without DataEnd record (allowed)
+                    nxt = lost_frame(pos, f"data section runs into the summary/footer at {pos}", None)
+                elif pos == self.size:
+                    cut(f"{name}: file ends at {pos} bytes without footer "
                         "(recorder did not close the bag)")
                     return
-                if pos + 9 > self.size:
-                    cut(f"{self.path.name}: file cut inside a record header at offset {pos}")
+                elif pos + 9 > self.size:
+                    nxt = lost_frame(pos, f"record header cut at offset {pos}",
+                                     f"{name}: file cut inside a record header at offset {pos}")
+                if nxt is None:
                     return
+                if nxt >= 0:
+                    pos = nxt
+                    continue
+                f.seek(pos)
                 op, length = _REC_HEAD.unpack(f.read(9))
                 end = pos + 9 + length
-                if end > self.size:
-                    if self.complete:
-                        raise BagCorruptError(
-                            f"{self.path}: record at offset {pos} runs past the end of file")
+                if end > self.size or (self.complete and end > data_end):
                     what = "chunk" if op == _OP_CHUNK else f"record (opcode {op})"
-                    cut(f"{self.path.name}: file cut inside a {what} at offset {pos} "
+                    nxt = lost_frame(
+                        pos, f"{what} at offset {pos} runs past the end of the data ({length} bytes)",
+                        f"{name}: file cut inside a {what} at offset {pos} "
                         f"({self.size - pos - 9} of {length} bytes present)")
-                    return
+                    if nxt is None:
+                        return
+                    pos = nxt
+                    continue
+                if op == 0 or 16 <= op < 0x80:  # reserved opcodes: garbage, not a record
+                    nxt = lost_frame(pos, f"invalid opcode {op} at offset {pos}", None)
+                    if nxt is None:
+                        return
+                    pos = nxt
+                    continue
                 if op == _OP_CHUNK:
                     ci = self.chunk_index.get(pos) if can_skip else None
                     skip = False
@@ -381,23 +505,20 @@ class _McapFile:
                         if (wanted_ids is not None and ci.message_index_offsets
                                 and not (set(ci.message_index_offsets) & wanted_ids)):
                             skip = True
-                    if skip:
-                        f.seek(end)
-                    else:
+                    if not skip:
                         body = f.read(length)
                         try:
                             _, _, recs = _parse_chunk(body)
                             out = []
                             for rop, rbody in recs:
                                 if rop == _OP_SCHEMA:
-                                    self._add_schema(_read(Schema, rbody))
+                                    self._add_schema(_read(Schema, rbody), verified=True)
                                 elif rop == _OP_CHANNEL:
-                                    self._add_channel(_read(Channel, rbody))
+                                    self._add_channel(_read(Channel, rbody), verified=True)
                                 else:
                                     out.append(self._message(rbody))
                         except _PARSE_ERRORS as exc:
-                            corrupt(f"{self.path.name}: damaged chunk at offset {pos} "
-                                    f"({exc}); skipped")
+                            corrupt(f"{name}: damaged chunk at offset {pos} ({exc}); skipped")
                             out = []
                         for m in out:
                             if want(m.channel, m.log_time_ns):
@@ -419,17 +540,63 @@ class _McapFile:
                                 rep.messages += 1
                                 yield m
                     except _PARSE_ERRORS as exc:
-                        corrupt(f"{self.path.name}: damaged record (opcode {op}) at offset "
+                        corrupt(f"{name}: damaged record (opcode {op}) at offset "
                                 f"{pos} ({exc}); skipped")
                 elif op in (_OP_DATA_END, _OP_FOOTER):
+                    expected = self.complete and end == data_end
+                    if not expected:
+                        nxt = self._resync(f, end, data_end)
+                        if nxt is not None:  # garbage that looked like the end of the data
+                            corrupt(f"{name}: stray end-of-data record at offset {pos}; "
+                                    f"resumed at the next chunk (offset {nxt})")
+                            pos = nxt
+                            continue
                     if not self.complete:
-                        cut(f"{self.path.name}: summary/footer missing (all data present)")
+                        cut(f"{name}: summary/footer missing (all data present)")
                     return
-                elif op == _OP_HEADER and pos != 8:
-                    raise BagCorruptError(f"{self.path}: second header record at offset {pos}")
-                else:
-                    f.seek(end)  # indexes, attachments, unknown opcodes
+                elif op == _OP_HEADER:
+                    corrupt(f"{name}: second header record at offset {pos}; skipped")
+                # indexes, attachments, private opcodes: skipped
                 pos = end
+
+    def _resync(self, f: io.BufferedReader, after: int, limit: int) -> int | None:
+        """Offset of the next plausible chunk record after ``after`` (before ``limit``).
+
+        With a (CRC-checked) chunk index, its next entry; otherwise a search for opcode
+        0x06 whose length, compression name and data length agree and fit the file (a
+        chance match is ~2**-40; its CRC is still checked when it is read)."""
+        if self.has_summary:
+            for off in sorted(self.chunk_index):
+                if off > after and self._chunk_at(f, off, limit):
+                    return off
+            return None
+        block = 1 << 20
+        start = after + 1
+        while start < limit:
+            f.seek(start)
+            data = f.read(min(block + 64, limit - start))
+            i = data.find(b"\x06")
+            while 0 <= i < min(block, len(data)):
+                if self._chunk_at(f, start + i, limit):
+                    return start + i
+                i = data.find(b"\x06", i + 1)
+            start += block
+        return None
+
+    def _chunk_at(self, f: io.BufferedReader, off: int, limit: int) -> bool:
+        f.seek(off)
+        h = f.read(9 + 32)
+        if len(h) < 41 or h[0] != _OP_CHUNK:
+            return False
+        (length,) = struct.unpack_from("<Q", h, 1)
+        (clen,) = struct.unpack_from("<I", h, 9 + 28)
+        if off + 9 + length > limit or length < 40 or clen > 4:
+            return False
+        rest = f.read(clen + 8)
+        if len(rest) < clen + 8 or rest[:clen] not in (b"", b"zstd", b"lz4"):
+            return False
+        (dlen,) = struct.unpack_from("<Q", rest, clen)
+        return dlen == length - 32 - clen - 8
 
     def _message(self, body: Any) -> RawMessage:
         if len(body) < _MSG_HEAD.size:
@@ -487,30 +654,9 @@ class BagReader:
         if not self.path.exists():
             raise BagNotFoundError(f"no such bag: {self.path}")
         if self.path.is_dir():
-            meta_path = self.path / "metadata.yaml"
-            files: list[Path] = []
-            if meta_path.is_file():
-                try:
-                    doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-                    self.bag_metadata = doc.get("rosbag2_bagfile_information")
-                except (yaml.YAMLError, AttributeError, OSError, UnicodeDecodeError):
-                    log.warning("%s: unreadable metadata.yaml, using the .mcap files", meta_path)
-                    self.bag_metadata = None
-                if isinstance(self.bag_metadata, dict):
-                    mode = str(self.bag_metadata.get("compression_mode") or "").lower()
-                    if mode in ("file", "message"):
-                        raise BagError(f"{self.path}: rosbag2 '{mode}' compression is not "
-                                       "supported (MCAP chunk compression is)")
-                    for rel in self.bag_metadata.get("relative_file_paths") or []:
-                        p = self.path / str(rel)
-                        if p.is_file():
-                            files.append(p)
-                        elif p.with_suffix(".mcap").is_file():
-                            files.append(p.with_suffix(".mcap"))
-                else:
-                    self.bag_metadata = None
+            files = self._files_from_metadata()
             if not files:
-                files = sorted(self.path.glob("*.mcap"), key=_file_order)
+                files = [p for p in sorted(self.path.glob("*.mcap"), key=_file_order) if p.is_file()]
             if not files:
                 raise BagNotFoundError(f"{self.path}: no .mcap file in the bag folder")
             self.files = files
@@ -519,6 +665,46 @@ class BagReader:
         self._files = [_McapFile(p) for p in self.files]
         self.last_report = ReadReport()
         self._decoders: dict[tuple[str, str, str], Callable[[bytes], Any]] = {}
+
+    def _files_from_metadata(self) -> list[Path]:
+        """The .mcap files metadata.yaml names (inside the bag folder only); [] when it is
+        missing, unreadable or damaged (the folder's .mcap files are used instead)."""
+        meta_path = self.path / "metadata.yaml"
+        if not meta_path.is_file():
+            return []
+        try:
+            doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+            info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+        except Exception:  # YAMLError, RecursionError, OSError, UnicodeDecodeError ...
+            log.warning("%s: unreadable metadata.yaml, using the .mcap files", meta_path)
+            return []
+        if not isinstance(info, dict):
+            log.warning("%s: metadata.yaml has no rosbag2_bagfile_information, using the "
+                        ".mcap files", meta_path)
+            return []
+        self.bag_metadata = info
+        mode = str(info.get("compression_mode") or "").lower()
+        if mode in ("file", "message"):
+            raise BagError(f"{self.path}: rosbag2 '{mode}' compression is not "
+                           "supported (MCAP chunk compression is)")
+        rels = info.get("relative_file_paths") or []
+        if not isinstance(rels, list) or not all(isinstance(r, str) for r in rels):
+            log.warning("%s: relative_file_paths is not a list of names, using the .mcap files",
+                        meta_path)
+            return []
+        files: list[Path] = []
+        root = self.path.resolve()
+        for rel in rels:
+            p = self.path / rel
+            try:
+                cands = [p, p.with_suffix(".mcap")]
+            except ValueError:  # '..' and the like have no suffix to change
+                cands = [p]
+            for cand in cands:
+                if cand.is_file() and root in cand.resolve().parents:
+                    files.append(cand)
+                    break
+        return files
 
     def __enter__(self) -> "BagReader":
         return self
@@ -554,7 +740,7 @@ class BagReader:
                     d = yaml.safe_load(sm)
                     if isinstance(d, dict) and d.get("ros_distro"):
                         return str(d["ros_distro"])
-                except yaml.YAMLError:
+                except Exception:  # YAMLError, RecursionError: a damaged record
                     pass
         if self.bag_metadata and self.bag_metadata.get("ros_distro"):
             return str(self.bag_metadata["ros_distro"])
@@ -610,6 +796,7 @@ class BagReader:
             total.messages += rep.messages
             total.truncated |= rep.truncated
             total.corrupt_chunks += rep.corrupt_chunks
+            total.summary_damaged |= rep.summary_damaged
             total.problems += rep.problems
         return total
 
@@ -651,9 +838,9 @@ class BagReader:
         for f in self._files:
             yield from f.scan(wanted, start_ns, end_ns, strict=not tolerate_truncation,
                               report=rep)
-        if rep.truncated or rep.corrupt_chunks:
-            log.warning("%s: %s; %d messages read", self.path, "; ".join(rep.problems),
-                        rep.messages)
+        if not rep.ok:
+            shown = rep.problems[:5] + ([f"{len(rep.problems) - 5} more"] if len(rep.problems) > 5 else [])
+            log.warning("%s: %s; %d messages read", self.path, "; ".join(shown), rep.messages)
 
     def messages(
         self,
@@ -682,7 +869,18 @@ class BagReader:
         forces the generic path.
         """
         for m in self.raw_messages(topics, start_ns, end_ns, tolerate_truncation):
-            yield m.topic, m.type, m.log_time_ns, self.decoder_for(m.channel, dynamic)(m.data)
+            try:
+                dec = self.decoder_for(m.channel, dynamic)
+            except BagError as exc:
+                raise BagError(f"{self.path}: {exc}") from None
+            try:
+                msg = dec(m.data)
+            except Exception as exc:  # rclpy RMWError, the dynamic decoder's struct/Unicode errors
+                why = (str(exc).splitlines() or [""])[0][:200] or type(exc).__name__
+                raise BagCorruptError(
+                    f"{self.path}: message at log time {m.log_time_ns} on {m.topic} does not "
+                    f"decode as {m.type or '?'} ({why})") from None
+            yield m.topic, m.type, m.log_time_ns, msg
 
     def decoder_for(self, ch: ChannelInfo, dynamic: bool = False) -> Callable[[bytes], Any]:
         key = (ch.type, ch.schema.data if ch.schema else "", ch.type_hash + ("!" if dynamic else ""))

@@ -49,7 +49,9 @@ def recover(
     """Copy all readable messages of ``broken`` (bag folder or .mcap) into new bag ``out``.
 
     Raises BagExistsError if ``out`` exists, BagError subclasses if ``broken`` is not
-    a readable MCAP at all (bad magic, empty file, missing).
+    a readable MCAP at all (bad magic, empty file, missing). Messages of a topic whose
+    schema record is lost (or whose type name or QoS is damaged) cannot be written to a
+    valid bag: they are left out and named in ``problems``; the other topics are copied.
     """
     src, dst = Path(broken), Path(out)
     if dst.exists() or dst.is_symlink():
@@ -60,28 +62,41 @@ def recover(
             raise BagError(f"output {dst} must not be inside the input bag {src}")
     reader = BagReader(src)
     meta = reader.bag_metadata or {}
-    custom = {k: v for k, v in (meta.get("custom_data") or {}).items() if k != PROVISIONAL_KEY}
+    custom = meta.get("custom_data")
+    custom = {k: v for k, v in custom.items() if k != PROVISIONAL_KEY} if isinstance(custom, dict) else {}
     distro = str(meta.get("ros_distro") or reader.ros_distro or "jazzy")
     report = RecoverReport(src, dst, was_complete=reader.complete)
     added: set[str] = set()
+    unusable: dict[str, int] = {}  # topics that cannot be rebuilt: messages counted, not copied
+    why: dict[str, str] = {}
 
-    def add(writer: BagWriter, ch: ChannelInfo) -> None:
+    def add(writer: BagWriter, ch: ChannelInfo) -> bool:
         if ch.topic in added:
-            return
+            return True
+        if ch.topic in why:
+            return False
         if ch.schema is None:
-            raise BagError(f"topic {ch.topic} has no schema in {src}; cannot rebuild it")
-        writer.add_topic(
-            ch.topic, ch.schema.name, ch.metadata.get("offered_qos_profiles", ""),
-            schema_text=ch.schema.data, type_hash=ch.type_hash,
-            serialization_format=ch.message_encoding,
-        )
+            why[ch.topic] = f"has no schema in {src}"
+            return False
+        try:
+            writer.add_topic(
+                ch.topic, ch.schema.name, ch.metadata.get("offered_qos_profiles", ""),
+                schema_text=ch.schema.data, type_hash=ch.type_hash,
+                serialization_format=ch.message_encoding,
+            )
+        except BagError as exc:  # a damaged type name or QoS text
+            why[ch.topic] = f"cannot be rebuilt ({exc})"
+            return False
         added.add(ch.topic)
         report.topics.setdefault(ch.topic, 0)
+        return True
 
     with BagWriter(dst, compression=compression, chunk_size=chunk_size,
                    flush_interval_s=None, ros_distro=distro, custom_data=custom) as writer:
         for m in reader.raw_messages(tolerate_truncation=True):
-            add(writer, m.channel)
+            if not add(writer, m.channel):
+                unusable[m.topic] = unusable.get(m.topic, 0) + 1
+                continue
             writer.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns, m.sequence)
             report.messages += 1
             report.topics[m.topic] += 1
@@ -93,5 +108,6 @@ def recover(
                     add(writer, ch)
     report.truncated = rep.truncated
     report.corrupt_chunks = rep.corrupt_chunks
-    report.problems = list(rep.problems)
+    report.problems = list(rep.problems) + [
+        f"topic {t} {why[t]}: its {n} messages were not copied" for t, n in sorted(unusable.items())]
     return report
