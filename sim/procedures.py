@@ -660,6 +660,64 @@ def build_script(seed: int, geom: _Geom, cfg: ProcedureConfig) -> ProcedureScrip
     return ProcedureScript(int(seed), cfg.duration, prim, sec, b.tasks, puffs, spl)
 
 
+# =========================================================================== event responses
+RESPONSE_MIN_SHARE = 0.3
+
+
+def event_responses(events: Sequence[dict], strategies: Sequence[dict],
+                    min_share: float = RESPONSE_MIN_SHARE) -> list[dict]:
+    """For each truth event, the strategy the expert answered it with (what an annotator writes).
+
+    The expert acts on situations, so its response to an event is what it commanded
+    during the event's interval: the time share of every strategy over [t_s, t_e]
+    (``response_shares``) and one ``response``:
+      contamination -> contamination_withdrawal when the expert withdrew for it;
+      visibility    -> visibility_mild_retreat when the expert retreated during it;
+      depth         -> the strategy whose dz moved the camera the event's way (advance:
+                       dz = +1, retreat: dz = -1) when it holds >= ``min_share`` of the
+                       interval, else as interaction (the depth change came from panning);
+      interaction   -> the non-hold strategy with the largest share when that share
+                       is >= ``min_share``, else stable_hold (the expert held while the
+                       tool worked).
+    A pure function of the sidecar's own ``events`` and ``strategies``, so an older
+    sidecar can be given the same labels (scripts/label_truth_responses.py).
+    """
+    from sim.expert import STRATEGY_CLUSTER
+
+    iv = [(float(s["t_s"]), float(s["t_e"]), s["strategy"], s.get("direction", [0, 0, 0])) for s in strategies]
+    out = []
+    for e in events:
+        ts, te = float(e["t_s"]), float(e["t_e"])
+        dur = max(te - ts, 1e-9)
+        share: dict[str, float] = {}
+        dz_share: dict[int, dict[str, float]] = {1: {}, -1: {}}
+        for a, b, name, d in iv:
+            o = min(te, b) - max(ts, a)
+            if o <= 0:
+                continue
+            share[name] = share.get(name, 0.0) + o / dur
+            dz = int(d[2]) if len(d) > 2 else 0
+            if dz:
+                dz_share[dz][name] = dz_share[dz].get(name, 0.0) + o / dur
+        moving = {k: v for k, v in share.items() if k != "stable_hold"}
+        best = max(moving.items(), key=lambda kv: (kv[1], kv[0]), default=("stable_hold", 0.0))
+        kind = e.get("type")
+        if kind == "contamination":
+            resp = "contamination_withdrawal" if share.get("contamination_withdrawal", 0) > 0 else "stable_hold"
+        elif kind == "visibility":
+            resp = "visibility_mild_retreat" if share.get("visibility_mild_retreat", 0) > 0 else "stable_hold"
+        else:
+            resp = best[0] if best[1] >= min_share else "stable_hold"
+            if kind == "depth":
+                want = 1 if e.get("subtype") == "advance" else -1
+                dzb = max(dz_share[want].items(), key=lambda kv: (kv[1], kv[0]), default=("", 0.0))
+                if dzb[1] >= min_share:
+                    resp = dzb[0]
+        out.append({**e, "response": resp, "response_cluster": STRATEGY_CLUSTER[resp],
+                    "response_shares": {k: round(v, 3) for k, v in sorted(share.items(), key=lambda kv: -kv[1])}})
+    return out
+
+
 # =========================================================================== depth events
 def depth_events(t: np.ndarray, z: np.ndarray, rel_min: float = 0.08, t_min: float = 0.6,
                  cutoff_hz: float = 2.5) -> list[dict]:
@@ -980,6 +1038,8 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                        "cleaned": s.t_clean is not None, "coverage": round(s.coverage, 3)})
     events += depth_events(ft, zt)
     events.sort(key=lambda e: (e["t_s"], e["type"]))
+    strategies = strategy_intervals(expert.log, cfg.duration)
+    events = event_responses(events, strategies)
     in1 = np.array(fr["in1"])
     fade = np.array(fr["fade"])
     present = np.array([script.primary.present(float(t)) for t in ft])
@@ -998,7 +1058,7 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                        "roll-rate row, sim/expert.py)", "s_u_px": round(s_u, 3), "s_z_mm": round(ep.s_z_mm, 3),
                        "k_f": list(params.gains.k_f)},
         "events": events,
-        "strategies": strategy_intervals(expert.log, cfg.duration),
+        "strategies": strategies,
         "expert_stalls": [{"t": round(t, 2), "what": w} for t, w in expert.stalls],
         "tasks": [tk.to_dict() for tk in script.tasks],
         "depth": {"t": _round_list(ft, 3), "z": _round_list(zt, 5)},

@@ -109,6 +109,25 @@ def test_sidecar_has_every_scripted_event_type(proc):
 
 
 @pytest.mark.timeout(240)
+def test_sidecar_records_the_experts_response_per_event(proc):
+    """Each truth event carries the strategy the expert answered it with (the evaluation label)."""
+    from sim.procedures import event_responses
+
+    tr = json.loads((proc.bag / "truth.json").read_text())
+    for e in tr["events"]:
+        assert e["response"] in STRATEGIES and e["response_cluster"] == f"C{STRATEGIES.index(e['response']) + 1}"
+        assert abs(sum(e["response_shares"].values()) - 1.0) < 0.02     # the strategies tile the interval
+    cont = next(e for e in tr["events"] if e["type"] == "contamination")
+    assert cont["response"] == "contamination_withdrawal"
+    assert any(e["response"] == "visibility_mild_retreat" for e in tr["events"] if e["type"] == "visibility")
+    assert any(e["response"] in ("depth_approach", "contamination_withdrawal") for e in tr["events"]
+               if e["type"] == "depth" and e["subtype"] == "advance")
+    # a pure function of the sidecar: recomputing it gives the same labels
+    assert [e["response"] for e in event_responses(tr["events"], tr["strategies"])] == \
+        [e["response"] for e in tr["events"]]
+
+
+@pytest.mark.timeout(240)
 def test_expert_keeps_the_tool_in_view(proc):
     s = proc.truth["summary"]
     print(f"\nprimary tool in view: {s['primary_in_view_when_usable']:.3f} of usable frames, wall {proc.wall_s:.1f} s")

@@ -1,0 +1,121 @@
+"""Graph attention autoencoder (paper Eq. gaae_enc / gaae_dec / gaae_loss) in plain torch.
+
+Encoder: two graph-attention layers (GAT-style additive attention, softmax over each
+node's neighbourhood in G_R plus itself), ELU between them; z_i is the second
+layer's output.  Decoder: sigma(z_i' z_j).  Loss: the weighted reconstruction
+||W . (G_R - sigma(Z Z'))||_F^2 evaluated on the edges of G_R (weight W_ij) and on
+as many sampled non-edges (target 0, weight w_zero, rescaled to stand for all of
+them): the full M x M reconstruction is never formed.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+from torch import nn
+
+__all__ = ["GATLayer", "GAAE", "train_gaae"]
+
+
+class GATLayer(nn.Module):
+    def __init__(self, d_in: int, d_out: int) -> None:
+        super().__init__()
+        self.W = nn.Linear(d_in, d_out, bias=False)
+        self.a_src = nn.Parameter(torch.empty(d_out))
+        self.a_dst = nn.Parameter(torch.empty(d_out))
+        nn.init.normal_(self.a_src, std=0.1)
+        nn.init.normal_(self.a_dst, std=0.1)
+
+    def forward(self, h_dst: torch.Tensor, h_src: torch.Tensor, dst: torch.Tensor, src: torch.Tensor
+                ) -> torch.Tensor:
+        """Messages src -> dst; every dst must have at least one incoming edge (self loop)."""
+        wd, ws = self.W(h_dst), self.W(h_src)
+        e = nn.functional.leaky_relu((wd * self.a_dst).sum(-1)[dst] + (ws * self.a_src).sum(-1)[src], 0.2)
+        e = e - torch.zeros(wd.shape[0], dtype=e.dtype).scatter_reduce(0, dst, e, "amax", include_self=False)[dst]
+        w = torch.exp(e)
+        den = torch.zeros(wd.shape[0], dtype=w.dtype).index_add_(0, dst, w)
+        alpha = w / den[dst].clamp_min(1e-12)
+        out = torch.zeros_like(wd).index_add_(0, dst, alpha[:, None] * ws[src])
+        return out
+
+
+class GAAE(nn.Module):
+    def __init__(self, d_in: int, hidden: int, d_out: int) -> None:
+        super().__init__()
+        self.l1 = GATLayer(d_in, hidden)
+        self.l2 = GATLayer(hidden, d_out)
+
+    def encode(self, x: torch.Tensor, dst: torch.Tensor, src: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = nn.functional.elu(self.l1(x, x, dst, src))
+        return h, self.l2(h, h, dst, src)
+
+
+def _edges_with_self(G: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+    coo = sp.coo_matrix(G)
+    n = G.shape[0]
+    dst = np.concatenate([coo.row, np.arange(n)])
+    src = np.concatenate([coo.col, np.arange(n)])
+    return dst, src
+
+
+def train_gaae(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix, hidden: int = 32, d_out: int = 16,
+               epochs: int = 150, lr: float = 0.01, neg_ratio: float = 1.0, w_zero: float = 0.05,
+               seed: int = 0) -> tuple[GAAE, np.ndarray, np.ndarray]:
+    """Train on (X, G_R) full-batch with Adam; returns (model, H1, Z) as numpy."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)     # the graphs are small per op; more threads only contend (measured)
+    try:
+        return _train(X, G, Wconf, hidden, d_out, epochs, lr, neg_ratio, w_zero, seed)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix | None, hidden: int, d_out: int, epochs: int,
+           lr: float, neg_ratio: float, w_zero: float, seed: int) -> tuple[GAAE, np.ndarray, np.ndarray]:
+    g = torch.Generator().manual_seed(int(seed))
+    torch.manual_seed(int(seed))
+    n = X.shape[0]
+    model = GAAE(X.shape[1], hidden, d_out)
+    x = torch.as_tensor(np.asarray(X, np.float32))
+    dst, src = (torch.as_tensor(a) for a in _edges_with_self(G))
+    coo = sp.coo_matrix(G)
+    er, ec = torch.as_tensor(coo.row), torch.as_tensor(coo.col)
+    ev = torch.as_tensor(coo.data.astype(np.float32))
+    wv = torch.as_tensor(np.asarray(sp.csr_matrix(Wconf)[coo.row, coo.col]).ravel().astype(np.float32)) if Wconf is not None \
+        else torch.ones_like(ev)
+    n_neg = max(1, int(neg_ratio * max(len(ev), 1)))
+    n_zero_total = max(n * n - n - len(ev), 1)
+    neg_scale = float(n_zero_total) / n_neg
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    for _ in range(int(epochs)):
+        opt.zero_grad()
+        _, z = model.encode(x, dst, src)
+        rec = torch.sigmoid((z[er] * z[ec]).sum(-1))
+        loss = (wv * wv * (ev - rec) ** 2).sum()
+        ni = torch.randint(0, n, (n_neg,), generator=g)
+        nj = torch.randint(0, n, (n_neg,), generator=g)
+        rneg = torch.sigmoid((z[ni] * z[nj]).sum(-1))
+        loss = loss + w_zero * w_zero * neg_scale * (rneg ** 2).sum()
+        loss = loss / max(len(ev), 1)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        h, z = model.encode(x, dst, src)
+    return model, h.numpy().astype(float), z.numpy().astype(float)
+
+
+@torch.no_grad()
+def encode_new(model: GAAE, Xq: np.ndarray, Xref: np.ndarray, Href: np.ndarray, G_q: sp.csr_matrix
+               ) -> np.ndarray:
+    """Embeddings of new events whose neighbours (rows of G_q) are reference (training) events."""
+    nq = Xq.shape[0]
+    coo = sp.coo_matrix(G_q)
+    # nodes: 0..nq-1 queries, nq.. reference; messages ref -> query and query -> itself
+    dst = torch.as_tensor(np.concatenate([coo.row, np.arange(nq)]))
+    src_ref = np.concatenate([coo.col + nq, np.arange(nq)])
+    src = torch.as_tensor(src_ref)
+    x_all = torch.as_tensor(np.vstack([Xq, Xref]).astype(np.float32))
+    h_q = nn.functional.elu(model.l1(x_all[:nq], x_all, dst, src))
+    h_all = torch.cat([h_q, torch.as_tensor(Href.astype(np.float32))])
+    z_q = model.l2(h_all[:nq], h_all, dst, src)
+    return z_q.numpy().astype(float)

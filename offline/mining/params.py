@@ -1,0 +1,121 @@
+"""Every parameter of the strategy miner in one dataclass tree (``config/mining.json``).
+
+Values marked "paper" are Section III-B..D's; the others are choices the paper leaves
+open, each explained in docs/mining.md.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = ["GraphParams", "WSBGCParams", "KnowledgeBaseParams", "DatasetParams", "MiningParams",
+           "load_params"]
+
+
+@dataclass
+class GraphParams:
+    """Attributed event graph (A, X, S), Section III-B."""
+
+    delta_t: float = 0.5            # s, Seq(i, j): 0 <= t_j^s - t_i^e <= delta_t (paper)
+    delta_ovl: float = 0.1          # s, Ovl(i, j): overlap >= delta_ovl (paper: "minimum overlap")
+    knn: int = 20                   # top-k neighbours of S (paper)
+    min_shared_dims: int = 3        # S_ij = 0 when fewer valid dimensions are shared
+    eps: float = 1e-9
+    # Per-group weights applied to x_k before the similarity (1 = the paper's plain x_k).
+    group_weights: dict[str, float] = field(default_factory=lambda: {
+        "kin": 1.0, "bio": 1.0, "nav": 1.0, "vis": 1.0, "time": 1.0, "act": 1.0})
+    # One-hot event type appended to x_k (weight; 0 = off): the type is known for
+    # every event and masked cosine cannot see it (two types sharing only "act" look alike).
+    type_weight: float = 0.0
+
+
+@dataclass
+class WSBGCParams:
+    """Weighted symmetric boosted graph clustering, Section III-C."""
+
+    n_clusters: int = 12            # K (paper)
+    mu: float = 0.5                 # G_A = mu S + (1 - mu) A
+    lam: float = 0.5                # G_R = lam S_c + (1 - lam) S
+    alpha: float = 0.05             # l1 weight of the self-expression
+    se_iters: int = 200             # projected-gradient iterations of the self-expression
+    embed_dim: int = 16             # GAAE embedding size
+    hidden_dim: int = 32
+    gaae_epochs: int = 150
+    gaae_lr: float = 0.01
+    neg_ratio: float = 1.0          # sampled non-edges per edge in the reconstruction loss
+    embed_knn: int = 20             # kNN graph in embedding space fed to the NMF
+    embed_mix: float = 0.5          # NMF graph = embed_mix * G_Z + (1 - embed_mix) * G_R
+    w_edge: float = 1.0             # confidence weight of an edge seen by one relation
+    w_agree: float = 1.0            # added per extra relation (A, S, S_c) that agrees
+    w_zero: float = 1.0             # weight of the unobserved (zero) entries
+    nmf_iters: int = 300
+    nmf_tol: float = 1e-5           # relative objective change that stops the NMF
+    nmf_restarts: int = 3
+    use_self_expression: bool = True
+    use_embedding: bool = True
+    use_confidence: bool = True
+    random_state: int = 0
+
+
+@dataclass
+class KnowledgeBaseParams:
+    """Direction deadbands and naming rules, Section III-D."""
+
+    du_deadband_px: float = 15.0    # |Delta u| (working px, background motion) below: 0
+    dv_deadband_px: float = 15.0
+    dz_deadband_rel: float = 0.04   # |Delta z| / median event |z| scale below: 0 (see docs)
+    dz_deadband_m: float = 0.004    # absolute deadband when z is metric (parallax depth)
+    small_motion_px: float = 40.0   # |(Delta u, Delta v)| below: "small" (re-centring / local)
+    composite_ratio: float = 0.45   # minor / major lateral component above: diagonal / composite
+
+
+@dataclass
+class DatasetParams:
+    """Supervision dataset, Section III-D."""
+
+    rate_hz: float = 10.0           # frames sampled inside the event intervals (paper)
+    split: tuple[float, float, float] = (0.7, 0.15, 0.15)   # train / val / test, by procedure
+    seed: int = 0
+    balance_zero: bool = True       # zero-direction samples downsampled to the non-zero count (paper)
+    frame_size: tuple[int, int] = (0, 0)   # (w, h) to resize to; (0, 0): as recorded
+
+
+@dataclass
+class MiningParams:
+    graph: GraphParams = field(default_factory=GraphParams)
+    wsbgc: WSBGCParams = field(default_factory=WSBGCParams)
+    kb: KnowledgeBaseParams = field(default_factory=KnowledgeBaseParams)
+    dataset: DatasetParams = field(default_factory=DatasetParams)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> "MiningParams":
+        """Full or partial dict (unknown keys are an error: a typo must not pass silently)."""
+        out = cls()
+        for name, sub in (d or {}).items():
+            if name not in {f.name for f in fields(cls)}:
+                raise ValueError(f"unknown mining parameter group {name!r}")
+            cur = getattr(out, name)
+            known = {f.name: f for f in fields(cur)}
+            for k in sub:
+                if k not in known:
+                    raise ValueError(f"unknown mining parameter {name}.{k}")
+            kw = {k: (tuple(v) if isinstance(getattr(cur, k), tuple) else
+                      ({**getattr(cur, k), **v} if isinstance(getattr(cur, k), dict) else v))
+                  for k, v in sub.items()}
+            setattr(out, name, replace(cur, **kw))
+        return out
+
+
+def load_params(path: str | Path | None) -> MiningParams:
+    if path is None:
+        return MiningParams()
+    return MiningParams.from_dict(json.loads(Path(path).read_text()))
+
+
+def _is_dc(x: Any) -> bool:
+    return is_dataclass(x) and not isinstance(x, type)
