@@ -1,8 +1,8 @@
 """Graph attention autoencoder (paper Eq. gaae_enc / gaae_dec / gaae_loss) in plain torch.
 
-Encoder: two graph-attention layers (GAT-style additive attention, softmax over each
-node's neighbourhood in G_R plus itself), ELU between them; z_i is the second
-layer's output.  Decoder: sigma(z_i' z_j).  Loss: the weighted reconstruction
+Encoder: one graph-attention layer as in the paper (GAT-style additive attention,
+softmax over each node's neighbourhood in G_R plus itself, ELU), or two (hidden
+layer, ELU, then z).  Decoder: sigma(z_i' z_j).  Loss: the weighted reconstruction
 ||W . (G_R - sigma(Z Z'))||_F^2 evaluated on the edges of G_R (weight W_ij) and on
 as many sampled non-edges (target 0, weight w_zero, rescaled to stand for all of
 them): the full M x M reconstruction is never formed.
@@ -14,7 +14,7 @@ import scipy.sparse as sp
 import torch
 from torch import nn
 
-__all__ = ["GATLayer", "GAAE", "train_gaae"]
+__all__ = ["GATLayer", "GAAE", "train_gaae", "encode_new"]
 
 
 class GATLayer(nn.Module):
@@ -31,8 +31,7 @@ class GATLayer(nn.Module):
         """Messages src -> dst; every dst must have at least one incoming edge (self loop)."""
         wd, ws = self.W(h_dst), self.W(h_src)
         e = nn.functional.leaky_relu((wd * self.a_dst).sum(-1)[dst] + (ws * self.a_src).sum(-1)[src], 0.2)
-        e = e - torch.zeros(wd.shape[0], dtype=e.dtype).scatter_reduce(0, dst, e, "amax", include_self=False)[dst]
-        w = torch.exp(e)
+        w = torch.exp(e.clamp(-30.0, 30.0))   # bounded logits: no per-node max needed for a stable softmax
         den = torch.zeros(wd.shape[0], dtype=w.dtype).index_add_(0, dst, w)
         alpha = w / den[dst].clamp_min(1e-12)
         out = torch.zeros_like(wd).index_add_(0, dst, alpha[:, None] * ws[src])
@@ -40,13 +39,18 @@ class GATLayer(nn.Module):
 
 
 class GAAE(nn.Module):
-    def __init__(self, d_in: int, hidden: int, d_out: int) -> None:
+    """One attention layer (the paper's encoder, z = ELU(sum alpha W x)) or two (hidden, then z)."""
+
+    def __init__(self, d_in: int, hidden: int, d_out: int, layers: int = 1) -> None:
         super().__init__()
-        self.l1 = GATLayer(d_in, hidden)
-        self.l2 = GATLayer(hidden, d_out)
+        self.layers = int(layers)
+        self.l1 = GATLayer(d_in, hidden if self.layers == 2 else d_out)
+        self.l2 = GATLayer(hidden, d_out) if self.layers == 2 else None
 
     def encode(self, x: torch.Tensor, dst: torch.Tensor, src: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = nn.functional.elu(self.l1(x, x, dst, src))
+        if self.l2 is None:
+            return h, h
         return h, self.l2(h, h, dst, src)
 
 
@@ -60,22 +64,22 @@ def _edges_with_self(G: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
 
 def train_gaae(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix, hidden: int = 32, d_out: int = 16,
                epochs: int = 150, lr: float = 0.01, neg_ratio: float = 1.0, w_zero: float = 0.05,
-               seed: int = 0) -> tuple[GAAE, np.ndarray, np.ndarray]:
+               seed: int = 0, layers: int = 1) -> tuple[GAAE, np.ndarray, np.ndarray]:
     """Train on (X, G_R) full-batch with Adam; returns (model, H1, Z) as numpy."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)     # the graphs are small per op; more threads only contend (measured)
     try:
-        return _train(X, G, Wconf, hidden, d_out, epochs, lr, neg_ratio, w_zero, seed)
+        return _train(X, G, Wconf, hidden, d_out, epochs, lr, neg_ratio, w_zero, seed, layers)
     finally:
         torch.set_num_threads(threads)
 
 
 def _train(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix | None, hidden: int, d_out: int, epochs: int,
-           lr: float, neg_ratio: float, w_zero: float, seed: int) -> tuple[GAAE, np.ndarray, np.ndarray]:
+           lr: float, neg_ratio: float, w_zero: float, seed: int, layers: int) -> tuple[GAAE, np.ndarray, np.ndarray]:
     g = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
     n = X.shape[0]
-    model = GAAE(X.shape[1], hidden, d_out)
+    model = GAAE(X.shape[1], hidden, d_out, layers)
     x = torch.as_tensor(np.asarray(X, np.float32))
     dst, src = (torch.as_tensor(a) for a in _edges_with_self(G))
     coo = sp.coo_matrix(G)
@@ -116,6 +120,8 @@ def encode_new(model: GAAE, Xq: np.ndarray, Xref: np.ndarray, Href: np.ndarray, 
     src = torch.as_tensor(src_ref)
     x_all = torch.as_tensor(np.vstack([Xq, Xref]).astype(np.float32))
     h_q = nn.functional.elu(model.l1(x_all[:nq], x_all, dst, src))
+    if model.l2 is None:
+        return h_q.numpy().astype(float)
     h_all = torch.cat([h_q, torch.as_tensor(Href.astype(np.float32))])
     z_q = model.l2(h_all[:nq], h_all, dst, src)
     return z_q.numpy().astype(float)

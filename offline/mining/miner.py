@@ -33,7 +33,7 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
     w.update(override)
     return WSBGC(n_clusters=w["n_clusters"], mu=w["mu"], lam=w["lam"], alpha=w["alpha"], knn=p.graph.knn,
                  min_shared_dims=p.graph.min_shared_dims, se_iters=w["se_iters"], embed_dim=w["embed_dim"],
-                 hidden_dim=w["hidden_dim"], gaae_epochs=w["gaae_epochs"], gaae_lr=w["gaae_lr"],
+                 hidden_dim=w["hidden_dim"], gaae_layers=w["gaae_layers"], gaae_epochs=w["gaae_epochs"], gaae_lr=w["gaae_lr"],
                  neg_ratio=w["neg_ratio"], embed_knn=w["embed_knn"], embed_mix=w["embed_mix"], w_edge=w["w_edge"],
                  w_agree=w["w_agree"], w_zero=w["w_zero"], nmf_iters=w["nmf_iters"], nmf_tol=w["nmf_tol"],
                  nmf_restarts=w["nmf_restarts"], use_self_expression=w["use_self_expression"],

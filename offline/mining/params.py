@@ -42,7 +42,8 @@ class WSBGCParams:
     se_iters: int = 200             # projected-gradient iterations of the self-expression
     embed_dim: int = 16             # GAAE embedding size
     hidden_dim: int = 32
-    gaae_epochs: int = 150
+    gaae_layers: int = 1            # attention layers of the encoder (paper: one)
+    gaae_epochs: int = 100
     gaae_lr: float = 0.01
     neg_ratio: float = 1.0          # sampled non-edges per edge in the reconstruction loss
     embed_knn: int = 20             # kNN graph in embedding space fed to the NMF
@@ -52,7 +53,7 @@ class WSBGCParams:
     w_zero: float = 1.0             # weight of the unobserved (zero) entries
     nmf_iters: int = 300
     nmf_tol: float = 1e-5           # relative objective change that stops the NMF
-    nmf_restarts: int = 3
+    nmf_restarts: int = 1           # restart 0 starts from k-means on the embedding; others random
     use_self_expression: bool = True
     use_embedding: bool = True
     use_confidence: bool = True

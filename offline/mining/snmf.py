@@ -31,30 +31,40 @@ def wsnmf(G: sp.spmatrix, Om: np.ndarray | None, K: int, w_zero: float = 1.0, it
           tol: float = 1e-5, U0: np.ndarray | None = None, seed: int = 0) -> tuple[np.ndarray, float, int]:
     """Returns (U, objective, iterations).  ``Om``: weights aligned with ``sp.coo_matrix(G).data``
     (None: all 1, i.e. plain symmetric NMF when w_zero = 1)."""
-    G = sp.coo_matrix(G)
-    n = G.shape[0]
-    Om = np.ones(G.nnz) if Om is None else np.asarray(Om, float)
+    G0 = sp.coo_matrix(G)
+    n = G0.shape[0]
+    Om0 = np.ones(G0.nnz) if Om is None else np.asarray(Om, float)
+    G = sp.csr_matrix((G0.data, (G0.row, G0.col)), shape=(n, n))
+    G.sort_indices()
+    coo = G.tocoo()
+    if Om is None:
+        Om = np.ones(G.nnz)
+    else:   # the weights follow the caller's COO order: carry them into CSR order
+        Wm = sp.csr_matrix((Om0, (G0.row, G0.col)), shape=(n, n))
+        Om = np.asarray(Wm[coo.row, coo.col]).ravel()
     rng = np.random.default_rng(seed)
     if U0 is None:
         scale = np.sqrt(max(G.data.mean() if G.nnz else 1.0, 1e-6) * max(G.nnz, 1) / max(n * n, 1) / K) * 2
         U = rng.uniform(0, 1, (n, K)) * scale + 1e-6
     else:
         U = np.maximum(np.asarray(U0, float), 1e-6)
-    OG = sp.csr_matrix((Om * G.data, (G.row, G.col)), shape=(n, n))
-    prev = objective(G, Om, w_zero, U)
+    OG = G.copy()
+    OG.data = Om * G.data
+    P = G.copy()                 # same sparsity pattern, data replaced every iteration
+    prev = objective(coo, Om, w_zero, U)
     it = 0
     for it in range(1, int(iters) + 1):
         num = OG @ U
-        uu = _pair_dots(U, G.row, G.col)
-        P = sp.csr_matrix(((Om - w_zero) * uu, (G.row, G.col)), shape=(n, n))
+        P.data = (Om - w_zero) * _pair_dots(U, coo.row, coo.col)
         den = w_zero * (U @ (U.T @ U)) + P @ U
         U = U * (0.5 + 0.5 * num / np.maximum(den, 1e-12))
         if it % 10 == 0:
-            cur = objective(G, Om, w_zero, U)
+            cur = objective(coo, Om, w_zero, U)
             if abs(prev - cur) <= tol * max(abs(prev), 1e-12):
                 prev = cur
                 break
             prev = cur
+    G = coo
     return U, float(objective(G, Om, w_zero, U)), it
 
 

@@ -25,6 +25,7 @@ use_confidence (W = 1 everywhere: plain symmetric NMF weights).
 """
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -57,9 +58,9 @@ class WSBGC:
 
     def __init__(self, n_clusters: int = 12, mu: float = 0.5, lam: float = 0.5, alpha: float = 0.05,
                  knn: int = 20, min_shared_dims: int = 3, se_iters: int = 200, embed_dim: int = 16,
-                 hidden_dim: int = 32, gaae_epochs: int = 150, gaae_lr: float = 0.01, neg_ratio: float = 1.0,
+                 hidden_dim: int = 32, gaae_layers: int = 1, gaae_epochs: int = 100, gaae_lr: float = 0.01, neg_ratio: float = 1.0,
                  embed_knn: int = 20, embed_mix: float = 0.5, w_edge: float = 1.0, w_agree: float = 1.0,
-                 w_zero: float = 1.0, nmf_iters: int = 300, nmf_tol: float = 1e-5, nmf_restarts: int = 3,
+                 w_zero: float = 1.0, nmf_iters: int = 300, nmf_tol: float = 1e-5, nmf_restarts: int = 1,
                  use_self_expression: bool = True, use_embedding: bool = True, use_confidence: bool = True,
                  random_state: int | None = 0) -> None:
         self.n_clusters = n_clusters
@@ -71,6 +72,7 @@ class WSBGC:
         self.se_iters = se_iters
         self.embed_dim = embed_dim
         self.hidden_dim = hidden_dim
+        self.gaae_layers = gaae_layers
         self.gaae_epochs = gaae_epochs
         self.gaae_lr = gaae_lr
         self.neg_ratio = neg_ratio
@@ -118,11 +120,20 @@ class WSBGC:
             raise ValueError(f"{n} events for {K} clusters")
         seed = 0 if self.random_state is None else int(self.random_state)
         M = self._mask(X, mask)
+        tm: dict[str, float] = {}
+        clock = [time.perf_counter()]
+
+        def lap(name: str) -> None:
+            now = time.perf_counter()
+            tm[name] = round(now - clock[0], 4)
+            clock[0] = now
+
         A = sp.csr_matrix((n, n)) if adjacency is None else sp.csr_matrix(adjacency, dtype=float)
         if A.shape != (n, n):
             raise ValueError("adjacency must be M x M")
         S = masked_cosine_knn(X, M, self.knn, self.min_shared_dims)
         GA = (self.mu * S + (1.0 - self.mu) * A).tocsr()
+        lap("similarity_s")
         lam = float(self.lam) if self.use_self_expression else 0.0
         if lam > 0:
             C = self_expression(X, GA, self.alpha, self.se_iters)
@@ -134,12 +145,13 @@ class WSBGC:
             Sc = sp.csr_matrix((n, n))
         GR = (lam * Sc + (1.0 - lam) * S).tocsr()
         GR.eliminate_zeros()
+        lap("self_expression_s")
         # confidence: how many relations see an edge
         Wc = self._confidence(GR, [A, S, Sc])
         # embedding
         if self.use_embedding:
             model, H1, Z = train_gaae(X, GR, Wc, self.hidden_dim, self.embed_dim, self.gaae_epochs, self.gaae_lr,
-                                      self.neg_ratio, self.w_zero, seed)
+                                      self.neg_ratio, self.w_zero, seed, self.gaae_layers)
             GZ = topk_cosine(Z, self.embed_knn)
             G = (self.embed_mix * GZ + (1.0 - self.embed_mix) * GR).tocsr()
             init_feats = Z / np.maximum(np.linalg.norm(Z, axis=1, keepdims=True), 1e-12)
@@ -147,6 +159,7 @@ class WSBGC:
             model, H1, Z, GZ = None, None, None, None
             G = GR
             init_feats = X
+        lap("embedding_s")
         Gn, deg = degree_normalise(G)
         Gc = sp.coo_matrix(Gn)
         if self.use_confidence:
@@ -169,6 +182,8 @@ class WSBGC:
             if best is None or obj < best[1]:
                 best = (U, obj, it, r)
         U, obj, it, r = best
+        lap("nmf_s")
+        self.timings_ = tm
         self.X_fit_, self.mask_fit_ = X, M
         self.S_, self.A_, self.G_A_, self.C_, self.S_c_, self.G_R_ = S, A, GA, C, Sc, GR
         self.G_Z_, self.G_ = GZ, Gn
