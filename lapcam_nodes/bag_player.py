@@ -48,7 +48,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_full_topic_name import validate_full_topic_name
 from rosgraph_msgs.msg import Clock
 
-from lapcam_nodes.common import declare, resolve_path, set_realtime_priority
+from lapcam_nodes.common import OK, Health, declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagReader, installed_type_hash, schema_text
 from offline.bag.schema import cdr_sizer, normalize_type_name
@@ -355,13 +355,23 @@ class BagPlayer(Node):
                 self.lateness_ms.append(1e3 * (time.monotonic() - target))
                 self.counts[topic] += 1
                 sent += 1
+                if time.monotonic() - self._health_t >= 1.0:   # this loop does not spin: publish here
+                    self._health_t = time.monotonic()
+                    self.health.publish()
                 item = q.get()
         finally:
             stop.set()
             th.join(timeout=5)
         return sent
 
+    def report(self):
+        late = self.lateness_ms[-1000:] or [0.0]
+        return OK, f"playing: {sum(self.counts.values())} messages", dict(
+            messages=sum(self.counts.values()), lateness_ms_p99=f"{np.percentile(late, 99):.2f}")
+
     def run(self) -> None:
+        self.health = Health(self, self.report)
+        self._health_t = time.monotonic()
         self.wait_for_nodes()
         if self.p["realtime_priority"] > 0:
             self.get_logger().info(f"publishing thread: {set_realtime_priority(self.p['realtime_priority'])}")
