@@ -71,9 +71,10 @@ def test_contamination_starts_withdrawal(tmp_path, ros_context, realdata):
         wait_until(node, ex, lambda: states and states[-1].state == CleaningState.IDLE, 20, "IDLE published")
 
         bad = Image(height=4, width=4, encoding="yuv422", step=8, data=bytes(32))
-        img_pub.publish(bad)
-        wait_until(node, ex, lambda: "frame rejected: unsupported image encoding" in sup.log(), 10,
+        bad_timer = node.create_timer(0.5, lambda: img_pub.publish(bad))   # best effort: may be dropped once
+        wait_until(node, ex, lambda: "frame rejected: unsupported image encoding" in sup.log(), 20,
                    "the rejection of a yuv422 frame")
+        bad_timer.cancel()
 
         k["blob"] = True
         wait_until(node, ex, lambda: quality[-1].level == ViewQuality.LEVEL_CONTAMINATED, 20,
