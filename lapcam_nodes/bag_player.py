@@ -39,7 +39,6 @@ from typing import Callable, Iterator
 
 import numpy as np
 import rclpy
-import yaml
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -51,7 +50,7 @@ from rosgraph_msgs.msg import Clock
 from lapcam_nodes.common import declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
 from offline.bag import BagError, BagReader, installed_type_hash, schema_text
-from offline.bag.schema import cdr_sizer, normalize_type_name
+from offline.bag.schema import cdr_sizer, load_yaml, normalize_type_name
 
 CLOCK_TOPIC = "/clock"
 PREFETCH = 64  # messages read ahead (a 640x480 image is 0.9 MB)
@@ -66,7 +65,7 @@ def _qos(offered_yaml: str) -> QoSProfile:
     """
     best_effort, latched, depth = False, None, 0
     try:
-        profiles = yaml.safe_load(offered_yaml) or []
+        profiles = load_yaml(offered_yaml) or []
     except Exception:  # YAMLError, RecursionError on a damaged bag's text
         profiles = []
     for pr in profiles if isinstance(profiles, list) else []:

@@ -10,6 +10,7 @@ import os
 import struct
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -157,15 +158,31 @@ def test_undecodable_payload_is_one_bag_error_line(seeds, tmp_path):
 
 @pytest.mark.timeout(60)
 def test_damaged_metadata_and_odd_folders(seeds, tmp_path):
+    """metadata.yaml is a hint, not the data: whatever is wrong with it (wrong types, deep
+    nesting that took PyYAML >10 s, paths out of the folder, a false compression mode),
+    every message of the intact .mcap is read and recovered."""
+    import zstandard
+
     s = seeds["zstd"]
+    false_mode = s.metadata.replace("compression_mode: ''", "compression_mode: file")
+    assert false_mode != s.metadata
     for k, text in enumerate(["rosbag2_bagfile_information:\n  relative_file_paths: 5\n",
-                              "x: " + "[" * 1000 + "]" * 1000 + "\n",  # RecursionError in yaml
+                              "x: " + "[" * 5000 + "]" * 5000 + "\n",
                               "rosbag2_bagfile_information:\n  relative_file_paths: ['../../etc/hostname']\n",
-                              "rosbag2_bagfile_information:\n  custom_data: 'not a map'\n"]):
+                              "rosbag2_bagfile_information:\n  custom_data: 'not a map'\n",
+                              false_mode]):
         d = _bag(tmp_path, s, s.data, f"m{k}", metadata=text)
+        t0 = time.monotonic()
         assert len(list(BagReader(d).decoded())) == len(s.messages), text[:40]
-        if k != 1:  # (deep YAML takes seconds to fail; once is enough)
-            assert recover(d, tmp_path / f"m{k}_fixed").messages == len(s.messages)
+        assert time.monotonic() - t0 < 5.0
+        assert recover(d, tmp_path / f"m{k}_fixed").messages == len(s.messages)
+    # a bag that really is rosbag2 file-compressed is still refused, in one line
+    d = tmp_path / "fc"
+    d.mkdir()
+    (d / "fc_0.mcap.zstd").write_bytes(zstandard.ZstdCompressor().compress(s.data))
+    (d / "metadata.yaml").write_text(false_mode.replace(s.mcap_name, "fc_0.mcap.zstd"))
+    with pytest.raises(BagError, match="'file' compression is not supported"):
+        BagReader(d)
     d = tmp_path / "dir_mcap"
     (d / "x.mcap").mkdir(parents=True)
     with pytest.raises(BagError, match="no .mcap file"):

@@ -749,10 +749,12 @@ def _target_recover(path: str, box: dict[str, Any]) -> str:
 TARGETS = {"reader": _target_reader, "player": _target_player, "recover": _target_recover}
 
 
-def _child(target: str, path: str, mem: int, wfd: int) -> None:
-    """In the forked child: limit memory, run, send one JSON result, _exit."""
+def _child(target: str, path: str, mem: int, wfd: int, timeout_s: float) -> None:
+    """In the forked child: limit memory, run, send one JSON result, _exit. The alarm ends
+    a child whose parent died before it could kill it at the wall limit."""
     box: dict[str, Any] = {"messages": 0, "message": ""}
     try:
+        signal.alarm(int(timeout_s) + 5)
         resource.setrlimit(resource.RLIMIT_AS, (mem, mem))
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
@@ -810,7 +812,7 @@ def run_children(jobs: list[tuple[Case, str]], settings: FuzzSettings,
             pid = os.fork()
             if pid == 0:
                 os.close(r)
-                _child(target, case.path, settings.mem_limit_bytes, w)
+                _child(target, case.path, settings.mem_limit_bytes, w, settings.timeout_s)
             os.close(w)
             running[r] = (case, target, pid, time.monotonic(), bytearray())
             pids[r] = pid
@@ -901,6 +903,25 @@ def run_player_process(path: str, env: dict[str, str], timeout_s: float = 10.0,
     return res
 
 
+def _compare_with_load_path(proc: Result, load: Result) -> None:
+    """The node must do what its loading path said: publish as many messages as that path
+    yielded, or reject the bag too."""
+    if proc.outcome == "ok":
+        try:
+            counts = proc.message.split("published ", 1)[1].split(", ")
+            sent = sum(int(c.rsplit("=", 1)[1]) for c in counts if "=" in c)
+        except (IndexError, ValueError):
+            sent = -1
+        proc.messages = sent
+        if load.outcome == "rejected" or sent != load.messages:
+            proc.outcome = "lost"
+            proc.message = (f"published {sent}, the loading path gave {load.messages} "
+                            f"({load.outcome}); " + proc.message)[:500]
+    elif proc.outcome == "rejected" and load.outcome != "rejected":
+        proc.outcome = "unclear"
+        proc.message = f"rejected, but the loading path gave {load.outcome}; " + proc.message
+
+
 def claim_domain() -> tuple[int, Any]:
     """A ROS_DOMAIN_ID no test run holds (same lock files as tests/dds_utils.py)."""
     import fcntl
@@ -967,14 +988,21 @@ def run_campaign(settings: FuzzSettings,
         jobs = [(c, t) for c in cases for t in settings.targets]
         results = run_children(jobs, settings, progress)
         if settings.player_sample:
+            # half of the sample from bags the loading path rejected, half from the rest,
+            # so both the error line and "plays what is readable" are exercised
             rng = random.Random(settings.seed + 1)
-            sample = rng.sample(cases, min(settings.player_sample, len(cases)))
+            load = {r.index: r for r in results if r.target == "player"}
+            rej = [c for c in cases if load[c.index].outcome == "rejected"]
+            rest = [c for c in cases if load[c.index].outcome != "rejected"]
+            k = min(len(rej), settings.player_sample // 2)
+            sample = rng.sample(rej, k) + rng.sample(rest, min(len(rest), settings.player_sample - k))
             dom, lock = claim_domain()
             try:
                 env = player_env(dom)
                 for c in sample:
                     r = run_player_process(c.path, env, settings.timeout_s)
                     r.index, r.kind, r.detail = c.index, c.kind, c.detail
+                    _compare_with_load_path(r, load[c.index])
                     results.append(r)
             finally:
                 lock.close()

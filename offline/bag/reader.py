@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
-import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import (
@@ -41,6 +40,7 @@ from .schema import (
     BagNotFoundError,
     BagTruncatedError,
     installed_type_hash,
+    load_yaml,
 )
 
 __all__ = [
@@ -60,6 +60,7 @@ _OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_ATTACHMENT, _OP_ATTACHMENT_INDEX = 7, 8,
 _OP_STATISTICS, _OP_METADATA, _OP_METADATA_INDEX, _OP_SUMMARY_OFFSET, _OP_DATA_END = (
     11, 12, 13, 14, 15)
 _FOOTER_LEN = 9 + 20
+_ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
@@ -651,6 +652,7 @@ class BagReader:
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         self.bag_metadata: dict[str, Any] | None = None
+        self._claimed_compression = ""
         if not self.path.exists():
             raise BagNotFoundError(f"no such bag: {self.path}")
         if self.path.is_dir():
@@ -662,7 +664,22 @@ class BagReader:
             self.files = files
         else:
             self.files = [self.path]
-        self._files = [_McapFile(p) for p in self.files]
+        mode = self._claimed_compression
+        try:
+            self._files = [_McapFile(p) for p in self.files]
+        except BagCorruptError:
+            if mode:  # a compressed file really: not MCAP until decompressed
+                raise BagError(f"{self.path}: rosbag2 '{mode}' compression is not "
+                               "supported (MCAP chunk compression is)") from None
+            raise
+        if mode:
+            first = next(iter(self._files[0].scan(report=ReadReport())), None)
+            if mode == "message" and first is not None and first.data[:4] == _ZSTD_MAGIC:
+                raise BagError(f"{self.path}: rosbag2 'message' compression is not "
+                               "supported (MCAP chunk compression is)")
+            # why read on: a damaged metadata.yaml must not hide intact data
+            log.warning("%s: metadata.yaml says rosbag2 '%s' compression, but the files are "
+                        "plain MCAP with CDR messages; reading them", self.path, mode)
         self.last_report = ReadReport()
         self._decoders: dict[tuple[str, str, str], Callable[[bytes], Any]] = {}
 
@@ -673,7 +690,7 @@ class BagReader:
         if not meta_path.is_file():
             return []
         try:
-            doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+            doc = load_yaml(meta_path.read_text(encoding="utf-8"))
             info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
         except Exception:  # YAMLError, RecursionError, OSError, UnicodeDecodeError ...
             log.warning("%s: unreadable metadata.yaml, using the .mcap files", meta_path)
@@ -685,8 +702,7 @@ class BagReader:
         self.bag_metadata = info
         mode = str(info.get("compression_mode") or "").lower()
         if mode in ("file", "message"):
-            raise BagError(f"{self.path}: rosbag2 '{mode}' compression is not "
-                           "supported (MCAP chunk compression is)")
+            self._claimed_compression = mode  # checked against the files themselves
         rels = info.get("relative_file_paths") or []
         if not isinstance(rels, list) or not all(isinstance(r, str) for r in rels):
             log.warning("%s: relative_file_paths is not a list of names, using the .mcap files",
@@ -737,7 +753,7 @@ class BagReader:
             sm = f.metadata.get("rosbag2", {}).get("serialized_metadata")
             if sm:
                 try:
-                    d = yaml.safe_load(sm)
+                    d = load_yaml(sm)
                     if isinstance(d, dict) and d.get("ros_distro"):
                         return str(d["ros_distro"])
                 except Exception:  # YAMLError, RecursionError: a damaged record

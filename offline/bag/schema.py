@@ -35,6 +35,7 @@ __all__ = [
     "type_hash",
     "installed_type_hash",
     "split_schema",
+    "load_yaml",
 ]
 
 
@@ -72,6 +73,30 @@ class BagTruncatedError(BagCorruptError):
 
 class SchemaNotFoundError(BagError, LookupError):
     """No installed .msg definition for a type (or one of its dependencies)."""
+
+
+def load_yaml(text: str):
+    """``yaml.safe_load`` for text that comes from a bag (metadata.yaml, QoS strings).
+
+    Why: PyYAML's pure-Python parser takes seconds, then raises RecursionError, on a few
+    thousand nested brackets (a damaged or hostile file); libyaml (CSafeLoader, in the
+    wheels) parses the same text in milliseconds and stops at a nesting depth of 1000
+    with a YAMLError. Without libyaml, deep flow nesting is refused before parsing."""
+    import yaml
+
+    loader = getattr(yaml, "CSafeLoader", None)
+    if loader is None:
+        depth = worst = 0
+        for ch in text:
+            if ch in "[{":
+                depth += 1
+                worst = max(worst, depth)
+            elif ch in "]}":
+                depth -= 1
+        if worst > 200:
+            raise yaml.YAMLError(f"nesting depth {worst} (over 200)")
+        loader = yaml.SafeLoader
+    return yaml.load(text, Loader=loader)
 
 
 # --------------------------------------------------------------------------- names

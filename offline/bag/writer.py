@@ -164,8 +164,8 @@ def normalize_qos(qos: Any) -> list[dict[str, Any]]:
         if not qos.strip():
             return []
         try:
-            qos = yaml.safe_load(qos)
-        except yaml.YAMLError as exc:
+            qos = _schema.load_yaml(qos)
+        except (yaml.YAMLError, RecursionError) as exc:
             raise BagError(f"offered_qos_profiles is not YAML: {exc}".splitlines()[0]) from None
         if qos is None:
             return []
