@@ -36,9 +36,28 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
                  hidden_dim=w["hidden_dim"], gaae_layers=w["gaae_layers"], gaae_epochs=w["gaae_epochs"], gaae_lr=w["gaae_lr"],
                  neg_ratio=w["neg_ratio"], embed_knn=w["embed_knn"], embed_mix=w["embed_mix"], w_edge=w["w_edge"],
                  w_agree=w["w_agree"], w_zero=w["w_zero"], nmf_iters=w["nmf_iters"], nmf_tol=w["nmf_tol"],
-                 nmf_restarts=w["nmf_restarts"], use_self_expression=w["use_self_expression"],
+                 nmf_restarts=w["nmf_restarts"], temporal_weight=w["temporal_weight"], use_self_expression=w["use_self_expression"],
                  use_embedding=w["use_embedding"], use_confidence=w["use_confidence"],
                  random_state=w["random_state"])
+
+
+def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, metric: np.ndarray,
+                          kb: Any) -> np.ndarray:
+    """Replace the action block by tanh(Delta / deadband) (camera-command sign), state block re-scaled
+    so that the state part keeps its unit norm: the row is then [state (norm 1) || soft direction]."""
+    from offline.events.representation import FEATURE_NAMES
+
+    iu, iv, iz = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z"))
+    out = xn.copy()
+    st = np.ones(xn.shape[1], bool)
+    st[[iu, iv, iz]] = False
+    nrm = np.linalg.norm(out[:, st], axis=1, keepdims=True)
+    out[:, st] = np.where(nrm > 0, out[:, st] / np.where(nrm > 0, nrm, 1.0), 0.0)
+    dzb = np.where(np.asarray(metric, bool), kb.dz_deadband_m, kb.dz_deadband_rel)
+    out[:, iu] = -np.tanh(x_raw[:, iu] / kb.du_deadband_px)
+    out[:, iv] = -np.tanh(x_raw[:, iv] / kb.dv_deadband_px)
+    out[:, iz] = -np.tanh(x_raw[:, iz] / dzb)
+    return np.where(mask, out, 0.0)
 
 
 class StrategyMiner:
@@ -53,6 +72,10 @@ class StrategyMiner:
         else:
             xn = self.scaler_.transform(table.x, table.mask, table.video)
         g = self.params.graph
+        if g.action_encoding == "soft_direction":
+            xn = soft_direction_action(xn, table.x, table.mask, metric_depth_flags(table), self.params.kb)
+        elif g.action_encoding != "normalised":
+            raise ValueError(f"unknown action_encoding {g.action_encoding!r}")
         return weighted_features(xn, table.mask, table.types, g.group_weights, g.type_weight)
 
     def fit(self, table: EventTable, progress: Callable[[str], None] | None = None) -> "StrategyMiner":

@@ -23,12 +23,18 @@ class GraphParams:
     knn: int = 20                   # top-k neighbours of S (paper)
     min_shared_dims: int = 3        # S_ij = 0 when fewer valid dimensions are shared
     eps: float = 1e-9
-    # Per-group weights applied to x_k before the similarity (1 = the paper's plain x_k).
+    # Per-group weights applied to x_k before the similarity (all 1 = the paper's plain x_k;
+    # act = 10 chosen on the tuning procedures, docs/mining.md "Descriptor weighting").
     group_weights: dict[str, float] = field(default_factory=lambda: {
-        "kin": 1.0, "bio": 1.0, "nav": 1.0, "vis": 1.0, "time": 1.0, "act": 1.0})
+        "kin": 1.0, "bio": 1.0, "nav": 1.0, "vis": 1.0, "time": 1.0, "act": 10.0})
     # One-hot event type appended to x_k (weight; 0 = off): the type is known for
     # every event and masked cosine cannot see it (two types sharing only "act" look alike).
-    type_weight: float = 0.0
+    type_weight: float = 2.0
+    # How the action block (Delta u, Delta v, Delta z) enters the similarity:
+    # "normalised": as x_k (the paper's hierarchical normalisation);
+    # "soft_direction": tanh(Delta / deadband) of the raw action (kb deadbands), i.e. a
+    # smooth version of the direction label d_i that Section III-D derives from it.
+    action_encoding: str = "normalised"
 
 
 @dataclass
@@ -54,6 +60,7 @@ class WSBGCParams:
     nmf_iters: int = 300
     nmf_tol: float = 1e-5           # relative objective change that stops the NMF
     nmf_restarts: int = 1           # restart 0 starts from k-means on the embedding; others random
+    temporal_weight: float = 0.0    # beta: the factorised graph is G + beta A (0: A only through G_A)
     use_self_expression: bool = True
     use_embedding: bool = True
     use_confidence: bool = True

@@ -28,10 +28,12 @@ def padded_neighbours(G: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
     return nb, nb >= 0
 
 
-def solve_columns(Xq: np.ndarray, XN: np.ndarray, valid: np.ndarray, alpha: float, iters: int) -> np.ndarray:
-    """FISTA for min_{c>=0} 0.5 ||x - XN^T c||^2 + alpha sum c, batched.
+def solve_columns(Xq: np.ndarray, XN: np.ndarray, valid: np.ndarray, alpha: float | np.ndarray, iters: int
+                  ) -> np.ndarray:
+    """FISTA for min_{c>=0} 0.5 ||x - XN^T c||^2 + sum alpha_i c_i, batched.
 
-    Xq: n x d targets; XN: n x D x d neighbour attributes; valid: n x D.
+    Xq: n x d targets; XN: n x D x d neighbour attributes; valid: n x D; alpha: a
+    scalar or n x D per-coefficient penalties.
     """
     XN = np.where(valid[..., None], XN, 0.0).astype(np.float64)
     x = Xq.astype(np.float64)
@@ -48,18 +50,31 @@ def solve_columns(Xq: np.ndarray, XN: np.ndarray, valid: np.ndarray, alpha: floa
     return c
 
 
+def penalties(support: sp.csr_matrix, nb: np.ndarray, valid: np.ndarray, alpha: float, floor: float = 0.1
+              ) -> np.ndarray:
+    """alpha (1 + floor - G_A_ij): an edge the boosted graph rates highly costs less to use."""
+    G = sp.csr_matrix(support)
+    g = np.zeros(nb.shape)
+    for i in range(nb.shape[0]):
+        a, b = G.indptr[i], G.indptr[i + 1]
+        g[i, :b - a] = G.data[a:b]
+    return alpha * (1.0 + floor - np.clip(g, 0.0, 1.0)) * valid
+
+
 def self_expression(X: np.ndarray, support: sp.csr_matrix, alpha: float = 0.05, iters: int = 200,
                     block: int = 4096) -> sp.csr_matrix:
-    """C (M x M sparse, C_ij = weight of event i in expressing event j) on ``support``'s pattern."""
+    """C (M x M sparse, C_ij = weight of event i in expressing event j) on ``support``'s pattern,
+    with the l1 weight of each coefficient lowered where ``support`` (G_A) is strong."""
     X = np.asarray(X, float)
     n = X.shape[0]
     nb, valid = padded_neighbours(support)
+    pen = penalties(support, nb, valid, alpha)
     rows, cols, vals = [], [], []
     for b0 in range(0, n, block):
         b1 = min(n, b0 + block)
         idx = nb[b0:b1]
         XN = X[np.maximum(idx, 0)]
-        c = solve_columns(X[b0:b1], XN, valid[b0:b1], alpha, iters)
+        c = solve_columns(X[b0:b1], XN, valid[b0:b1], pen[b0:b1], iters)
         keep = (c > 1e-8) & valid[b0:b1]
         j = np.repeat(np.arange(b0, b1), idx.shape[1]).reshape(idx.shape)
         rows.append(idx[keep])

@@ -34,7 +34,7 @@ import scipy.sparse as sp
 from .gaae import encode_new, train_gaae
 from .graph import masked_cosine_knn, masked_cosine_to
 from .kmeans import kmeans
-from .selfexpress import self_expression, solve_columns
+from .selfexpress import penalties, self_expression, solve_columns
 from .snmf import project_rows, wsnmf
 
 __all__ = ["WSBGC", "topk_cosine", "degree_normalise"]
@@ -61,7 +61,7 @@ class WSBGC:
                  hidden_dim: int = 32, gaae_layers: int = 1, gaae_epochs: int = 100, gaae_lr: float = 0.01, neg_ratio: float = 1.0,
                  embed_knn: int = 20, embed_mix: float = 0.5, w_edge: float = 1.0, w_agree: float = 1.0,
                  w_zero: float = 1.0, nmf_iters: int = 300, nmf_tol: float = 1e-5, nmf_restarts: int = 1,
-                 use_self_expression: bool = True, use_embedding: bool = True, use_confidence: bool = True,
+                 temporal_weight: float = 0.0, use_self_expression: bool = True, use_embedding: bool = True, use_confidence: bool = True,
                  random_state: int | None = 0) -> None:
         self.n_clusters = n_clusters
         self.mu = mu
@@ -84,6 +84,7 @@ class WSBGC:
         self.nmf_iters = nmf_iters
         self.nmf_tol = nmf_tol
         self.nmf_restarts = nmf_restarts
+        self.temporal_weight = temporal_weight
         self.use_self_expression = use_self_expression
         self.use_embedding = use_embedding
         self.use_confidence = use_confidence
@@ -160,6 +161,8 @@ class WSBGC:
             G = GR
             init_feats = X
         lap("embedding_s")
+        if self.temporal_weight > 0 and A.nnz:
+            G = (G + self.temporal_weight * A).tocsr()   # the temporal backbone into the factorised graph
         Gn, deg = degree_normalise(G)
         Gc = sp.coo_matrix(Gn)
         if self.use_confidence:
@@ -246,7 +249,7 @@ class WSBGC:
                 c = Gq.indices[Gq.indptr[i]:Gq.indptr[i + 1]]
                 nb[i, :c.size] = c
             valid = nb >= 0
-            c = solve_columns(Xq, Xr[np.maximum(nb, 0)], valid, self.alpha, self.se_iters)
+            c = solve_columns(Xq, Xr[np.maximum(nb, 0)], valid, penalties(Gq, nb, valid, self.alpha), self.se_iters)
             rr = np.repeat(np.arange(nb.shape[0]), D).reshape(nb.shape)
             keep = valid & (c > 1e-8)
             Cq = sp.csr_matrix((c[keep], (rr[keep], nb[keep])), shape=Sq.shape) * 0.5
