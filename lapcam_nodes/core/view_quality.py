@@ -137,15 +137,30 @@ class ViewQualityParams:
                                       # tissue (V > 200 on the simulator) is not blood
     yellow_hue_range: tuple[int, int] = (15, 35)
     yellow_min_value: int = 100
-    motion_gate: bool = True          # count a frame toward persistence only when the view moved
+    weak_tex_ratio: float = 0.45      # "weakly degraded" (the soft, partly see-through rim of a blob):
+    weak_colour_tex_ratio: float = 0.60  # texture below these ratios; only counts next to a contaminated core
+    motion_gate: bool = True          # motion channel: count a frame only when the view moved
+    motion_horizon_s: float = 3.0     # the motion channel's K_w of moving frames must lie within this
     motion_cell_change: float = 2.0   # grey levels of local-mean change that make a cell "changed"
     motion_min_fraction: float = 0.01 # the view moved when this fraction of the non-degraded cells changed
                                       # since the last frame (real video: >= 0.065 in 95 % of frames; the
                                       # simulator with a still camera and a moving tool: <= 0.011)
     persist_window_s: float = 0.8     # K_w (paper)
     tau_persist: float = 0.9          # persistence threshold (paper)
-    tau_cont: float = 0.12            # S_cont threshold (paper)
-    tau_cont_exit: float = 0.09       # leave CONTAMINATED below this (hysteresis)
+    change_channel: bool = True       # still views: a cell that turned degraded and stayed so is contaminated
+    change_bg_tau_s: float = 5.0      # time constant of a cell's degraded-history (frames older than K_w)
+    change_bg_min_s: float = 1.5      # history needed before a cell's change is trusted (else unknown)
+    change_bg_max: float = 0.2        # "was clear before": degraded in at most this share of its history
+    change_on_weak: bool = True       # the change channel works on the weakly degraded map (history and now)
+    change_still_min: float = 0.8     # the change channel needs this share of still frames in K_w; below
+                                      # it the view is moving and the cells' history is forgotten
+    grow_cells: int = 1               # grow the contaminated cores this many cells into weakly degraded ones
+    fill_hole_frac: float = 0.02      # holes (non-contaminated cells enclosed by contamination) up to this
+                                      # share of the field of view are counted as covered
+    min_region_frac: float = 0.01     # contaminated regions smaller than this share of the field are dropped
+    tau_report: float = 0.05          # S_cont >= this: coverage reported (below the withdrawal threshold)
+    tau_cont: float = 0.13            # S_cont threshold: CONTAMINATED, starts a cleaning (paper: 0.12)
+    tau_cont_exit: float = 0.10       # leave CONTAMINATED below this (hysteresis)
     contamination_min_s: float = 0.0  # extra hold before CONTAMINATED (window already ~0.72 s)
     # --- levels from visibility V relative to the baseline
     mild_enter: float = 0.70          # V below -> MILD (after T_min)
@@ -170,6 +185,8 @@ class ViewQualityParams:
             raise ValueError("need severe_enter < severe_exit <= mild_enter < mild_exit")
         if not (0.0 < self.tau_cont_exit <= self.tau_cont <= 1.0):
             raise ValueError("need 0 < tau_cont_exit <= tau_cont <= 1")
+        if not (0.0 < self.tau_report <= self.tau_cont):
+            raise ValueError("need 0 < tau_report <= tau_cont")
         if self.work_short_side < 32 or self.map_cell_px < 1 or self.persist_window_s <= 0:
             raise ValueError("work_short_side >= 32, map_cell_px >= 1, persist_window_s > 0")
 
@@ -185,6 +202,7 @@ class FrameAnalysis:
     roi: np.ndarray           # bool map (cells inside R_surg)
     degraded: np.ndarray      # bool map, B_t (False outside R_surg)
     local_mean: np.ndarray    # float32 map, local mean grey level
+    weak: np.ndarray | None = None  # bool map, weakly degraded (looser ratios; includes B_t)
 
 
 @dataclass
@@ -199,6 +217,7 @@ class ViewQualitySample:
     focus_ref: float = float("nan")
     contrast_ref: float = float("nan")
     contaminated: bool = False         # S_cont >= tau_cont on this frame (before level hysteresis)
+    reported: bool = False             # S_cont >= tau_report: the coverage is reported to the surgeon
 
 
 _DEFAULT = ViewQualityParams()
@@ -283,8 +302,9 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     roi = fov.astype(bool)
     fov_fraction = float(roi.mean())
     degraded = np.zeros_like(roi)
+    weak = np.zeros_like(roi)
     if fov_fraction < p.min_fov_fraction:
-        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M)
+        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak)
 
     pix = np.repeat(np.repeat(roi, cs, axis=0), cs, axis=1)
     gv = grey[pix]
@@ -296,7 +316,9 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
 
     ref = float(np.percentile(E[roi], p.tex_ref_percentile))
     if ref > 1e-6:
-        degraded = (E < p.tex_ratio * ref) & (M >= p.smooth_min_level)
+        bright = M >= p.smooth_min_level
+        degraded = (E < p.tex_ratio * ref) & bright
+        weak = (E < p.weak_tex_ratio * ref) & bright
         if colour:
             small = cv2.resize(im[:Hc, :Wc], (mw, mh), interpolation=cv2.INTER_AREA)
             small = np.clip(small, 0, 255).astype(np.uint8)
@@ -306,9 +328,12 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
             red = ((hh <= p.red_hue_max) | (hh >= 180 - p.red_hue_max)) & (vv >= p.red_min_value) & (vv <= p.red_max_value)
             ylo, yhi = p.yellow_hue_range
             yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value)
-            degraded |= sat & (red | yellow) & (E < p.colour_tex_ratio * ref)
+            odd = sat & (red | yellow)
+            degraded |= odd & (E < p.colour_tex_ratio * ref)
+            weak |= odd & (E < p.weak_colour_tex_ratio * ref)
         degraded &= roi
-    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M)
+        weak = (weak & roi) | degraded
+    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak)
 
 
 def focus(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
@@ -363,16 +388,33 @@ class ViewQualityMonitor:
 
     def lens_cleaned(self) -> None:
         """The lens was just wiped: forget the contamination evidence (not the clear-view
-        baseline), so an old persistence value cannot re-trigger a cleaning."""
+        baseline, nor the cells' degraded history), so an old persistence value cannot
+        re-trigger a cleaning."""
         self._reset_persistence()
+        self._reset_change_window()
+        self._m_mask = None
+        self._mask = None
         self._s_cont = 0.0
         self._cont = False
         self._cont_since = self._clean_since = None
 
     def _reset_persistence(self) -> None:
-        self._win: deque[tuple[float, np.ndarray]] = deque()
+        self._win: deque[tuple[float, np.ndarray, float]] = deque()
         self._counts: np.ndarray | None = None
-        self._win_start: float | None = None
+        self._moving_time = 0.0
+
+    def _reset_change_window(self) -> None:
+        self._awin: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool]] = deque()
+        self._n_moved = 0
+        self._acount_s: np.ndarray | None = None
+        self._acount_w: np.ndarray | None = None
+        self._awin_start: float | None = None
+        self._weak_persist: np.ndarray | None = None
+
+    def _reset_history(self) -> None:
+        self._bg_w: np.ndarray | None = None   # decayed seconds of history per cell
+        self._bg_s: np.ndarray | None = None   # decayed degraded seconds per cell
+        self._bg_last_t: float | None = None
 
     def _view_moved(self, a: FrameAnalysis) -> bool:
         prev, self._prev_mean = getattr(self, "_prev_mean", None), a.local_mean
@@ -387,6 +429,11 @@ class ViewQualityMonitor:
 
     def _reset_windows(self) -> None:
         self._reset_persistence()
+        self._reset_change_window()
+        self._reset_history()
+        self._m_mask: np.ndarray | None = None   # motion channel's last contaminated cells
+        self._mask: np.ndarray | None = None     # last contaminated cells (both channels, grown)
+        self._shape: tuple[int, ...] | None = None
         self._s_cont = 0.0
         self._below_since: dict[int, float | None] = {MILD: None, SEVERE: None}
         self._above_since: dict[int, float | None] = {MILD: None, SEVERE: None}
@@ -396,6 +443,11 @@ class ViewQualityMonitor:
     @property
     def level(self) -> int:
         return CONTAMINATED if self._cont else self._fog_level
+
+    @property
+    def contamination_mask(self) -> np.ndarray | None:
+        """The cells counted in the last S_cont (None before the first full window)."""
+        return self._mask
 
     # ------------------------------------------------------------------ update
     def update(self, img: np.ndarray, t: float) -> ViewQualitySample:
@@ -415,18 +467,32 @@ class ViewQualityMonitor:
             elif t - self._last_t > p.max_gap_s:
                 self._reset_windows()
                 note = f"gap of {t - self._last_t:.2f} s: windows restarted; "
-        # interval to the previous frame of the current window (0 right after a restart)
-        dt = 0.0 if (self._last_t is None or not self._win) else t - self._last_t
+        if self._shape is not None and self._shape != a.roi.shape:
+            self._reset_windows()       # the resolution changed: the maps no longer line up
+        self._shape = a.roi.shape
+        # interval to the previous frame of each window (0 right after a restart)
+        dt = 0.0 if (self._last_t is None or not self._awin) else t - self._last_t
         self._last_t = t
 
-        if p.motion_gate and not self._view_moved(a):
-            # Persistence only means "on the lens" while the scene moves behind it; with a
-            # still view a smooth patch of tissue looks the same. Hold the last value.
-            self._reset_persistence()
+        moved = self._view_moved(a) or not p.motion_gate
+        if moved:
+            m = self._update_persistence(a, t, dt)
+            if m is not None:
+                self._m_mask = m
+        # else: persistence through motion only means "on the lens" while the scene moves
+        # behind it; a still frame adds nothing and the motion channel holds its last cells.
+        c = self._update_change(a, t, dt, moved)
+        if self._m_mask is None and c is None:
             s_cont = self._s_cont
         else:
-            s = self._update_persistence(a, t, dt)
-            s_cont = self._s_cont = self._s_cont if s is None else s
+            seeds = np.zeros_like(a.roi)
+            if self._m_mask is not None:
+                seeds |= self._m_mask
+            if c is not None:
+                seeds |= c
+            self._mask = self._regions(seeds, a)
+            n_roi = int(a.roi.sum())
+            s_cont = self._s_cont = float(self._mask.sum()) / n_roi if n_roi else 0.0
         f_ref, c_ref, ready = self._update_baseline(a, t)
         v = visibility(a.focus, a.contrast, f_ref, c_ref) if ready else float("nan")
 
@@ -438,7 +504,8 @@ class ViewQualityMonitor:
 
         lvl = self.level
         if lvl == CONTAMINATED:
-            reason = f"contaminated: S_cont {s_cont:.3f} (enter >= {p.tau_cont}, exit < {p.tau_cont_exit})"
+            reason = (f"contaminated: S_cont {s_cont:.3f}, {100 * s_cont:.0f} % of the view "
+                      f"(enter >= {p.tau_cont}, exit < {p.tau_cont_exit})")
         elif not ready:
             reason = "warming up: building the clear-view baseline"
         elif a.fov_fraction < p.min_fov_fraction:
@@ -448,31 +515,141 @@ class ViewQualityMonitor:
         else:
             reason = (f"{LEVEL_NAMES[lvl]}: visibility {v:.2f} of baseline "
                       f"(mild < {p.mild_enter}, severe < {p.severe_enter})")
+        reported = s_cont >= p.tau_report
+        if reported and lvl != CONTAMINATED:
+            reason += (f"; lens contamination {100 * s_cont:.0f} % of the view reported "
+                       f"(cleaning starts at {100 * p.tau_cont:.0f} %; ask for one by voice)")
         return ViewQualitySample(t=t, focus=a.focus, contrast=a.contrast, contamination=s_cont,
                                  level=lvl, reason=note + reason, visibility=v,
-                                 focus_ref=f_ref, contrast_ref=c_ref, contaminated=bool(flagged))
+                                 focus_ref=f_ref, contrast_ref=c_ref, contaminated=bool(flagged),
+                                 reported=bool(reported))
 
-    def _update_persistence(self, a: FrameAnalysis, t: float, dt: float) -> float | None:
+    def _update_persistence(self, a: FrameAnalysis, t: float, dt: float) -> np.ndarray | None:
+        """Motion channel: cells degraded in >= tau_persist of the most recent moving frames
+        that add up to K_w of motion (still frames in between are skipped, not a reset;
+        frames older than ``motion_horizon_s`` are dropped)."""
         p = self.p
-        if self._counts is not None and self._counts.shape != a.degraded.shape:
-            self._reset_windows()
         if self._counts is None:
             self._counts = np.zeros(a.degraded.shape, np.int32)
-            self._win_start = t
+            self._moving_time = 0.0
         d = a.degraded.astype(np.int32)
-        self._win.append((t, d))
+        step = min(dt, p.max_gap_s) if dt > 0 else 0.0
+        self._win.append((t, d, step))
         self._counts += d
-        while self._win and self._win[0][0] <= t - p.persist_window_s + 1e-9:
-            self._counts -= self._win.popleft()[1]
+        self._moving_time += step
+        while self._win and (t - self._win[0][0] > p.motion_horizon_s - 1e-9
+                             or self._moving_time - self._win[0][2] >= p.persist_window_s - 1e-6):
+            _, d0, s0 = self._win.popleft()
+            self._counts -= d0
+            self._moving_time -= s0
         n = len(self._win)
-        covered = (t - self._win_start) + (dt if dt > 0 else 0.0)
-        if n == 0 or covered < p.persist_window_s - 1e-6:
+        if n == 0 or self._moving_time < p.persist_window_s - 1e-6:
             return None
-        if not a.roi.any():
-            return 0.0
-        persist = self._counts >= p.tau_persist * n - 1e-9
-        cont = persist & a.roi
-        return float(cont.sum()) / float(a.roi.sum())
+        return (self._counts >= p.tau_persist * n - 1e-9) & a.roi
+
+    def _update_change(self, a: FrameAnalysis, t: float, dt: float, moved: bool) -> np.ndarray | None:
+        """Change channel (every frame, moving or still): cells degraded in >= tau_persist
+        of the last K_w whose history before the window was clear (degraded in at most
+        ``change_bg_max`` of it).  A splatter lands on tissue that was visible; a smooth
+        patch of tissue in a still view has been smooth all along.  Also keeps the
+        weakly-degraded persistence (all frames) used to grow the cores."""
+        p = self.p
+        if self._acount_s is None:
+            self._acount_s = np.zeros(a.degraded.shape, np.int32)
+            self._acount_w = np.zeros(a.degraded.shape, np.int32)
+            self._awin_start = t
+        ds = a.degraded.astype(np.int32)
+        dw = a.weak.astype(np.int32) if a.weak is not None else ds
+        self._awin.append((t, ds, dw, a.roi, moved))
+        self._acount_s += ds
+        self._acount_w += dw
+        self._n_moved += int(moved)
+        while self._awin and self._awin[0][0] <= t - p.persist_window_s + 1e-9:
+            t0, s0, w0, r0, m0 = self._awin.popleft()
+            self._acount_s -= s0
+            self._acount_w -= w0
+            self._n_moved -= int(m0)
+            if not m0:   # only still frames describe what the cell normally looks like
+                self._add_history(t0, w0 if p.change_on_weak else s0, r0)
+        n = len(self._awin)
+        still = 1.0 - self._n_moved / max(n, 1)
+        if n and still < p.change_still_min and self._bg_w is not None:
+            # the view is moving: what the cells showed before is another part of the scene
+            keep = self._mask if self._mask is not None and self._mask.shape == self._bg_w.shape else None
+            if keep is None:
+                self._bg_w[:] = 0.0
+                self._bg_s[:] = 0.0
+            else:
+                self._bg_w[~keep] = 0.0
+                self._bg_s[~keep] = 0.0
+        covered = (t - self._awin_start) + (dt if dt > 0 else 0.0)
+        if n == 0 or covered < p.persist_window_s - 1e-6:
+            self._weak_persist = None
+            return None
+        need = p.tau_persist * n - 1e-9
+        self._weak_persist = (self._acount_w >= need) & a.roi
+        if not p.change_channel or self._bg_w is None:
+            return None if not p.change_channel else np.zeros_like(a.roi)
+        known = self._bg_w >= p.change_bg_min_s - 1e-9
+        was_clear = known & (self._bg_s <= p.change_bg_max * np.maximum(self._bg_w, 1e-9))
+        core = self._weak_persist if p.change_on_weak else (self._acount_s >= need)
+        if still < p.change_still_min:
+            return np.zeros_like(a.roi)
+        return core & was_clear & a.roi
+
+    def _add_history(self, t0: float, d: np.ndarray, roi: np.ndarray) -> None:
+        """Fold a frame that left the window into each cell's decayed degraded history.
+        Cells counted as contaminated are frozen (a blob must not become 'always there'),
+        cells outside the field (scope out, field stop) learn nothing."""
+        p = self.p
+        if self._bg_w is None:
+            self._bg_w = np.zeros(d.shape, np.float32)
+            self._bg_s = np.zeros(d.shape, np.float32)
+        step = 0.0 if self._bg_last_t is None else min(max(t0 - self._bg_last_t, 0.0), p.max_gap_s)
+        self._bg_last_t = t0
+        if step <= 0.0:
+            return
+        upd = roi if self._mask is None or self._mask.shape != roi.shape else roi & ~self._mask
+        k = math.exp(-step / p.change_bg_tau_s)
+        self._bg_w[upd] = self._bg_w[upd] * k + step
+        self._bg_s[upd] = self._bg_s[upd] * k + step * d[upd]
+
+    def _regions(self, seeds: np.ndarray, a: FrameAnalysis) -> np.ndarray:
+        """Contaminated cells from the persistent cores: regions smaller than
+        ``min_region_frac`` dropped, grown ``grow_cells`` into persistently weakly
+        degraded cells (the soft, partly see-through rim), enclosed holes up to
+        ``fill_hole_frac`` of the field filled."""
+        p = self.p
+        roi = a.roi
+        n_roi = int(roi.sum())
+        mask = seeds & roi
+        if not mask.any() or n_roi == 0:
+            return mask
+        m8 = mask.astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m8, connectivity=8)
+        small = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] < p.min_region_frac * n_roi) + 1
+        if small.size:
+            m8[np.isin(lab, small)] = 0
+        if not m8.any():
+            return m8.astype(bool)
+        weak = self._weak_persist if self._weak_persist is not None else a.weak
+        if weak is not None and p.grow_cells > 0:
+            w8 = (weak & roi).astype(np.uint8)
+            k3 = np.ones((3, 3), np.uint8)
+            for _ in range(p.grow_cells):
+                m8 = m8 | (cv2.dilate(m8, k3) & w8)
+        if p.fill_hole_frac > 0:
+            free = (roi & (m8 == 0)).astype(np.uint8)
+            n, lab, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
+            # a hole is enclosed: it touches neither the image border nor the field stop
+            edge = (roi == 0).astype(np.uint8)
+            edge = cv2.dilate(edge, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+            touching = np.unique(lab[(edge > 0) & (free > 0)])
+            holes = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] <= p.fill_hole_frac * n_roi
+                     and k not in set(touching.tolist())]
+            if holes:
+                m8[np.isin(lab, holes)] = 1
+        return m8.astype(bool) & roi
 
     def _update_baseline(self, a: FrameAnalysis, t: float) -> tuple[float, float, bool]:
         p = self.p
