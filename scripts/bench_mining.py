@@ -8,7 +8,7 @@ Events: drawn (with replacement) from parsed events under --events (default: a
 synthetic mix of four kinds when none is given), jittered by 5 % per dimension and
 laid out as procedures of 50 events, so the graph has the real density of temporal
 and attribute neighbours.  Each size runs in its own process (peak RSS = that
-process's ru_maxrss) with the default parameters (config/mining.json): fit (all
+process's ru_maxrss; wall and CPU seconds, since the machine is shared) with the default parameters (config/mining.json): fit (all
 stages) and predict of 200 new events.
 """
 from __future__ import annotations
@@ -65,15 +65,15 @@ def child(M: int, sources: list[str]) -> dict:
 
     tb = make_events(M, sources)
     new = make_events(200, sources, seed=1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     m = StrategyMiner(load_params(ROOT / "config" / "mining.json")).fit(tb)
-    fit_s = time.perf_counter() - t0
+    fit_s, fit_cpu = time.perf_counter() - t0, time.process_time() - c0
     t1 = time.perf_counter()
     m.predict(new)
     pred_s = time.perf_counter() - t1
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
     stages = {"adjacency_s": round(m.timings_["adjacency_s"], 3), **m.model_.timings_}
-    return {"M": M, "fit_s": round(fit_s, 2), "predict_200_s": round(pred_s, 2), "peak_rss_mib": round(rss, 1),
+    return {"M": M, "fit_s": round(fit_s, 2), "fit_cpu_s": round(fit_cpu, 2), "predict_200_s": round(pred_s, 2), "peak_rss_mib": round(rss, 1),
             "stages": stages, "edges_S": int(m.model_.S_.nnz), "edges_A": int(m.model_.A_.nnz),
             "edges_G": int(m.model_.G_.nnz)}
 

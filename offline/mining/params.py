@@ -75,7 +75,7 @@ class KnowledgeBaseParams:
     dv_deadband_px: float = 15.0
     dz_deadband_rel: float = 0.04   # |Delta z| / median event |z| scale below: 0 (see docs)
     dz_deadband_m: float = 0.004    # absolute deadband when z is metric (parallax depth)
-    small_motion_px: float = 40.0   # |(Delta u, Delta v)| below: "small" (re-centring / local)
+    small_motion_px: float = 25.0   # median |(Delta u, Delta v)| below: "small" (re-centring / local)
     composite_ratio: float = 0.45   # minor / major lateral component above: diagonal / composite
 
 

@@ -122,12 +122,13 @@ class WSBGC:
         seed = 0 if self.random_state is None else int(self.random_state)
         M = self._mask(X, mask)
         tm: dict[str, float] = {}
-        clock = [time.perf_counter()]
+        clock = [time.perf_counter(), time.process_time()]
 
-        def lap(name: str) -> None:
-            now = time.perf_counter()
+        def lap(name: str) -> None:   # wall and CPU seconds per stage (the machine is shared)
+            now, cpu = time.perf_counter(), time.process_time()
             tm[name] = round(now - clock[0], 4)
-            clock[0] = now
+            tm[name.replace("_s", "_cpu_s")] = round(cpu - clock[1], 4)
+            clock[0], clock[1] = now, cpu
 
         A = sp.csr_matrix((n, n)) if adjacency is None else sp.csr_matrix(adjacency, dtype=float)
         if A.shape != (n, n):
