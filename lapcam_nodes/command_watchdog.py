@@ -6,8 +6,8 @@ streams commands dies (kill -9, a crash, a lost network), the arm keeps moving. 
 small relay sits between the controller and the driver: the controller publishes on
 ``input_topic``, this node forwards every command to ``output_topic`` and, when none has
 arrived for ``timeout_s`` (steady clock, so a stopped /clock cannot hide it), brakes:
-in velocity mode it ramps the last velocity to zero at ``decel`` rad/s^2 and then
-streams zeros; in position mode it holds the last commanded position (a position
+in velocity mode it scales the last velocity down to zero (at most ``decel`` rad/s^2 on
+any joint, the direction kept so the pivot holds to first order) and then streams zeros; in position mode it holds the last commanded position (a position
 controller then stops there). It keeps doing so at ``rate_hz`` until commands resume.
 
 It is deliberately tiny (no model, no solver): the less it does, the less can go wrong.
@@ -26,6 +26,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from lapcam_nodes.common import ERROR, OK, RELIABLE_QOS, Health, declare, run
+from lapcam_nodes.core.braking import brake_step
 
 
 class CommandWatchdog(Node):
@@ -68,9 +69,8 @@ class CommandWatchdog(Node):
             self.tripped = True
             self.trips += 1
             self.get_logger().error(f"no command for {time.monotonic() - self.last_t:.3f} s: braking to rest")
-        if self.p["command_interface"] == "velocity":
-            a = self.p["decel"] / self.p["rate_hz"]
-            self.last = np.clip(np.zeros_like(self.last), self.last - a, self.last + a)
+        if self.p["command_interface"] == "velocity":   # scaled as a whole: the motion keeps the pivot
+            self.last = brake_step(self.last, self.p["decel"] / self.p["rate_hz"])
         self.pub.publish(Float64MultiArray(data=self.last.tolist()))
 
     def report(self):

@@ -119,7 +119,10 @@ class RateMeter:
         while self._t and now - self._t[0] > self.window_s:
             self._t.popleft()
             self._lat.popleft()
-        return len(self._t) / self.window_s
+        if len(self._t) < 2:
+            return 0.0
+        span = min(self.window_s, now - self._t[0])    # a meter younger than its window
+        return (len(self._t) - 1) / span if span > 0 else 0.0
 
     def latency_ms(self, pct: float) -> float:
         lat = sorted(x for x in self._lat if x == x)

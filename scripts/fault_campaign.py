@@ -83,6 +83,7 @@ class Monitor:
         self.ex.add_node(self.node)
         self.t = stamp_to_sec
         self.sim_now = 0.0
+        self.gen = 0                         # sim generation: its clock restarts at 0 after a restart
         self.js: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.truth: list[tuple[float, float]] = []
         self.status: list[tuple[float, float, int, str, float]] = []   # (wall, stamp, mode, reason, qp viol)
@@ -91,11 +92,11 @@ class Monitor:
         n = self.node
         n.create_subscription(Clock, "/clock", lambda m: setattr(self, "sim_now", self.t(m.clock)), 10)
         n.create_subscription(JointState, topics.JOINT_STATES, lambda m: self.js.append(
-            (self.t(m.header.stamp), np.array(m.position), np.array(m.velocity))), SENSOR_QOS)
+            (self.t(m.header.stamp), np.array(m.position), np.array(m.velocity), self.gen)), SENSOR_QOS)
         n.create_subscription(SimTruth, topics.SIM_TRUTH, lambda m: self.truth.append(
-            (self.t(m.header.stamp), m.rcm_error_mm)), RELIABLE_QOS)
+            (self.t(m.header.stamp), m.rcm_error_mm, self.gen)), RELIABLE_QOS)
         n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, lambda m: self.status.append(
-            (time.monotonic(), self.t(m.header.stamp), m.mode, m.reason, m.qp_max_violation)), RELIABLE_QOS)
+            (time.monotonic(), self.t(m.header.stamp), m.mode, m.reason, m.qp_max_violation, self.gen)), RELIABLE_QOS)
         n.create_subscription(CleaningState, topics.CLEANING_STATE, lambda m: self.cleaning.append(
             (time.monotonic(), m.state, m.reason)), LATCHED_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -209,23 +210,23 @@ class FaultResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _window(rows, t0, t1, key=lambda r: r[0]):
-    return [r for r in rows if t0 <= key(r) <= t1]
+def _window(rows, t0, t1, gen):
+    return [r for r in rows if t0 <= r[0] <= t1 and r[-1] == gen]
 
 
 def evaluate(mon: Monitor, res: FaultResult, t0: float, t1: float, qdot_max: np.ndarray,
              expect_rest: bool) -> None:
-    js = sorted(_window(mon.js, t0, t1), key=lambda r: r[0])
+    js = sorted(_window(mon.js, t0, t1, mon.gen), key=lambda r: r[0])
     if expect_rest:
         after = [r for r in js if r[0] >= res.kill_t]
         rest = next((i for i in range(len(after))
                      if all(np.abs(r[2]).max() < 1e-9 for r in after[i:i + 5]) and len(after[i:i + 5]) == 5), None)
         res.rest_ms = f"{1e3 * (after[rest][0] - res.kill_t):.0f}" if rest is not None else "not at rest"
-    tr = _window(mon.truth, t0, t1)
+    tr = _window(mon.truth, t0, t1, mon.gen)
     res.rcm_max_mm = max((r[1] for r in tr), default=float("nan"))
-    st = [s for s in mon.status if t0 <= s[1] <= t1]
+    st = [s for s in mon.status if t0 <= s[1] <= t1 and s[-1] == mon.gen]
     res.filter_max_violation = max((s[4] for s in st), default=float("nan"))
-    for (ta, _, va), (tb, _, vb) in zip(js, js[1:]):
+    for (ta, _, va, _), (tb, _, vb, _) in zip(js, js[1:]):
         if np.any(np.abs(vb) > qdot_max * (1 + 1e-6) + 1e-9):
             res.velocity_violations += 1
         h = tb - ta
@@ -279,10 +280,11 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
         if not mon.wait(mon.tracking, 180, "the stack to track the tool"):
             raise RuntimeError("the stack never tracked: see " + str(logs))
         mon.spin(args.warmup)
+        t_prev_end = 0.0
         for k, name in enumerate(VICTIMS):
             print(f"[campaign] {k + 1}/{len(VICTIMS)} kill -9 {name} "
                   f"(sim t = {mon.sim_now:.1f} s, {time.monotonic() - t_start:.0f} s wall)", flush=True)
-            mon.wait(mon.tracking, 60, "tracking before the kill")
+            mon.wait(mon.tracking, 30, "tracking before the kill")
             if name == "speech_override":
                 mon.say("stop", lambda: (s := mon.last_status()) is not None and s[3].startswith("voice stop"))
             if name == "lens_cleaning_supervisor":
@@ -293,15 +295,15 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
             res = FaultResult(name, mon.sim_now)
             wall_kill = time.monotonic()
             stack.procs[name].kill(signal.SIGKILL)
-            t0 = res.kill_t - 1.0
+            t0 = max(res.kill_t - 1.0, t_prev_end)
             expect_rest = name in ("camera_stream", "tool_tracker", "ibvs_rcm_controller")
             if expect_rest:
-                mon.wait(lambda: any(r[0] > res.kill_t + 0.05 and not np.abs(r[2]).any() for r in mon.js[-3:]),
-                         60, "the arm at rest")
-                mon.spin(1.0)
+                mon.wait(lambda: len(mon.js) > 6 and all(r[0] > res.kill_t and not np.abs(r[2]).any()
+                                                         for r in mon.js[-6:]), 90, "the arm at rest")
             else:
                 mon.spin(2.0)
             if name == "sim":
+                mon.gen += 1
                 stack.restart("sim", q_last)
                 res.notes.append("the sim is the arm: after its restart the clock starts again at 0 "
                                  "(the controller resynchronises: 'clock went back')")
@@ -321,7 +323,8 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 held = [s for s in mon.status if s[0] >= wall_kill]
                 ok = kept and all(s[3].startswith("voice stop") for s in held)
                 res.hold_kept = "yes" if ok else f"NO ({sorted({s[3] for s in held})[:3]})"
-                mon.say("resume", mon.tracking, 60)
+                mon.say("resume", lambda: (s := mon.last_status()) is not None and not s[3].startswith("voice stop"),
+                        60)
             elif name == "lens_cleaning_supervisor":
                 n0 = len(mon.cleaning)
                 mon.wait(lambda: len(mon.cleaning) > n0, 60, "the new supervisor's state")
@@ -333,8 +336,9 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 if mon.ack.wait_for_service(timeout_sec=20):
                     fut = mon.ack.call_async(mon.Trigger.Request())
                     mon.wait(fut.done, 10, "acknowledge")
-            if not mon.wait(mon.tracking, 120, f"tracking after restarting {name}"):
-                res.notes.append("did not track again within 120 s")
+            if not mon.wait(mon.tracking, 60, f"tracking after restarting {name}"):
+                s = mon.last_status()
+                res.notes.append(f"not tracking 60 s after the restart ({s[3] if s else 'no status'})")
             if name == "sim":
                 # the restarted sim's clock runs from 0: evaluate on its new timeline separately
                 evaluate(mon, res, 0.0, mon.sim_now, qdot_max, False)
@@ -345,6 +349,7 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 res.rest_ms = res.rest_ms or "n/a (not a loop input: keeps tracking)"
                 if name != "bag_recorder":
                     res.rest_ms = "was held (standing hold)"
+            t_prev_end = mon.sim_now
             results.append(res)
             print(f"  -> rest {res.rest_ms} ms, RCM max {res.rcm_max_mm:.3f} mm, accel max {res.accel_max:.3f}, "
                   f"hold kept {res.hold_kept}, bag {res.bag_lost}", flush=True)

@@ -14,6 +14,8 @@ Command watchdog, as a real arm's driver must have one: once the last command is
 than ``command_timeout`` (sim time), the arm brakes to rest at ``watchdog_decel``
 (rad/s^2, the controller's acceleration limit) and stays there until commands resume:
 a controller killed with -9 publishes nothing, and its last command must not stay in force.
+The braking scales the whole joint velocity down (``brake_step``), so the motion keeps its
+direction and with it the pivot, to first order; braking each joint on its own would not.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from lapcam_msgs.msg import SimTruth
 from lapcam_nodes import topics
 from lapcam_nodes.common import (CAMERA_PARAMS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare,
                                  resolve_path)
+from lapcam_nodes.core.braking import brake_step
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
 from sim.camera_model import CameraModel
 from sim.world import SimWorld, WorldConfig
@@ -152,9 +155,7 @@ class SimNode(Node):
                 self.watchdog_on = True
                 self.watchdog_trips += 1
                 self.get_logger().warning(f"command watchdog: no command for {age:.3f} s: braking to rest")
-            a = self.p["watchdog_decel"] * self.dt
-            qd = self.world.qdot
-            self.world.step(self.dt, np.clip(np.zeros_like(qd), qd - a, qd + a))
+            self.world.step(self.dt, brake_step(self.world.qdot, self.p["watchdog_decel"] * self.dt))
         else:
             if self.watchdog_on:
                 self.watchdog_on = False

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from lapcam_nodes.core.braking import brake_scale
 from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_jacobian, rcm_point
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits
@@ -377,19 +378,13 @@ class ControllerCore:
     # ----- one control cycle ---------------------------------------------------
     def _brake(self, use_qp: bool, state: dict | None = None) -> tuple[np.ndarray, str]:
         """The braking command (module docstring): zero once at rest."""
-        v = self.x_prev[: self.n]
-        speed = np.abs(v)
-        if not speed.any() and self.x_prev[-1] == 0.0:
-            return np.zeros(self.n + 1), "at rest"
-        with np.errstate(divide="ignore"):
-            s = max(0.0, 1.0 - float(np.min(np.where(speed > 0, self._a_dt / np.maximum(speed, 1e-300),
-                                                     np.inf))))
-        scaled = s * self.x_prev
+        s = brake_scale(self.x_prev[: self.n], self._a_dt)
         if s == 0.0:
             return np.zeros(self.n + 1), "at rest"
+        scaled = s * self.x_prev
         if use_qp and state is not None:
             res = self.filter.filter(x_ref=scaled, qdot_prev=self.x_prev[: self.n], **state)
-            if res.ok and np.linalg.norm(res.x[: self.n]) <= np.linalg.norm(v) + 1e-12:
+            if res.ok and np.linalg.norm(res.x[: self.n]) <= np.linalg.norm(self.x_prev[: self.n]) + 1e-12:
                 return res.x.copy(), "QP"
         return scaled, "scaled"
 
