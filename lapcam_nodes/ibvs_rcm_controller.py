@@ -118,7 +118,8 @@ class IbvsRcmControllerNode(Node):
         except (ValueError, IndexError):
             self.core.rejections.append(f"joint_states rejected: names {list(msg.name)} lack {self.joint_names}")
             return self._log_rejections()
-        self.core.set_joint_state(now_sec(self), self.joint_names, q)
+        qdot = [msg.velocity[i] for i in index] if len(msg.velocity) == len(msg.name) else None
+        self.core.set_joint_state(now_sec(self), self.joint_names, q, qdot)
         self._log_rejections()
 
     def on_camera_info(self, msg: CameraInfo):

@@ -189,3 +189,15 @@ def test_latches_report_what_holds_the_arm():
     c.set_estop(True)
     assert c.latches() == {"estop": True, "estop_input_released": False, "fault": "",
                            "voice_stop": True, "cleaning_state": 6}
+
+
+def test_after_a_joint_state_gap_the_ramp_starts_from_the_measured_velocity():
+    """The arm side's watchdog stopped the arm while joint_states were missing (a restarted
+    driver): the next commands must ramp up from rest, not from the last command sent."""
+    c, plant = make(), Plant()
+    k, moving = run_until_moving(c, plant)
+    k += 30                                          # 0.3 s without joint_states: the arm stopped
+    feed(c, k * DT, q=plant.q, tool=plant.tip_pixel())
+    c.set_joint_state(k * DT, ROBOT["joint_names"], plant.q, np.zeros(7))
+    out = c.step(k * DT)
+    assert np.abs(out.qdot).max() <= c._a_dt.max() + 1e-12, "a jump from rest to the old speed"

@@ -257,7 +257,11 @@ class ControllerCore:
         else:
             self.t_last = max(self.t_last, t)
 
-    def set_joint_state(self, t: float, names: list[str], q) -> bool:
+    def set_joint_state(self, t: float, names: list[str], q, qdot=None) -> bool:
+        """Joint positions (and, optional, the measured velocities). After a gap longer than the
+        staleness timeout the arm side's own watchdog has stopped the arm, so the last command
+        sent no longer describes its motion: the measured velocity (zero if none) replaces it as
+        the start of the next acceleration-limited ramp."""
         self._observe_clock(t)
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,) or not _finite(q):
@@ -265,6 +269,11 @@ class ControllerCore:
         lo, hi = self.kin.lower, self.kin.upper
         if np.any(q < lo - 0.05) or np.any(q > hi + 0.05):
             return self._reject("joint_states rejected: position outside the joint range")
+        if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
+            v = np.asarray(qdot, dtype=float) if qdot is not None else np.zeros(self.n)
+            self.x_prev = np.zeros(self.n + 1)
+            if v.shape == (self.n,) and _finite(v):
+                self.x_prev[: self.n] = v
         self.q, self.q_received = q, t
         return True
 
