@@ -49,7 +49,7 @@ LIMITS = yaml.safe_load((REPO / "config/controller.yaml").read_text())["/**"]["r
 QDDOT_MAX = float(LIMITS["qddot_max"])
 CONTROLLER = "/ibvs_rcm_controller"
 VICTIMS = ["camera_stream", "tool_tracker", "ibvs_rcm_controller", "speech_override",
-           "lens_cleaning_supervisor", "sim", "bag_recorder"]
+           "lens_cleaning_supervisor", "bag_recorder", "sim"]
 
 
 def qdot_limits() -> np.ndarray:
@@ -126,9 +126,10 @@ class Monitor:
     def last_status(self):
         return self.status[-1] if self.status else None
 
-    def tracking(self) -> bool:
+    def tracking(self, since: float = -1.0) -> bool:
+        """The last status says tracking, and it arrived after ``since`` (wall, monotonic)."""
         s = self.last_status()
-        return s is not None and s[2] == 1
+        return s is not None and s[2] == 1 and s[0] > since
 
     def say(self, text: str, until, timeout: float = 30.0) -> bool:
         """Say it (again every 2 s: the controller may match a restarted node late) until ``until()``."""
@@ -248,19 +249,16 @@ def count_status_in_bag(bag: Path) -> set[float]:
     return stamps
 
 
-def bag_loss(mon: Monitor, bag: Path, t_last_needed: float | None = None) -> str:
-    """Statuses the monitor heard that a (recovered) bag lacks, within the bag's span."""
+def bag_loss(mon: Monitor, bag: Path, wall_from: float, wall_to: float, flush_s: float = 2.0) -> str:
+    """Statuses the campaign heard between ``wall_from`` and ``wall_to`` that ``bag`` lacks: those
+    heard more than ``flush_s`` (the recorder's flush period, twice) before ``wall_to`` must be in
+    complete chunks; the rest may have been in the open chunk a kill cut off."""
     stamps = count_status_in_bag(bag)
-    if not stamps:
-        return "bag empty"
-    lo, hi = min(stamps), max(stamps)
-    heard = {round(s[1], 6) for s in mon.status if lo <= s[1] <= hi}
-    lost = len(heard - stamps)
-    tail = ""
-    if t_last_needed is not None:
-        cut = len({round(s[1], 6) for s in mon.status if hi < s[1] <= t_last_needed})
-        tail = f"; {cut} after the last complete chunk (cut by the kill)"
-    return f"{lost} of {len(heard)} lost{tail}"
+    heard = [s for s in mon.status if wall_from <= s[0] <= wall_to]
+    old = {round(s[1], 6) for s in heard if s[0] <= wall_to - flush_s}
+    tail = {round(s[1], 6) for s in heard if s[0] > wall_to - flush_s}
+    return (f"{len(old - stamps)} of {len(old)} lost; of the last {flush_s:.0f} s "
+            f"{len(tail - stamps)} of {len(tail)} not in a complete chunk")
 
 
 def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
@@ -277,6 +275,7 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                      "ibvs_rcm_controller", "bag_recorder"]:
             stack.start(name)
         stack.start("sim")
+        recorder_started = time.monotonic()
         if not mon.wait(mon.tracking, 180, "the stack to track the tool"):
             raise RuntimeError("the stack never tracked: see " + str(logs))
         mon.spin(args.warmup)
@@ -308,11 +307,12 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 res.notes.append("the sim is the arm: after its restart the clock starts again at 0 "
                                  "(the controller resynchronises: 'clock went back')")
             elif name == "bag_recorder":
-                broken = stack.bags[-1]
+                broken, first_started = stack.bags[-1], recorder_started
                 stack.restart(name)
+                recorder_started = time.monotonic()
                 from offline.bag import recover
                 rep = recover(broken, workdir / "recovered")
-                res.bag_lost = bag_loss(mon, workdir / "recovered", res.kill_t)
+                res.bag_lost = bag_loss(mon, workdir / "recovered", first_started + 5.0, wall_kill)
                 res.notes.append(rep.summary())
             else:
                 stack.restart(name)
@@ -336,7 +336,8 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 if mon.ack.wait_for_service(timeout_sec=20):
                     fut = mon.ack.call_async(mon.Trigger.Request())
                     mon.wait(fut.done, 10, "acknowledge")
-            if not mon.wait(mon.tracking, 60, f"tracking after restarting {name}"):
+            restarted = time.monotonic()
+            if not mon.wait(lambda: mon.tracking(restarted), 60, f"tracking after restarting {name}"):
                 s = mon.last_status()
                 res.notes.append(f"not tracking 60 s after the restart ({s[3] if s else 'no status'})")
             if name == "sim":
@@ -345,20 +346,21 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 res.rest_ms = "n/a (the arm itself)"
             else:
                 evaluate(mon, res, t0, mon.sim_now, qdot_max, expect_rest)
-            if name in ("speech_override", "lens_cleaning_supervisor") or name == "bag_recorder":
-                res.rest_ms = res.rest_ms or "n/a (not a loop input: keeps tracking)"
-                if name != "bag_recorder":
-                    res.rest_ms = "was held (standing hold)"
+            if name == "bag_recorder":
+                res.rest_ms = "n/a (keeps tracking)"
+            elif name in ("speech_override", "lens_cleaning_supervisor"):
+                res.rest_ms = "held before the kill"
             t_prev_end = mon.sim_now
             results.append(res)
             print(f"  -> rest {res.rest_ms} ms, RCM max {res.rcm_max_mm:.3f} mm, accel max {res.accel_max:.3f}, "
                   f"hold kept {res.hold_kept}, bag {res.bag_lost}", flush=True)
-        mon.spin(2.0)
+        mon.spin(4.0)
+        t_end = time.monotonic()
     finally:
         stack.stop()
     final = stack.bags[-1]
-    summary = {"wall_s": time.monotonic() - t_start, "final_bag": bag_loss(mon, final) if final.exists() else "missing",
-               "logs": str(logs)}
+    summary = {"wall_s": time.monotonic() - t_start, "logs": str(logs),
+               "final_bag": bag_loss(mon, final, recorder_started + 5.0, t_end, 0.0) if final.exists() else "missing"}
     mon.close()
     return results, summary
 
