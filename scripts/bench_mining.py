@@ -2,7 +2,8 @@
 """Scaling of the miner: wall time per stage and peak memory for M events (benchmarks/mining.txt).
 
 Usage: nice -n 10 python scripts/bench_mining.py [--sizes 1000,5000,20000] [--events DIR ...]
-       [--out benchmarks/mining_scaling.json] [--timeout 900]
+       [--out benchmarks/mining_scaling.json] [--timeout 1800] [--bench benchmarks/mining.txt]
+       python scripts/bench_mining.py --render benchmarks/mining_scaling.json   # text section only
 
 Events: drawn (with replacement) from parsed events under --events (default: a
 synthetic mix of four kinds when none is given), jittered by 5 % per dimension and
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -83,9 +85,16 @@ def main() -> int:
     ap.add_argument("--sizes", default="1000,5000,20000")
     ap.add_argument("--events", nargs="*", default=[])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "mining_scaling.json"))
-    ap.add_argument("--timeout", type=float, default=900)
+    ap.add_argument("--timeout", type=float, default=1800)
+    ap.add_argument("--bench", default=str(ROOT / "benchmarks" / "mining.txt"),
+                    help="text file whose '# Scaling' section is rewritten ('' = none)")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--render", help="only rewrite the text section from a saved --out JSON")
     a = ap.parse_args()
+    if a.render:
+        d = json.loads(Path(a.render).read_text())
+        write_scaling_section(Path(a.bench), d["rows"], d["when"], d["loadavg"])
+        return 0
     if a.child:
         print(json.dumps(child(a.child, a.events)))
         return 0
@@ -107,10 +116,32 @@ def main() -> int:
     import os
 
     load = os.getloadavg()
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     Path(a.out).write_text(json.dumps({"rows": rows, "loadavg": [round(v, 2) for v in load],
-                                       "cpus": os.cpu_count(), "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())},
-                                      indent=1))
+                                       "cpus": os.cpu_count(), "when": when}, indent=1))
+    if a.bench:
+        write_scaling_section(Path(a.bench), rows, when, load)
     return 0
+
+
+def write_scaling_section(bench: Path, rows: list, when: str, load) -> None:
+    """Replace the '# Scaling' section of benchmarks/mining.txt (eval_mining.py writes the rest)."""
+    lines = [f"# Scaling (scripts/bench_mining.py), {when}, load {[round(v, 1) for v in load]}, "
+             f"{os.cpu_count()} cores shared; wall and CPU seconds (CPU = what a quiet core needs)",
+             f"{'M':>6} {'fit wall':>9} {'fit CPU':>8} {'peak RSS':>9}  stage wall / CPU s: similarity, "
+             "self-expression, embedding, NMF; predict 200"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"{r['M']:>6}  {r['error']}")
+            continue
+        st = r["stages"]
+        cells = ", ".join(f"{st[k + '_s']:.1f}/{st[k + '_cpu_s']:.1f}" for k in
+                          ("similarity", "self_expression", "embedding", "nmf"))
+        lines.append(f"{r['M']:>6} {r['fit_s']:>8.1f}s {r['fit_cpu_s']:>7.1f}s {r['peak_rss_mib']:>6.0f} MiB  {cells}; "
+                     f"{r['predict_200_s']:.1f} s")
+    old = bench.read_text() if bench.is_file() else ""
+    head = old[:old.index("# Scaling")] if "# Scaling" in old else old
+    bench.write_text(head + "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ response rule on the detected interval).  Figures: purity, NMI and the intra-clu
 variance of a_i = (Delta z, Delta u, Delta v) of the normalised descriptor (the
 paper's depth deviation and flow directionality, on the common robust scale).
 In-sample: ``fit_predict`` on a set; out-of-sample: fit on the tuning procedures,
-``predict`` on held-out ones.  Baselines on the same events: k-means on X,
+``predict`` on held-out ones.  Baselines on the same events (X = the miner's weighted descriptor; the paper's plain
+x_k rows say what the weighting does): k-means on X,
 spectral clustering on S, plain symmetric NMF on S (unit weights), the event type,
 and a hand rule (type x direction label); ablations switch off one WSBGC part.
 """
@@ -97,6 +98,7 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
     rows: dict[str, dict[str, Any]] = {}
 
     def fit_eval(name: str, **override: Any) -> StrategyMiner:
+        nonlocal p
         t0 = time.perf_counter()
         m = StrategyMiner(p, **override).fit(tb_t)
         ins_t = scores(m.labels_, lab_t, m.x_norm_)
@@ -113,6 +115,22 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
     if with_ablations:
         for name, kw in ABLATIONS.items():
             fit_eval(name, **kw)
+        # the paper's plain x_k: no group weights, no type block
+        plain = MiningParams.from_dict({**p.to_dict(), "graph": {
+            **p.to_dict()["graph"], "type_weight": 0.0,
+            "group_weights": {g: 1.0 for g in p.graph.group_weights}}})
+        keep, p = p, plain
+        fit_eval("WSBGC on the paper's x_k (unweighted, no type)")
+        tb_p = StrategyMiner(plain)
+        Xp, _ = tb_p.features(tb_h, fit=True)
+        rows["k-means on the paper's x_k"] = {"in_sample_heldout": scores(
+            kmeans(Xp, K, n_init=5, seed=p.wsbgc.random_state)[0], lab_h,
+            tb_p.scaler_.transform(tb_h.x, tb_h.mask, tb_h.video))}
+        Xq, _ = tb_p.features(tb_t, fit=True)
+        rows["k-means on the paper's x_k"]["in_sample_tune"] = scores(
+            kmeans(Xq, K, n_init=5, seed=p.wsbgc.random_state)[0], lab_t,
+            tb_p.scaler_.transform(tb_t.x, tb_t.mask, tb_t.video))
+        p = keep
     # baselines: in-sample on each set (spectral / SymNMF / the rules have no predict);
     # k-means also out-of-sample (nearest centre)
     for split, tb, lab in (("tune", tb_t, lab_t), ("heldout", tb_h, lab_h)):
