@@ -6,7 +6,7 @@ open, each explained in docs/mining.md.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +123,3 @@ def load_params(path: str | Path | None) -> MiningParams:
     if path is None:
         return MiningParams()
     return MiningParams.from_dict(json.loads(Path(path).read_text()))
-
-
-def _is_dc(x: Any) -> bool:
-    return is_dataclass(x) and not isinstance(x, type)

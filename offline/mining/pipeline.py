@@ -4,8 +4,9 @@ Inputs: each folder either holds bags (then its parsed events are in
 ``<folder>/events``, and the bags that have none yet are parsed first with
 ``offline.events.parallel.parse_dir``: local Dask processes, or the cluster at
 ``address``) or holds ``*.events.json`` files (no dataset then, unless ``bags_of``
-finds the bag next to it).  The dataset's frames are read from the bags, one bag
-at a time per process (mapped over the same Dask cluster when one is given).
+finds the bag next to it).  The dataset's frames are read from the bags one bag at
+a time in this process (only the parsing is mapped over Dask; reading the sampled
+frames is a decode pass of a few seconds per bag).
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import numpy as np
 from offline.events.parse import find_bags, iter_bag_frames
 
 from .dataset import write_dataset
-from .features import EventTable, find_event_files, load_event_files
+from .features import find_event_files, load_event_files
 from .knowledge_base import git_commit, kb_hash, save_knowledge_base
 from .miner import StrategyMiner
 from .params import MiningParams
