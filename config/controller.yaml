@@ -46,6 +46,11 @@
       velocity_scale: 0.5        # of the URDF joint velocity limits
       q_margin: 0.05             # rad kept from each joint limit
       qddot_max: 2.0             # rad/s^2
+      stop_time_s: 0.08          # s: joint speeds are capped at qddot_max x this, so any stop (a hold, the
+                                 # arm side's watchdog braking at the same limit) completes within it; with the
+                                 # 20 ms watchdog that bounds a controller kill to 100 ms of motion. Costs
+                                 # e_cen 13.7 -> 17.4 px on the 40 s sweep (python -m sim.closed_loop
+                                 # --duration 40 --set limits.stop_time_s=0); 0 = off
       v_tip_max: 0.05            # m/s, scope tip speed
       lam_min: 0.2               # penetration ratio range
       lam_max: 0.9

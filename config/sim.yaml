@@ -10,7 +10,8 @@
     use_wall_time: false       # false: publish /clock and step in lockstep with the controller
     lockstep: true             # wait for a joint command after each step (sim time only)
     lockstep_timeout: 0.5      # s of wall time to wait for it, then step with the last command
-    command_timeout: 0.03      # s (sim time): command watchdog; an older command brakes the arm to rest
+    command_timeout: 0.02      # s (sim time): command watchdog (two missed cycles); an older command
+                               # brakes the arm to rest
     watchdog_decel: 2.0        # rad/s^2 of that braking (the controller's limits.qddot_max)
     publish_truth: true        # /sim/truth, for metrics only
     startup_timeout: 30.0      # s to wait for wait_for_nodes before starting the clock

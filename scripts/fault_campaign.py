@@ -201,6 +201,7 @@ class FaultResult:
     node: str
     kill_t: float
     rest_ms: str = ""
+    speed_at_kill: float = float("nan")   # max |qdot_j| (rad/s) of the last joint state before the kill
     rcm_max_mm: float = float("nan")
     filter_max_violation: float = float("nan")
     velocity_violations: int = 0
@@ -218,6 +219,9 @@ def _window(rows, t0, t1, gen):
 def evaluate(mon: Monitor, res: FaultResult, t0: float, t1: float, qdot_max: np.ndarray,
              expect_rest: bool) -> None:
     js = sorted(_window(mon.js, t0, t1, mon.gen), key=lambda r: r[0])
+    before = [r for r in js if r[0] <= res.kill_t]
+    if before:
+        res.speed_at_kill = float(np.abs(before[-1][2]).max())
     if expect_rest:
         after = [r for r in js if r[0] >= res.kill_t]
         rest = next((i for i in range(len(after))
@@ -476,18 +480,48 @@ def run_load(args, env, workdir: Path) -> list[dict]:
     return rows
 
 
+KILLS, LOAD = "## kill -9 and restart", "## controller under load"
+
+
+def previous_section(path: Path, heading: str) -> list[str]:
+    """A part not run this time keeps its lines (and its own date line) from the last file."""
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    start = next((i for i, ln in enumerate(lines) if ln.startswith(heading)), None)
+    if start is None:
+        return []
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return lines[start:end]
+
+
 def write(results, summary, load_rows, args) -> str:
-    lines = [f"# Fault-injection campaign: python scripts/fault_campaign.py{' --quick' if args.quick else ''}",
-             f"# {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
-             f"load average before {args.load_before}; seed {args.seed}",
-             "", "## kill -9 and restart, one node at a time (sim stack, lockstep sim time, 320x240, sweep)",
+    stamp = (f"# {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
+             f"load average before {args.load_before}; seed {args.seed}")
+    lines = [f"# Fault-injection campaign: python scripts/fault_campaign.py [--skip-kills | --skip-load]"]
+    if args.skip_kills:
+        lines += [""] + previous_section(args.out, KILLS)
+    else:
+        lines += ["", *kills_section(results, summary, stamp)]
+    if args.skip_load:
+        lines += previous_section(args.out, LOAD)
+    else:
+        lines += load_section(load_rows, args, stamp)
+    lines += ["# mutated bags: scripts/fuzz_bags.py, figures in benchmarks/bag_fuzz.txt"]
+    return "\n".join(lines) + "\n"
+
+
+def kills_section(results, summary, stamp) -> list[str]:
+    lines = [f"{KILLS}, one node at a time (sim stack, lockstep sim time, 320x240, sweep)", stamp,
              f"# rest: sim time from the kill until /joint_states velocities are zero; RCM: /sim/truth over the"
              f" window; filter: max qp_max_violation in the status; independent: /joint_states against"
-             f" |qdot| <= velocity limits and |dqdot/dt| <= {QDDOT_MAX} rad/s^2", "",
-             f"{'node':<26}{'kill t (s)':>11}{'rest (ms)':>32}{'RCM max (mm)':>14}{'filter viol':>13}"
+             f" |qdot| <= velocity limits and |dqdot/dt| <= {QDDOT_MAX} rad/s^2. Braking at that limit"
+             f" takes |qdot| / {QDDOT_MAX} s after the watchdog or staleness timeout, so the rest time of a"
+             f" kill at speed v is the timeout + v / {QDDOT_MAX} (|qdot| max: rad/s at the kill)", "",
+             f"{'node':<26}{'kill t (s)':>11}{'|qdot| max':>11}{'rest (ms)':>24}{'RCM max (mm)':>14}{'filter viol':>13}"
              f"{'vel viol':>10}{'acc viol':>10}{'acc max':>9}  {'hold kept':<10} bag lost"]
     for r in results:
-        lines.append(f"{r.node:<26}{r.kill_t:>11.2f}{r.rest_ms:>32}{r.rcm_max_mm:>14.3f}"
+        lines.append(f"{r.node:<26}{r.kill_t:>11.2f}{r.speed_at_kill:>11.3f}{r.rest_ms:>24}{r.rcm_max_mm:>14.3f}"
                      f"{r.filter_max_violation:>13.2e}{r.velocity_violations:>10d}{r.accel_violations:>10d}"
                      f"{r.accel_max:>9.3f}  {r.hold_kept:<10} {r.bag_lost}")
     lines.append("")
@@ -495,15 +529,18 @@ def write(results, summary, load_rows, args) -> str:
         for n in r.notes:
             lines.append(f"# {r.node}: {n}")
     lines += [f"# final bag (recorder restarted after its kill) against what the campaign heard: {summary['final_bag']}",
-              f"# part 1 wall time {summary['wall_s']:.0f} s", "",
-              f"## controller under load ({args.load_s:.0f} s each; figures from the node's own /diagnostics)", "",
+              f"# wall time {summary['wall_s']:.0f} s", ""]
+    return lines
+
+
+def load_section(load_rows, args, stamp) -> list[str]:
+    lines = [f"{LOAD} ({args.load_s:.0f} s each; figures from the node's own /diagnostics)", stamp, "",
               f"{'case':<10}{'period p50 (ms)':>16}{'period p99 (ms)':>16}{'compute p99 (ms)':>17}{'rate (Hz)':>10}"
               f"{'missed (>15 ms)':>16}{'dropped':>9}  flood"]
     for row in load_rows:
         lines.append(f"{row['case']:<10}{row['period_p50']:>16}{row['period_p99']:>16}{row['compute_p99']:>17}"
                      f"{row['rate']:>10}{row['missed']:>16}{row['dropped']:>9}  {row['flood']}")
-    lines += ["", "# mutated bags: scripts/fuzz_bags.py, figures in benchmarks/bag_fuzz.txt"]
-    return "\n".join(lines) + "\n"
+    return lines + [""]
 
 
 def main() -> int:

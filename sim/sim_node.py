@@ -55,7 +55,7 @@ class SimNode(Node):
             **ROBOT_PARAMS, **CAMERA_PARAMS,
             scenario="sweep", seed=0, view_angle_deg=0.0, duration=0.0,
             physics_rate=100.0, camera_rate=30.0, use_wall_time=False, lockstep=True,
-            lockstep_timeout=0.5, command_timeout=0.03, watchdog_decel=2.0, publish_truth=True,
+            lockstep_timeout=0.5, command_timeout=0.02, watchdog_decel=2.0, publish_truth=True,
             command_topic=topics.VELOCITY_COMMAND, joint_states_topic=topics.JOINT_STATES,
             image_topic="/sim/camera/image_raw", camera_info_topic="/sim/camera/camera_info",
             truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""],

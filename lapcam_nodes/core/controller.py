@@ -37,7 +37,7 @@ import numpy as np
 from lapcam_nodes.core.braking import brake_scale
 from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_jacobian, rcm_point
 from lapcam_nodes.core.kinematics import ScopeKinematics
-from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits
+from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits, urdf_joint_limits
 
 MODE_HOLD, MODE_TRACKING, MODE_ESTOP, MODE_CLEANING, MODE_FAULT = range(5)
 
@@ -83,6 +83,7 @@ def param_defaults() -> dict:
                 "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
                 "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
                 "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
+                "limits.stop_time_s": 0.08,
                 "limits.workspace": [0.0, 0.0, -1.0, 0.07]})
     return out
 
@@ -98,7 +99,14 @@ def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
     gains = IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=float(p["k_lambda"]),
                          lambda_weight=float(p["lambda_weight"]), k_joint_limits=float(p["k_joint_limits"]),
                          damping=float(p["damping"]))
+    qdot_max = None
+    if float(p["limits.stop_time_s"]) > 0:
+        # every joint can stop within stop_time_s at qddot_max: a bound on any stop (a hold, the
+        # arm side's watchdog braking at the same limit)
+        _, _, vel = urdf_joint_limits(urdf_path, joint_names)
+        qdot_max = np.minimum(p["limits.velocity_scale"] * vel, p["limits.qddot_max"] * float(p["limits.stop_time_s"]))
     limits = SafetyLimits(
+        qdot_max=qdot_max,
         velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"], qddot_max=p["limits.qddot_max"],
         v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"], lam_max=p["limits.lam_max"],
         lam_dot_max=p["limits.lam_dot_max"], workspace=[(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)],
