@@ -84,7 +84,15 @@ _LEAD = ("go", "move", "move the camera", "camera", "pull", "a bit", "a little",
          "move a bit", "move a little", "slightly")
 _TOWARDS = ("to the", "towards the", "toward the")          # "a little to the left"
 _OPENERS = ("please",)
-_STOP_TAIL = ("still", "please")                          # "hold still", "stop please"
+# The stop rule is generous on purpose (asymmetric evidence): a stop needs less evidence
+# than a motion, and talk that fits a stop only holds the arm.  Its carriers may hold
+# words outside FILLERS (_STOP_ONLY_WORDS, "stay there"): the parser's rule 2 (stop wins)
+# makes every sentence with a stop word a stop, and the tests check every one.
+_STOP_OPENERS = ("please", "just", "okay", "ok", "now")   # "just stop", "okay stop"
+_STOP_TAIL = ("still", "it", "on", "now", "there", "here", "right there", "it there",
+              "the camera", "moving")                     # "hold it", "hold on", "stay there"
+_STOP_END = ("please",)                                   # "stop please", "hold it please"
+_STOP_ONLY_WORDS = frozenset({"there"})
 _RESUME_TAIL = ("please", "now")
 _CLEAN_OBJECT = ("the lens", "lens", "the scope", "the camera")
 _CLEAN_TAIL = ("please", "now")
@@ -92,19 +100,25 @@ _DIR_TAIL = ("please",)
 # "further away": the one idiom of two direction words (same meaning) the grammar allows
 _AWAY_IDIOM = ("further", "farther", "back")
 # Single words the parser knows but the audio grammar leaves out: short words the acoustic
-# model confuses with commands of the opposite meaning.  With them, en-gb "stop", "please
+# model confuses with commands of the opposite meaning.  With it, en-gb "stop", "please
 # stop", "back" and "higher" were heard as "auto" (a stop heard as a resume is the worst
-# mistake this path can make) and "back" as "pause" (benchmarks/asr.txt, before).  Spoken,
-# "resume", "continue", "automatic" and "back to auto" resume; typed text still takes both.
-AUDIO_LEFT_OUT = frozenset({"auto", "pause"})
+# mistake this path can make).  Spoken, "resume", "continue", "automatic" and "back to auto"
+# resume; typed text still takes "auto".  "pause" (a stop) is back in the stop rule: a
+# direction heard as "pause" only holds the arm, and a spoken "pause" must not be missed.
+AUDIO_LEFT_OUT = frozenset({"auto"})
 
 
 def _check_fillers() -> None:
-    for group in (_LEAD, _TOWARDS, _OPENERS, _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
+    for group in (_LEAD, _TOWARDS, _OPENERS, _STOP_OPENERS, _STOP_END, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL,
+                  _DIR_TAIL):
         for phrase in group:
             for w in phrase.split():
                 if w not in vc.FILLERS:
                     raise AssertionError(f"grammar carrier word {w!r} is not a voice_commands filler")
+    for phrase in _STOP_TAIL:   # stop-only carriers: any known word, or a stop-only word (rule 2)
+        for w in phrase.split():
+            if w not in vc.FILLERS and w not in vc.DIRECTION_WORDS and w not in _STOP_ONLY_WORDS:
+                raise AssertionError(f"stop carrier word {w!r} is neither a filler nor in _STOP_ONLY_WORDS")
     for w in _AWAY_IDIOM:
         if vc.DIRECTION_WORDS.get(w) != vc.DIRECTION_WORDS.get("away"):
             raise AssertionError(f"{w!r} does not mean the same as 'away' in voice_commands")
@@ -161,13 +175,20 @@ def _alts(items) -> str:
     return " | ".join(items)
 
 
-def build_grammar(known_words: "set[str] | None" = None) -> str:
+_KINDS = ("move", "halt", "resume", "clean")
+
+
+def build_grammar(known_words: "set[str] | None" = None, kinds: tuple[str, ...] = _KINDS) -> str:
     """JSGF text of the command grammar (words outside ``known_words`` left out).
 
+    ``kinds`` picks the rules: all of them (the decoding grammar) or ("halt",) (the
+    stop-only grammar of the second pass, see ``CommandRecognizer``).
     The optional leading negation ("don't go left", "not left") is there so that the
     recogniser hears it: the parser then rejects the utterance (rule 3), instead of the
     recogniser dropping the "don't" and sending "go left".  It also absorbs the start of
     talk that is not a command."""
+    if not kinds or any(k not in _KINDS for k in kinds):
+        raise ValueError(f"kinds must be a non-empty subset of {_KINDS}")
     g = _vocabulary(known_words)
     lines = ["#JSGF V1.0;", "grammar lapcam;"]
     names = []
@@ -183,18 +204,20 @@ def build_grammar(known_words: "set[str] | None" = None) -> str:
     lines.append(f"<towards> = {_alts(_TOWARDS)};")
     lines.append(f"<move> = [<lead>] <direction> [{_alts(_DIR_TAIL)}]"
                  f" | [<lead>] <towards> <lateral> [{_alts(_DIR_TAIL)}];")
-    lines.append(f"<halt> = ({_alts(g.stop)}) [{_alts(_STOP_TAIL)}];")
+    lines.append(f"<halt> = [{_alts(_STOP_OPENERS)}] ({_alts(g.stop)}) [{_alts(_STOP_TAIL)}] [{_alts(_STOP_END)}];")
     lines.append(f"<resume> = ({_alts(g.resume)}) [{_alts(_RESUME_TAIL)}];")
     lines.append(f"<clean> = ({_alts(g.clean)}) [{_alts(_CLEAN_OBJECT)}] [{_alts(_CLEAN_TAIL)}];")
     neg = ""
     if g.negations:
         lines.append(f"<negation> = {_alts(g.negations)};")
         neg = "[<negation>] "
-    lines.append(f"public <command> = {neg}[{_alts(_OPENERS)}] (<move> | <halt> | <resume> | <clean>);")
+    body = " | ".join(f"[{_alts(_OPENERS)}] <{k}>" if k != "halt" else "<halt>" for k in kinds)
+    lines.append(f"public <command> = {neg}({body});")
     return "\n".join(lines) + "\n"
 
 
-def grammar_sentences(known_words: "set[str] | None" = None, negated: bool = False) -> Iterator[str]:
+def grammar_sentences(known_words: "set[str] | None" = None, negated: bool = False,
+                      kinds: tuple[str, ...] = _KINDS) -> Iterator[str]:
     """Every sentence of ``build_grammar`` without (or, ``negated``, with) the leading negation."""
     g = _vocabulary(known_words)
 
@@ -208,13 +231,20 @@ def grammar_sentences(known_words: "set[str] | None" = None, negated: bool = Fal
     moves = [join(lead, d, tail) for lead in opt(_LEAD) for d in directions for tail in opt(_DIR_TAIL)]
     moves += [join(lead, t, lat, tail) for lead in opt(_LEAD) for t in _TOWARDS for lat in g.lateral
               for tail in opt(_DIR_TAIL)]
-    halts = [join(s, t) for s in g.stop for t in opt(_STOP_TAIL)]
+    halts = [join(o, s, t, e) for o in opt(_STOP_OPENERS) for s in g.stop for t in opt(_STOP_TAIL)
+             for e in opt(_STOP_END)]
     resumes = [join(r, t) for r in g.resume for t in opt(_RESUME_TAIL)]
     cleans = [join(c, o, t) for c in g.clean for o in opt(_CLEAN_OBJECT) for t in opt(_CLEAN_TAIL)]
     prefixes = g.negations if negated else ("",)
-    for neg, opener, body in itertools.product(prefixes, opt(_OPENERS),
-                                               itertools.chain(moves, halts, resumes, cleans)):
-        yield join(neg, opener, body)
+    bodies = {"move": moves, "resume": resumes, "clean": cleans}
+    for neg in prefixes:
+        for k in kinds:
+            if k == "halt":
+                for body in halts:
+                    yield join(neg, body)
+                continue
+            for opener, body in itertools.product(opt(_OPENERS), bodies[k]):
+                yield join(neg, opener, body)
 
 
 def grammar_words() -> set[str]:
@@ -222,7 +252,8 @@ def grammar_words() -> set[str]:
     g = _vocabulary()
     words: set[str] = {"away"}
     for group in (*g.direction_groups, g.away_idiom, g.lateral, g.stop, g.resume, g.clean, g.negations, _LEAD,
-                  _TOWARDS, _OPENERS, _STOP_TAIL, _RESUME_TAIL, _CLEAN_OBJECT, _CLEAN_TAIL, _DIR_TAIL):
+                  _TOWARDS, _OPENERS, _STOP_OPENERS, _STOP_TAIL, _STOP_END, _RESUME_TAIL, _CLEAN_OBJECT,
+                  _CLEAN_TAIL, _DIR_TAIL):
         for phrase in group:
             words.update(phrase.split())
     return words
@@ -284,7 +315,13 @@ def _pink(n: int, rng: np.random.Generator) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AsrParams:
-    min_confidence: float = 0.5       # below -> rejected (empty text)
+    min_confidence: float = 0.5       # a motion, resume or cleaning below this -> rejected (empty text)
+    min_stop_confidence: float = 0.3  # a stop needs less: below this -> rejected
+    # Asymmetric evidence (issue 9), tuned with bench_asr.py --tune (145/175 wpm, other variants)
+    # to no stop heard as another command there: see decide().
+    stop_margin: float = 1.0          # best sentence beats the best stop by less (per frame) -> stop
+    other_margin: float = 6.5         # ... by less than this -> rejected: a stop is plausible
+    stop_plausible_confidence: float = 0.5  # the best stop sentence alone this confident -> rejected
     gap_at_half: float = 18.0         # score gap (phone loop - grammar) per frame where confidence = 0.5
     gap_scale: float = 1.0            # width of the logistic (score units per frame)
     gap_context_frames: int = 60      # added to the frame count: the gap is not judged on a few frames
@@ -298,6 +335,7 @@ class AsrParams:
     noise_floor_snr_db: float = 20.0  # top the floor up to this far below the speech (pink noise)
     seed: int = 1                     # noise seed: the same input gives the same result
     wip: float = 0.2                  # pocketsphinx word insertion penalty (tuned, default 0.65)
+    stop_beam: float = 1e-80          # beams of the stop-only pass (pocketsphinx default 1e-48)
     model_dir: str = ""               # acoustic model; "" = pocketsphinx's bundled en-us
     dictionary: str = ""              # pronunciation dictionary; "" = the bundled cmudict-en-us
 
@@ -308,7 +346,16 @@ class AsrParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v}")
-        for name in ("min_confidence", "gap_at_half", "min_speech_dbfs", "speech_over_floor_db",
+        if not self.stop_margin <= self.other_margin:
+            raise ValueError("stop_margin must be <= other_margin")
+        if not 0.0 < self.stop_beam < 1.0:
+            raise ValueError("stop_beam must be in (0, 1)")
+        for name in ("min_stop_confidence", "stop_plausible_confidence"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1]")
+        for name in ("min_confidence", "min_stop_confidence", "stop_plausible_confidence", "stop_margin",
+                     "other_margin", "gap_at_half",
+                     "min_speech_dbfs", "speech_over_floor_db",
                      "speech_below_peak_db", "margin_s", "noise_floor_snr_db"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite")
@@ -333,9 +380,59 @@ class RecognitionDetail:
     reason: str = ""          # why rejected ("" when accepted)
     speech_s: float = 0.0     # duration decoded (after trimming)
     gap: float = float("nan")  # per-frame score gap behind the confidence
+    stop_hypothesis: str = ""  # the best stop sentence (second pass; = hypothesis when that is a stop)
+    stop_gap: float = float("nan")  # its per-frame gap to the phone loop
+    margin: float = float("nan")    # per frame, best sentence minus best stop (0 when the best is a stop)
 
     def as_tuple(self) -> Recognition:
         return Recognition(self.text, self.confidence, self.latency_ms)
+
+
+def _confidence(gap: float, p: AsrParams) -> float:
+    z = (gap - p.gap_at_half) / p.gap_scale
+    return 1.0 / (1.0 + math.exp(min(max(z, -60.0), 60.0)))
+
+
+def is_stop(text: str) -> bool:
+    """Whether the parser makes ``text`` a stop (the same rule as typed text)."""
+    r = vc.parse_command(text)
+    return isinstance(r, vc.VoiceCommand) and r.kind == "stop"
+
+
+def decide(hypothesis: str, gap: float, stop_hypothesis: str, stop_gap: float,
+           p: AsrParams) -> tuple[str, float, str, float]:
+    """Asymmetric evidence: (text, confidence, reason, margin) from the two passes' results.
+
+    Why: a stop heard as a motion or a cleaning is the worst mistake of the audio path (a
+    missed stop that also moves), a motion heard as a stop only holds the arm.  So a stop
+    is accepted on the first pass's word at a low confidence (``min_stop_confidence``);
+    anything else must also beat the best stop sentence of the stop-only pass by
+    ``other_margin`` per frame (when it beats it by less than ``stop_margin`` the stop is
+    taken instead, between the two the utterance is rejected), the stop sentence must not
+    be plausible on its own (confidence below ``stop_plausible_confidence``), and the
+    sentence must reach ``min_confidence``.  Gaps are per frame (see the module docstring);
+    ``stop_gap`` is inf when the stop pass found no sentence.  Pure, so that the benchmark
+    can replay thresholds on recorded scores."""
+    if is_stop(hypothesis):
+        conf = _confidence(gap, p)
+        if conf < p.min_stop_confidence:
+            return "", conf, f"low confidence {conf:.2f} (stop)", 0.0
+        return hypothesis, conf, "", 0.0
+    margin = stop_gap - gap if stop_hypothesis else float("inf")
+    if margin < p.stop_margin:
+        conf = _confidence(stop_gap, p)
+        if conf < p.min_stop_confidence:
+            return "", conf, f"low confidence {conf:.2f} (stop within {margin:.2f} of {hypothesis!r})", margin
+        return stop_hypothesis, conf, "", margin
+    conf = _confidence(gap, p)
+    if margin < p.other_margin:
+        return "", conf, f"a stop is plausible ({stop_hypothesis!r} within {margin:.2f} of {hypothesis!r})", margin
+    stop_conf = _confidence(stop_gap, p)
+    if stop_conf >= p.stop_plausible_confidence:
+        return "", conf, f"a stop is plausible ({stop_hypothesis!r} at confidence {stop_conf:.2f})", margin
+    if conf < p.min_confidence:
+        return "", conf, f"low confidence {conf:.2f}", margin
+    return hypothesis, conf, "", margin
 
 
 def _missing_pron(word: str, lookup) -> str | None:
@@ -362,7 +459,18 @@ class CommandRecognizer:
         config["wip"] = p.wip
         config["samprate"] = float(MODEL_RATE)
         self._ps = pocketsphinx
-        self._decoder = pocketsphinx.Decoder(config)
+        self._decoder = pocketsphinx.Decoder(config)          # first pass: the whole grammar
+        # One decoder per search: pocketsphinx 5 carries state from one search into the next
+        # in one decoder (the stop grammar found no sentence at all after the phone loop had
+        # run on the same audio, and "now pause" when it ran first).
+        stop_config = pocketsphinx.Config(hmm=hmm, dict=dic, lm=None, loglevel="FATAL")
+        for k in ("bestpath", "wip", "samprate"):
+            stop_config[k] = config[k]
+        stop_config["beam"] = p.stop_beam      # a small grammar: a wide beam is cheap and finds its best
+        stop_config["wbeam"] = p.stop_beam
+        stop_config["pbeam"] = p.stop_beam
+        self._stop_decoder = pocketsphinx.Decoder(stop_config)
+        self._phone_decoder = pocketsphinx.Decoder(config)
         self._logmath = self._decoder.get_logmath()
         self.added_pronunciations: dict[str, str] = {}
         self.skipped_words: list[str] = []
@@ -375,18 +483,25 @@ class CommandRecognizer:
             if pron is None:
                 self.skipped_words.append(w)
                 continue
-            self._decoder.add_word(w, pron, False)
+            for d in (self._decoder, self._stop_decoder, self._phone_decoder):
+                d.add_word(w, pron, False)
             self.added_pronunciations[w] = pron
             known.add(w)
         self.grammar = build_grammar(known)
         self.known_words = frozenset(known)
         self._decoder.add_jsgf_string("commands", self.grammar)
-        self._decoder.add_allphone_file("phones", None)   # uniform phone loop: the confidence reference
+        self.stop_grammar = build_grammar(known, kinds=("halt",))
+        self._stop_decoder.add_jsgf_string("stops", self.stop_grammar)
+        self._stop_decoder.activate_search("stops")
+        self._phone_decoder.add_allphone_file("phones", None)   # uniform phone loop: the confidence reference
+        self._phone_decoder.activate_search("phones")
+        self._decoder.activate_search("commands")
+        self._decoders = {"commands": self._decoder, "stops": self._stop_decoder, "phones": self._phone_decoder}
         self._lock = threading.Lock()
         # warm up (imports scipy.signal, first decode of each search), not the first command's problem
         warm = _pink(MODEL_RATE // 2, np.random.default_rng(0)) * 300
         resample(warm, 2 * MODEL_RATE)
-        for search in ("commands", "phones"):
+        for search in ("commands", "stops", "phones"):
             self._decode(warm.astype(np.int16), search)
 
     # ---------------------------------------------------------------- public API
@@ -425,13 +540,16 @@ class CommandRecognizer:
             if not hyp:
                 return done(reason="no grammar sentence matches", speech_s=speech_s)
             _, ref, _ = self._decode(audio, "phones")
-        gap = (ref - score) / max(n + self.params.gap_context_frames, 1)
-        z = (gap - self.params.gap_at_half) / self.params.gap_scale
-        conf = 1.0 / (1.0 + math.exp(min(max(z, -60.0), 60.0)))
-        if conf < self.params.min_confidence:
-            return done(confidence=conf, hypothesis=hyp, reason=f"low confidence {conf:.2f}",
-                        speech_s=speech_s, gap=gap)
-        return done(text=hyp, confidence=conf, hypothesis=hyp, speech_s=speech_s, gap=gap)
+            norm = max(n + self.params.gap_context_frames, 1)
+            gap = (ref - score) / norm
+            if is_stop(hyp):
+                stop_hyp, stop_gap = hyp, gap
+            else:   # second pass: the best stop sentence, and how far behind it is
+                stop_hyp, stop_score, _ = self._decode(audio, "stops")
+                stop_gap = (ref - stop_score) / norm if stop_hyp else float("inf")
+        text, conf, reason, margin = decide(hyp, gap, stop_hyp, stop_gap, self.params)
+        return done(text=text, confidence=conf, hypothesis=hyp, reason=reason, speech_s=speech_s, gap=gap,
+                    stop_hypothesis=stop_hyp, stop_gap=stop_gap, margin=margin)
 
     # ---------------------------------------------------------------- steps
     def _endpoint(self, x: np.ndarray) -> tuple[np.ndarray | None, str]:
@@ -465,11 +583,16 @@ class CommandRecognizer:
         return np.clip(np.round(y), -32768, 32767).astype(np.int16)
 
     def _decode(self, audio: np.ndarray, search: str) -> tuple[str, float, int]:
-        d = self._decoder
-        d.activate_search(search)
-        d.start_utt()
-        d.process_raw(audio.tobytes(), False, True)
-        d.end_utt()
+        d = self._decoders[search]
+        try:
+            d.start_utt()
+        except RuntimeError:   # an earlier call was interrupted mid-utterance (a timeout, Ctrl-C)
+            d.end_utt()
+            d.start_utt()
+        try:
+            d.process_raw(audio.tobytes(), False, True)
+        finally:
+            d.end_utt()
         h = d.hyp()
         if h is None or not h.hypstr.strip():
             return "", float("-inf"), d.n_frames()
