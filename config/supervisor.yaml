@@ -13,3 +13,28 @@
     verify_timeout_s: 6.0
     max_attempts: 2            # sequences before FAILED (holds; acknowledge via /lapcam/cleaning/acknowledge)
     update_rate: 20.0          # Hz of the state machine
+    # ---- Lens contamination: graded response (lapcam_nodes/core/view_quality.py, ViewQualityParams).
+    # S_cont = share of the field of view persistently degraded (a coverage estimate: docs/view_quality/).
+    # A test (tests/test_view_quality.py) keeps these equal to the ViewQualityParams defaults, which the node
+    # and the offline event parser run with; read with view_quality.params_from_flat(ros_params(...)).
+    # Chosen from `python scripts/eval_cleaning.py --small` (benchmarks/cleaning.txt) and the real clip:
+    view_quality:
+      tau_report: 0.05         # S_cont >= this: the coverage is reported (ViewQuality.reason, the idle
+                               # CleaningState reason); the surgeon may ask for a cleaning by voice.
+                               # A 10 % splatter reads above it in both views; clean views touch it now and
+                               # then (smooth tissue, real clip), which only shows a number.
+      tau_cont: 0.12           # S_cont >= this (CONTAMINATED) held for trigger_hold_s starts the cleaning.
+                               # Above the clean maxima (real clip and clean simulated views, section 4 of
+                               # the benchmark), below what a 20 % splatter reads (section 1).
+      tau_cont_exit: 0.09      # leave CONTAMINATED below this for T_min (hysteresis)
+      persist_window_s: 0.8    # K_w: a cell must stay degraded over this window (paper)
+      tau_persist: 0.9         # ... in this share of its frames (paper)
+      change_bg_min_s: 1.5     # still view: a cell needs this much still history before a change counts
+      change_bg_max: 0.2       # ... and must have been degraded in at most this share of it ("was clear")
+      change_still_min: 0.8    # the change channel needs this share of still frames in K_w
+      motion_horizon_s: 3.0    # moving view: K_w of moving frames must lie within this (still frames skipped)
+      grow_cells: 1            # soft, see-through rims: grow the cores 1 cell (4 px at 256) into weak cells
+      min_region_frac: 0.01    # contaminated regions under 1 % of the view are dropped
+      close_cells: 2           # close 2-cell gaps (a sharp edge behind a see-through splatter shows through)
+      change_colour_levels: 25.0  # still view: weak cells next to a core whose colour left their history
+      yellow_min_saturation: 90   # fat on the lens is pale yellow (HSV S ~ 120 on the simulator)

@@ -413,3 +413,44 @@ def test_with_the_view_quality_monitor_on_real_video(realdata) -> None:
     # contamination flagged ~0.8 s after the blob appears, then 1.5 s trigger hold
     assert 30 / fps + 2.0 <= sup.log[0].t <= 30 / fps + 2.6
     assert "cleaning confirmed" in sup.log[2].reason
+
+
+@pytest.mark.timeout(120)
+def test_graded_response_reports_small_and_cleans_large_contamination(realdata) -> None:
+    """LensCleaningCore on a real frame held still: a blob over ~8 % of the view is reported
+    (coverage, reason) but starts nothing; one over ~25 % starts the sequence within 2.5 s
+    of landing (the cleaning targets of issue 15)."""
+    from lapcam_nodes.core.kinematics import ScopeKinematics
+    from lapcam_nodes.core.lens_cleaning import LensCleaningCore
+    from lapcam_nodes.core.params import ros_params, resolve_path
+
+    robot = ros_params(resolve_path("config/robot.yaml"))
+    frames, _ = read_rgb_frames(realdata / "cholec_smoke_1000f_256px.mp4", limit=601)
+    base = frames[600].astype(np.float32)
+    q = np.array(robot["initial_joint_positions"], float)
+    fps = 1000.0 / 30.0
+    yy, xx = np.mgrid[:256, :256]
+    for area, expect_clean in ((0.08, False), (0.25, True)):
+        rng = np.random.default_rng(2)
+        core = LensCleaningCore(CleaningParams(), ScopeKinematics(robot["urdf_path"], robot["joint_names"]),
+                                robot["trocar_xyz"])
+        r = np.sqrt(area * 256 * 256 / np.pi)
+        alpha = np.clip((r - np.hypot(xx - 140, yy - 120)) / 6 + 0.5, 0, 1)[..., None]
+        t_on, started, out = 3.0, None, None
+        for k in range(int(6.5 * fps)):
+            t = k / fps
+            img = base + rng.normal(0, 1.5, base.shape)
+            if t >= t_on:
+                img = img * (1 - alpha) + (np.array([140, 35, 40]) + rng.normal(0, 1.5, base.shape)) * alpha
+            core.observe(np.clip(img, 0, 255).astype(np.uint8), t)
+            out = core.update(t, q)
+            if out.state != IDLE and started is None:
+                started = t
+                break
+        if expect_clean:
+            assert started is not None and started - t_on <= 2.5, started
+            assert "contaminated" in core.sup.log[0].reason
+        else:
+            assert started is None
+            assert core.reported and core.coverage < core.monitor.p.tau_cont
+            assert "lens contamination" in core.contamination_report and "clean the lens" in out.reason

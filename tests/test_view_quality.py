@@ -2,6 +2,7 @@
 synthetic fog / lens contamination."""
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -19,6 +20,20 @@ from lapcam_nodes.core.view_quality import (
 FPS = 1000.0 / 30.0  # the real video: 33.3 fps
 # continuous stretches of the real video (between the hard cuts listed in its README)
 SEGMENTS = [(303, 403), (600, 700), (791, 891)]
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def realdata() -> Path:
+    """The real recordings (read-only, never copied); under CI a missing file fails."""
+    d = ROOT.parent / "shared" / "realdata"
+    if not (d / "cholec_smoke_1000f_256px.mp4").exists():
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"real recordings not found at {d} (CI=true)")
+        pytest.skip(f"real recordings not found at {d}")
+    return d
 
 
 @pytest.fixture(scope="module")
@@ -351,3 +366,135 @@ def test_speed_256_and_640x480(video: np.ndarray) -> None:
         res[name] = (time.perf_counter() - t0) / n * 1e3
     print(f"view-quality monitor ms/frame: {res}")
     assert res["256"] < 40 and res["640x480"] < 60
+
+
+# ---------------------------------------------------------------- contamination: still views, coverage, grading
+
+SIM_W, SIM_H, SIM_FPS = 320, 240, 30.0
+
+
+@pytest.fixture(scope="module")
+def still_sim_frames() -> list[np.ndarray]:
+    """3.6 s of the real renderer with the camera at rest (dwell scenario: the tool moves a little)."""
+    from sim.camera_model import CameraModel
+    from sim.world import SimWorld, WorldConfig
+
+    w = SimWorld(WorldConfig.from_yaml(camera=CameraModel(SIM_W, SIM_H), scenario="dwell", texture_size=512,
+                                       tissue_seed=3))
+    frames = []
+    try:
+        for _ in range(int(3.6 * SIM_FPS)):
+            frames.append(w.render())
+            w.step(1.0 / SIM_FPS, None)
+    finally:
+        w.close()
+    return frames
+
+
+def _splatter(kind: str, share: float, t_on: float):
+    """A renderer splatter covering ``share`` of the image (alpha >= 0.5), as eval_cleaning.py calibrates it."""
+    import importlib.util
+
+    from sim.effects import LensContamination, Splatter
+
+    spec = importlib.util.spec_from_file_location("eval_cleaning", ROOT / "scripts" / "eval_cleaning.py")
+    ev = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ev)
+    arg, got = ev.calibrated_splatter(kind, share, t_on, SIM_W, SIM_H)
+    assert abs(got - share) < 0.01
+    return LensContamination([Splatter(t_on, kind, arg, seed=3)], SIM_W, SIM_H), got
+
+
+def _run(frames, lens, fps=SIM_FPS, params=None):
+    m = ViewQualityMonitor(params)
+    return [m.update(lens.apply(f, k / fps) if lens is not None else f, k / fps) for k, f in enumerate(frames)]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("kind", ["blood", "fat"])
+def test_still_view_splatter_flagged_without_motion(still_sim_frames, kind) -> None:
+    """A 20 % splatter landing in a still rendered view (the old motion gate never saw it):
+    nothing before it lands, CONTAMINATED within 1 s, and S_cont near the share covered."""
+    t_on = 2.5
+    lens, share = _splatter(kind, 0.20, t_on)
+    out = _run(still_sim_frames, lens)
+    t = np.array([s.t for s in out])
+    s_cont = np.array([s.contamination for s in out])
+    assert s_cont[t < t_on].max() < ViewQualityParams().tau_report
+    flagged = t[(t >= t_on) & np.array([s.level == CONTAMINATED for s in out])]
+    assert flagged.size and flagged[0] - t_on <= 1.0, kind
+    assert np.all(np.array([s.level for s in out])[t >= flagged[0]] == CONTAMINATED)
+    assert 0.6 * share <= s_cont[-1] <= 1.2 * share, (kind, s_cont[-1], share)
+
+
+@pytest.mark.timeout(60)
+def test_still_view_small_splatter_reported_not_withdrawn(still_sim_frames) -> None:
+    """Graded: 10 % of the view is reported (S_cont >= tau_report, said in the reason), never CONTAMINATED."""
+    lens, share = _splatter("blood", 0.10, 2.5)
+    out = _run(still_sim_frames, lens)
+    p = ViewQualityParams()
+    last = out[-1]
+    assert last.reported and p.tau_report <= last.contamination < p.tau_cont
+    assert "lens contamination" in last.reason and "reported" in last.reason
+    assert all(s.level != CONTAMINATED for s in out)
+    assert not any(s.reported for s in out if s.t < 2.5)
+
+
+@pytest.mark.timeout(60)
+def test_still_real_view_is_not_contamination_until_a_blob_lands(video: np.ndarray) -> None:
+    """A real frame held still (fresh sensor noise each frame) for 4 s: its smooth regions
+    are not contamination; a soft-edged blob (12 px ramp, partly see-through rim) landing
+    then is flagged within 1 s, and S_cont is close to the share it covers."""
+    rng = np.random.default_rng(5)
+    base = video[600].astype(np.float32)
+    yy, xx = np.mgrid[:256, :256]
+    r = np.sqrt(0.18 * 256 * 256 / np.pi)
+    alpha = np.clip((r - np.hypot(xx - 150, yy - 110)) / 12 + 0.5, 0, 1)[..., None]
+    colour = np.array([150, 40, 40], np.float32)
+    frames = []
+    for k in range(int(5.5 * FPS)):
+        img = base + rng.normal(0, 1.5, base.shape)
+        if k / FPS >= 4.0:
+            img = img * (1 - alpha) + (colour + rng.normal(0, 1.5, base.shape)) * alpha
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+    out = _run(frames, None, fps=FPS)
+    t = np.array([s.t for s in out])
+    s_cont = np.array([s.contamination for s in out])
+    assert s_cont[t < 4.0].max() < ViewQualityParams().tau_report
+    lvl = np.array([s.level for s in out])
+    first = t[(t >= 4.0) & (lvl == CONTAMINATED)]
+    assert first.size and first[0] - 4.0 <= 1.0
+    share = float((alpha[..., 0] >= 0.5).mean())
+    assert abs(s_cont[-1] - share) <= 0.25 * share, (s_cont[-1], share)
+
+
+@pytest.mark.timeout(60)
+def test_lens_cleaned_forgets_the_blob(still_sim_frames) -> None:
+    """After lens_cleaned() (the wipe) the clean still view reads clean again and stays so."""
+    lens, _ = _splatter("blood", 0.3, 2.4)
+    m = ViewQualityMonitor()
+    for k, f in enumerate(still_sim_frames[:100]):
+        s = m.update(lens.apply(f, k / SIM_FPS), k / SIM_FPS)
+    assert s.level == CONTAMINATED
+    m.lens_cleaned()
+    for k, f in enumerate(still_sim_frames[:60]):
+        s = m.update(f, (100 + k) / SIM_FPS)
+        assert s.contamination < ViewQualityParams().tau_report and not s.contaminated
+
+
+@pytest.mark.timeout(60)
+def test_supervisor_yaml_documents_the_defaults() -> None:
+    """config/supervisor.yaml's view_quality section is what the node and the parser run with."""
+    from lapcam_nodes.core.params import ros_params
+
+    flat = ros_params(ROOT / "config" / "supervisor.yaml")
+    keys = [k for k in flat if k.startswith("view_quality.")]
+    assert {"view_quality.tau_report", "view_quality.tau_cont", "view_quality.tau_cont_exit"} <= set(keys)
+    d = ViewQualityParams()
+    for k in keys:
+        assert flat[k] == getattr(d, k.split(".", 1)[1]), k
+    assert vq.params_from_flat(flat) == d
+    with pytest.raises(ValueError, match="unknown"):
+        vq.params_from_flat({"view_quality.tau_count": 0.1})
+    with pytest.raises(ValueError):
+        ViewQualityParams(tau_report=0.2, tau_cont=0.13)

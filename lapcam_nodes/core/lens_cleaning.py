@@ -6,6 +6,12 @@ the joint positions, and the joint configuration stored when a sequence starts, 
 is the target the controller servos back to while restoring. Once the lens has been
 wiped the monitor forgets the old contamination evidence. The node and the in-process
 evaluation both use it.
+
+Graded response to lens contamination: S_cont (the share of the view persistently
+degraded) >= ``tau_report`` and below the withdrawal threshold ``tau_cont`` is reported
+(``coverage``, ``contamination_report``, and the idle reason): the surgeon may ask for a
+cleaning by voice; >= ``tau_cont`` the monitor's level is CONTAMINATED and, held for
+``trigger_hold_s``, starts the sequence (core/cleaning.py).
 """
 from __future__ import annotations
 
@@ -44,15 +50,29 @@ class LensCleaningCore:
         self.kin = kinematics
         self.trocar = np.asarray(trocar, dtype=float)
         self.q_stored: np.ndarray | None = None
+        self.coverage = 0.0          # S_cont of the last frame: share of the view contaminated
+        self.reported = False        # coverage >= tau_report (below tau_cont: reported, no withdrawal)
 
     @property
     def state(self) -> int:
         return self.sup.state
 
+    @property
+    def contamination_report(self) -> str:
+        """One line for the surgeon / diagnostics ('' while the lens reads clean)."""
+        if not self.reported:
+            return ""
+        p = self.monitor.p
+        act = ("cleaning" if self.coverage >= p.tau_cont
+               else f"below the withdrawal threshold {100 * p.tau_cont:.0f} %: say 'clean the lens' to clean it")
+        return f"lens contamination {100 * self.coverage:.0f} % of the view ({act})"
+
     def observe(self, rgb: np.ndarray, t: float) -> ViewQualitySample:
         """One camera frame (ValueError on a bad image, before any state changes)."""
         sample = self.monitor.update(rgb, t)
         self.level = int(sample.level)
+        self.coverage = float(sample.contamination)
+        self.reported = bool(sample.reported)
         return sample
 
     def update(self, t: float, q: np.ndarray, confirmed: bool = False) -> CleaningOutput:
@@ -67,4 +87,7 @@ class LensCleaningCore:
             self.monitor.lens_cleaned()
         joints = self.q_stored if c.state in (cl.RESTORING, cl.VERIFYING) else None
         lam_t = float(c.lambda_target) if c.lambda_target is not None else math.nan
-        return CleaningOutput(c.state, c.reason, float(c.elapsed), lam_t, joints, bool(c.transition))
+        reason = c.reason
+        if c.state == cl.IDLE and not c.transition and self.reported:
+            reason = f"{reason}; {self.contamination_report}"
+        return CleaningOutput(c.state, reason, float(c.elapsed), lam_t, joints, bool(c.transition))

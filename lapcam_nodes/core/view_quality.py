@@ -103,6 +103,7 @@ __all__ = [
     "visibility",
     "visibility_score",
     "degraded_cells",
+    "params_from_flat",
 ]
 
 CLEAR, MILD, SEVERE, CONTAMINATED = 0, 1, 2, 3
@@ -137,6 +138,8 @@ class ViewQualityParams:
                                       # tissue (V > 200 on the simulator) is not blood
     yellow_hue_range: tuple[int, int] = (15, 35)
     yellow_min_value: int = 100
+    yellow_min_saturation: int = 90   # fat on the lens is pale (S ~ 120 on the simulator); the real clip
+                                      # reads the same with 80-150
     weak_tex_ratio: float = 0.45      # "weakly degraded" (the soft, partly see-through rim of a blob):
     weak_colour_tex_ratio: float = 0.60  # texture below these ratios; only counts next to a contaminated core
     motion_gate: bool = True          # motion channel: count a frame only when the view moved
@@ -152,15 +155,18 @@ class ViewQualityParams:
     change_bg_min_s: float = 1.5      # history needed before a cell's change is trusted (else unknown)
     change_bg_max: float = 0.2        # "was clear before": degraded in at most this share of its history
     change_on_weak: bool = True       # the change channel works on the weakly degraded map (history and now)
+    change_colour_levels: float = 25.0  # still view: weak cells next to a core whose colour moved this far
+                                      # (RGB distance, grey levels) from their history are covered too
     change_still_min: float = 0.8     # the change channel needs this share of still frames in K_w; below
                                       # it the view is moving and the cells' history is forgotten
     grow_cells: int = 1               # grow the contaminated cores this many cells into weakly degraded ones
+    close_cells: int = 2              # morphological closing (cells) of the contaminated regions
     fill_hole_frac: float = 0.02      # holes (non-contaminated cells enclosed by contamination) up to this
                                       # share of the field of view are counted as covered
     min_region_frac: float = 0.01     # contaminated regions smaller than this share of the field are dropped
     tau_report: float = 0.05          # S_cont >= this: coverage reported (below the withdrawal threshold)
-    tau_cont: float = 0.13            # S_cont threshold: CONTAMINATED, starts a cleaning (paper: 0.12)
-    tau_cont_exit: float = 0.10       # leave CONTAMINATED below this (hysteresis)
+    tau_cont: float = 0.12            # S_cont threshold: CONTAMINATED, starts a cleaning (paper: 0.12)
+    tau_cont_exit: float = 0.09       # leave CONTAMINATED below this (hysteresis)
     contamination_min_s: float = 0.0  # extra hold before CONTAMINATED (window already ~0.72 s)
     # --- levels from visibility V relative to the baseline
     mild_enter: float = 0.70          # V below -> MILD (after T_min)
@@ -203,6 +209,7 @@ class FrameAnalysis:
     degraded: np.ndarray      # bool map, B_t (False outside R_surg)
     local_mean: np.ndarray    # float32 map, local mean grey level
     weak: np.ndarray | None = None  # bool map, weakly degraded (looser ratios; includes B_t)
+    cell_rgb: np.ndarray | None = None  # float32 (mh, mw, 3) mean colour per cell, RGB order (grey: 3x grey)
 
 
 @dataclass
@@ -221,6 +228,22 @@ class ViewQualitySample:
 
 
 _DEFAULT = ViewQualityParams()
+
+
+def params_from_flat(flat: dict, prefix: str = "view_quality.") -> ViewQualityParams:
+    """ViewQualityParams from flat ROS parameters (``view_quality.tau_cont``: the
+    ``view_quality`` section of config/supervisor.yaml); other keys are ignored, an
+    unknown ``view_quality.*`` name raises ValueError."""
+    names = ViewQualityParams.__dataclass_fields__
+    kw = {}
+    for key, v in flat.items():
+        if not key.startswith(prefix):
+            continue
+        name = key[len(prefix):]
+        if name not in names:
+            raise ValueError(f"unknown view-quality parameter {key!r}")
+        kw[name] = tuple(v) if isinstance(v, list) else v
+    return ViewQualityParams(**kw)
 
 
 def _checked(img: object) -> np.ndarray:
@@ -303,8 +326,14 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     fov_fraction = float(roi.mean())
     degraded = np.zeros_like(roi)
     weak = np.zeros_like(roi)
+    if colour:
+        small_f = cv2.resize(im[:Hc, :Wc], (mw, mh), interpolation=cv2.INTER_AREA)
+        cell_rgb = small_f if p.channel_order == "rgb" else small_f[..., ::-1]
+    else:
+        cell_rgb = np.repeat(cv2.resize(grey, (mw, mh), interpolation=cv2.INTER_AREA)[..., None], 3, axis=2)
+    cell_rgb = np.ascontiguousarray(cell_rgb, dtype=np.float32)
     if fov_fraction < p.min_fov_fraction:
-        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak)
+        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak, cell_rgb)
 
     pix = np.repeat(np.repeat(roi, cs, axis=0), cs, axis=1)
     gv = grey[pix]
@@ -320,20 +349,19 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
         degraded = (E < p.tex_ratio * ref) & bright
         weak = (E < p.weak_tex_ratio * ref) & bright
         if colour:
-            small = cv2.resize(im[:Hc, :Wc], (mw, mh), interpolation=cv2.INTER_AREA)
-            small = np.clip(small, 0, 255).astype(np.uint8)
+            small = np.clip(small_f, 0, 255).astype(np.uint8)
             hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV if p.channel_order == "rgb" else cv2.COLOR_BGR2HSV)
             hh, ss, vv = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-            sat = ss >= p.colour_min_saturation
             red = ((hh <= p.red_hue_max) | (hh >= 180 - p.red_hue_max)) & (vv >= p.red_min_value) & (vv <= p.red_max_value)
+            red &= ss >= p.colour_min_saturation
             ylo, yhi = p.yellow_hue_range
-            yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value)
-            odd = sat & (red | yellow)
+            yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value) & (ss >= p.yellow_min_saturation)
+            odd = red | yellow
             degraded |= odd & (E < p.colour_tex_ratio * ref)
             weak |= odd & (E < p.weak_colour_tex_ratio * ref)
         degraded &= roi
         weak = (weak & roi) | degraded
-    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak)
+    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak, cell_rgb)
 
 
 def focus(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
@@ -404,16 +432,18 @@ class ViewQualityMonitor:
         self._moving_time = 0.0
 
     def _reset_change_window(self) -> None:
-        self._awin: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool]] = deque()
+        self._awin: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray]] = deque()
         self._n_moved = 0
         self._acount_s: np.ndarray | None = None
         self._acount_w: np.ndarray | None = None
         self._awin_start: float | None = None
         self._weak_persist: np.ndarray | None = None
+        self._recoloured: np.ndarray | None = None   # weak-persistent cells whose colour left their history
 
     def _reset_history(self) -> None:
         self._bg_w: np.ndarray | None = None   # decayed seconds of history per cell
         self._bg_s: np.ndarray | None = None   # decayed degraded seconds per cell
+        self._bg_c: np.ndarray | None = None   # decayed colour x seconds per cell (mean colour of the history)
         self._bg_last_t: float | None = None
 
     def _view_moved(self, a: FrameAnalysis) -> bool:
@@ -554,23 +584,24 @@ class ViewQualityMonitor:
         patch of tissue in a still view has been smooth all along.  Also keeps the
         weakly-degraded persistence (all frames) used to grow the cores."""
         p = self.p
+        self._recoloured = None
         if self._acount_s is None:
             self._acount_s = np.zeros(a.degraded.shape, np.int32)
             self._acount_w = np.zeros(a.degraded.shape, np.int32)
             self._awin_start = t
         ds = a.degraded.astype(np.int32)
         dw = a.weak.astype(np.int32) if a.weak is not None else ds
-        self._awin.append((t, ds, dw, a.roi, moved))
+        self._awin.append((t, ds, dw, a.roi, moved, a.cell_rgb))
         self._acount_s += ds
         self._acount_w += dw
         self._n_moved += int(moved)
         while self._awin and self._awin[0][0] <= t - p.persist_window_s + 1e-9:
-            t0, s0, w0, r0, m0 = self._awin.popleft()
+            t0, s0, w0, r0, m0, c0 = self._awin.popleft()
             self._acount_s -= s0
             self._acount_w -= w0
             self._n_moved -= int(m0)
             if not m0:   # only still frames describe what the cell normally looks like
-                self._add_history(t0, w0 if p.change_on_weak else s0, r0)
+                self._add_history(t0, w0 if p.change_on_weak else s0, r0, c0)
         n = len(self._awin)
         still = 1.0 - self._n_moved / max(n, 1)
         if n and still < p.change_still_min and self._bg_w is not None:
@@ -579,9 +610,11 @@ class ViewQualityMonitor:
             if keep is None:
                 self._bg_w[:] = 0.0
                 self._bg_s[:] = 0.0
+                self._bg_c[:] = 0.0
             else:
                 self._bg_w[~keep] = 0.0
                 self._bg_s[~keep] = 0.0
+                self._bg_c[~keep] = 0.0
         covered = (t - self._awin_start) + (dt if dt > 0 else 0.0)
         if n == 0 or covered < p.persist_window_s - 1e-6:
             self._weak_persist = None
@@ -595,9 +628,14 @@ class ViewQualityMonitor:
         core = self._weak_persist if p.change_on_weak else (self._acount_s >= need)
         if still < p.change_still_min:
             return np.zeros_like(a.roi)
+        # cells whose colour moved away from their still history: a splatter over tissue that was
+        # already smooth (a clear-history core next to it extends over them, see _regions)
+        ref = self._bg_c / np.maximum(self._bg_w, 1e-9)[..., None]
+        shift = np.linalg.norm(a.cell_rgb - ref, axis=2) if a.cell_rgb is not None else np.zeros(a.roi.shape)
+        self._recoloured = known & self._weak_persist & (shift >= p.change_colour_levels)
         return core & was_clear & a.roi
 
-    def _add_history(self, t0: float, d: np.ndarray, roi: np.ndarray) -> None:
+    def _add_history(self, t0: float, d: np.ndarray, roi: np.ndarray, rgb: np.ndarray | None = None) -> None:
         """Fold a frame that left the window into each cell's decayed degraded history.
         Cells counted as contaminated are frozen (a blob must not become 'always there'),
         cells outside the field (scope out, field stop) learn nothing."""
@@ -605,6 +643,7 @@ class ViewQualityMonitor:
         if self._bg_w is None:
             self._bg_w = np.zeros(d.shape, np.float32)
             self._bg_s = np.zeros(d.shape, np.float32)
+            self._bg_c = np.zeros(d.shape + (3,), np.float32)
         step = 0.0 if self._bg_last_t is None else min(max(t0 - self._bg_last_t, 0.0), p.max_gap_s)
         self._bg_last_t = t0
         if step <= 0.0:
@@ -613,6 +652,8 @@ class ViewQualityMonitor:
         k = math.exp(-step / p.change_bg_tau_s)
         self._bg_w[upd] = self._bg_w[upd] * k + step
         self._bg_s[upd] = self._bg_s[upd] * k + step * d[upd]
+        if rgb is not None and rgb.shape[:2] == d.shape:
+            self._bg_c[upd] = self._bg_c[upd] * k + step * rgb[upd]
 
     def _regions(self, seeds: np.ndarray, a: FrameAnalysis) -> np.ndarray:
         """Contaminated cells from the persistent cores: regions smaller than
@@ -632,12 +673,24 @@ class ViewQualityMonitor:
             m8[np.isin(lab, small)] = 0
         if not m8.any():
             return m8.astype(bool)
+        k3 = np.ones((3, 3), np.uint8)
+        if self._recoloured is not None and self._recoloured.shape == m8.shape and self._recoloured.any():
+            ext = (self._recoloured & roi).astype(np.uint8)
+            for _ in range(256):   # geodesic reconstruction of the cores within the recoloured cells
+                grown = m8 | (cv2.dilate(m8, k3) & ext)
+                if np.array_equal(grown, m8):
+                    break
+                m8 = grown
         weak = self._weak_persist if self._weak_persist is not None else a.weak
         if weak is not None and p.grow_cells > 0:
             w8 = (weak & roi).astype(np.uint8)
             k3 = np.ones((3, 3), np.uint8)
             for _ in range(p.grow_cells):
                 m8 = m8 | (cv2.dilate(m8, k3) & w8)
+        if p.close_cells > 0:
+            # bridge thin gaps (a sharp edge behind a see-through blob shows through as a line)
+            kc = np.ones((2 * p.close_cells + 1, 2 * p.close_cells + 1), np.uint8)
+            m8 = cv2.morphologyEx(m8, cv2.MORPH_CLOSE, kc, borderType=cv2.BORDER_CONSTANT, borderValue=0) & roi
         if p.fill_hole_frac > 0:
             free = (roi & (m8 == 0)).astype(np.uint8)
             n, lab, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
