@@ -43,6 +43,9 @@ def test_arbitration_order(stack, ros_context):
     say_pub = n.create_publisher(String, topics.VOICE_TEXT, RELIABLE_QOS)
     dir_pub = n.create_publisher(DirectionCommand, topics.DIRECTION, RELIABLE_QOS)
     clean_pub = n.create_publisher(CleaningState, topics.CLEANING_STATE, LATCHED_QOS)
+    cleaning = {"state": None}
+    # like the real supervisor, re-announce an active state (the controller holds when it stops)
+    n.create_timer(0.1, lambda: cleaning["state"] is not None and clean_pub.publish(cleaning["state"]))
     feedback: list[str] = []
     n.create_subscription(String, topics.VOICE_FEEDBACK, lambda m: feedback.append(m.data), RELIABLE_QOS)
     predictor = {"on": False}
@@ -98,7 +101,7 @@ def test_arbitration_order(stack, ros_context):
     # The surgeon's stop outranks an automatic cleaning: the arm holds until resume, then the
     # sequence goes on. (The controller reports the cleaning state it was given on /diagnostics.)
     retract = CleaningState(state=CleaningState.RETRACTING, reason="test", lambda_target=0.9)
-    clean_pub.publish(retract)
+    cleaning["state"] = retract
     diag = []
     n.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 10)
     wait_until(n, ex, lambda: any((diagnostic_values(d, "/ibvs_rcm_controller") or {}).get("cleaning_state") == "1"
@@ -122,7 +125,7 @@ def test_arbitration_order(stack, ros_context):
 
     assert say("stop").startswith("ok")
     rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop during the cleaning")
-    clean_pub.publish(CleaningState(state=CleaningState.IDLE, reason="done", lambda_target=float("nan")))
+    cleaning["state"] = CleaningState(state=CleaningState.IDLE, reason="done", lambda_target=float("nan"))
     rig.wait_status(lambda s: s.reason.startswith("voice stop"), 10, "voice stop after the cleaning")
     assert say("resume").startswith("ok")
     rig.wait_status(lambda s: s.active_source == "predictor", 10, "predictor after resume")

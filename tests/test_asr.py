@@ -67,7 +67,10 @@ def test_grammar_is_generated_from_the_vocabulary(rec):
     for word in (set(vc.DIRECTION_WORDS) | vc.STOP_WORDS | vc.RESUME_WORDS | vc.CLEAN_WORDS) - asr.AUDIO_LEFT_OUT:
         assert f" {word} " in g.replace(";", " ").replace("(", " ").replace(")", " ") or word in rec.skipped_words, word
     for phrase in vc.PHRASES:
-        assert " ".join(phrase) in g
+        if " ".join(phrase) not in asr.AUDIO_LEFT_OUT:
+            assert " ".join(phrase) in g
+        else:
+            assert f" {' '.join(phrase)} " not in g.replace(";", " ").replace("(", " ").replace(")", " ")
     assert not rec.skipped_words, f"no pronunciation for {rec.skipped_words}"
     assert {"leftwards", "rightwards", "dont"} <= set(rec.added_pronunciations)
     # every sentence the recogniser can output is exactly one command for the parser ...

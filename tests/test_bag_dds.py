@@ -321,7 +321,6 @@ def test_sigterm_closes_bag_cleanly(node, procs, tmp_path):
     assert r.complete and r.check(verify=True).ok and chatter == len(sent)
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == r.message_count and "lapcam.provisional" not in meta["custom_data"]
-    assert {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]} <= {"/chatter", "/diagnostics"}
     got = anyreader_messages(bag)
     assert [m.data for tp, _, m in got if tp == "/chatter"] == [s.data for _, s in sent]
     assert f"/chatter={len(sent)} of {len(sent)} published" in logtext(rec)

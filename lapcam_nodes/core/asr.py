@@ -105,7 +105,9 @@ _AWAY_IDIOM = ("further", "farther", "back")
 # mistake this path can make).  Spoken, "resume", "continue", "automatic" and "back to auto"
 # resume; typed text still takes "auto".  "pause" (a stop) is back in the stop rule: a
 # direction heard as "pause" only holds the arm, and a spoken "pause" must not be missed.
-AUDIO_LEFT_OUT = frozenset({"auto"})
+# "carry on" is left out too: "stay there" / "stay on" was heard as "carry on now" (a resume),
+# 1 of 1241 spoken stops in the benchmark; spoken, "resume" and "continue" still resume.
+AUDIO_LEFT_OUT = frozenset({"auto", "carry on"})
 
 
 def _check_fillers() -> None:
