@@ -2,8 +2,20 @@
 /**:
   ros__parameters:
     rate_hz: 100.0
-    realtime_priority: 0         # > 0: run the node under SCHED_FIFO at this priority (real arm; needs
-                                 # root/CAP_SYS_NICE). The sim stack leaves it at 0.
+    realtime_priority: 0         # > 0: the cycle thread (wall time) or the node (sim time) under SCHED_FIFO
+                                 # at this priority (real arm; needs root/CAP_SYS_NICE; the log and
+                                 # /diagnostics 'scheduling' say when it is not granted). The sim stack: 0.
+    # The cycle's timing (lapcam_nodes/core/realtime.py, LoopSettings).
+    loop:
+      own_thread: true           # wall time: the cycle on its own thread woken at absolute deadlines
+                                 # (clock_nanosleep TIMER_ABSTIME); false: a ROS timer. On sim time
+                                 # (use_sim_time) it is always a ROS timer, so it follows /clock.
+      lock_memory: true          # mlockall when root or RLIMIT_MEMLOCK unlimited; else a log line says not
+      gc_period_s: 1.0           # automatic GC is off after start-up (start-up objects frozen); the young
+                                 # generations are collected after a cycle's outputs are sent, this often
+      gc_full_period_s: 60.0     # and a full collection this often (0: never)
+      switch_interval_s: 0.0005  # sys.setswitchinterval: how long the woken cycle thread can wait for the
+                                 # GIL held by the executor thread (Python's default is 5 ms)
     mode: baseline               # baseline: keep the tool tip at the image centre (reactive IBVS);
                                  # predictor: execute DirectionCommand from the predictor / voice
     # Staleness: past these ages (s, node clock) the controller holds (zero velocity).
@@ -51,6 +63,9 @@
       lam_max: 0.9
       lam_dot_max: 0.2           # 1/s
       rcm_tolerance: 0.005       # m; the filter refuses to move past it
+      qp_solver: daqp            # daqp: dual active set, exact vertex, ~20 us a cycle (falls back to OSQP
+                                 # on a numerical failure); osqp: ADMM + polish + KKT polish, ~0.2 ms.
+                                 # Either answer is verified by the filter's own check before it is sent.
       # No-go region as half-spaces n . p_tip <= b, flattened [nx, ny, nz, b, ...]:
       # keep the scope tip at least 15 mm above the tissue plane (z = -0.085).
       workspace: [0.0, 0.0, -1.0, 0.07]

@@ -5,6 +5,14 @@ into `set_*` calls (stamped with the node clock, so staleness works in sim and w
 time alike), runs `step` on a timer and publishes the joint command in
 ros2_control's forward-command convention plus a ControllerStatus every cycle.
 
+Timing: on wall time the cycle runs on its own thread woken at absolute deadlines
+(core/realtime.py: clock_nanosleep TIMER_ABSTIME, SCHED_FIFO at realtime_priority and
+mlockall when granted, the garbage collector frozen/disabled and run after a cycle's
+outputs are sent); subscription callbacks stay on the executor thread and share the core
+with the cycle under one lock. On sim time (use_sim_time) the cycle is a ROS timer, so it
+follows /clock (the sim runs in lockstep). /diagnostics reports the period, the compute
+(wall and CPU time of the thread) and the missed deadlines measured inside the node.
+
 Fail-safe duties of the shell: a cycle that raises brakes and reports (the loop goes
 on); on SIGINT/SIGTERM/shutdown it brakes to rest and sends zero before it exits; a
 heartbeat (std_msgs/UInt64, one per cycle) lets the arm side watch it; the channel of
@@ -20,8 +28,10 @@ that is the arm side's command watchdog (README, "Running on a real arm").
 from __future__ import annotations
 
 import math
+import threading
 import time
 import traceback
+from dataclasses import asdict
 
 import numpy as np
 from rclpy.duration import Duration
@@ -37,12 +47,23 @@ from lapcam_nodes.common import (CAMERA_PARAMS, ERROR, LATCHED_QOS, OK, RELIABLE
 from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, ControllerCore,
                                           param_defaults, params_from_flat)
 from lapcam_nodes.core.kinematics import ScopeKinematics
+from lapcam_nodes.core.realtime import DeadlineLoop, GcGuard, LoopSettings, lock_memory, set_thread_fifo
 from sim.camera_model import CameraModel
+
+
+def _locked(fn):
+    """Run a callback under the node's lock: the cycle may run on its own thread."""
+    def wrapper(self, *a, **kw):
+        with self._lock:
+            return fn(self, *a, **kw)
+    wrapper.__name__, wrapper.__doc__ = fn.__name__, fn.__doc__
+    return wrapper
 
 
 class IbvsRcmControllerNode(Node):
     def __init__(self):
         super().__init__("ibvs_rcm_controller")
+        self._lock = threading.Lock()
         p = declare(
             self,
             **ROBOT_PARAMS, **CAMERA_PARAMS,
@@ -54,6 +75,7 @@ class IbvsRcmControllerNode(Node):
             voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
             cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
             heartbeat_topic=topics.CONTROLLER_HEARTBEAT, shutdown_brake_s=1.0,
+            **{f"loop.{k}": v for k, v in asdict(LoopSettings()).items()},
         )
         self.params = p
         cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
@@ -76,9 +98,11 @@ class IbvsRcmControllerNode(Node):
         self.heartbeat = 0
         self.out = None
         self.cycles = RateMeter(60.0)      # compute time per cycle (figures over the last minute)
+        self.cycles_cpu = RateMeter(60.0)  # the same cycles, CPU time of the thread
         self.periods = RateMeter(60.0)     # wall time between cycles
         self.missed = 0                    # cycles later than 1.5 periods
         self._t_prev_cycle: float | None = None
+        self._closing = False
         self.cmd_pub = self.create_publisher(Float64MultiArray, p["command_topic"], RELIABLE_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, p["status_topic"], RELIABLE_QOS)
         self.heartbeat_pub = self.create_publisher(UInt64, p["heartbeat_topic"], RELIABLE_QOS)
@@ -94,13 +118,51 @@ class IbvsRcmControllerNode(Node):
         self.create_subscription(Bool, p["estop_topic"], self.on_estop, LATCHED_QOS)
         self.create_subscription(CleaningState, p["cleaning_topic"], self.on_cleaning, LATCHED_QOS)
         self.create_service(Trigger, topics.ESTOP_RESET, self.on_reset)
-        self.create_timer(self.dt, self.on_timer)
         self.health = Health(self, self.report)
-        self.get_logger().info(set_realtime_priority(int(p["realtime_priority"])))
-        self.get_logger().info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, command {p['command_interface']} "
-                               f"on {p['command_topic']}")
+        self.loop_settings = LoopSettings(**{k: type(v)(p[f"loop.{k}"]) for k, v in asdict(LoopSettings()).items()})
+        ls = self.loop_settings
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        log = self.get_logger()
+        if ls.lock_memory:
+            self.memory_note = lock_memory()
+            (log.info if self.memory_note.startswith("memory locked") else log.warning)(self.memory_note)
+        else:
+            self.memory_note = "memory not locked (loop.lock_memory false)"
+        self.gc = GcGuard(self.dt, ls.gc_period_s, ls.gc_full_period_s)
+        self.loop: DeadlineLoop | None = None
+        prio = int(p["realtime_priority"])
+        self.executor_note = ""
+        if ls.own_thread and not sim_time:
+            self.sched_note = "pending"
 
-    # ----- inputs ----------------------------------------------------------------
+            def on_start():
+                self.sched_note = set_thread_fifo(prio)
+                (log.warning if "NOT" in self.sched_note else log.info)(self.sched_note)
+
+            self.loop = DeadlineLoop(self.dt, self.on_timer, on_start, name="controller_cycle")
+            self.loop_note = f"own thread, {self.loop.sleep_how}"
+            if prio > 1:
+                # The executor thread too, one below the cycle: the cycle waits for the GIL whenever
+                # the executor holds it, and a normal-priority holder on a busy machine can sit
+                # descheduled for a whole period (priority inversion through the GIL).
+                self.executor_note = "executor thread: " + set_realtime_priority(prio - 1)
+                log.info(self.executor_note)
+        else:
+            self.create_timer(self.dt, self.on_timer)
+            self.sched_note = set_realtime_priority(prio)
+            self.loop_note = "ROS timer (" + ("sim time: follows /clock" if sim_time else "loop.own_thread false") + ")"
+            log.info(self.sched_note)
+        log.info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, cycle: {self.loop_note}, qp_solver "
+                 f"{cp.limits.qp_solver}, command {p['command_interface']} on {p['command_topic']}")
+        try:
+            self.core.warm_up(p["initial_joint_positions"])
+        except Exception as e:  # a warm-up is an optimisation: never a reason not to start
+            log.warning(f"warm-up pass failed ({type(e).__name__}: {e}); the first cycle will be slow")
+        self.gc.start()   # after set-up: everything built so far is frozen, automatic collection off
+        if self.loop is not None:
+            self.loop.start(ls.switch_interval_s)
+
+    # ----- inputs (executor thread; the core is shared with the cycle under self._lock) ----
     def _log_rejections(self):
         """Log each kind of rejection at most once a second (a flood must not hide others)."""
         now = time.monotonic()
@@ -111,6 +173,7 @@ class IbvsRcmControllerNode(Node):
                 self.get_logger().warning(why)
         self.core.rejections.clear()
 
+    @_locked
     def on_joint_state(self, msg: JointState):
         try:
             index = [list(msg.name).index(n) for n in self.joint_names]
@@ -121,22 +184,27 @@ class IbvsRcmControllerNode(Node):
         self.core.set_joint_state(now_sec(self), self.joint_names, q)
         self._log_rejections()
 
+    @_locked
     def on_camera_info(self, msg: CameraInfo):
         self.core.set_image(now_sec(self), msg.width, msg.height)
         self._log_rejections()
 
+    @_locked
     def on_tool(self, msg: ToolObservation):
         self.core.set_tool(now_sec(self), msg.visible, msg.u, msg.v, msg.confidence, msg.depth)
         self._log_rejections()
 
+    @_locked
     def on_voice_hold(self, msg: Bool):
         self.core.set_voice_stop(msg.data)
         self.get_logger().info("voice stop: holding" if msg.data else "voice resume")
 
+    @_locked
     def on_direction(self, msg: DirectionCommand, channel: str):
         self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, channel, float(msg.ttl), msg.strategy_name)
         self._log_rejections()
 
+    @_locked
     def on_estop(self, msg: Bool):
         self.core.set_estop(msg.data)
         if msg.data:
@@ -144,10 +212,12 @@ class IbvsRcmControllerNode(Node):
         else:
             self.get_logger().info("e-stop input released: a reset may now clear the latch")
 
+    @_locked
     def on_cleaning(self, msg: CleaningState):
         self.core.set_cleaning_state(msg.state, msg.lambda_target, msg.joint_target, msg.reason, now_sec(self))
         self._log_rejections()
 
+    @_locked
     def on_reset(self, _req, resp):
         resp.success, resp.message = self.core.reset()
         self.get_logger().warning(resp.message)
@@ -155,26 +225,34 @@ class IbvsRcmControllerNode(Node):
 
     # ----- cycle -----------------------------------------------------------------
     def on_timer(self):
-        t0 = time.perf_counter()
-        if self._t_prev_cycle is not None:
-            period = t0 - self._t_prev_cycle
-            self.periods.tick(1e3 * period)
-            self.missed += period > 1.5 * self.dt
-        self._t_prev_cycle = t0
-        try:
-            out = self.core.step(now_sec(self))
-        except Exception as e:  # hold and report; the loop must not stop silently
-            self.cycle_errors += 1
-            self.last_error = f"{type(e).__name__}: {e}"
-            if self.cycle_errors <= 3 or self.cycle_errors % 100 == 0:
-                self.get_logger().error(f"cycle error #{self.cycle_errors}, braking: "
-                                        f"{traceback.format_exc(limit=3)}")
-            out = self.core.brake_on_error(f"cycle error: {self.last_error}")
-        compute_ms = 1e3 * (time.perf_counter() - t0)
-        self.cycles.tick(compute_ms)
-        self.out = out
-        self._send(out.qdot, out.mode == MODE_TRACKING)
-        self._publish_status(out, compute_ms)
+        """One cycle: step, send, status; then the collector's turn (off the critical path)."""
+        with self._lock:
+            if self._closing:
+                return
+            t0 = time.perf_counter()
+            c0 = time.thread_time()
+            if self._t_prev_cycle is not None:
+                period = t0 - self._t_prev_cycle
+                self.periods.tick(1e3 * period)
+                self.missed += period > 1.5 * self.dt
+            self._t_prev_cycle = t0
+            try:
+                out = self.core.step(now_sec(self))
+            except Exception as e:  # hold and report; the loop must not stop silently
+                self.cycle_errors += 1
+                self.last_error = f"{type(e).__name__}: {e}"
+                if self.cycle_errors <= 3 or self.cycle_errors % 100 == 0:
+                    self.get_logger().error(f"cycle error #{self.cycle_errors}, braking: "
+                                            f"{traceback.format_exc(limit=3)}")
+                out = self.core.brake_on_error(f"cycle error: {self.last_error}")
+            compute_cpu_ms = 1e3 * (time.thread_time() - c0)
+            compute_ms = 1e3 * (time.perf_counter() - t0)
+            self.cycles.tick(compute_ms)
+            self.cycles_cpu.tick(compute_cpu_ms)
+            self.out = out
+            self._send(out.qdot, out.mode == MODE_TRACKING)
+            self._publish_status(out, compute_ms)
+        self.gc.after_cycle()
 
     def _send(self, qdot: np.ndarray, tracking: bool) -> None:
         cmd = Float64MultiArray()
@@ -194,7 +272,13 @@ class IbvsRcmControllerNode(Node):
         self.heartbeat_pub.publish(UInt64(data=self.heartbeat))
 
     def close(self):
-        """Brake to rest within the acceleration limit at the control rate, then send zero."""
+        """Stop the cycle (thread joined: nothing else sends), brake to rest within the
+        acceleration limit at the control rate, then send zero."""
+        with self._lock:
+            self._closing = True   # a timer cycle (sim time) that still fires does nothing
+        if self.loop is not None and not self.loop.stop(timeout=1.0):
+            print("ibvs_rcm_controller: the cycle thread did not stop within 1 s; braking anyway")
+        self.gc.stop()
         deadline = time.monotonic() + float(self.params["shutdown_brake_s"])
         try:
             while time.monotonic() < deadline:
@@ -209,6 +293,7 @@ class IbvsRcmControllerNode(Node):
         except Exception as e:  # the context may already be gone (external shutdown)
             print(f"ibvs_rcm_controller: could not send the final stop: {e}")
 
+    @_locked
     def report(self):
         c, out = self.core, self.out
         latches = c.latches()
@@ -219,8 +304,15 @@ class IbvsRcmControllerNode(Node):
         else:
             level = OK
         msg = "starting" if out is None else (out.reason or f"tracking ({out.source})")
-        values = dict(latches, rate_hz=f"{self.cycles.rate():.1f}", compute_ms_p50=f"{self.cycles.latency_ms(50):.2f}",
-                      compute_ms_p99=f"{self.cycles.latency_ms(99):.2f}",
+        if self.loop is not None and self.loop.error is not None:
+            level, msg = ERROR, f"cycle thread ended: {self.loop.error!r}"
+        values = dict(latches, rate_hz=f"{self.cycles.rate():.1f}", compute_ms_p50=f"{self.cycles.latency_ms(50):.3f}",
+                      compute_ms_p99=f"{self.cycles.latency_ms(99):.3f}",
+                      compute_cpu_ms_p50=f"{self.cycles_cpu.latency_ms(50):.3f}",
+                      compute_cpu_ms_p99=f"{self.cycles_cpu.latency_ms(99):.3f}",
+                      loop=self.loop_note, scheduling="; ".join(x for x in (self.sched_note, self.executor_note) if x), memory=self.memory_note,
+                      gc_ms_last=f"{self.gc.last_ms:.3f}", gc_ms_max=f"{self.gc.max_ms:.3f}",
+                      qp_solver=c.filter.solver_name,
                       period_ms_p50=f"{self.periods.latency_ms(50):.2f}",
                       period_ms_p99=f"{self.periods.latency_ms(99):.2f}", missed_deadlines=self.missed,
                       cycle_errors=self.cycle_errors,

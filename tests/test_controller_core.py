@@ -214,3 +214,18 @@ def test_lateral_directions_hold_the_depth():
     depth, lam, _ = _direction_run([(0, 0, 1, 1.0), (1, 0, 0, 1.0)])
     assert depth[0] - depth[99] > 3e-3                          # advanced (~5 mm in 1 s)
     assert abs(lam[-1] - lam[100]) * L < 1e-3                   # then held while panning
+
+
+@pytest.mark.timeout(60)
+def test_warm_up_changes_nothing_a_cycle_sees():
+    """The node's start-up pass through law and filter leaves inputs, latches and the last
+    command alone: the first cycle after it is the first cycle without it."""
+    a, b = make(), make()
+    b.warm_up(Q0)
+    assert b.step(0.0).reason == "joint_states stale"      # no input was invented
+    a.step(0.0)
+    for c in (a, b):
+        feed(c, 0.01)
+    oa, ob = a.step(0.01), b.step(0.01)
+    assert oa.mode == ob.mode == MODE_TRACKING
+    np.testing.assert_allclose(ob.qdot, oa.qdot, rtol=0, atol=1e-12)

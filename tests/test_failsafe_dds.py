@@ -217,6 +217,41 @@ def test_rewound_clock_holds_and_resynchronises(tmp_path, procs, rig):
     rig.wait_status(lambda s: s.mode == 1, 10, "tracking again on fresh input")
     wait_until(rig.node, rig.ex, lambda: reported(seen, "/ibvs_rcm_controller", "clock_jumps", "1"), 10,
                "the jump on /diagnostics")
+    # on sim time the cycle is a ROS timer (it follows /clock), not the wall-clock deadline thread
+    assert reported(seen, "/ibvs_rcm_controller", "loop", "ROS timer (sim time: follows /clock)"), \
+        [diag(d) for d in seen[-1:]]
+
+
+def diag(d) -> dict:
+    from lapcam_nodes.common import diagnostic_values
+
+    return diagnostic_values(d, "/ibvs_rcm_controller") or {}
+
+
+def test_wall_time_cycle_runs_on_its_deadline_thread_and_reports_its_figures(tmp_path, procs, rig):
+    """Wall time: the cycle thread (absolute deadlines) drives the loop; /diagnostics carries the
+    figures measured inside the node (period, wall and CPU compute, missed deadlines, GC) and the
+    scheduling and memory-locking outcome in words. The e-stop still latches through the thread."""
+    from lapcam_msgs.msg import ControllerStatus
+
+    ctl = controller(tmp_path, "-p", "mode:=baseline")
+    procs.append(ctl)
+    seen = diagnostics(rig)
+    rig.wait_connected(ctl)
+    rig.wait_status(lambda s: s.mode == 1, 30, "tracking")
+    wait_until(rig.node, rig.ex, lambda: any(diag(d).get("loop", "").startswith("own thread, clock_nanosleep")
+                                             and diag(d).get("compute_cpu_ms_p99", "nan") != "nan"
+                                             for d in seen), 20, "the loop figures on /diagnostics")
+    v = next(diag(d) for d in reversed(seen) if diag(d).get("compute_cpu_ms_p99", "nan") != "nan")
+    assert v["qp_solver"] == "daqp"
+    assert 0.0 < float(v["compute_cpu_ms_p50"]) <= float(v["compute_cpu_ms_p99"])
+    assert 0.0 < float(v["compute_ms_p50"]) and float(v["period_ms_p50"]) > 0.0
+    assert v["scheduling"].startswith("cycle thread: ") and v["memory"].startswith("memory ")
+    assert int(v["missed_deadlines"]) >= 0 and float(v["gc_ms_max"]) >= 0.0
+    rig.estop_pub.publish(rig.Bool(data=True))
+    rig.wait_status(lambda s: s.mode == ControllerStatus.MODE_ESTOP, 10, "e-stop through the cycle thread")
+    wait_until(rig.node, rig.ex, lambda: len(rig.commands) > 20 and not np.any(rig.commands[-20:]), 10,
+               "braked to rest: 20 zero commands in a row")
 
 
 def test_command_watchdog_brakes_when_commands_stop(tmp_path, procs, ros_context):

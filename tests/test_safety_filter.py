@@ -152,19 +152,22 @@ def test_default_limits_come_from_the_urdf(kin):
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.parametrize("backend", ["daqp", "osqp"])
 @pytest.mark.parametrize("config", ["default", "tight"])
-def test_random_problems_satisfy_limits_and_match_daqp(kin, config):
+def test_random_problems_satisfy_limits_and_match_daqp(kin, config, backend):
+    """Both backends of the filter against the reference built here (daqp through qpsolvers on
+    matrices written from the limit definitions, not the filter's)."""
     rng = np.random.default_rng({"default": 10, "tight": 11}[config])
     if config == "default":
-        lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()])
+        lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()], qp_solver=backend)
     else:  # tight limits, several half-spaces, one close to the tip so that it binds
         kin.update(Q_HOME)
         side = (np.array([1.0, 0.3, 0.0]), float(np.array([1.0, 0.3, 0.0]) @ kin.p_tip) + 0.0005)
         lim = SafetyLimits.from_kinematics(kin, velocity_scale=0.2, qddot_max=5.0, v_tip_max=0.02,
                                            lam_dot_max=0.05, q_margin=0.1,
-                                           workspace=[tissue_plane(-0.01), side])
+                                           workspace=[tissue_plane(-0.01), side], qp_solver=backend)
     filt = QpSafetyFilter(N, lim, DT)
-    counts = {"ok": 0, "infeasible": 0, "spurious_hold": 0, "kkt_polished": 0}
+    counts = {"ok": 0, "infeasible": 0, "spurious_hold": 0, "kkt_polished": 0, "fallback": 0}
     for trial in range(300):
         x_ref, w, state = random_problem(rng, kin, lim)
         res = filt.filter(x_ref, *state, weights=w)
@@ -178,6 +181,8 @@ def test_random_problems_satisfy_limits_and_match_daqp(kin, config):
             assert np.max(np.abs(res.x - ref)) < 1e-6, (trial, res.x - ref, res.active)
             counts["ok"] += 1
             counts["kkt_polished"] += "KKT" in res.status
+            counts["fallback"] += "fallback" in res.status
+            assert res.solver == backend or "OSQP fallback" in res.status, res.status
         else:
             # A hold is always safe; it must be the documented hold command.
             np.testing.assert_array_equal(res.x, filt.hold_command(state[0], state[1]))
@@ -200,13 +205,14 @@ def _camera_K() -> np.ndarray:
 
 
 @pytest.mark.timeout(180)
-def test_law_sequence_never_holds_spuriously_and_matches_daqp(kin):
+@pytest.mark.parametrize("backend", ["daqp", "osqp"])
+def test_law_sequence_never_holds_spuriously_and_matches_daqp(kin, backend):
     """Cycle to cycle with the real law (qdot_prev = last output, a target that jumps
     every 1.5 s so that the limits bind, lambda_d stepping): every cycle is solved
     and equals daqp."""
     rng = np.random.default_rng(13)
     K = _camera_K()
-    lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()])
+    lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()], qp_solver=backend)
     filt = QpSafetyFilter(N, lim, DT)
     law = IbvsRcmLaw()
     q, lam, qd = Q_HOME.copy(), LAM0, np.zeros(N)
@@ -238,6 +244,28 @@ def test_law_sequence_never_holds_spuriously_and_matches_daqp(kin):
     assert {"tip_speed", "accel"} <= active_seen, active_seen  # the limits did bind
 
 
+@pytest.mark.timeout(60)
+def test_daqp_failure_falls_back_to_osqp_with_the_same_answer(kin):
+    """A daqp run cut short (iteration limit 1) is solved again by OSQP, not held; the answer is
+    the reference optimum. An unknown solver name is refused at construction."""
+    lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()])
+    cut = QpSafetyFilter(N, lim, DT, daqp_settings={"iter_limit": 1})
+    rng = np.random.default_rng(21)
+    fell_back = 0
+    for _ in range(40):
+        x_ref, w, state = random_problem(rng, kin, lim)
+        res = cut.filter(x_ref, *state, weights=w)
+        ref = reference_solve(lim, x_ref, w, *state)
+        if res.ok and "OSQP fallback" in res.status:
+            fell_back += 1
+            assert res.solver == "osqp"
+            assert np.max(np.abs(res.x - ref)) < 1e-6
+    assert fell_back >= 5
+    with pytest.raises(ValueError, match="qp_solver"):
+        SafetyLimits.from_kinematics(kin, qp_solver="cvxpy")
+
+
+@pytest.mark.timeout(60)
 def test_filter_check_agrees_with_independent_check(kin):
     rng = np.random.default_rng(12)
     lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()])

@@ -82,7 +82,7 @@ def param_defaults() -> dict:
                 "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
                 "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
                 "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
-                "limits.workspace": [0.0, 0.0, -1.0, 0.07]})
+                "limits.workspace": [0.0, 0.0, -1.0, 0.07], "limits.qp_solver": lim.qp_solver})
     return out
 
 
@@ -102,7 +102,7 @@ def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
         v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"], lam_max=p["limits.lam_max"],
         lam_dot_max=p["limits.lam_dot_max"], workspace=[(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)],
         k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"], urdf_path=str(urdf_path),
-        joint_names=tuple(joint_names))
+        joint_names=tuple(joint_names), qp_solver=str(p["limits.qp_solver"]))
     scalars = {f.name: p[f.name] for f in fields(ControllerParams) if f.name not in ("gains", "limits")}
     return ControllerParams(**scalars, gains=gains, limits=limits)
 
@@ -410,6 +410,24 @@ class ControllerCore:
         x, how = self._brake(use_qp=False)
         self.x_prev = x
         return Output(x[: self.n].copy(), MODE_HOLD, reason, "none", braking=how)
+
+    def warm_up(self, q) -> None:
+        """One untimed pass through kinematics, law and filter at q, then the filter's warm
+        start is forgotten. Why: first calls load LAPACK paths and allocate BLAS buffers (tens
+        of ms, prefaulted when memory is locked); that belongs to start-up, not to the first
+        cycle. No state of the controller (inputs, latches, last command) is touched."""
+        q = np.asarray(q, dtype=float)
+        self.kin.update(q)
+        lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
+        p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
+        centre = np.array([self.width / 2.0, self.height / 2.0])
+        for hold_depth in (False, True):
+            law = self.law.compute(self.kin, self.K, centre + 30.0, centre, self.p.z_d, lam, lam, self.trocar,
+                                   hold_depth=hold_depth)
+            J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
+            self.filter.filter(np.concatenate([law.qdot, [law.lam_dot]]), q, np.zeros(self.n), lam, J_rcm,
+                               p_rcm, self.trocar, self.kin.J_tip, self.kin.p_tip)
+        self.filter.reset()
 
     def step(self, t: float) -> Output:
         self._observe_clock(t)

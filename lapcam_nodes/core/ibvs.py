@@ -128,44 +128,70 @@ class IbvsRcmLaw:
 
     def __init__(self, gains: IbvsRcmGains | None = None):
         self.gains = gains if gains is not None else IbvsRcmGains()
+        g = self.gains
+        # per-cycle constants, built once (the law runs at 100 Hz; its arrays are tiny, so
+        # numpy's per-call overhead, not arithmetic, is the cost)
+        self._gain_rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2], g.k_lambda])
+        self._w = {}  # (n, rows, fx, fy) -> (w column (rows, 1), c (n+1,))
+
+    def _scales(self, n: int, rows: int, fx: float, fy: float):
+        key = (n, rows, fx, fy)
+        sc = self._w.get(key)
+        if sc is None:
+            w = np.array([1.0 / fx, 1.0 / fy, 1.0, 1.0, 1.0, 1.0])[:rows]
+            c = np.ones(n + 1)
+            c[-1] = 1.0 / self.gains.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
+            sc = self._w[key] = (w, c)
+        return sc
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
                 q=None, q_lower=None, q_upper=None, hold_depth: bool = False) -> LawOutput:
         """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
-        f = np.asarray(f, dtype=float)
-        f_d = np.asarray(f_d, dtype=float)
-        n = kin.J_cam.shape[1]
+        J_cam = kin.J_cam
+        n = J_cam.shape[1]
+        fx, s_k, cx = float(K[0, 0]), float(K[0, 1]), float(K[0, 2])
+        fy, cy = float(K[1, 1]), float(K[1, 2])
+        fu, fv = float(f[0]), float(f[1])
+        fdu, fdv = float(f_d[0]), float(f_d[1])
 
-        x_d, y_d = pixel_to_normalized(f_d, K)
-        J_v = K[:2, :2] @ interaction_matrix(x_d, y_d, z_d) @ kin.J_cam  # pixel velocity per qdot
-        J = np.zeros((6 if hold_depth else 5, n + 1))
-        J[:2, :n] = J_v
-        J[2:5] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
+        # pixel_to_normalized and interaction_matrix, inline (scalars)
+        y_d = (fdv - cy) / fy
+        x_d = (fdu - cx - s_k * y_d) / fx
+        iz = 1.0 / z_d
+        J_int = np.array([[-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d],
+                          [0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d]])
+        rows = 6 if hold_depth else 5
+        J = np.zeros((rows, n + 1))
+        np.matmul(K[:2, :2] @ J_int, J_cam, out=J[:2, :n])   # pixel velocity per qdot
+        p_b, p_t, J_b = kin.p_base, kin.p_tip, kin.J_base
+        axis = p_t - p_b
+        J[2:5, :n] = J_b + lam * (kin.J_tip - J_b)              # rcm_jacobian, in place
+        J[2:5, n] = axis
         if hold_depth:
             J[5, n] = 1.0
 
         e_t = np.empty(5)
-        e_t[:2] = f_d - f
-        e_t[2:] = np.asarray(p_trocar, dtype=float) - rcm_point(kin.p_base, kin.p_tip, lam)
+        e_t[0], e_t[1] = fdu - fu, fdv - fv
+        np.subtract(p_trocar, p_b + lam * axis, out=e_t[2:])   # p_trocar - rcm_point
 
-        if not (np.isfinite(J).all() and np.isfinite(e_t).all() and math.isfinite(lam_d - lam)):
+        if not (math.isfinite(np.add.reduce(J, axis=None)) and math.isfinite(np.add.reduce(e_t))
+                and math.isfinite(lam_d - lam)):
             # Garbage in (e.g. a NaN feature): NaN out, which the safety filter rejects
             # (hold), rather than an exception from the SVD in the control loop.
             nan = np.full(n, np.nan)
             return LawOutput(qdot=nan, lam_dot=math.nan, J=J[:5], e_t=e_t)
-        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0, 1.0])[: J.shape[0]]
-        c = np.ones(n + 1)
-        c[-1] = 1.0 / g.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
+        w, c = self._scales(n, rows, fx, fy)
         J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5|6)
-        rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]]) * e_t
+        rhs = np.empty(rows)
+        np.multiply(self._gain_rhs[:5], e_t, out=rhs[:5])
         if hold_depth:
-            rhs = np.append(rhs, g.k_lambda * (lam_d - lam))
-        x = J_pinv @ rhs
+            rhs[5] = g.k_lambda * (lam_d - lam)
         # Null-space term (I - J# J) omega: lambda toward lambda_d (the paper) and,
         # optionally, joints toward mid-range (also valid with the weighted J#, whose
-        # projector is C (I - (WJC)# WJC) C^-1).
+        # projector is C (I - (WJC)# WJC) C^-1). x = J# rhs + (I - J# J) omega
+        #                                           = J# (rhs - J omega) + omega.
         omega = np.zeros(n + 1)
         if not hold_depth:
             omega[-1] = g.k_lambda * (lam_d - lam)
@@ -173,5 +199,6 @@ class IbvsRcmLaw:
             # -grad of sum(((q - mid) / range)^2): toward mid-range, only where it costs no task.
             mid, rng = 0.5 * (q_upper + q_lower), (q_upper - q_lower)
             omega[:n] = -g.k_joint_limits * 2.0 * (np.asarray(q) - mid) / rng ** 2 * rng.mean()
-        x += omega - J_pinv @ (J @ omega)
+        x = J_pinv @ (rhs - J @ omega)
+        x += omega
         return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J[:5], e_t=e_t)

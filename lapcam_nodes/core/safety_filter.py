@@ -33,9 +33,19 @@ taken as 0: the constraint becomes "do not go deeper" (zero motion toward the
 violation is allowed, moving out is). Without that, a state that starts inside the
 margin would make every problem infeasible and the arm could never move out.
 
-The solver is OSQP (1.x API) set up once with a fixed sparsity pattern and
-updated every cycle (q, l, u, Px, Ax) with warm start, eps 1e-8, polishing on and
-max_iter bounded (2000, about 1 ms here). ADMM is slow on degenerate vertices
+The solver (`SafetyLimits.qp_solver`, ROS parameter `limits.qp_solver`) is daqp by
+default: a dual active-set method, set up once (`daqp.Model`) and updated every
+cycle (f, A, bounds; H when the weights change), warm-started from the last active
+set. An active-set method ends on a vertex with an exact equality-constrained solve,
+so its answer is the optimum to rounding (about 1e-12 here), typically in 1-3
+iterations and 15-50 us per cycle including the Python calls. When daqp reports a
+numerical failure (cycling, iteration limit, a singular working set) or its answer
+fails `check`, the cycle is solved again with OSQP (below) before anything holds;
+daqp's "infeasible" is a certificate (an unbounded dual ray) and holds at once.
+
+`qp_solver: osqp` selects OSQP (1.x API) as the primary solver: set up once with a
+fixed sparsity pattern and updated every cycle (q, l, u, Px, Ax) with warm start, eps
+1e-8, polishing on and max_iter bounded (2000, about 1 ms here). ADMM is slow on degenerate vertices
 (nearly parallel active rows give multipliers far larger than x_ref, e.g. the tip
 speed box against the RCM rows when lambda is near 1): when it stops at max_iter,
 or its own polish fails, the filter polishes from OSQP's iterate itself
@@ -63,13 +73,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import daqp
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_URDF = REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"
-_INF = 1e30  # OSQP's infinity
+_INF = 1e30  # OSQP's infinity (daqp's too)
+QP_SOLVERS = ("daqp", "osqp")
+_DAQP_EQUALITY = 5   # daqp sense flag: active + immutable
 
 
 def urdf_joint_limits(urdf_path: str | Path = DEFAULT_URDF,
@@ -121,8 +134,11 @@ class SafetyLimits:
     check_tolerance: float = 1e-6            # scaled by (1 + ||x||_inf)
     urdf_path: str = str(DEFAULT_URDF)
     joint_names: tuple | None = None         # joints read from the URDF (None: all, in file order)
+    qp_solver: str = "daqp"                  # "daqp" (active set, exact, ~20 us) or "osqp" (ADMM + polish)
 
     def __post_init__(self):
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, not {self.qp_solver!r}")
         if self.q_lower is None or self.q_upper is None or self.qdot_max is None:
             lo, hi, vel = urdf_joint_limits(self.urdf_path, self.joint_names)
             if self.q_lower is None:
@@ -150,8 +166,18 @@ class FilterResult:
     ok: bool
     status: str              # "solved", or why the hold was returned
     max_violation: float     # of the returned x per `check` (hold included)
-    active: list = field(default_factory=list)  # active inequality constraints, e.g. "qdot_max[2]"
     iterations: int = 0
+    solver: str = ""         # which solver produced x ("daqp", "osqp"; "" for a hold)
+    _active_fn: object = field(default=None, repr=False)
+    _active: list | None = field(default=None, repr=False)
+
+    @property
+    def active(self) -> list:
+        """Active inequality constraints, e.g. "qdot_max[2]". Named on first access only:
+        naming them costs more than the solve, and the control loop never asks."""
+        if self._active is None:
+            self._active = self._active_fn() if self._active_fn is not None else []
+        return self._active
 
 
 def brake(d, a, dt: float):
@@ -164,6 +190,22 @@ def brake(d, a, dt: float):
     return 2.0 * d / (dt + np.sqrt(dt * dt + 2.0 * d / a))
 
 
+def _brake1(d: float, a: float, dt: float) -> float:
+    """`brake` for one scalar (math, not numpy: called on every cycle's answer)."""
+    d = max(d, 0.0)
+    return 2.0 * d / (dt + math.sqrt(dt * dt + 2.0 * d / a))
+
+
+_max = np.maximum.reduce   # the ufunc's own reduce: one C call (ndarray.max goes through Python)
+_sum = np.add.reduce
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """No NaN or inf in a (a sum is non-finite iff an entry is, or the finite sum overflows,
+    which is refused too): one C call instead of isfinite + all."""
+    return math.isfinite(_sum(a, axis=None))
+
+
 def _finite(*xs) -> bool:
     return all(np.isfinite(x).all() for x in xs)
 
@@ -173,7 +215,7 @@ class QpSafetyFilter:
 
     def __init__(self, n_joints: int, limits: SafetyLimits | None = None, dt: float = 0.01,
                  weights: Sequence[float] | None = None, max_iter: int = 2000,
-                 eps: float = 1e-8, osqp_settings: dict | None = None):
+                 eps: float = 1e-8, osqp_settings: dict | None = None, daqp_settings: dict | None = None):
         self.n = int(n_joints)
         self.nx = self.n + 1
         self.limits = limits if limits is not None else SafetyLimits()
@@ -195,7 +237,8 @@ class QpSafetyFilter:
         self.default_weights = np.ones(self.nx) if weights is None else np.asarray(weights, dtype=float).copy()
         if self.default_weights.shape != (self.nx,) or np.any(~(self.default_weights > 0)):
             raise ValueError(f"weights must be {self.nx} positive numbers")
-        self.weights = self.default_weights.copy()  # the weights currently loaded into OSQP
+        self.weights = self.default_weights.copy()  # the weights of the current problem
+        self._on_default = True                     # self.weights == default_weights
 
         # Row layout of A: [box (nx) | tip speed (3) | workspace (n_ws) | RCM equality (3)]
         n, nx = self.n, self.nx
@@ -232,6 +275,24 @@ class QpSafetyFilter:
         self._ok_status = osqp.SolverStatus.OSQP_SOLVED
         self._refine_status = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+        # daqp: simple bounds are the first nx entries of (blower, bupper), A holds the other rows.
+        # Set up on the first solve (it needs real data); a failed solve sets it up afresh.
+        self.solver_name = self.limits.qp_solver
+        self._osqp_weights = self.weights.copy()   # the weights loaded into OSQP
+        self._daqp = daqp.Model()
+        self._daqp_ready = False
+        self._daqp_sense = np.zeros(self.m, dtype=np.int32)
+        self._daqp_sense[self._r_rcm:] = _DAQP_EQUALITY
+        self._daqp_settings = {"primal_tol": 1e-10, "iter_limit": 200, **(daqp_settings or {})}
+        self._H = np.diag(self.weights)
+        self._f = np.zeros(nx)
+        # preallocated per-cycle buffers (no array churn in the loop)
+        self._d = np.empty(2 * n + 2)
+        self._lo = np.empty(nx)
+        self._hi = np.empty(nx)
+        self._adt = self._a_max * self.dt
+        self._a_q2 = np.concatenate([self._a_max, self._a_max])
+        self._vb = self.limits.v_tip_max / math.sqrt(3.0)
 
     # ------------------------------------------------------------------ bounds
     def _box(self, q, qdot_prev, lam):
@@ -256,6 +317,24 @@ class QpSafetyFilter:
         hi[n] = min(L.lam_dot_max, lam_comp["lam_box"][1])
         return lo, hi, comp, lam_comp
 
+    def _bounds(self, q, qdot_prev, lam):
+        """The combined (lo, hi) of `_box` into preallocated buffers, without naming the
+        components (that is only needed to explain an infeasible box or the active set)."""
+        L, n, d = self.limits, self.n, self._d
+        np.subtract(L.q_upper - L.q_margin, q, out=d[:n])
+        np.subtract(q, L.q_lower + L.q_margin, out=d[n:2 * n])
+        d[2 * n] = L.lam_max - lam
+        d[2 * n + 1] = lam - L.lam_min
+        stop = brake(d, self._a_stop, self.dt)
+        lo, hi = self._lo, self._hi
+        np.maximum(-L.qdot_max, -stop[n:2 * n], out=lo[:n])
+        np.maximum(lo[:n], qdot_prev - self._adt, out=lo[:n])
+        np.minimum(L.qdot_max, stop[:n], out=hi[:n])
+        np.minimum(hi[:n], qdot_prev + self._adt, out=hi[:n])
+        lo[n] = max(-L.lam_dot_max, -float(stop[-1]))
+        hi[n] = min(L.lam_dot_max, float(stop[-2]))
+        return lo, hi
+
     def _ws_upper(self, p_tip):
         """Upper bound of n . (J_tip qdot) per half-space (0 when already on the no-go side)."""
         return brake(self._ws_b - self._ws_n @ p_tip, self.limits.workspace_decel, self.dt)
@@ -265,33 +344,34 @@ class QpSafetyFilter:
         """Violation (>= 0, in velocity units: rad/s, 1/s, m/s) of every constraint group at x.
 
         Computed from the limits and the state directly (not from the QP matrices), so
-        it is an independent check of the solver's answer.
+        it is an independent check of the solver's answer. (Written with few, whole-array
+        numpy calls: it runs on every cycle's answer.)
         """
         L, dt, n = self.limits, self.dt, self.n
         x = np.asarray(x, dtype=float)
         qd, ld = x[:n], float(x[n])
         q = np.asarray(q, dtype=float)
-        a = self._a_max
+        adt = self._adt
         v_tip = np.asarray(J_tip) @ qd
-        vb = L.v_tip_max / math.sqrt(3.0)
-        q_hi = brake(L.q_upper - L.q_margin - q, a, dt)
-        q_lo = brake(q - L.q_lower - L.q_margin, a, dt)
-        lam_hi = float(brake(L.lam_max - lam, L.lam_ddot_max, dt))
-        lam_lo = float(brake(lam - L.lam_min, L.lam_ddot_max, dt))
+        d = np.concatenate((L.q_upper - L.q_margin - q, q - L.q_lower - L.q_margin))
+        qb = brake(d, self._a_q2, dt)          # [upper stop speeds; lower stop speeds]
+        lam_hi = _brake1(L.lam_max - lam, L.lam_ddot_max, dt)
+        lam_lo = _brake1(lam - L.lam_min, L.lam_ddot_max, dt)
+        mx = _max
         out = {
-            "qdot_max": max(float((np.abs(qd) - L.qdot_max).max()), 0.0),
-            "q_limits": max(float(np.maximum(qd - q_hi, -q_lo - qd).max()), 0.0),
-            "accel": max(float((np.abs(qd - np.asarray(qdot_prev)) - a * dt).max()), 0.0),
+            "qdot_max": max(float(mx(np.abs(qd) - L.qdot_max)), 0.0),
+            "q_limits": max(float(mx(qd - qb[:n])), float(mx(-qb[n:] - qd)), 0.0),
+            "accel": max(float(mx(np.abs(qd - qdot_prev) - adt)), 0.0),
             "lam_dot_max": max(abs(ld) - L.lam_dot_max, 0.0),
             "lam_box": max(ld - lam_hi, -lam_lo - ld, 0.0),
-            "tip_speed": max(float(np.abs(v_tip).max()) - vb, 0.0),
+            "tip_speed": max(float(mx(np.abs(v_tip))) - self._vb, 0.0),
             "workspace": 0.0,
         }
         if self.n_ws:  # (the half-spaces of L.workspace, stacked at construction)
             ws_hi = brake(self._ws_b - self._ws_n @ np.asarray(p_tip), L.workspace_decel, dt)
-            out["workspace"] = max(float((self._ws_n @ v_tip - ws_hi).max()), 0.0)
+            out["workspace"] = max(float(mx(self._ws_n @ v_tip - ws_hi)), 0.0)
         rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
-        out["rcm"] = float(np.abs(np.asarray(J_rcm) @ x - rhs).max())
+        out["rcm"] = float(mx(np.abs(np.asarray(J_rcm) @ x - rhs)))
         return out
 
     # ------------------------------------------------------------------ hold
@@ -323,7 +403,13 @@ class QpSafetyFilter:
                 pass
         # A failed solve leaves a useless iterate behind: restart the next one cold.
         self._solver.warm_start(x=np.zeros(self.nx), y=np.zeros(self.m))
+        self._daqp_ready = False
         return FilterResult(x=x, ok=False, status=status, max_violation=viol)
+
+    def reset(self) -> None:
+        """Forget the warm start of both solvers (after a warm-up pass, or a new task)."""
+        self._solver.warm_start(x=np.zeros(self.nx), y=np.zeros(self.m))
+        self._daqp_ready = False
 
     # ------------------------------------------------------------------ solve
     def filter(self, x_ref, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip,
@@ -343,42 +429,45 @@ class QpSafetyFilter:
             w = self.default_weights if weights is None else np.asarray(weights, dtype=float)
         except (TypeError, ValueError) as e:
             return self._hold(f"invalid input: {e}", q, qdot_prev)
-        shapes = {"x_ref": (x_ref, (nx,)), "q": (q, (n,)), "qdot_prev": (qdot_prev, (n,)),
-                  "J_rcm": (J_rcm, (3, nx)), "p_rcm": (p_rcm, (3,)), "p_trocar": (p_trocar, (3,)),
-                  "J_tip": (J_tip, (3, n)), "p_tip": (p_tip, (3,)), "weights": (w, (nx,))}
-        for name, (arr, shape) in shapes.items():
+        for name, arr, shape in (("x_ref", x_ref, (nx,)), ("q", q, (n,)), ("qdot_prev", qdot_prev, (n,)),
+                                 ("J_rcm", J_rcm, (3, nx)), ("p_rcm", p_rcm, (3,)),
+                                 ("p_trocar", p_trocar, (3,)), ("J_tip", J_tip, (3, n)),
+                                 ("p_tip", p_tip, (3,)), ("weights", w, (nx,))):
             if arr.shape != shape:
                 return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
-            if not _finite(arr):
+            if not _all_finite(arr):
                 return self._hold(f"invalid input: {name} is not finite", q, qdot_prev)
         if not math.isfinite(lam):
             return self._hold("invalid input: lam is not finite", q, qdot_prev)
-        if np.any(w <= 0):
+        if w is not self.default_weights and (w <= 0).any():
             return self._hold("invalid input: weights must be > 0", q, qdot_prev)
         state = (q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip)
 
         rcm_err = p_trocar - p_rcm
-        if float(np.linalg.norm(rcm_err)) > self.limits.rcm_tolerance:
-            return self._hold(f"RCM error {1e3 * np.linalg.norm(rcm_err):.2f} mm above tolerance "
+        rcm_norm = math.sqrt(float(rcm_err @ rcm_err))
+        if rcm_norm > self.limits.rcm_tolerance:
+            return self._hold(f"RCM error {1e3 * rcm_norm:.2f} mm above tolerance "
                               f"{1e3 * self.limits.rcm_tolerance:.2f} mm", q, qdot_prev, state)
 
-        lo, hi, comp, lam_comp = self._box(q, qdot_prev, lam)
+        lo, hi = self._bounds(q, qdot_prev, lam)
         gap = lo - hi
-        bad = np.nonzero(gap > 1e-12)[0]
-        if bad.size:
-            j = int(bad[0])
-            if j < n:
-                lo_name = max(comp, key=lambda k: comp[k][0][j])
-                hi_name = min(comp, key=lambda k: comp[k][1][j])
-            else:
-                lo_name = max(lam_comp, key=lambda k: lam_comp[k][0])
-                hi_name = min(lam_comp, key=lambda k: lam_comp[k][1])
-            return self._hold(f"infeasible: {lo_name} and {hi_name} bounds conflict on variable {j}",
-                              q, qdot_prev, state)
-        tie = gap > 0  # round-off only (<= 1e-12): make the box a point
-        if np.any(tie):
+        if (gap > 0).any():
+            bad = np.nonzero(gap > 1e-12)[0]
+            if bad.size:
+                _, _, comp, lam_comp = self._box(q, qdot_prev, lam)
+                j = int(bad[0])
+                if j < n:
+                    lo_name = max(comp, key=lambda k: comp[k][0][j])
+                    hi_name = min(comp, key=lambda k: comp[k][1][j])
+                else:
+                    lo_name = max(lam_comp, key=lambda k: lam_comp[k][0])
+                    hi_name = min(lam_comp, key=lambda k: lam_comp[k][1])
+                return self._hold(f"infeasible: {lo_name} and {hi_name} bounds conflict on variable {j}",
+                                  q, qdot_prev, state)
+            tie = gap > 0  # round-off only (<= 1e-12): make the box a point
             mid = 0.5 * (lo + hi)
-            lo, hi = np.where(tie, mid, lo), np.where(tie, mid, hi)
+            lo[tie] = mid[tie]
+            hi[tie] = mid[tie]
 
         # ---- fill the QP
         A = self._A_dense
@@ -388,17 +477,97 @@ class QpSafetyFilter:
         A[self._r_rcm:, :] = J_rcm
         l, u = self._l, self._u
         l[:nx], u[:nx] = lo, hi
-        vb = self.limits.v_tip_max / math.sqrt(3.0)
-        l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -vb, vb
+        l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -self._vb, self._vb
         ws_upper = self._ws_upper(p_tip) if self.n_ws else None
         if self.n_ws:
             u[self._r_ws:self._r_rcm] = ws_upper
         l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
-        s = self._solver
-        if not np.array_equal(w, self.weights):
+        if weights is None:
+            weights_changed = not self._on_default
+        else:
+            weights_changed = not np.array_equal(w, self.weights)
+        if weights_changed:
             self.weights = w.copy()
+        self._on_default = weights is None or (self._on_default and not weights_changed)
+        np.multiply(self.weights, x_ref, out=self._f)
+        np.negative(self._f, out=self._f)
+
+        x, how, iters, solver, fail, max_v = None, "", 0, self.solver_name, "", None
+        if self.solver_name == "daqp":
+            x, iters, fail = self._solve_daqp(weights_changed)
+            if x is not None:
+                # daqp applies the simple bounds in its factored space, so an active bound comes
+                # back off by rounding (0.02 + 2e-17); put it exactly on the box, as OSQP's polish
+                # does (a joint at its acceleration bound must read as stoppable in one cycle).
+                np.clip(x, lo, hi, out=x)
+                max_v, tol, worst = self._checked(x, state)
+                if max_v > tol:  # not trusted: solved again below (the check decides)
+                    x, max_v, fail = None, None, f"check failed on {worst} by {max_v:.3g}"
+            if x is None and fail != "infeasible":
+                # a numerical failure of the active set: the same problem again with OSQP
+                solver = "osqp"
+                x, how, iters, fail2 = self._solve_osqp(x_ref)
+                how = f" (daqp {fail}; OSQP fallback{how})"
+                fail = fail2
+            elif x is None:
+                fail = "QP infeasible (daqp)"
+        else:
+            x, how, iters, fail = self._solve_osqp(x_ref)
+        if x is None:
+            return self._hold(fail, q, qdot_prev, state)
+        if max_v is None:
+            if not _finite(x):
+                return self._hold("QP returned a non-finite solution", q, qdot_prev, state)
+            max_v, tol, worst = self._checked(x, state)
+            if max_v > tol:
+                return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
+                                  q, qdot_prev, state)
+        lo_c, hi_c, J_tip_c = lo.copy(), hi.copy(), J_tip.copy()
+        q_c, qp_c = q.copy(), qdot_prev.copy()
+
+        def active():
+            _, _, comp, lam_comp = self._box(q_c, qp_c, lam)
+            return self._active(x, lo_c, hi_c, comp, lam_comp, J_tip_c, ws_upper)
+
+        return FilterResult(x=x, ok=True, status="solved" + how, max_violation=max_v,
+                            iterations=iters, solver=solver, _active_fn=active)
+
+    def _solve_daqp(self, weights_changed: bool):
+        """(x, iterations, failure): x None on failure ("infeasible" or daqp's exit flag)."""
+        d, nx = self._daqp, self.nx
+        A_rows = self._A_dense[nx:]
+        if weights_changed or not self._daqp_ready:
+            np.fill_diagonal(self._H, self.weights)
+        if not self._daqp_ready:
+            d.setup(self._H, self._f, A_rows, self._u, self._l, self._daqp_sense)
+            d.settings = self._daqp_settings
+            self._daqp_ready = True
+        elif weights_changed:
+            d.update(H=self._H, f=self._f, A=A_rows, bupper=self._u, blower=self._l)
+        else:
+            d.update(f=self._f, A=A_rows, bupper=self._u, blower=self._l)
+        x, _fval, flag, info = d.solve()
+        iters = int(info["iterations"])
+        if flag == 1:
+            return np.array(x, dtype=float), iters, ""
+        self._daqp_ready = False  # start the next solve from a fresh working set
+        return None, iters, "infeasible" if flag == -1 else f"exit flag {flag}"
+
+    def _checked(self, x, state) -> tuple[float, float, str]:
+        """(largest violation per `check`, its tolerance, the worst group); inf for a non-finite x."""
+        if not _all_finite(x):
+            return math.inf, 0.0, "non-finite solution"
+        viol = self.check(x, *state)
+        worst = max(viol, key=viol.get)
+        return viol[worst], self.limits.check_tolerance * (1.0 + float(_max(np.abs(x)))), worst
+
+    def _solve_osqp(self, x_ref):
+        """(x, note, iterations, failure) from OSQP, with the KKT polish when ADMM stops short."""
+        s = self._solver
+        if not np.array_equal(self._osqp_weights, self.weights):
+            self._osqp_weights = self.weights.copy()
             s.update(Px=self.weights)
-        s.update(q=-self.weights * x_ref, l=l, u=u, Ax=A[self._A_rows, self._A_cols])
+        s.update(q=self._f, l=self._l, u=self._u, Ax=self._A_dense[self._A_rows, self._A_cols])
         res = s.solve(raise_error=False)
         info = res.info
         status = info.status_val
@@ -415,20 +584,7 @@ class QpSafetyFilter:
                 how = " (KKT-polished)"
             elif status == self._ok_status:
                 x = np.array(res.x)  # converged to eps without a polished active set
-        if x is None:
-            return self._hold(f"QP {info.status}", q, qdot_prev, state)
-        if not _finite(x):
-            return self._hold("QP returned a non-finite solution", q, qdot_prev, state)
-        viol = self.check(x, *state)
-        max_v = max(viol.values())
-        tol = self.limits.check_tolerance * (1.0 + float(np.max(np.abs(x))))
-        if max_v > tol:
-            worst = max(viol, key=viol.get)
-            return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
-                              q, qdot_prev, state)
-        return FilterResult(x=x, ok=True, status="solved" + how, max_violation=max_v,
-                            active=self._active(x, lo, hi, comp, lam_comp, J_tip, ws_upper),
-                            iterations=int(info.iter))
+        return x, how, int(info.iter), "" if x is not None else f"QP {info.status}"
 
     def _kkt_polish(self, x_ref, x0, y0, max_rounds: int = 12):
         """Active-set refinement from an approximate primal-dual pair: (x, y), or None
