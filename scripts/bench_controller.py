@@ -390,7 +390,9 @@ def report(res: dict, dds: dict, meta: dict) -> str:
                      f"{v.get('compute_ms_p50', '?')}/{v.get('compute_ms_p99', '?')} ms, CPU p50/p99 "
                      f"{v.get('compute_cpu_ms_p50', 'n/a')}/{v.get('compute_cpu_ms_p99', 'n/a')} ms; period p50/p99 "
                      f"{v.get('period_ms_p50', '?')}/{v.get('period_ms_p99', '?')} ms; missed {v.get('missed_deadlines', '?')}; "
-                     f"loop: {v.get('loop', 'ROS timer (old)')}; {v.get('scheduling', '')}; {v.get('memory', '')}")
+                     + "; ".join(x for x in (f"loop: {v.get('loop', 'ROS timer (the old node)')}",
+                                             v.get("scheduling", ""), v.get("memory", "")) if x))
+        L.append("  (not the demo stack: the node alone with its inputs at 100 Hz; the old node reports no CPU time)")
         L.append("")
     ai, ah = res[names[-2]]["idle"], res[names[-2]]["hogs"]
     tgt = [("whole-cycle CPU p99 < 0.5 ms (idle)", ai["cpu"]["total"][1], 0.5),
