@@ -56,6 +56,14 @@ REALCLIP = ROOT.parent / "shared" / "realdata" / "cholec_smoke_1000f_256px.mp4"
 POSE = ((0.65, 0.0, 0.1), (0.0, 0.0, 0.0, 1.0))  # replay: the supervisor's trigger needs a valid pose
 
 
+class Lines(list):
+    """The report's lines, echoed as they come (a long run shows its progress)."""
+
+    def append(self, line: str) -> None:
+        print(line, flush=True)
+        super().append(line)
+
+
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(2 * np.arccos(min(1.0, abs(float(np.dot(a, b)))))))
 
@@ -264,11 +272,13 @@ def main(argv=None) -> int:
     params = supervisor_params()
     vq = ViewQualityParams()
     t_wall = time.time()
-    out = [f"# lens cleaning ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
+    out = Lines()
+    for line in [f"# lens cleaning ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
            "# command: python scripts/eval_cleaning.py" + " ".join([""] + (argv if argv is not None else sys.argv[1:])),
            f"# thresholds (config/supervisor.yaml, ViewQualityParams): tau_report {vq.tau_report}, tau_cont "
            f"{vq.tau_cont} (exit {vq.tau_cont_exit}), trigger_hold_s {params.trigger_hold_s}, "
-           f"wait_timeout_s {params.wait_timeout_s}"]
+           f"wait_timeout_s {params.wait_timeout_s}"]:
+        out.append(line)
 
     rec = {view: record_clean(view, VIEWS[view][1] + 4.0, w, h) for view in VIEWS}
     lat_rows = latency_table(rec, params, w, h, out)
@@ -324,7 +334,6 @@ def main(argv=None) -> int:
                f"{sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases; closed-loop runs ok "
                f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; wall {time.time() - t_wall:.0f} s")
     text = "\n".join(out) + "\n"
-    print(text, end="")
     if not a.no_write:
         (ROOT / "benchmarks").mkdir(exist_ok=True)
         (ROOT / "benchmarks" / "cleaning.txt").write_text(text)

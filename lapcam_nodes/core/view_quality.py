@@ -28,30 +28,49 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
   factor (1 - a) mu / ((1 - a) mu + a h), so a threshold on V is the paper's
   "F < tau_F and C < tau_C" rule (with equal relative thresholds) there, and it is
   less noisy than either ratio alone.
-- Lens contamination: B_t = "locally degraded" map on a coarse grid (one map cell
-  per ``map_cell_px`` working pixels, 64x64 at 256): local RMS gradient below
-  ``tex_ratio`` x the frame's 75th percentile inside R_surg (a lens blob is out of
-  focus, so smooth) and not dark (``smooth_min_level``: a smooth dark cell is an
-  instrument shaft or a shadow), or abnormal colour (saturated blood red or fat yellow) with
-  local gradient below the looser ``colour_tex_ratio`` x that percentile.  Relative
-  to the frame, so a global haze (which lowers all gradients together) is a
-  visibility problem, not contamination.  Over a sliding window of
-  ``persist_window_s`` = K_w = 0.8 s the persistence map is the fraction of frames
-  in which a cell was degraded; a cell is contaminated when persistence >=
-  ``tau_persist`` (0.9): scene content moves over a cell and makes it textured in
-  some frames, a blob fixed on the lens keeps it degraded in all of them.  That
-  only holds while the view moves, so a frame counts toward persistence only when
-  at least ``motion_min_fraction`` of the cells changed since the previous frame
-  (``motion_gate``); in a still view S_cont keeps its last value.
-  S_cont = fraction of R_surg cells contaminated; contamination is flagged when
-  S_cont >= ``tau_cont`` (0.12).  Measured on the real video (1000 frames): S_cont
-  <= 0.083 on every frame without a blob, 0.15-0.24 with a fixed opaque red blob
-  over 20 % of the image, flagged 0.78 s after the blob appears.  An extra
-  "the cell's mean did not change" gate was tried and dropped: no fewer false
-  positives on the real video, and it lost the blob under automatic-gain changes
-  and at the video's hard cuts.  Limitation: in a scene where nothing moves for
-  K_w, a smooth static patch of tissue and a lens blob look alike (persistence
-  cannot separate them); the texture ratio keeps clean tissue below tau_cont.
+- Lens contamination S_cont: the share of the field of view R_surg persistently
+  degraded, i.e. an estimate of how much of the view the surgeon has lost (0..1).
+  Per frame, on a coarse grid (one map cell per ``map_cell_px`` working pixels, 64x64
+  at 256): B_t = "degraded" cells: local RMS gradient below ``tex_ratio`` x the frame's
+  75th percentile inside R_surg (a lens blob is out of focus, so smooth) and not dark
+  (``smooth_min_level``: a smooth dark cell is an instrument shaft or a shadow), or
+  abnormal colour (saturated blood red, pale-to-saturated fat yellow) with local
+  gradient below ``colour_tex_ratio`` x that percentile; and W_t = "weakly degraded"
+  cells, the same with the looser ``weak_*`` ratios (the soft, partly see-through rim
+  of a splatter, or fat that lets 5-20 % of the scene through).  Relative to the
+  frame, so a global haze (which lowers all gradients together) is a visibility
+  problem, not contamination.  Two channels give contaminated cores:
+
+  * motion channel: the most recent moving frames adding up to K_w =
+    ``persist_window_s`` (0.8 s) of motion, within ``motion_horizon_s``; a core cell
+    is degraded in >= ``tau_persist`` (0.9) of them.  The scene moves over a cell and
+    makes it textured in some frames, a blob fixed on the lens keeps it degraded in
+    all of them.  A frame counts as moving when >= ``motion_min_fraction`` of the
+    live cells changed (``motion_gate``); still frames are skipped (not a restart),
+    and with no motion the channel holds its last cells.
+  * change channel (the view still in >= ``change_still_min`` of the last K_w): a
+    core cell is weakly degraded in >= tau_persist of the last K_w and its history
+    (frames older than K_w, from still frames only, decaying over
+    ``change_bg_tau_s``, at least ``change_bg_min_s`` of it) was clear: weakly
+    degraded in at most ``change_bg_max`` of it.  A splatter lands on tissue that was
+    visible; a smooth patch of tissue in a still view has been smooth all along, so
+    a still clean view never reads as contamination, and a splatter needs no motion
+    to be seen.  Sustained motion forgets the history (another part of the scene);
+    contaminated cells keep theirs frozen.  Weakly degraded cells whose colour moved
+    ``change_colour_levels`` away from their history extend a core (a splatter over
+    tissue that was already smooth).
+
+  The cores (regions under ``min_region_frac`` of the field dropped) grow
+  ``grow_cells`` into persistently weakly degraded cells, gaps of ``close_cells`` are
+  closed (a sharp edge behind a see-through splatter shows through as a line) and
+  enclosed holes up to ``fill_hole_frac`` filled.  S_cont = contaminated cells /
+  R_surg cells.  Graded response: S_cont >= ``tau_report`` is reported (the sample's
+  ``reported``, its reason), S_cont >= ``tau_cont`` is CONTAMINATED (which, held,
+  starts a cleaning).  Figures: ``python scripts/eval_cleaning.py --small``
+  (benchmarks/cleaning.txt) and docs/view_quality/README.md.  Limitations: a blob
+  present before the history exists, in a view that never moves, is not seen; large
+  smooth regions that stay smooth while the view moves (the out-of-focus abdominal
+  wall at the field-stop edge of the real clip) read as a few per cent.
 
 Levels (``ViewQualityMonitor``), matching lapcam_msgs/msg/ViewQuality.msg:
 CLEAR=0, MILD=1, SEVERE=2, CONTAMINATED=3.

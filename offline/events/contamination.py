@@ -1,9 +1,10 @@
 """Lens-contamination events (paper, "Lens contamination").
 
-S_cont(t) is view_quality's (ViewQualityMonitor: degraded map B_t, persistence over
-K_w = 0.8 s, cells with persistence >= tau_persist = 0.9, fraction of the field of
-view).  An event is an interval with S_cont >= tau_cont = 0.12 (hysteresis: until
-S_cont < tau_cont_exit), bridged over ``bridge_s``, lasting >= T_min.  The
+S_cont(t) is view_quality's (ViewQualityMonitor: the share of the field of view
+persistently degraded, from its motion and change channels; the same function the
+online supervisor runs).  An event is an interval with S_cont >= tau_cont (0.12,
+view_quality's withdrawal threshold; hysteresis: until S_cont < tau_cont_exit),
+bridged over ``bridge_s``, lasting >= T_min.  The
 persistence window is causal: a blob that appears at t_a is flagged once it has
 filled tau_persist of the window (t_a + tau_persist K_w) and released once it stops
 filling it (t_b + (1 - tau_persist) K_w).  Offline both lags are known, so
