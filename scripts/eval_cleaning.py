@@ -253,8 +253,10 @@ def false_withdrawals_procedures(dirs, params, out):
         total_min += clean_s / 60.0
         total_n += len(bad)
         bags += 1
+        n_cont = sum("contaminated" in why for _, why in bad)
         out.append(f"{bag.parent.name}/{bag.name}: {clean_s:.0f} s clean (contamination {cont}); S_cont max outside "
-                   f"{s_cont[~excl].max() if (~excl).any() else 0:.3f}; withdrawals outside the contamination {len(bad)}")
+                   f"{s_cont[~excl].max() if (~excl).any() else 0:.3f}; withdrawals outside the contamination {len(bad)} "
+                   f"({n_cont} for contamination, {len(bad) - n_cont} for severe fog)")
         for t0, why in bad:
             k = int(np.searchsorted(times, t0))
             out.append(f"    WITHDRAWAL at t = {t0 - times[0]:.2f} s (frame {k}): {why}")
@@ -330,8 +332,8 @@ def main(argv=None) -> int:
 
     out.append("")
     ok_lat = all(r["ok"] for r in lat_rows)
-    out.append(f"summary: latency targets {'met' if ok_lat else 'NOT met'} in "
-               f"{sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases; closed-loop runs ok "
+    out.append(f"summary: latency targets met in {sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases"
+               f"{'' if ok_lat else ' (NOT all)'}; closed-loop runs ok "
                f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; wall {time.time() - t_wall:.0f} s")
     text = "\n".join(out) + "\n"
     if not a.no_write:
