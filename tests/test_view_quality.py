@@ -2,7 +2,6 @@
 synthetic fog / lens contamination."""
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -23,17 +22,6 @@ SEGMENTS = [(303, 403), (600, 700), (791, 891)]
 
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="session")
-def realdata() -> Path:
-    """The real recordings (read-only, never copied); under CI a missing file fails."""
-    d = ROOT.parent / "shared" / "realdata"
-    if not (d / "cholec_smoke_1000f_256px.mp4").exists():
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"real recordings not found at {d} (CI=true)")
-        pytest.skip(f"real recordings not found at {d}")
-    return d
 
 
 @pytest.fixture(scope="module")
