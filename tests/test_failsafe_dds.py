@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dds_utils import NodeProcess, wait_until
-from test_controller_dds import FakeRig
+from test_controller_dds import FakeRig, rig  # noqa: F401 (the rig fixture)
 
 pytestmark = [pytest.mark.dds, pytest.mark.timeout(240)]
 A_DT = 2.0 * 0.01          # config/controller.yaml limits.qddot_max x the control period
@@ -32,14 +32,6 @@ def procs():
     yield started
     for p in reversed(started):
         p.stop()
-
-
-@pytest.fixture
-def rig(ros_context):
-    ctx, ex = ros_context
-    r = FakeRig(ctx, ex)
-    yield r
-    r.node.destroy_node()
 
 
 def diagnostics(rig):

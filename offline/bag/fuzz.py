@@ -922,32 +922,6 @@ def _compare_with_load_path(proc: Result, load: Result) -> None:
         proc.message = f"rejected, but the loading path gave {load.outcome}; " + proc.message
 
 
-def claim_domain() -> tuple[int, Any]:
-    """A ROS_DOMAIN_ID no test run holds (same lock files as tests/dds_utils.py)."""
-    import fcntl
-
-    ids = list(range(1, 101))
-    random.Random(os.getpid() ^ int(time.time())).shuffle(ids)
-    for i in ids:
-        f = open(Path(tempfile.gettempdir()) / f"lapcam-ros-domain-{i}.lock", "w")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return i, f
-        except OSError:
-            f.close()
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
-
-
-def player_env(domain: int) -> dict[str, str]:
-    repo = Path(__file__).resolve().parents[2]
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(repo / "config" / "fastdds_localhost.xml"),
-               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1",
-               PYTHONPATH=str(repo) + os.pathsep + env.get("PYTHONPATH", ""))
-    return env
-
-
 # ----------------------------------------------------------------------------- campaign
 @dataclass
 class Campaign:
@@ -996,16 +970,14 @@ def run_campaign(settings: FuzzSettings,
             rest = [c for c in cases if load[c.index].outcome != "rejected"]
             k = min(len(rej), settings.player_sample // 2)
             sample = rng.sample(rej, k) + rng.sample(rest, min(len(rest), settings.player_sample - k))
-            dom, lock = claim_domain()
-            try:
-                env = player_env(dom)
-                for c in sample:
-                    r = run_player_process(c.path, env, settings.timeout_s)
-                    r.index, r.kind, r.detail = c.index, c.kind, c.detail
-                    _compare_with_load_path(r, load[c.index])
-                    results.append(r)
-            finally:
-                lock.close()
+            from lapcam_nodes.launch import claim_domain_id, ros_env
+
+            env = ros_env(claim_domain_id())   # private, localhost-only, held until this process exits
+            for c in sample:
+                r = run_player_process(c.path, env, settings.timeout_s)
+                r.index, r.kind, r.detail = c.index, c.kind, c.detail
+                _compare_with_load_path(r, load[c.index])
+                results.append(r)
         return Campaign(settings, cases, results, round(time.monotonic() - t0, 1), baseline)
     finally:
         if tmp is not None and not settings.keep:
