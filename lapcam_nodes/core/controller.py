@@ -238,10 +238,6 @@ class ControllerCore:
         self.dropped = {VOICE: 0, PREDICTOR: 0}
         self.rejections: list[str] = []   # drained by the node into its log
 
-    @property
-    def qdot_prev(self) -> np.ndarray:
-        return self.x_prev[: self.n]
-
     # ----- inputs -------------------------------------------------------------
     def _reject(self, why: str) -> bool:
         self.rejections.append(why)
