@@ -41,7 +41,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int16MultiArray, String, UInt8MultiArray
 
 from lapcam_nodes import topics
-from lapcam_nodes.common import RELIABLE_QOS, declare, run
+from lapcam_nodes.common import OK, RELIABLE_QOS, Health, RateMeter, declare, run
 from lapcam_nodes.core.asr import AsrParams, CommandRecognizer, EndpointerParams, EnergyEndpointer
 
 AUDIO_TOPIC = "/lapcam/voice/audio"
@@ -87,6 +87,11 @@ class SpeechAudio(Node):
         self._last_audio = time.monotonic()
         self._idle_flush_s = float(p["end_silence_s"]) + 0.3
         self.create_timer(0.1, self._flush_if_idle)
+        self.utterances, self.heard = RateMeter(60.0), 0
+        Health(self, lambda: (OK, f"{self.heard} commands heard", dict(
+            utterances=self.utterances.count, heard=self.heard, queued=self._queue.qsize(),
+            latency_ms_p50=f"{self.utterances.latency_ms(50):.0f}",
+            latency_ms_p99=f"{self.utterances.latency_ms(99):.0f}")))
         self._mic = None
         if p["microphone"]:
             self._open_microphone(str(p["microphone_device"]))
@@ -160,7 +165,9 @@ class SpeechAudio(Node):
         info = dict(text=d.text, hypothesis=d.hypothesis, confidence=round(d.confidence, 3),
                     latency_ms=round(d.latency_ms, 1), speech_s=round(d.speech_s, 2), reason=d.reason)
         self.asr_pub.publish(String(data=json.dumps(info)))
+        self.utterances.tick(d.latency_ms)
         if d.text:
+            self.heard += 1
             self.text_pub.publish(String(data=d.text))
             self.get_logger().info(f"heard {d.text!r} (confidence {d.confidence:.2f}, {d.latency_ms:.0f} ms)")
         else:
