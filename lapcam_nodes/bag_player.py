@@ -49,8 +49,8 @@ from rosgraph_msgs.msg import Clock
 
 from lapcam_nodes.common import OK, Health, declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
-from offline.bag import BagError, BagReader, installed_type_hash, schema_text
-from offline.bag.schema import cdr_sizer, load_yaml, normalize_type_name
+from lapcam_nodes.bag import BagError, BagReader, installed_type_hash, schema_text
+from lapcam_nodes.bag.schema import cdr_sizer, load_yaml, normalize_type_name
 
 CLOCK_TOPIC = "/clock"
 PREFETCH = 64  # messages read ahead (a 640x480 image is 0.9 MB)
@@ -126,7 +126,7 @@ class BagPlan:
 
     Why apart from the node: every check on the bag's own records (names, types, type
     hashes, encodings, QoS) happens here, so a damaged bag ends in one BagError line or
-    skipped topics with a warning each, and the bag fuzzer (offline/bag/fuzz.py) runs
+    skipped topics with a warning each, and the bag fuzzer (offline/bag_fuzz.py) runs
     exactly this path without DDS.
     """
 

@@ -6,7 +6,7 @@ adaptive QoS). New topics are picked up as they appear (graph polled every
 ``discovery_period`` s); what a topic published before the recorder matched it is
 not in the bag, as with ``ros2 bag record``. SIGINT/SIGTERM close the bag cleanly;
 after a hard kill the bag holds everything up to the last flushed chunk (chunks are
-closed at least every ``flush_period`` s) and ``python -m offline.bag.cli recover
+closed at least every ``flush_period`` s) and ``python -m lapcam_nodes.bag.cli recover
 BAG OUT`` makes it whole.
 
 Counting, so "published vs recorded" needs nothing from the publishers: each DDS
@@ -39,8 +39,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from lapcam_nodes.common import OK, WARN, Health, declare
 from lapcam_nodes.msgtypes import get_message
-from offline.bag import BagError, BagWriter
-from offline.bag.writer import qos_from_rclpy
+from lapcam_nodes.bag import BagError, BagWriter
+from lapcam_nodes.bag.writer import qos_from_rclpy
 
 STATS_KEY = "lapcam.recorder"
 

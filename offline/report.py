@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from offline import metrics as M
-from offline.bag import BagError
+from lapcam_nodes.bag import BagError
 from offline.run_data import RunData, load_run
 
 MODE_TRACKING = 1

@@ -13,7 +13,7 @@ from typing import Iterator
 import numpy as np
 
 from lapcam_nodes import topics
-from offline.bag import BagReader
+from lapcam_nodes.bag import BagReader
 
 
 @dataclass

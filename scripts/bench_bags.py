@@ -106,7 +106,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
 
     from lapcam_nodes.bag_player import _qos
     from lapcam_nodes.msgtypes import get_message
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     info = BagReader(bag).topic_info()
     if rt > 0:
@@ -214,7 +214,7 @@ def record(args, work: Path, env: dict) -> dict:
     if rc != 0:
         sys.exit(f"sim_stack.sh failed ({rc}):\n" + "".join(out_lines[-40:]))
 
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     sim_log = (logs / "sim.log").read_text()
     m = re.search(r"done: ([\d.]+) s simulated in ([\d.]+) s wall \(real-time factor ([\d.]+)\), (\d+) frames",
@@ -246,7 +246,7 @@ def record(args, work: Path, env: dict) -> dict:
 def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
     import numpy as np
 
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     out = work / f"sink_rt{rt}.json"
     sink_log = open(work / f"sink_rt{rt}.log", "w")

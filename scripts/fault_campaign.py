@@ -244,7 +244,7 @@ def evaluate(mon: Monitor, res: FaultResult, t0: float, t1: float, qdot_max: np.
 
 
 def count_status_in_bag(bag: Path) -> set[float]:
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     stamps = set()
     with BagReader(bag) as r:
@@ -314,7 +314,7 @@ def run_kills(args, env, workdir: Path) -> tuple[list[FaultResult], dict]:
                 broken, first_started = stack.bags[-1], recorder_started
                 stack.restart(name)
                 recorder_started = time.monotonic()
-                from offline.bag import recover
+                from lapcam_nodes.bag import recover
                 rep = recover(broken, workdir / "recovered")
                 res.bag_lost = bag_loss(mon, workdir / "recovered", first_started + 5.0, wall_kill)
                 res.notes.append(rep.summary())

@@ -6,7 +6,7 @@ Each bag (bit flips in header, records, chunks, summary and footer; record lengt
 to extreme values; truncations; moved/doubled/dropped records; wrong, garbage and
 mismatched schemas and encodings; payloads that are not their type; damaged
 metadata.yaml; empty files and folders) runs in a forked child with a 10 s wall limit
-and RLIMIT_AS 2 GiB (offline/bag/fuzz.py). A sample also goes through a real
+and RLIMIT_AS 2 GiB (offline/bag_fuzz.py). A sample also goes through a real
 ``python -m lapcam_nodes.bag_player`` process on a private ROS domain (localhost DDS).
 The report is written by this script only.
 
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # numpy's pool: not needed, fewer threads to fork past
 
-from offline.bag.fuzz import FAILURES, KINDS, OUTCOMES, FuzzSettings, run_campaign  # noqa: E402
+from offline.bag_fuzz import FAILURES, KINDS, OUTCOMES, FuzzSettings, run_campaign  # noqa: E402
 
 
 def _cpu() -> str:
@@ -88,7 +88,7 @@ def main() -> int:
         a.json.write_text(json.dumps(doc, indent=1))
     rel = lambda p: os.path.relpath(p, ROOT)  # noqa: E731
     out = [
-        "Mutated-bag campaign (scripts/fuzz_bags.py; offline/bag/fuzz.py)",
+        "Mutated-bag campaign (scripts/fuzz_bags.py; offline/bag_fuzz.py)",
         f"date: {started:%Y-%m-%d %H:%M} UTC   machine: {os.cpu_count()} cpu ({_cpu()}), "
         f"load average {load0[0]:.1f} before, {load1[0]:.1f} after (shared; this run at nice 10)",
         f"command: python scripts/fuzz_bags.py --n {a.n} --seed {a.seed} --workers {a.workers} "

@@ -153,7 +153,7 @@ def write_examples(bag: Path, out_dir: Path, quality: int = 85) -> dict[str, str
     import cv2
 
     from lapcam_nodes.image_codec import image_to_rgb
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     truth = json.loads((bag / "truth.json").read_text())
     times = pick_example_times(truth)

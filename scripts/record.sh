@@ -3,7 +3,7 @@
 #   scripts/record.sh OUT_DIR [TOPIC ...] [--sim-time] [--exclude REGEX] [-- extra recorder ros-args]
 # No topics (or "all") records every topic that appears. Uses the caller's
 # ROS_DOMAIN_ID (ROS default 0 when unset) and localhost-only DDS from setup_env.sh.
-# After a hard kill: python -m offline.bag.cli recover OUT_DIR OUT_DIR.recovered
+# After a hard kill: python -m lapcam_nodes.bag.cli recover OUT_DIR OUT_DIR.recovered
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 usage() { sed -n '2,6p' "$0" | sed 's/^# \{0,1\}//'; }

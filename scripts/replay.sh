@@ -64,7 +64,7 @@ fi
 # --stack: what the bag holds decides which nodes run (camera size from its CameraInfo).
 read -r HAS_IMAGE HAS_SIM_IMAGE WIDTH HEIGHT < <(python - "$BAG" <<'PY'
 import sys
-from offline.bag import BagReader
+from lapcam_nodes.bag import BagReader
 r = BagReader(sys.argv[1])
 t = r.topics()
 w = h = 0

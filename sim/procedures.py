@@ -11,7 +11,7 @@ privileged expert of sim/expert.py driving ControllerCore in predictor mode.
 
 Output per procedure (``run_procedure``): a rosbag2 MCAP folder with only what a real
 recording has (/camera/image_raw rgb8, /camera/camera_info, /joint_states at the
-control rate; stamps = sim time from 0), written directly with offline.bag.BagWriter,
+control rate; stamps = sim time from 0), written directly with lapcam_nodes.bag.BagWriter,
 and ``<bag>/truth.json`` (format in docs/procedures.md) that mining never reads.
 Everything is deterministic for a seed (no wall-clock input anywhere; bag chunks are
 cut by size only).
@@ -887,8 +887,8 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
 
     from lapcam_nodes.core.controller import ControllerCore
     from lapcam_nodes.core.kinematics import ScopeKinematics
-    from offline.bag import BagWriter
-    from offline.bag.writer import qos_from_rclpy
+    from lapcam_nodes.bag import BagWriter
+    from lapcam_nodes.bag.writer import qos_from_rclpy
     from sim.camera_model import CameraModel
     from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
         horizon_roll, strategy_intervals

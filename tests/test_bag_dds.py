@@ -3,7 +3,7 @@
 (a) bag_recorder records what the test publishes (640x480 images, 100 Hz joint
 states, a lapcam_msgs type, strings, a latched flag) and rosbags' AnyReader and
 mcap-ros2-support decode every field of it; (b) SIGTERM closes the bag, SIGKILL
-leaves it readable up to the last complete chunk and ``offline.bag.cli recover``
+leaves it readable up to the last complete chunk and ``lapcam_nodes.bag.cli recover``
 rebuilds it; (c) bag_player (through scripts/replay.sh) republishes a bag written
 by rosbags and one of ours byte for byte, with /clock, rate, start offset, topic
 filter and remapping; (d) a recorded sim run replayed through tool_tracker and the
@@ -87,7 +87,7 @@ def recorder(tmp_path: Path, out: Path, topics: list[str], name="recorder", extr
 
 def readable_count(bag: Path) -> int:
     """Messages readable from a bag that may still be open (complete chunks only)."""
-    from offline.bag import BagError, BagReader
+    from lapcam_nodes.bag import BagError, BagReader
 
     try:
         return BagReader(bag).check(verify=True).messages
@@ -122,7 +122,7 @@ def pace(ex, t_wall: float) -> None:
 
 
 def complete_chunk_messages(mcap_file: Path) -> int:
-    """Independent of offline.bag: messages inside the chunk records that are whole
+    """Independent of lapcam_nodes.bag: messages inside the chunk records that are whole
     in a (possibly cut) MCAP file, using mcap's own record parsers."""
     import io
 
@@ -276,7 +276,7 @@ def test_recorder_records_dds_topics_field_by_field(node, procs, tmp_path):
         assert [content(m) for _, _, m in mine] == [content(m) for m in msgs], topic
         # publish_time is the DDS source timestamp: not after reception
         assert all(pt <= lt + 5_000_000 for lt, pt, _ in mine), topic
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     info = BagReader(bag).topic_info()
     assert "best_effort" in info["/camera/image_raw"].offered_qos_profiles
@@ -303,7 +303,7 @@ def test_sigterm_closes_bag_cleanly(node, procs, tmp_path):
     from std_msgs.msg import String
 
     from lapcam_nodes.common import RELIABLE_QOS
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     n, ex = node
     pub = n.create_publisher(String, "/chatter", RELIABLE_QOS)
@@ -330,7 +330,7 @@ def test_sigkill_then_recover_keeps_complete_chunks(node, procs, tmp_path):
     from std_msgs.msg import String
 
     from lapcam_nodes.common import RELIABLE_QOS
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     n, ex = node
     pub = n.create_publisher(String, "/chatter", RELIABLE_QOS)
@@ -363,7 +363,7 @@ def test_sigkill_then_recover_keeps_complete_chunks(node, procs, tmp_path):
     assert len(readable) >= sum(1 for ts, _ in sent if ts < t_kill - 2.0)
 
     out = tmp_path / "recovered"
-    res = subprocess.run([sys.executable, "-m", "offline.bag.cli", "recover", str(bag), str(out)],
+    res = subprocess.run([sys.executable, "-m", "lapcam_nodes.bag.cli", "recover", str(bag), str(out)],
                          capture_output=True, text=True, cwd=REPO, timeout=60)
     assert res.returncode == 0, res.stderr
     assert f"recovered {whole} messages" in res.stdout
@@ -478,8 +478,8 @@ def test_player_replays_our_bag_byte_for_byte(node, procs, tmp_path):
 
     from lapcam_nodes.common import SENSOR_QOS
     from lapcam_nodes.msgtypes import get_message
-    from offline.bag import BagReader, BagWriter
-    from offline.bag.writer import qos_from_rclpy
+    from lapcam_nodes.bag import BagReader, BagWriter
+    from lapcam_nodes.bag.writer import qos_from_rclpy
 
     msgs = make_messages()  # images, joint states, unicode strings, a lapcam type
     bag = tmp_path / "ours"
@@ -552,7 +552,7 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     recorder together; under load the controller still skips ticks (not compared; at
     least 40 % of the ticks and 150 must be).
     """
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     env = dict(os.environ)
     run = tmp_path / "sim_run"

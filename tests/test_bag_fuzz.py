@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from offline.bag import BagCorruptError, BagError, BagReader, BagWriter, recover
-from offline.bag.fuzz import FAILURES, KINDS, make_seeds, run_player_process
+from lapcam_nodes.bag import BagCorruptError, BagError, BagReader, BagWriter, recover
+from offline.bag_fuzz import FAILURES, KINDS, make_seeds, run_player_process
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_712_345_678_000_000_000
@@ -49,7 +49,7 @@ def test_seeded_sample_has_no_crash_hang_or_memory_outcome(tmp_path):
     out = tmp_path / "fuzz.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                OPENBLAS_NUM_THREADS="1")
-    res = subprocess.run([sys.executable, "-m", "offline.bag.fuzz", "--n", str(n), "--seed", "7",
+    res = subprocess.run([sys.executable, "-m", "offline.bag_fuzz", "--n", str(n), "--seed", "7",
                           "--workers", "2", "--json", str(out), "--workdir", str(tmp_path / "w")],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=80)
     assert out.exists(), res.stderr[-2000:]

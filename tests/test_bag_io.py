@@ -1,4 +1,4 @@
-"""offline.bag: rosbag2-compatible MCAP writing, tolerant reading, recovery and CLI.
+"""lapcam_nodes.bag: rosbag2-compatible MCAP writing, tolerant reading, recovery and CLI.
 
 Third-party readers (rosbags AnyReader, mcap + mcap-ros2-support) must decode every
 field of what we wrote; a bag from rosbags' writer must read through BagReader; cut
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from offline.bag import (
+from lapcam_nodes.bag import (
     BagCorruptError,
     BagEmptyError,
     BagError,
@@ -31,8 +31,8 @@ from offline.bag import (
     SchemaNotFoundError,
     recover,
 )
-from offline.bag.schema import find_interface_file, schema_text, split_schema
-from offline.bag.writer import normalize_qos, qos_from_rclpy, qos_to_yaml
+from lapcam_nodes.bag.schema import find_interface_file, schema_text, split_schema
+from lapcam_nodes.bag.writer import normalize_qos, qos_from_rclpy, qos_to_yaml
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -343,7 +343,7 @@ def _sha(p: Path) -> str:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "offline.bag.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "lapcam_nodes.bag.cli", *args], capture_output=True,
                           text=True, cwd=ROOT, timeout=60)
 
 
@@ -492,7 +492,7 @@ def test_hard_kill_loses_only_the_open_chunk(tmp_path):
     bag = tmp_path / "killed"
     child = f"""
 import sys, time
-from offline.bag import BagWriter
+from lapcam_nodes.bag import BagWriter
 w = BagWriter({str(bag)!r}, flush_interval_s=None)
 w.add_topic("/tick", "std_msgs/msg/String")
 data = bytes.fromhex({payload!r})

@@ -50,7 +50,7 @@ def world():
 # --------------------------------------------------------------------------- bag
 @pytest.mark.timeout(240)
 def test_bag_has_the_three_topics_at_their_rates(proc):
-    from offline.bag import BagReader
+    from lapcam_nodes.bag import BagReader
 
     with BagReader(proc.bag) as r:
         assert r.topics() == {"/camera/image_raw": "sensor_msgs/msg/Image",

@@ -22,8 +22,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from offline.bag import BagReader
-from offline.bag.schema import BagError
+from lapcam_nodes.bag import BagReader
+from lapcam_nodes.bag.schema import BagError
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
 from .depth import depth_signal, detect_depth
@@ -96,7 +96,7 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
     if rep.truncated or rep.corrupt_chunks:
         msg = (f"bag {path} is truncated or damaged ({'; '.join(rep.problems) or 'no footer'}; "
                f"{rep.messages} complete messages). Recover it first "
-               f"(python -m offline.bag.cli recover) or parse the readable part with --allow-truncated")
+               f"(python -m lapcam_nodes.bag.cli recover) or parse the readable part with --allow-truncated")
         if not allow_truncated:
             raise EventParseError(msg)
     img_topic = _image_topic(reader, p.signals.image_topic)

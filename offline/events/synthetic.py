@@ -192,7 +192,7 @@ def write_bag(path: str | Path, spec: SynthSpec, t0_s: float = 100.0, with_truth
     from sensor_msgs.msg import JointState
 
     from lapcam_nodes.image_codec import camera_info, rgb_to_image
-    from offline.bag import BagWriter
+    from lapcam_nodes.bag import BagWriter
 
     path = Path(path)
     W, H = spec.size

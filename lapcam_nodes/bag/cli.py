@@ -1,4 +1,4 @@
-"""``python -m offline.bag.cli info|recover|cat`` (stand-in for the missing ``ros2 bag``).
+"""``python -m lapcam_nodes.bag.cli info|recover|cat`` (stand-in for the missing ``ros2 bag``).
 
 Errors print one line ``error: ...`` to stderr and exit 2 (no traceback); a truncated
 bag is not an error for ``info``/``cat`` (they report what is readable and warn).
@@ -75,7 +75,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         for p in rep.problems:
             out.write(f"warning: {p}\n")
         out.write(f"warning: {rep.messages} messages readable; run "
-                  f"'python -m offline.bag.cli recover {args.bag} OUT_BAG' to rebuild it\n")
+                  f"'python -m lapcam_nodes.bag.cli recover {args.bag} OUT_BAG' to rebuild it\n")
     return 0
 
 
@@ -127,7 +127,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m offline.bag.cli",
+    ap = argparse.ArgumentParser(prog="python -m lapcam_nodes.bag.cli",
                                  description="rosbag2 MCAP bag tools (info, cat, recover)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("info", help="topics, types, counts, duration (like ros2 bag info)")

@@ -5,7 +5,7 @@ rosbags and mcap-ros2-support. We write the exact rosbag2 (Jazzy, metadata versi
 layout with the ``mcap`` library, and make it survive a hard kill: every chunk goes
 straight to the OS when it fills (``chunk_size``) or when it has been open for
 ``flush_interval_s``, so a SIGKILL loses at most the open chunk plus the summary, and
-``offline.bag.recover`` rebuilds a valid bag from the rest.
+``lapcam_nodes.bag.recover`` rebuilds a valid bag from the rest.
 """
 
 from __future__ import annotations

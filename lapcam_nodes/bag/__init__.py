@@ -1,6 +1,6 @@
 """rosbag2-compatible MCAP bags without rosbag2: writer, tolerant reader, recovery, CLI.
 
-See writer.BagWriter, reader.BagReader, recover.recover and ``python -m offline.bag.cli``.
+See writer.BagWriter, reader.BagReader, recover.recover and ``python -m lapcam_nodes.bag.cli``.
 """
 
 from .reader import BagReader, RawMessage, ReadReport, TopicInfo, get_message_class, to_plain

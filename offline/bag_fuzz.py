@@ -23,7 +23,7 @@ Outcomes (``FAILURES`` are the ones that must not happen):
   not all copied (``recover``, the third target: its output must read back whole);
 - ``bad_output``: the player would publish bytes that do not deserialise as their type.
 
-``python -m offline.bag.fuzz --n 60 --json out.json`` (or ``scripts/fuzz_bags.py``, which
+``python -m offline.bag_fuzz --n 60 --json out.json`` (or ``scripts/fuzz_bags.py``, which
 writes ``benchmarks/bag_fuzz.txt``). ``run_campaign`` forks, so it must be called from a
 process with a single thread (a fresh interpreter, not a test process that ran DDS).
 """
@@ -177,8 +177,8 @@ def make_seeds(workdir: Path) -> list[Seed]:
     one (the zstd bag cut after its last chunk, as a killed recorder leaves it)."""
     from rclpy.serialization import serialize_message
 
-    from .reader import _parse_chunk
-    from .writer import BagWriter
+    from lapcam_nodes.bag.reader import _parse_chunk
+    from lapcam_nodes.bag.writer import BagWriter
 
     msgs = [(t, ty, ts, serialize_message(m)) for t, ty, ts, m in _seed_messages()]
     seeds: list[Seed] = []
@@ -369,7 +369,7 @@ def _raw_bag(seed: Seed, out: Path, topics: dict[str, dict[str, Any]],
              messages: list[tuple[str, int, bytes]], compression: str = "zstd") -> Path:
     from mcap.writer import CompressionType, Writer
 
-    from .writer import LIBRARY, build_metadata, write_metadata_yaml
+    from lapcam_nodes.bag.writer import LIBRARY, build_metadata, write_metadata_yaml
 
     out.mkdir(parents=True)
     fname = f"{out.name}_0.mcap"
@@ -399,7 +399,7 @@ def _raw_bag(seed: Seed, out: Path, topics: dict[str, dict[str, Any]],
 
 
 def _topic_table(seed: Seed) -> dict[str, dict[str, Any]]:
-    from .schema import installed_type_hash, schema_text
+    from lapcam_nodes.bag.schema import installed_type_hash, schema_text
 
     table = {}
     for t, ty, _, _ in seed.messages:
@@ -689,7 +689,7 @@ def _one_line_naming(msg: str, path: str) -> bool:
 
 
 def _target_reader(path: str, box: dict[str, Any]) -> str:
-    from .reader import BagReader
+    from lapcam_nodes.bag.reader import BagReader
 
     r = BagReader(path)
     r.topics()
@@ -728,8 +728,8 @@ def _target_player(path: str, box: dict[str, Any]) -> str:
 
 def _target_recover(path: str, box: dict[str, Any]) -> str:
     """recover() into a new bag, which must then read back whole and closed."""
-    from .reader import BagReader
-    from .recover import recover
+    from lapcam_nodes.bag.reader import BagReader
+    from lapcam_nodes.bag.recover import recover
 
     out = Path(tempfile.mkdtemp(prefix="lapcam-fuzz-recover-")) / "out"
     try:
@@ -759,7 +759,7 @@ def _child(target: str, path: str, mem: int, wfd: int, timeout_s: float) -> None
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
         os.dup2(devnull, 2)  # logging's warnings (one line each) are not the verdict
-        from .schema import BagError
+        from lapcam_nodes.bag.schema import BagError
 
         try:
             outcome = TARGETS[target](path, box)
@@ -956,7 +956,7 @@ def run_campaign(settings: FuzzSettings,
         import rclpy.serialization  # noqa: F401
         import mcap_ros2._dynamic  # noqa: F401
         import lapcam_nodes.bag_player  # noqa: F401
-        from .reader import BagReader  # noqa: F401
+        from lapcam_nodes.bag.reader import BagReader  # noqa: F401
 
         baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         jobs = [(c, t) for c in cases for t in settings.targets]
@@ -1003,7 +1003,7 @@ def summarize(results: list[Result]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m offline.bag.fuzz", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m offline.bag_fuzz", description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=60)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=1)
