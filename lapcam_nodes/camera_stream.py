@@ -19,7 +19,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from lapcam_nodes import topics
 from lapcam_nodes.common import OK, WARN, Health, RateMeter, CAMERA_PARAMS, SENSOR_QOS, declare, resolve_path, run
 from lapcam_nodes.image_codec import camera_info, rgb_to_image, validate_image
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 
 
 class CameraStream(Node):

@@ -6,7 +6,7 @@ import signal
 import sys
 import time
 from collections import deque
-from typing import Callable
+from typing import Callable, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -19,6 +19,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from lapcam_nodes.core.params import REPO_ROOT, resolve_path  # noqa: F401 (re-exported)
+from lapcam_nodes.core.params import coerce, flat_defaults, from_flat
+
+T = TypeVar("T")
 
 #: Camera images and derived per-frame signals: latest wins, never block the source.
 SENSOR_QOS = qos_profile_sensor_data
@@ -50,34 +53,20 @@ def now_sec(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
-def _coerce(name: str, value, default):
-    """Give a parameter its default's type, so `duration:=5` works for a float and a
-    YAML list like [0, 0, -1, 0.07] for a float array; refuse anything else."""
-    try:
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise TypeError
-            return value
-        if isinstance(default, float):
-            return float(value)
-        if isinstance(default, int):
-            if isinstance(value, float) and not value.is_integer():
-                raise TypeError
-            return int(value)
-        if isinstance(default, (list, tuple)) and default and isinstance(default[0], float):
-            return [float(x) for x in value]
-        return value
-    except (TypeError, ValueError):
-        raise ValueError(f"parameter '{name}': {value!r} is not a {type(default).__name__}") from None
-
-
 def declare(node: Node, **defaults) -> dict:
-    """Declare parameters with defaults and return their current values."""
+    """Declare node-level parameters (topics, rates) with defaults and return their values."""
     out = {}
     for name, default in defaults.items():
         node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-        out[name] = _coerce(name, node.get_parameter(name).value, default)
+        out[name] = coerce(name, node.get_parameter(name).value, default)
     return out
+
+
+def declare_params(node: Node, cls: type[T], prefix: str = "") -> T:
+    """Declare every field of a core's settings dataclass as a ROS parameter (its default the
+    dataclass's) and build the settings from what the node was given (-p, params files)."""
+    values = declare(node, **flat_defaults(cls, prefix))
+    return from_flat(cls, values, prefix)
 
 
 def set_realtime_priority(priority: int) -> str:

@@ -48,7 +48,7 @@ from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, Contr
                                           param_defaults, params_from_flat)
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.realtime import DeadlineLoop, GcGuard, LoopSettings, lock_memory, set_thread_fifo
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 
 
 def _locked(fn):

@@ -119,7 +119,7 @@ def write_deformation_example(path: Path, width: int = 320, height: int = 240, q
     import cv2
     import numpy as np
 
-    from sim.camera_model import CameraModel
+    from lapcam_nodes.core.camera import CameraModel
     from sim.procedures import Interaction, _apply_deformation
     from sim.world import SimWorld, WorldConfig
 

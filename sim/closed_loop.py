@@ -19,7 +19,7 @@ from lapcam_nodes.core.params import resolve_path, ros_params
 from lapcam_nodes.core.lens_cleaning import LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 from sim.world import SimWorld, WorldConfig
 
 

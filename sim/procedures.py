@@ -889,7 +889,7 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
     from lapcam_nodes.core.kinematics import ScopeKinematics
     from lapcam_nodes.bag import BagWriter
     from lapcam_nodes.bag.writer import qos_from_rclpy
-    from sim.camera_model import CameraModel
+    from lapcam_nodes.core.camera import CameraModel
     from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
         horizon_roll, strategy_intervals
     from sim.world import REPO_ROOT, SimWorld, WorldConfig

@@ -38,7 +38,7 @@ from lapcam_nodes.common import (CAMERA_PARAMS, OK, RELIABLE_QOS, ROBOT_PARAMS, 
                                  resolve_path)
 from lapcam_nodes.core.braking import brake_step
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 from sim.world import SimWorld, WorldConfig
 
 

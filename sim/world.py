@@ -44,8 +44,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pybullet as pb
 
-from sim import textures
-from sim.camera_model import CameraModel
+from sim import render_camera, textures
+from lapcam_nodes.core.camera import CameraModel
 from sim.robot_description import JOINT_NAMES, ScopeGeometry, write_urdf
 from sim.scenario import Scenario, make_scenario
 
@@ -862,12 +862,12 @@ class SimWorld:
         T = self.camera_pose_matrix()
         fwd = T[:3, 2]
         _, _, rgba, depth, seg = pb.getCameraImage(
-            camera.width, camera.height, camera.view_matrix(T), camera.projection_matrix(),
+            camera.width, camera.height, render_camera.view_matrix(T), render_camera.projection_matrix(camera),
             lightDirection=(-fwd).tolist(), lightColor=[1.0, 0.97, 0.93], lightDistance=1.0, shadow=0,
             lightAmbientCoeff=0.45, lightDiffuseCoeff=0.62, lightSpecularCoeff=0.18,
             renderer=pb.ER_TINY_RENDERER, flags=flags, physicsClientId=self._cid)
         rgb = np.reshape(np.asarray(rgba, dtype=np.uint8), (camera.height, camera.width, 4))[:, :, :3]
-        depth_m = camera.depth_from_buffer(np.reshape(np.asarray(depth, dtype=np.float32), (camera.height, camera.width)))
+        depth_m = render_camera.depth_from_buffer(camera, np.reshape(np.asarray(depth, dtype=np.float32), (camera.height, camera.width)))
         return rgb, depth_m, seg
 
     def _light(self, rgb: np.ndarray, depth_m: np.ndarray, camera: CameraModel) -> np.ndarray:
@@ -901,7 +901,7 @@ class SimWorld:
         p_cam = R.T @ (tip - c)
         uv = self.camera.project(p_cam)
         occluded = self._tissue_between(c, tip)
-        in_view = bool(present and p_cam[2] > self.camera.near and self.camera.in_image(uv) and not occluded)
+        in_view = bool(present and p_cam[2] > self.camera.near_clip and self.camera.in_image(uv) and not occluded)
         return p_cam, uv, occluded, in_view
 
     def working_distance(self, max_range: float = 0.5) -> float:

@@ -12,7 +12,7 @@ import yaml
 from lapcam_nodes.core.controller import (MODE_CLEANING, MODE_ESTOP, MODE_FAULT, MODE_HOLD, MODE_TRACKING,
                                           ControllerCore, ControllerParams)
 from lapcam_nodes.core.kinematics import ScopeKinematics
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 
 pytestmark = pytest.mark.timeout(120)
 ROBOT = yaml.safe_load(Path("config/robot.yaml").read_text())["/**"]["ros__parameters"]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lapcam_nodes.core import view_quality as vq
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter, deform_tissue
 from sim.expert import (STRATEGIES, ExpertLaw, ExpertOperator, ExpertParams, Observation,
                         controller_params_from_yaml)

@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from sim.camera_model import CameraModel
+from lapcam_nodes.core.camera import CameraModel
 from sim.scenario import SCENARIOS, make_scenario
 from sim.world import DEFAULT_CAMERA_YAML, SimWorld, WorldConfig, _matrix_from_quat
 
@@ -34,7 +34,7 @@ def test_camera_model_intrinsics_and_params():
     import yaml
 
     cam = CameraModel.from_params(yaml.safe_load(open(DEFAULT_CAMERA_YAML)))
-    assert (cam.width, cam.height, cam.vertical_fov_deg, cam.near, cam.far) == (640, 480, 60.0, 0.002, 0.6)
+    assert (cam.width, cam.height, cam.vertical_fov_deg, cam.near_clip, cam.far_clip) == (640, 480, 60.0, 0.002, 0.6)
     f = 240.0 / math.tan(math.radians(30.0))
     assert np.allclose(cam.K, [[f, 0, 320], [0, f, 240], [0, 0, 1]])
     assert np.allclose(cam.project([0.0, 0.0, 1.0]), [320, 240])

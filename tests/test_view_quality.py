@@ -364,7 +364,7 @@ SIM_W, SIM_H, SIM_FPS = 320, 240, 30.0
 @pytest.fixture(scope="module")
 def still_sim_frames() -> list[np.ndarray]:
     """3.6 s of the real renderer with the camera at rest (dwell scenario: the tool moves a little)."""
-    from sim.camera_model import CameraModel
+    from lapcam_nodes.core.camera import CameraModel
     from sim.world import SimWorld, WorldConfig
 
     w = SimWorld(WorldConfig.from_yaml(camera=CameraModel(SIM_W, SIM_H), scenario="dwell", texture_size=512,
