@@ -2,7 +2,7 @@
 # swapping the sim for the real arm is a change of parameters, not of code.
 /**:
   ros__parameters:
-    urdf_path: sim/urdf/er7pro_scope.urdf       # relative to the repository root, or absolute
+    urdf_path: lapcam_nodes/description/urdf/er7pro_scope.urdf       # relative to the repository root, or absolute
     joint_names: [joint1, joint2, joint3, joint4, joint5, joint6, joint7]
     scope_base_frame: scope_base                # p_i (proximal end of the shaft)
     scope_tip_frame: scope_tip                  # p_{i+1} (distal end)

@@ -36,7 +36,7 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 #: config/robot.yaml keys, shared by the simulator, the controller and the supervisor.
 ROBOT_PARAMS = dict(
-    urdf_path="sim/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
+    urdf_path="lapcam_nodes/description/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
     scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
     scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
     initial_joint_positions=[0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])

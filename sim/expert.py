@@ -65,6 +65,7 @@ from lapcam_nodes.core.controller import ControllerParams
 from lapcam_nodes.core.ibvs import (IbvsRcmGains, LawOutput, damped_pinv, interaction_matrix, pixel_to_normalized,
                                     rcm_jacobian, rcm_point)
 from lapcam_nodes.core.safety_filter import SafetyLimits
+from lapcam_nodes.description import DEFAULT_URDF
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,7 +88,7 @@ def controller_params_from_yaml(path: str | Path | None = None, **overrides: Any
     planes = [(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws) - len(ws) % 4, 4)]
     k_rcm = tuple(p.get("k_rcm", (5.0, 5.0, 5.0)))
     limits = SafetyLimits(workspace=planes, k_rcm=k_rcm,
-                          urdf_path=str(REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"),
+                          urdf_path=str(DEFAULT_URDF),
                           **{k: v for k, v in lim.items() if k in SafetyLimits.__dataclass_fields__})
     gkw = {k: p[k] for k in IbvsRcmGains.__dataclass_fields__ if k in p and k not in ("k_f", "k_rcm")}
     gains = IbvsRcmGains(k_f=tuple(p.get("k_f", (1.5, 1.5))), k_rcm=k_rcm, **gkw)

@@ -46,14 +46,13 @@ import pybullet as pb
 
 from sim import render_camera, textures
 from lapcam_nodes.core.camera import CameraModel
-from sim.robot_description import JOINT_NAMES, ScopeGeometry, write_urdf
+from lapcam_nodes.description import DEFAULT_URDF, JOINT_NAMES, URDF_30DEG, ScopeGeometry, write_urdf
 from sim.scenario import Scenario, make_scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_ROBOT_YAML = REPO_ROOT / "config" / "robot.yaml"
 DEFAULT_CAMERA_YAML = REPO_ROOT / "config" / "camera.yaml"
-_PREBUILT_URDF = {0.0: REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf",
-                  30.0: REPO_ROOT / "sim" / "urdf" / "er7pro_scope_30deg.urdf"}
+_PREBUILT_URDF = {0.0: DEFAULT_URDF, 30.0: URDF_30DEG}
 
 # Instrument colours (RGB 0..1; rendered values vary with shading, roughly x0.5..1.05).
 SHAFT_RGBA = (0.07, 0.07, 0.08, 1.0)

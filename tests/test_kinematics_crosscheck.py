@@ -11,10 +11,10 @@ import pinocchio as pin
 import pybullet as pb
 import pytest
 
-from sim.robot_description import JOINT_NAMES, joint_limits
+from lapcam_nodes.description import JOINT_NAMES, joint_limits
 from sim.world import REPO_ROOT
 
-URDFS = ["sim/urdf/er7pro_scope.urdf", "sim/urdf/er7pro_scope_30deg.urdf"]
+URDFS = ["lapcam_nodes/description/urdf/er7pro_scope.urdf", "lapcam_nodes/description/urdf/er7pro_scope_30deg.urdf"]
 FRAMES = ["scope_base", "scope_tip", "camera_optical"]
 N_CONFIGS = 60
 TOL = 1e-9

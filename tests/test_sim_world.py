@@ -221,7 +221,7 @@ def test_from_yaml_and_view_angle():
     finally:
         w.close()
     with pytest.raises(ValueError, match="tilted"):
-        SimWorld(WorldConfig.from_yaml(view_angle_deg=0.0, urdf_path="sim/urdf/er7pro_scope_30deg.urdf"))
+        SimWorld(WorldConfig.from_yaml(view_angle_deg=0.0, urdf_path="lapcam_nodes/description/urdf/er7pro_scope_30deg.urdf"))
 
 
 # --------------------------------------------------------------------------- scenarios

@@ -22,8 +22,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_URDF = REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"
+from lapcam_nodes.core.params import resolve_path
+from lapcam_nodes.description import DEFAULT_URDF
 
 
 class ScopeKinematics:
@@ -37,9 +37,7 @@ class ScopeKinematics:
     def __init__(self, urdf_path: str | Path = DEFAULT_URDF, joint_names: Sequence[str] | None = None,
                  base_frame: str = "scope_base", tip_frame: str = "scope_tip",
                  camera_frame: str = "camera_optical"):
-        path = Path(urdf_path)
-        if not path.is_absolute() and not path.exists():
-            path = REPO_ROOT / path
+        path = resolve_path(urdf_path)
         model = pin.buildModelFromUrdf(str(path))
         model_joints = [model.names[i] for i in range(1, model.njoints)]
         if joint_names is not None:

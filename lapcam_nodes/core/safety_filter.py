@@ -78,8 +78,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_URDF = REPO_ROOT / "sim" / "urdf" / "er7pro_scope.urdf"
+from lapcam_nodes.core.params import resolve_path
+from lapcam_nodes.description import DEFAULT_URDF
+
 _INF = 1e30  # OSQP's infinity (daqp's too)
 QP_SOLVERS = ("daqp", "osqp")
 _DAQP_EQUALITY = 5   # daqp sense flag: active + immutable
@@ -92,9 +93,7 @@ def urdf_joint_limits(urdf_path: str | Path = DEFAULT_URDF,
     Plain XML parsing so that SafetyLimits() has URDF defaults without building a
     Pinocchio model.
     """
-    path = Path(urdf_path)
-    if not path.is_absolute() and not path.exists():
-        path = REPO_ROOT / path
+    path = resolve_path(urdf_path)
     joints = {}
     order = []
     for j in ET.parse(path).getroot().iter("joint"):

@@ -102,7 +102,10 @@ def write_urdf(path: str | Path, scope: ScopeGeometry = ScopeGeometry()) -> Path
     return path
 
 
-DEFAULT_URDF = Path(__file__).with_name("urdf") / "er7pro_scope.urdf"
+URDF_DIR = Path(__file__).with_name("urdf")
+#: The shipped arm + 0-degree scope (and its 30-degree sibling), written by write_urdf.
+DEFAULT_URDF = URDF_DIR / "er7pro_scope.urdf"
+URDF_30DEG = URDF_DIR / "er7pro_scope_30deg.urdf"
 
 if __name__ == "__main__":
     import argparse
