@@ -17,7 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from lapcam_nodes import topics
-from lapcam_nodes.common import OK, WARN, Health, RateMeter, CAMERA_PARAMS, SENSOR_QOS, declare, resolve_path, run
+from lapcam_nodes.common import OK, WARN, Health, RateMeter, SENSOR_QOS, declare, declare_params, resolve_path, run
 from lapcam_nodes.image_codec import camera_info, rgb_to_image, validate_image
 from lapcam_nodes.core.camera import CameraModel
 
@@ -27,10 +27,10 @@ class CameraStream(Node):
         super().__init__("camera_stream")
         p = declare(self, source="topic", input_topic="/sim/camera/image_raw", video_path="",
                     device_index=0, fps=0.0, loop=False, resize=False,
-                    **CAMERA_PARAMS, image_topic=topics.IMAGE, camera_info_topic=topics.CAMERA_INFO)
+                    image_topic=topics.IMAGE, camera_info_topic=topics.CAMERA_INFO)
         self.p = p
-        self.size = (int(p["width"]), int(p["height"]))
-        self.K = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"]).K
+        self.camera = declare_params(self, CameraModel)
+        self.size = (self.camera.width, self.camera.height)
         self.image_pub = self.create_publisher(Image, p["image_topic"], SENSOR_QOS)
         self.info_pub = self.create_publisher(CameraInfo, p["camera_info_topic"], SENSOR_QOS)
         self.published = 0
@@ -56,8 +56,8 @@ class CameraStream(Node):
             raise ValueError(f"source must be topic, video or device, not '{p['source']}'")
 
     def _publish(self, msg: Image):
-        info = camera_info(self.K, *self.size, msg.header.stamp, self.p["frame_id"])
-        msg.header.frame_id = self.p["frame_id"]
+        info = camera_info(self.camera.K, *self.size, msg.header.stamp, self.camera.frame_id)
+        msg.header.frame_id = self.camera.frame_id
         self.image_pub.publish(msg)
         self.info_pub.publish(info)
         self.published += 1
@@ -89,7 +89,7 @@ class CameraStream(Node):
                 return
             bgr = cv2.resize(bgr, self.size, interpolation=cv2.INTER_AREA)
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-        self._publish(rgb_to_image(rgb, self.get_clock().now().to_msg(), self.p["frame_id"]))
+        self._publish(rgb_to_image(rgb, self.get_clock().now().to_msg(), self.camera.frame_id))
 
     def close(self):
         if self.cap is not None:

@@ -19,7 +19,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from lapcam_nodes.core.params import REPO_ROOT, resolve_path  # noqa: F401 (re-exported)
+from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.params import coerce, flat_defaults, from_flat
+from lapcam_nodes.description import RobotConfig
 
 T = TypeVar("T")
 
@@ -35,14 +37,9 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 
 #: config/robot.yaml keys, shared by the simulator, the controller and the supervisor.
-ROBOT_PARAMS = dict(
-    urdf_path="lapcam_nodes/description/urdf/er7pro_scope.urdf", joint_names=[f"joint{i}" for i in range(1, 8)],
-    scope_base_frame="scope_base", scope_tip_frame="scope_tip", camera_frame="camera_optical",
-    scope_length=0.38, trocar_xyz=[0.65, 0.0, 0.15], lambda_initial=0.55,
-    initial_joint_positions=[0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])
+ROBOT_PARAMS = flat_defaults(RobotConfig)
 #: config/camera.yaml keys (the renderer, camera_stream's CameraInfo and the controller's K).
-CAMERA_PARAMS = dict(width=640, height=480, vertical_fov_deg=60.0, near_clip=0.002, far_clip=0.6,
-                     frame_id="camera_optical")
+CAMERA_PARAMS = flat_defaults(CameraModel)
 
 
 def stamp_to_sec(stamp) -> float:

@@ -19,6 +19,7 @@ starts); the controller holds the arm, and the sequence goes on after "resume".
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -31,45 +32,32 @@ from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ViewQuality
 from lapcam_nodes import topics
-from lapcam_nodes.common import (DIAGNOSTICS_TOPIC, ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN,
-                                 Health, RateMeter, declare, diagnostic_values, now_sec, resolve_path, run)
+from lapcam_nodes.common import (DIAGNOSTICS_TOPIC, ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, WARN, Health,
+                                 RateMeter, declare, declare_params, diagnostic_values, now_sec, resolve_path, run)
 from lapcam_nodes.core import cleaning as cl
 from lapcam_nodes.core.lens_cleaning import CleaningOutput, LensCleaningCore
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.view_quality import ViewQualityParams
+from lapcam_nodes.description import RobotConfig
 from lapcam_nodes.image_codec import image_to_rgb
 
 
 class LensCleaningSupervisor(Node):
     def __init__(self):
         super().__init__("lens_cleaning_supervisor")
-        d = cl.CleaningParams()
+        robot = declare_params(self, RobotConfig)
+        cleaning = replace(declare_params(self, cl.CleaningParams), scope_length_m=robot.scope_length)
+        quality = declare_params(self, ViewQualityParams, "view_quality.")
         p = declare(
-            self,
-            **ROBOT_PARAMS,
-            trigger_hold_s=d.trigger_hold_s, retract_lambda=d.retract_lambda,
-            retract_tolerance=d.retract_tolerance, retract_timeout_s=d.retract_timeout_s,
-            wait_timeout_s=d.wait_timeout_s, reinsert_timeout_s=d.reinsert_timeout_s,
-            restore_timeout_s=d.restore_timeout_s,
-            restore_pos_tol_m=d.restore_pos_tol_m, restore_ang_tol_deg=d.restore_ang_tol_deg,
-            verify_s=d.verify_s, verify_timeout_s=d.verify_timeout_s, max_attempts=d.max_attempts,
-            update_rate=20.0, image_topic=topics.IMAGE, joint_states_topic=topics.JOINT_STATES,
+            self, update_rate=20.0, image_topic=topics.IMAGE, joint_states_topic=topics.JOINT_STATES,
             quality_topic=topics.VIEW_QUALITY, state_topic=topics.CLEANING_STATE,
             request_topic=topics.CLEANING_REQUEST, voice_hold_topic=topics.VOICE_HOLD,
             controller_name="/ibvs_rcm_controller")
-        kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), p["joint_names"], p["scope_base_frame"],
-                              p["scope_tip_frame"], p["camera_frame"])
-        self.core = LensCleaningCore(cl.CleaningParams(
-            trigger_hold_s=p["trigger_hold_s"], retract_lambda=p["retract_lambda"],
-            retract_tolerance=p["retract_tolerance"], retract_timeout_s=p["retract_timeout_s"],
-            wait_timeout_s=p["wait_timeout_s"], reinsert_timeout_s=p["reinsert_timeout_s"],
-            restore_timeout_s=p["restore_timeout_s"],
-            scope_length_m=p["scope_length"], restore_pos_tol_m=p["restore_pos_tol_m"],
-            restore_ang_tol_deg=p["restore_ang_tol_deg"], verify_s=p["verify_s"],
-            verify_timeout_s=p["verify_timeout_s"], max_attempts=int(p["max_attempts"])), kin, p["trocar_xyz"],
-            ViewQualityParams())
+        kin = ScopeKinematics(str(resolve_path(robot.urdf_path)), robot.joint_names, robot.scope_base_frame,
+                              robot.scope_tip_frame, robot.camera_frame)
+        self.core = LensCleaningCore(cleaning, kin, robot.trocar_xyz, quality)
         self.sup = self.core.sup
-        self.joint_names = list(p["joint_names"])
+        self.joint_names = list(robot.joint_names)
         self.q: np.ndarray | None = None
         self.confirmed = False
         self.last_state = -1

@@ -41,7 +41,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int16MultiArray, String, UInt8MultiArray
 
 from lapcam_nodes import topics
-from lapcam_nodes.common import OK, RELIABLE_QOS, Health, RateMeter, declare, run
+from lapcam_nodes.common import OK, RELIABLE_QOS, Health, RateMeter, declare, declare_params, run
 from lapcam_nodes.core.asr import AsrParams, CommandRecognizer, EndpointerParams, EnergyEndpointer
 
 AUDIO_TOPIC = "/lapcam/voice/audio"
@@ -54,9 +54,9 @@ class SpeechAudio(Node):
         p = declare(self, audio_topic=AUDIO_TOPIC, audio_encoding="int16", sample_rate=16000,
                     utterance_per_message=False, text_topic=topics.VOICE_TEXT, asr_topic=ASR_TOPIC,
                     microphone=False, microphone_device="", audio_qos_depth=200, max_pending=4,
-                    max_message_s=30.0, min_confidence=AsrParams.min_confidence,
-                    gap_at_half=AsrParams.gap_at_half, max_utterance_s=AsrParams.max_utterance_s,
-                    end_silence_s=EndpointerParams.end_silence_s, start_db=EndpointerParams.start_db)
+                    max_message_s=30.0)
+        asr = declare_params(self, AsrParams, "asr.")
+        endpointer = declare_params(self, EndpointerParams, "endpointer.")
         if p["audio_encoding"] not in ("int16", "uint8"):
             raise ValueError(f"audio_encoding must be 'int16' or 'uint8', got {p['audio_encoding']!r}")
         self.rate = int(p["sample_rate"])
@@ -65,11 +65,8 @@ class SpeechAudio(Node):
         self.per_message = bool(p["utterance_per_message"])
         self.max_message_samples = int(float(p["max_message_s"]) * self.rate)
         t0 = time.monotonic()
-        self.recognizer = CommandRecognizer(AsrParams(min_confidence=float(p["min_confidence"]),
-                                                      gap_at_half=float(p["gap_at_half"]),
-                                                      max_utterance_s=float(p["max_utterance_s"])))
-        self.endpointer = EnergyEndpointer(self.rate, EndpointerParams(end_silence_s=float(p["end_silence_s"]),
-                                                                       start_db=float(p["start_db"])))
+        self.recognizer = CommandRecognizer(asr)
+        self.endpointer = EnergyEndpointer(self.rate, endpointer)
         self._ep_lock = threading.Lock()
         self._odd_byte = b""
         self.text_pub = self.create_publisher(String, p["text_topic"], RELIABLE_QOS)

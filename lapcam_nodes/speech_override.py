@@ -21,7 +21,7 @@ from std_msgs.msg import Bool, String
 
 from lapcam_msgs.msg import DirectionCommand
 from lapcam_nodes import topics
-from lapcam_nodes.common import (DIAGNOSTICS_TOPIC, LATCHED_QOS, OK, RELIABLE_QOS, WARN, Health, declare,
+from lapcam_nodes.common import (DIAGNOSTICS_TOPIC, LATCHED_QOS, OK, RELIABLE_QOS, WARN, Health, declare, declare_params,
                                  diagnostic_values, run)
 from lapcam_nodes.core.voice_commands import VoiceCommand, VoiceParams, parse_command
 
@@ -29,11 +29,11 @@ from lapcam_nodes.core.voice_commands import VoiceCommand, VoiceParams, parse_co
 class SpeechOverride(Node):
     def __init__(self):
         super().__init__("speech_override")
-        p = declare(self, direction_ttl_s=2.0, max_len=80, text_topic=topics.VOICE_TEXT,
+        self.params = declare_params(self, VoiceParams)
+        p = declare(self, text_topic=topics.VOICE_TEXT,
                     override_topic=topics.VOICE_OVERRIDE, hold_topic=topics.VOICE_HOLD,
                     feedback_topic=topics.VOICE_FEEDBACK, cleaning_request_topic=topics.CLEANING_REQUEST,
                     controller_name="/ibvs_rcm_controller")
-        self.params = VoiceParams(direction_ttl_s=p["direction_ttl_s"], max_len=int(p["max_len"]))
         self.dir_pub = self.create_publisher(DirectionCommand, p["override_topic"], RELIABLE_QOS)
         self.hold_pub = self.create_publisher(Bool, p["hold_topic"], LATCHED_QOS)
         self.feedback_pub = self.create_publisher(String, p["feedback_topic"], RELIABLE_QOS)

@@ -15,7 +15,7 @@ from sensor_msgs.msg import Image
 
 from lapcam_msgs.msg import ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import OK, SENSOR_QOS, WARN, Health, RateMeter, declare, run, stamp_to_sec
+from lapcam_nodes.common import OK, SENSOR_QOS, WARN, Health, RateMeter, declare, declare_params, run, stamp_to_sec
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
 from lapcam_nodes.image_codec import image_to_rgb
 
@@ -24,7 +24,7 @@ class ToolTrackerNode(Node):
     def __init__(self):
         super().__init__("tool_tracker")
         p = declare(self, image_topic=topics.IMAGE, tool_topic=topics.TOOL_TIP)
-        self.tracker = ToolTipTracker(TrackerParams())
+        self.tracker = ToolTipTracker(declare_params(self, TrackerParams, "tracker."))
         self.pub = self.create_publisher(ToolObservation, p["tool_topic"], SENSOR_QOS)
         self.create_subscription(Image, p["image_topic"], self.on_image, SENSOR_QOS)
         self.frames, self.visible, self.rejected = RateMeter(), RateMeter(), 0

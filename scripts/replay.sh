@@ -91,7 +91,7 @@ fi
 if [ -z "$PREFIX" ]; then  # outputs under their own names: do not also play the recorded ones
   EXCLUDE="${EXCLUDE:+$EXCLUDE,}/lapcam/tool_tip,/lapcam/controller/status"
 fi
-start_node tool_tracker lapcam_nodes.tool_tracker_node "${SIMT[@]}" -p tool_topic:="$TOOL"
+start_node tool_tracker lapcam_nodes.tool_tracker_node --params-file config/tracker.yaml "${SIMT[@]}" -p tool_topic:="$TOOL"
 start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller --params-file config/robot.yaml \
   "${CAMERA[@]}" --params-file config/controller.yaml "${SIMT[@]}" \
   -p tool_topic:="$TOOL" -p status_topic:="$STATUS" -p command_topic:="$CMD" "$@"

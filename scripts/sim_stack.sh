@@ -27,7 +27,7 @@ trap stop_nodes EXIT INT TERM
 SIMT=(-p use_sim_time:=true)
 ROBOT=(--params-file config/robot.yaml)
 start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
-start_node tool_tracker lapcam_nodes.tool_tracker_node "${SIMT[@]}"
+start_node tool_tracker lapcam_nodes.tool_tracker_node --params-file config/tracker.yaml "${SIMT[@]}"
 start_node speech_override lapcam_nodes.speech_override --params-file config/speech.yaml
 start_node lens_cleaning_supervisor lapcam_nodes.lens_cleaning_supervisor "${ROBOT[@]}" \
   --params-file config/supervisor.yaml "${SIMT[@]}"

@@ -34,7 +34,7 @@ from std_msgs.msg import Float64MultiArray
 
 from lapcam_msgs.msg import SimTruth
 from lapcam_nodes import topics
-from lapcam_nodes.common import (CAMERA_PARAMS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare,
+from lapcam_nodes.common import (OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare, declare_params,
                                  resolve_path)
 from lapcam_nodes.core.braking import brake_step
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
@@ -52,7 +52,7 @@ class SimNode(Node):
         super().__init__("sim")
         p = declare(
             self,
-            **ROBOT_PARAMS, **CAMERA_PARAMS,
+            **ROBOT_PARAMS,
             scenario="sweep", seed=0, view_angle_deg=0.0, duration=0.0,
             physics_rate=100.0, camera_rate=30.0, use_wall_time=False, lockstep=True,
             lockstep_timeout=0.5, command_timeout=0.02, watchdog_decel=2.0, publish_truth=True,
@@ -62,7 +62,7 @@ class SimNode(Node):
             startup_timeout=30.0,
         )
         self.p = p
-        self.cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
+        self.cam = declare_params(self, CameraModel)     # rendered with exactly this K (any cx, cy)
         cfg = WorldConfig(
             urdf_path=str(resolve_path(p["urdf_path"])), joint_names=list(p["joint_names"]),
             initial_q=list(p["initial_joint_positions"]), trocar_xyz=list(p["trocar_xyz"]),

@@ -473,7 +473,7 @@ def test_lens_cleaned_forgets_the_blob(still_sim_frames) -> None:
 @pytest.mark.timeout(60)
 def test_supervisor_yaml_documents_the_defaults() -> None:
     """config/supervisor.yaml's view_quality section is what the node and the parser run with."""
-    from lapcam_nodes.core.params import ros_params
+    from lapcam_nodes.core.params import from_flat, ros_params
 
     flat = ros_params(ROOT / "config" / "supervisor.yaml")
     keys = [k for k in flat if k.startswith("view_quality.")]
@@ -481,8 +481,8 @@ def test_supervisor_yaml_documents_the_defaults() -> None:
     d = ViewQualityParams()
     for k in keys:
         assert flat[k] == getattr(d, k.split(".", 1)[1]), k
-    assert vq.params_from_flat(flat) == d
+    assert from_flat(ViewQualityParams, flat, "view_quality.") == d
     with pytest.raises(ValueError, match="unknown"):
-        vq.params_from_flat({"view_quality.tau_count": 0.1})
+        from_flat(ViewQualityParams, {"view_quality.tau_count": 0.1}, "view_quality.")
     with pytest.raises(ValueError):
         ViewQualityParams(tau_report=0.2, tau_cont=0.13)

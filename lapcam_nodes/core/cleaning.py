@@ -45,10 +45,12 @@ base), as geometry_msgs uses them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+
+from lapcam_nodes.description import SCOPE_LENGTH
 
 __all__ = [
     "IDLE", "RETRACTING", "WAITING", "REINSERTING", "RESTORING", "VERIFYING", "FAILED",
@@ -77,7 +79,8 @@ class CleaningParams:
     retract_tolerance: float = 0.01    # lambda units
     retract_timeout_s: float = 15.0    # retraction not reached -> FAILED
     wait_timeout_s: float = 10.0       # cleaning assumed done after this long in WAITING
-    scope_length_m: float = 0.38       # converts the reinsertion tolerance to lambda
+    #: converts the reinsertion tolerance to lambda; the robot's (config/robot.yaml), not a parameter here
+    scope_length_m: float = field(default=SCOPE_LENGTH, metadata={"ros": False})
     reinsert_tolerance_m: float = 0.002  # 2 mm of shaft travel
     reinsert_timeout_s: float = 15.0
     restore_pos_tol_m: float = 0.002   # 2 mm

@@ -122,7 +122,6 @@ __all__ = [
     "visibility",
     "visibility_score",
     "degraded_cells",
-    "params_from_flat",
 ]
 
 CLEAR, MILD, SEVERE, CONTAMINATED = 0, 1, 2, 3
@@ -247,22 +246,6 @@ class ViewQualitySample:
 
 
 _DEFAULT = ViewQualityParams()
-
-
-def params_from_flat(flat: dict, prefix: str = "view_quality.") -> ViewQualityParams:
-    """ViewQualityParams from flat ROS parameters (``view_quality.tau_cont``: the
-    ``view_quality`` section of config/supervisor.yaml); other keys are ignored, an
-    unknown ``view_quality.*`` name raises ValueError."""
-    names = ViewQualityParams.__dataclass_fields__
-    kw = {}
-    for key, v in flat.items():
-        if not key.startswith(prefix):
-            continue
-        name = key[len(prefix):]
-        if name not in names:
-            raise ValueError(f"unknown view-quality parameter {key!r}")
-        kw[name] = tuple(v) if isinstance(v, list) else v
-    return ViewQualityParams(**kw)
 
 
 def _checked(img: object) -> np.ndarray:

@@ -16,10 +16,12 @@ Frames the rest of lapcam relies on:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
+#: m, p_i to p_{i+1}: the shaft of the shipped scope (the one place this number is written).
+SCOPE_LENGTH = 0.38
 # Joint origins along z (m), axes and limits (rad) from the public description.
 _JOINT_Z = (0.0, 0.404, 0.23744, 0.15550, 0.22045, 0.14513, 0.25091)
 _JOINT_AXIS = ("z", "y", "z", "y", "z", "y", "z")
@@ -32,7 +34,7 @@ _LINK_MASS = (4.0, 3.5, 3.0, 2.5, 2.0, 1.5, 1.0, 0.5)
 class ScopeGeometry:
     """Rigid laparoscope carried by the flange."""
 
-    shaft_length: float = 0.38   # m, p_i to p_{i+1}
+    shaft_length: float = SCOPE_LENGTH
     shaft_radius: float = 0.005  # 10 mm scope
     adapter_length: float = 0.04  # m, flange to proximal end of the shaft
     view_angle_deg: float = 0.0   # 0 or 30 degree optics
@@ -103,6 +105,30 @@ def write_urdf(path: str | Path, scope: ScopeGeometry = ScopeGeometry()) -> Path
 
 
 URDF_DIR = Path(__file__).with_name("urdf")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The arm, its scope and the trocar (config/robot.yaml): what the simulator, the controller
+    and the supervisor share, so swapping the sim for the real arm is a change of parameters."""
+
+    urdf_path: str = "lapcam_nodes/description/urdf/er7pro_scope.urdf"   # relative to the checkout, or absolute
+    joint_names: tuple[str, ...] = JOINT_NAMES
+    scope_base_frame: str = "scope_base"       # p_i, proximal end of the shaft
+    scope_tip_frame: str = "scope_tip"         # p_{i+1}, distal end
+    camera_frame: str = "camera_optical"       # z out of the lens, x right, y down
+    scope_length: float = SCOPE_LENGTH         # m
+    trocar_xyz: tuple[float, float, float] = (0.65, 0.0, 0.15)     # m, robot base frame
+    lambda_initial: float = 0.55               # penetration ratio at the home pose
+    #: home pose: the scope through the trocar at lambda_initial, 22 degrees from vertical
+    initial_joint_positions: tuple[float, ...] = (0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0)
+
+    def __post_init__(self):
+        if len(self.initial_joint_positions) != len(self.joint_names):
+            raise ValueError(f"{len(self.initial_joint_positions)} initial joint positions for "
+                             f"{len(self.joint_names)} joints")
+        if not (0.0 < self.lambda_initial < 1.0 and self.scope_length > 0):
+            raise ValueError("lambda_initial must be in (0, 1) and scope_length positive")
 #: The shipped arm + 0-degree scope (and its 30-degree sibling), written by write_urdf.
 DEFAULT_URDF = URDF_DIR / "er7pro_scope.urdf"
 URDF_30DEG = URDF_DIR / "er7pro_scope_30deg.urdf"
