@@ -2,11 +2,14 @@
 # The controller alone, in wall time, against a running arm driver (or any node set that
 # publishes /joint_states, /camera/camera_info and /lapcam/tool_tip). Extra arguments are
 # ROS arguments for the controller, e.g. -p command_interface:=position.
-# Uses the caller's ROS_DOMAIN_ID (ROS default 0) and localhost-only discovery unless changed.
+# Uses the caller's ROS_DOMAIN_ID, else that of your running stack, else the ROS default 0;
+# localhost-only discovery unless changed.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 . scripts/setup_env.sh
-echo "[lapcam] ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}"
+. scripts/lib.sh
+use_stack
+echo "[lapcam] discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}"
 exec python -m lapcam_nodes.ibvs_rcm_controller --ros-args --params-file config/robot.yaml \
   --params-file config/camera.yaml --params-file config/controller.yaml "$@"

@@ -36,3 +36,42 @@ pick_domain() {
   fi
   echo "[lapcam] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE} (profile $FASTRTPS_DEFAULT_PROFILES_FILE)"
 }
+
+# A running stack is registered (domain id, pid) in a directory only this user can read, so the
+# command scripts (say, record, replay, controller_only) reach it without the user copying a
+# domain id; two stacks still get two private domains and never hear each other.
+LAPCAM_RUN_DIR="${LAPCAM_RUN_DIR:-${XDG_RUNTIME_DIR:-${TMPDIR:-/tmp}}/lapcam-$(id -u)}"
+
+register_stack() {   # register_stack WHAT: call after pick_domain, in the stack's own shell
+  mkdir -p "$LAPCAM_RUN_DIR" && chmod 700 "$LAPCAM_RUN_DIR"
+  LAPCAM_STACK_FILE="$LAPCAM_RUN_DIR/stack-$ROS_DOMAIN_ID"
+  printf 'ROS_DOMAIN_ID=%s\nLAPCAM_STACK_PID=%s\nLAPCAM_STACK_WHAT=%s\n' "$ROS_DOMAIN_ID" "$$" "$1" \
+    > "$LAPCAM_STACK_FILE"
+}
+
+unregister_stack() { [ -z "${LAPCAM_STACK_FILE:-}" ] || rm -f "$LAPCAM_STACK_FILE"; }
+
+# use_stack: the caller's ROS_DOMAIN_ID if set, else that of this user's newest running stack.
+use_stack() {
+  if [ -n "${ROS_DOMAIN_ID:-}" ]; then
+    echo "[lapcam] ROS_DOMAIN_ID=$ROS_DOMAIN_ID (set by you)" >&2; return 0
+  fi
+  local f pid newest="" running=0
+  for f in "$LAPCAM_RUN_DIR"/stack-*; do
+    [ -f "$f" ] || continue
+    pid=$(sed -n 's/^LAPCAM_STACK_PID=//p' "$f")
+    if [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; then
+      running=$((running + 1))
+      if [ -z "$newest" ] || [ "$f" -nt "$newest" ]; then newest=$f; fi
+    else
+      rm -f "$f"      # its stack is gone
+    fi
+  done
+  if [ -z "$newest" ]; then
+    echo "[lapcam] no lapcam stack of yours is running: ROS_DOMAIN_ID=0 (the ROS default)" >&2; return 0
+  fi
+  ROS_DOMAIN_ID=$(sed -n 's/^ROS_DOMAIN_ID=//p' "$newest"); export ROS_DOMAIN_ID
+  local what; what=$(sed -n 's/^LAPCAM_STACK_WHAT=//p' "$newest")
+  echo "[lapcam] talking to $what on ROS_DOMAIN_ID=$ROS_DOMAIN_ID (pid $(sed -n 's/^LAPCAM_STACK_PID=//p' "$newest"))$(
+    [ "$running" -gt 1 ] && echo "; $running stacks running, the newest chosen: export ROS_DOMAIN_ID to pick another")" >&2
+}

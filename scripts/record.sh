@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Record topics to a rosbag2-compatible MCAP bag (zstd chunks) until Ctrl-C / SIGTERM.
 #   scripts/record.sh OUT_DIR [TOPIC ...] [--sim-time] [--exclude REGEX] [-- extra recorder ros-args]
-# No topics (or "all") records every topic that appears. Uses the caller's
-# ROS_DOMAIN_ID (ROS default 0 when unset) and localhost-only DDS from setup_env.sh.
+# No topics (or "all") records every topic that appears. Records your running stack
+# (sim_stack.sh, replay.sh --stack) unless you set ROS_DOMAIN_ID; localhost-only DDS.
 # After a hard kill: python -m lapcam_nodes.bag.cli recover OUT_DIR OUT_DIR.recovered
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -25,6 +25,8 @@ done
 plist() { local out="" x; for x in "$@"; do out+="${out:+, }'$x'"; done; echo "[$out]"; }
 cd "$ROOT"
 . scripts/setup_env.sh
-echo "[lapcam] recording $(plist "${TOPICS[@]}") to $OUT (ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0})" >&2
+. scripts/lib.sh
+use_stack
+echo "[lapcam] recording $(plist "${TOPICS[@]}") to $OUT" >&2
 exec python -m lapcam_nodes.bag_recorder --ros-args -p output:="$OUT" \
   -p topics:="$(plist "${TOPICS[@]}")" -p exclude:="$(plist "${EXCLUDE[@]}")" "${EXTRA[@]}"

@@ -13,7 +13,8 @@
 #                   camera topic), their outputs under PREFIX (default /replay), e.g.
 #                   /replay/lapcam/controller/status, /replay/velocity_controller/commands
 #  --record OUT     with --stack: record the stack's outputs (+ /clock) to bag OUT, sim time
-# Uses the caller's ROS_DOMAIN_ID (ROS default 0 when unset); localhost-only DDS.
+# Without --stack: into your running stack (or your ROS_DOMAIN_ID); with --stack: a private
+# domain of its own, which say.sh and record.sh then find. Localhost-only DDS.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -54,9 +55,9 @@ cd "$ROOT"
 $WITH_COMMANDS || EXCLUDE="${EXCLUDE:+$EXCLUDE,}$COMMAND_TOPICS"
 PLAYER=(-p bag:="$BAG" -p rate:="$RATE" -p start_offset:="$START" -p duration:="$DURATION"
         -p loop:="$LOOP" -p publish_clock:="$CLOCK" -p realtime_priority:="$RT")
-echo "[lapcam] ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}, discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}" >&2
-
 if ! $STACK; then
+  use_stack     # into your running stack (or your ROS_DOMAIN_ID)
+  echo "[lapcam] discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}" >&2
   exec python -m lapcam_nodes.bag_player --ros-args "${PLAYER[@]}" -p topics:="$(plist "$TOPICS")" \
     -p exclude:="$(plist "$EXCLUDE")" -p remap:="$(plist "$REMAP")" -p wait_for_nodes:="$(plist "$WAIT_FOR")"
 fi
@@ -79,7 +80,9 @@ PY
 )
 [ "$HAS_IMAGE" = 1 ] || [ "$HAS_SIM_IMAGE" = 1 ] || { echo "error: $BAG has no camera images" >&2; exit 2; }
 [ "$WIDTH" != 0 ] || { echo "error: $BAG has no CameraInfo (camera size unknown)" >&2; exit 2; }
-trap stop_nodes EXIT INT TERM
+pick_domain     # a stack of its own (it publishes /clock), found by say.sh and record.sh
+register_stack "replay.sh --stack ($(basename "$BAG"))"
+trap 'stop_nodes; unregister_stack' EXIT INT TERM
 SIMT=(-p use_sim_time:=true)
 CAMERA=(--params-file config/camera.yaml -p width:="$WIDTH" -p height:="$HEIGHT")
 TOOL="$PREFIX/lapcam/tool_tip"; STATUS="$PREFIX/lapcam/controller/status"; CMD="$PREFIX/velocity_controller/commands"

@@ -23,7 +23,8 @@ while [ $# -gt 0 ]; do
   esac
 done
 pick_domain
-trap stop_nodes EXIT INT TERM
+register_stack "sim_stack.sh (scenario $SCENARIO)"
+trap 'stop_nodes; unregister_stack' EXIT INT TERM
 SIMT=(-p use_sim_time:=true)
 ROBOT=(--params-file config/robot.yaml)
 start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
