@@ -23,6 +23,7 @@ class TrainConfig:
     workers: int = 0
     threads: int = 0                       # torch threads per process (0: torch's default)
     resume: bool = False
+    stop_after: int = 0                    # >0: end this run after that many epochs (as if interrupted)
     progress: bool = True
     max_batches: int = 0                   # >0: cap batches per epoch (smoke tests)
     knowledge_base: str = ""               # for provenance (hash); the dataset.json names it too

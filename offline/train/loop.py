@@ -198,7 +198,8 @@ def _train(cfg: TrainConfig, dist: Dist) -> dict[str, Any]:
 
         prov["kb_hash_file"] = kb_hash(json.loads(Path(cfg.knowledge_base).read_text()))
     progress = cfg.progress and dist.main
-    for epoch in range(start, cfg.epochs):
+    end = cfg.epochs if cfg.stop_after <= 0 else min(cfg.epochs, start + cfg.stop_after)
+    for epoch in range(start, end):
         sampler.set_epoch(epoch)
         ddp.train()
         t0, tot, n = time.perf_counter(), 0.0, 0
