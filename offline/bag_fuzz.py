@@ -954,7 +954,7 @@ def run_campaign(settings: FuzzSettings,
         cases = make_cases(seeds, settings.n, settings.seed, work / "bags")
         # children fork from here: modules they need are imported once, now
         import rclpy.serialization  # noqa: F401
-        import mcap_ros2._dynamic  # noqa: F401
+        import rosbags.typesys  # noqa: F401
         import lapcam_nodes.bag_player  # noqa: F401
         from lapcam_nodes.bag.reader import BagReader  # noqa: F401
 

@@ -6,11 +6,12 @@ or a confusing traceback. Here every record's length is checked against the file
 before it is read, every chunk is decompressed and CRC-checked as a whole before any of
 its messages is yielded, and a cut file yields exactly the messages of its complete
 chunks. ``messages()`` needs no ROS; ``decoded()`` uses rclpy for installed types and the
-embedded schema (mcap-ros2-support) for the rest.
+embedded schema (decoded by rosbags) for the rest.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import logging
 import os
@@ -41,6 +42,8 @@ from .schema import (
     BagTruncatedError,
     installed_type_hash,
     load_yaml,
+    normalize_type_name,
+    schema_typestore,
 )
 
 __all__ = [
@@ -881,7 +884,7 @@ class BagReader:
 
         Installed types (and the same type hash, when the bag has one) give real ROS
         message objects (rclpy deserialize); other types are decoded from the embedded
-        schema into generic objects (attributes per field, ``_type``). ``dynamic=True``
+        schema into rosbags message dataclasses (attributes per field). ``dynamic=True``
         forces the generic path.
         """
         for m in self.raw_messages(topics, start_ns, end_ns, tolerate_truncation):
@@ -955,17 +958,36 @@ def _make_decoder(ch: ChannelInfo, dynamic: bool) -> Callable[[bytes], Any]:
         enc = ch.schema.encoding if ch.schema else "none"
         raise BagError(f"topic {ch.topic}: type {ch.type or '?'} is not installed and the bag "
                        f"has no usable ros2msg schema (schema encoding {enc!r})")
-    from mcap_ros2._dynamic import generate_dynamic
+    return _schema_decoder(ch)
+
+
+def _schema_decoder(ch: ChannelInfo) -> Callable[[bytes], Any]:
+    """Decoder from the embedded schema: rosbags parses the text and generates the CDR
+    deserialiser. Like rclpy (and unlike rosbags' own size check) it ignores bytes after
+    the message, so a payload padded by a foreign writer still decodes."""
+    import struct
+
+    from rosbags.serde import SerdeError
+
     try:
-        types = generate_dynamic(ch.schema.name, ch.schema.data)
-    except Exception as exc:
-        raise BagError(f"topic {ch.topic}: cannot parse embedded schema of {ch.type} "
-                       f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                       ) from None
-    fn = types.get(ch.schema.name)
-    if fn is None:
-        raise BagError(f"topic {ch.topic}: embedded schema does not define {ch.schema.name}")
-    return fn
+        store = schema_typestore(ch.schema.name, ch.schema.data)
+    except BagError as exc:
+        raise BagError(f"topic {ch.topic}: embedded schema of {ch.type}: {exc}") from None
+    msgdef = store.get_msgdef(normalize_type_name(ch.schema.name))
+    funcs = (msgdef.deserialize_cdr_be, msgdef.deserialize_cdr_le)
+
+    def dec(data: bytes) -> Any:
+        buf = memoryview(data)
+        if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+            raise ValueError("not a CDR payload (bad encapsulation header)")
+        try:
+            msg, pos = funcs[buf[1]](buf[4:], 0, msgdef.cls, store)
+        except (SerdeError, struct.error) as exc:
+            raise ValueError(f"data does not match the schema ({exc})") from None
+        if 4 + pos > len(buf):
+            raise ValueError("data shorter than the schema requires")
+        return msg
+    return dec
 
 
 # ----------------------------------------------------------------------------- plain data
@@ -994,6 +1016,6 @@ def to_plain(obj: Any, max_array: int | None = None) -> Any:
 def _fields_of(obj: Any) -> list[str] | None:
     if hasattr(obj, "get_fields_and_field_types") and callable(obj.get_fields_and_field_types):
         return list(obj.get_fields_and_field_types().keys())
-    if hasattr(obj, "_type") and hasattr(type(obj), "__slots__"):
-        return list(type(obj).__slots__)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):  # rosbags message
+        return [f.name for f in dataclasses.fields(obj) if f.name != "__msgtype__" and not f.name.isupper()]
     return None

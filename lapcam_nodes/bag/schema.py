@@ -36,6 +36,8 @@ __all__ = [
     "installed_type_hash",
     "split_schema",
     "load_yaml",
+    "schema_typestore",
+    "cdr_sizer",
 ]
 
 
@@ -267,99 +269,62 @@ def split_schema(text: str, root_name: str) -> dict[str, str]:
     return out
 
 
-# --------------------------------------------------------------------------- CDR size
-# Why: rclpy.serialization.serialize_message (rmw_fastrtps in these wheels) returns the
-# *estimated* buffer length, i.e. the exact CDR plus up to ~8 stray bytes for types with
-# strings/sequences. rosbags rejects such messages ("CDR message size mismatch");
-# raw DDS payloads are exact. The writer trims to the size computed here.
-_PRIM_SIZE = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
-              "int32": 4, "uint32": 4, "float32": 4, "int64": 8, "uint64": 8, "float64": 8}
+# --------------------------------------------------------------------------- CDR via rosbags
+# Why rosbags: it parses ros2msg schema text (the concatenated rosbag2 form included) and
+# generates CDR (de)serialisers for it; the embedded-schema decoder and the exact-size
+# check below are its code, not ours (docs/bags.md: measured against the former own code).
+def schema_typestore(schema_name: str, text: str):
+    """A rosbags Typestore holding the types of one ros2msg schema (root and dependencies).
+
+    Raises BagError when rosbags cannot parse the text."""
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys.store import Typestore
+
+    try:
+        types = get_types_from_msg(text, normalize_type_name(schema_name))
+        store = Typestore()
+        store.register(types)
+        store.get_msgdef(normalize_type_name(schema_name))  # resolves every nested type now
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags' TypesysError, and what its parser raises on garbage
+        why = (str(exc).splitlines() or [""])[0][:200] or type(exc).__name__
+        raise BagError(f"cannot parse the ros2msg schema of {schema_name} ({why})") from None
+    return store
 
 
+# Why a size check at all: rclpy.serialization.serialize_message (rmw_fastrtps in these
+# wheels) returns the *estimated* buffer length, i.e. the exact CDR plus up to ~8 stray
+# bytes for types with strings/sequences, and rosbags rejects such messages ("CDR message
+# size mismatch"); raw DDS payloads are exact. The writer trims to the size found here.
 def cdr_sizer(schema_name: str, text: str):
     """Return ``f(data) -> exact CDR length`` (incl. the 4-byte encapsulation header) for a
-    ros2msg schema, or None when the schema cannot be handled (parse error, wstring).
-    ``f`` raises ValueError when the data is shorter than the schema requires."""
+    ros2msg schema, or None when rosbags cannot handle the schema. ``f`` raises ValueError
+    when the data does not hold a complete message of that type."""
     import struct
 
+    from rosbags.serde import SerdeError
+
     try:
-        from mcap_ros2._vendor.rosidl_adapter.parser import parse_message_string
-    except ImportError:  # pragma: no cover
+        store = schema_typestore(schema_name, text)
+    except BagError:
         return None
-    plans: dict[str, list[tuple]] = {}
-    try:
-        for full, body in split_schema(text, schema_name).items():
-            pkg, _, name = _parse(full)
-            spec = parse_message_string(pkg, name, body)
-            plan = []
-            for f in spec.fields:
-                t = f.type
-                if t.is_array:
-                    count = t.array_size if t.is_fixed_size_array() else None
-                else:
-                    count = -1  # scalar
-                if t.is_primitive_type():
-                    if t.type == "string":
-                        plan.append(("s", 0, count, None))
-                    elif t.type in _PRIM_SIZE:
-                        plan.append(("p", _PRIM_SIZE[t.type], count, None))
-                    else:  # wstring
-                        return None
-                else:
-                    plan.append(("m", 0, count, f"{t.pkg_name}/{t.type}"))
-            plans[short_type_name(full)] = plan
-    except Exception:
-        return None
-    root = short_type_name(schema_name)
-    if root not in plans:
-        return None
-    for plan in plans.values():
-        for kind, _, _, nested in plan:
-            if kind == "m" and nested not in plans:
-                return None
+    msgdef = store.get_msgdef(normalize_type_name(schema_name))
+    funcs = (msgdef.deserialize_cdr_be, msgdef.deserialize_cdr_le)
 
     def size(data) -> int:
         buf = memoryview(data)
-        n = len(buf) - 4
-        if n < 0:
+        if len(buf) < 4:
             raise ValueError("shorter than the CDR header")
         if buf[0] != 0 or buf[1] not in (0, 1):
             raise ValueError("unsupported CDR encapsulation")
-        u32 = struct.Struct("<I" if buf[1] else ">I").unpack_from
-
-        def seq_len(off: int) -> tuple[int, int]:
-            off = (off + 3) & ~3
-            if off + 4 > n:
-                raise ValueError("sequence length past end")
-            return u32(buf, 4 + off)[0], off + 4
-
-        def string(off: int) -> int:
-            ln, off = seq_len(off)
-            return off + ln
-
-        def walk(typ: str, off: int) -> int:
-            plan = plans[typ]
-            if not plan:
-                return off + 1  # empty message: one dummy uint8
-            for kind, sz, count, nested in plan:
-                if count is None:
-                    cnt, off = seq_len(off)
-                else:
-                    cnt = 1 if count == -1 else count
-                if kind == "p":
-                    if cnt:
-                        off = (off + sz - 1) & ~(sz - 1) if sz > 1 else off
-                        off += sz * cnt
-                elif kind == "s":
-                    for _ in range(cnt):
-                        off = string(off)
-                else:
-                    for _ in range(cnt):
-                        off = walk(nested, off)
-                if off > n:
-                    raise ValueError("data shorter than the schema requires")
-            return off
-
-        return 4 + walk(root, 0)
+        try:
+            _, pos = funcs[buf[1]](buf[4:], 0, msgdef.cls, store)
+        except (SerdeError, struct.error, UnicodeDecodeError, ValueError, IndexError,
+                OverflowError, MemoryError) as exc:
+            raise ValueError(f"data does not match the schema ({exc})") from None
+        if 4 + pos > len(buf):  # a string sliced past the end does not raise
+            raise ValueError("data shorter than the schema requires")
+        return 4 + pos
 
     return size
