@@ -16,6 +16,15 @@ while we listened, and any gap between them is a drop; DDS "message lost" events
 counted too. The counts, and the recorder's own CPU time, go to the closing log line
 and to ``custom_data["lapcam.recorder"]`` (JSON) in metadata.yaml.
 
+Writing runs on its own thread behind a queue bounded in bytes (``queue_max_mb``), so a
+slow disk never stalls reception and never grows memory without bound: when the queue
+is full the newest message is dropped and counted (``queue_dropped`` per topic).
+``write_limit_mbps`` caps the write rate (a slow disk, for tests and benchmarks).
+
+``compress``: Image topics recorded as ``<topic>/compressed``
+(sensor_msgs/CompressedImage, ``compress_format`` jpeg or png, as image_transport's
+compressed plugin publishes them) instead of raw, for long recordings.
+
 log_time is the node clock at reception (simulated time with use_sim_time, as
 rosbag2 does); publish_time is the sample's DDS source timestamp (wall clock).
 
@@ -40,6 +49,8 @@ from rclpy.signals import SignalHandlerOptions
 from lapcam_nodes.common import OK, WARN, Health, declare
 from lapcam_nodes.msgtypes import get_message
 from lapcam_nodes.bag import BagError, BagWriter
+from lapcam_nodes.bag.image_compress import COMPRESSED_TYPE, IMAGE_TYPE, compressor
+from lapcam_nodes.bag.write_queue import WriteQueue
 from lapcam_nodes.bag.writer import qos_from_rclpy
 
 STATS_KEY = "lapcam.recorder"
@@ -49,12 +60,16 @@ STATS_KEY = "lapcam.recorder"
 class TopicStats:
     """Per-topic counts; the sequence figures are valid while ``single_writer``."""
 
-    recorded: int = 0
+    recorded: int = 0        # written to the bag
+    received: int = 0        # taken from DDS
     first_seq: int | None = None
     last_seq: int | None = None
     gaps: int = 0            # samples missing between first_seq and last_seq
     lost_events: int = 0     # DDS message-lost count (best-effort readers)
+    queue_dropped: int = 0   # received, but the write queue was full
+    write_failed: int = 0    # received, but compressing or writing it failed
     single_writer: bool = True
+    recorded_as: str = ""    # the bag topic (differs for compressed images)
 
     def on_seq(self, seq: int | None) -> None:
         if seq is None or not self.single_writer:
@@ -92,7 +107,9 @@ class BagRecorder(Node):
     def __init__(self):
         super().__init__("bag_recorder")
         p = declare(self, output="", topics=["all"], exclude=["/rosout", "/parameter_events"],
-                    compression="zstd", discovery_period=0.1, flush_period=1.0, queue_depth=1000)
+                    compression="zstd", discovery_period=0.1, flush_period=1.0, queue_depth=1000,
+                    queue_max_mb=256.0, write_limit_mbps=0.0, compress=[""], compress_format="jpeg",
+                    jpeg_quality=80, png_level=3)
         if not p["output"]:
             raise ValueError("parameter 'output' (bag folder to create) is required")
         topics = [t for t in p["topics"] if t]
@@ -103,8 +120,13 @@ class BagRecorder(Node):
         self.exclude = [_pattern(x) for x in p["exclude"] if x]
         self.depth = int(p["queue_depth"])
         self.output = p["output"]
+        self.compress = {t if t.startswith("/") else "/" + t for t in p["compress"] if t}
+        self.compress_fn = compressor(p["compress_format"], int(p["jpeg_quality"]),
+                                      int(p["png_level"])) if self.compress else None
         self.writer = BagWriter(p["output"], compression=p["compression"],
                                 flush_interval_s=float(p["flush_period"]))
+        self.queue = WriteQueue(self.writer, max_bytes=int(float(p["queue_max_mb"]) * 2**20),
+                                write_limit_bytes_s=float(p["write_limit_mbps"]) * 1e6)
         self.stats: dict[str, TopicStats] = {}
         self.subs = {}
         self.wall0 = time.monotonic()
@@ -120,11 +142,24 @@ class BagRecorder(Node):
                                f"to {p['output']}")
 
     def health(self):
+        self._collect()
         gaps = sum(s.gaps for s in self.stats.values() if s.published is not None)
         lost = sum(s.lost_events for s in self.stats.values())
+        qdrop = sum(s.queue_dropped for s in self.stats.values())
+        failed = sum(s.write_failed for s in self.stats.values())
         n = sum(s.recorded for s in self.stats.values())
-        return ((WARN if gaps or lost else OK), f"{n} messages on {len(self.stats)} topics to {self.output}",
-                dict(messages=n, topics=len(self.stats), dropped=gaps, dds_lost=lost))
+        return ((WARN if gaps or lost or qdrop or failed else OK),
+                f"{n} messages on {len(self.stats)} topics to {self.output}",
+                dict(messages=n, topics=len(self.stats), dropped=gaps, dds_lost=lost, queue_dropped=qdrop,
+                     write_failed=failed, queued_mb=round(self.queue.queued_bytes / 2**20, 1)))
+
+    def _collect(self):
+        """Copy the write thread's per-topic counts into the topic stats."""
+        qs = self.queue.stats
+        for s in self.stats.values():
+            s.recorded = qs.written.get(s.recorded_as, 0)
+            s.queue_dropped = qs.dropped.get(s.recorded_as, 0)
+            s.write_failed = qs.failed.get(s.recorded_as, 0)
 
     def wanted(self, topic: str) -> bool:
         if any(r.match(topic) for r in self.exclude):
@@ -155,30 +190,38 @@ class BagRecorder(Node):
                              else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
-            self.writer.add_topic(topic, type_name, [qos_from_rclpy(q) for q in offered])
-            st = self.stats[topic] = TopicStats()
+            bag_topic, transform = topic, None
+            if topic in self.compress:
+                if type_name != IMAGE_TYPE:
+                    self.get_logger().warning(f"{topic} is {type_name}, not {IMAGE_TYPE}: recorded uncompressed")
+                else:
+                    bag_topic, transform, type_name = topic + "/compressed", self.compress_fn, COMPRESSED_TYPE
+            self.writer.add_topic(bag_topic, type_name, [qos_from_rclpy(q) for q in offered])
+            st = self.stats[topic] = TopicStats(recorded_as=bag_topic)
             events = SubscriptionEventCallbacks(
                 message_lost=lambda info, s=st: setattr(s, "lost_events", int(info.total_count)))
             self.subs[topic] = self.create_subscription(
-                msg_type, topic, lambda data, info, t=topic, s=st: self.on_message(t, s, data, info),
+                msg_type, topic, lambda data, info, s=st, f=transform: self.on_message(s, data, info, f),
                 qos, raw=True, event_callbacks=events)
-            self.get_logger().info(f"recording {topic} [{type_name}] "
+            self.get_logger().info(f"recording {topic} [{type_name}]{' as ' + bag_topic if bag_topic != topic else ''} "
                                    f"({'best effort' if best_effort else 'reliable'}"
                                    f"{', transient local' if latched else ''})")
 
-    def on_message(self, topic: str, st: TopicStats, data: bytes, info: dict):
+    def on_message(self, st: TopicStats, data: bytes, info: dict, transform=None):
         if self.first_msg is None:
             self.first_msg = (time.monotonic(), time.process_time())
-        self.writer.write(topic, data, self.get_clock().now().nanoseconds,
-                          publish_time_ns=info.get("source_timestamp") or None)
-        st.recorded += 1
+        self.queue.put(st.recorded_as, data, self.get_clock().now().nanoseconds,
+                       info.get("source_timestamp") or None, transform)
+        st.received += 1
         st.on_seq(info.get("publication_sequence_number"))
 
     def report(self) -> dict:
+        self._collect()
         wall, cpu = time.monotonic() - self.wall0, time.process_time() - self.cpu0
         out = {"messages": sum(s.recorded for s in self.stats.values()),
                "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
                "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
+               "queue": self.queue.stats.summary(),
                "topics": {t: s.summary() for t, s in sorted(self.stats.items())}}
         if self.first_msg is not None:
             w = time.monotonic() - self.first_msg[0]
@@ -187,7 +230,14 @@ class BagRecorder(Node):
                        recording_cpu_share=round(c / w, 4) if w > 0 else None)
         return out
 
-    def close(self):
+    def close(self, drain_timeout: float = 60.0):
+        for sub in self.subs.values():  # nothing new while the queue drains
+            if sub is not None:
+                self.destroy_subscription(sub)
+        self.subs = {t: None for t in self.subs}
+        left = self.queue.close(drain_timeout)
+        if left:
+            self.get_logger().error(f"write queue not drained in {drain_timeout:.0f} s: {left} messages dropped")
         rep = self.report()
         self.writer.custom_data[STATS_KEY] = json.dumps(rep, separators=(",", ":"))
         self.writer.close()
@@ -200,6 +250,10 @@ class BagRecorder(Node):
                 extra = " (several writers: no sequence check)"
             if s.lost_events:
                 extra += f" [DDS lost {s.lost_events}]"
+            if s.queue_dropped or s.write_failed:
+                extra += f" [queue full: dropped {s.queue_dropped}; failed {s.write_failed}]"
+            if s.recorded_as != t:
+                extra += f" as {s.recorded_as}"
             parts.append(f"{t}={s.recorded}{extra}")
         self.get_logger().info(f"closed bag {self.output}: {rep['messages']} messages; " + "; ".join(parts))
         share = rep.get("recording_cpu_share", rep["cpu_share"])
