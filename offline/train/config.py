@@ -13,6 +13,7 @@ class TrainConfig:
     batch_size: int = 64
     lr: float = 2e-3
     weight_decay: float = 1e-4
+    dropout: float = 0.1                   # before the embedding projection (cnn)
     lambda_s: float = 0.5                  # L = L_dir + lambda_s L_str (paper)
     class_weights: str = "sqrt"            # none | sqrt | inv: per-axis class weights from the train split
     image_size: tuple[int, int] = (0, 0)   # (0, 0): the backbone's default

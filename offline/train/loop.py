@@ -153,7 +153,7 @@ def _train(cfg: TrainConfig, dist: Dist) -> dict[str, Any]:
     meta = dataset_meta(cfg.dataset)
     strategies = [s["name"] for s in sorted(meta["strategies"], key=lambda s: int(s["id"]))]
     size = tuple(cfg.image_size) if cfg.image_size[0] > 0 else DEFAULT_SIZE[cfg.backbone]
-    mcfg = ModelConfig(backbone=cfg.backbone, n_strategies=len(strategies), image_size=size)
+    mcfg = ModelConfig(backbone=cfg.backbone, n_strategies=len(strategies), image_size=size, dropout=cfg.dropout)
     model = build_model(mcfg).to(dist.device)
     train_set = FrameSet(cfg.dataset, "train", size)
     val_set = FrameSet(cfg.dataset, "val", size) if dist.main else None
