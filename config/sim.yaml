@@ -15,3 +15,5 @@
     watchdog_decel: 2.0        # rad/s^2 of that braking (the controller's limits.qddot_max)
     publish_truth: true        # /sim/truth, for metrics only
     startup_timeout: 30.0      # s to wait for wait_for_nodes before starting the clock
+    progress_period: 10.0      # s of wall time between progress lines (sim time, real-time factor,
+                               # tip in view so far, ETA); 0 = none

@@ -18,14 +18,14 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from lapcam_nodes import topics
 from lapcam_nodes.common import OK, WARN, Health, RateMeter, SENSOR_QOS, declare, declare_params, resolve_path, run
-from lapcam_nodes.image_codec import camera_info, rgb_to_image, validate_image
+from lapcam_nodes.image_codec import camera_info, rgb_to_image, check_image_msg
 from lapcam_nodes.core.camera import CameraModel
 
 
 class CameraStream(Node):
     def __init__(self):
         super().__init__("camera_stream")
-        p = declare(self, source="topic", input_topic="/sim/camera/image_raw", video_path="",
+        p = declare(self, source="topic", input_topic=topics.SIM_IMAGE, video_path="",
                     device_index=0, fps=0.0, loop=False, resize=False,
                     image_topic=topics.IMAGE, camera_info_topic=topics.CAMERA_INFO)
         self.p = p
@@ -65,7 +65,7 @@ class CameraStream(Node):
 
     def on_image(self, msg: Image):
         try:
-            validate_image(msg, self.size)
+            check_image_msg(msg, self.size)
         except ValueError as e:
             self.rejected += 1
             self.get_logger().warning(f"frame rejected: {e}", throttle_duration_sec=1.0)

@@ -25,6 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
+from lapcam_nodes import topics
 from lapcam_nodes.common import ERROR, OK, RELIABLE_QOS, Health, declare, run
 from lapcam_nodes.core.braking import brake_step
 
@@ -32,7 +33,7 @@ from lapcam_nodes.core.braking import brake_step
 class CommandWatchdog(Node):
     def __init__(self):
         super().__init__("command_watchdog")
-        p = declare(self, input_topic="/lapcam/joint_commands", output_topic="/velocity_controller/commands",
+        p = declare(self, input_topic=topics.JOINT_COMMANDS_UNGUARDED, output_topic=topics.VELOCITY_COMMAND,
                     command_interface="velocity", timeout_s=0.05, decel=2.0, rate_hz=100.0)
         if p["command_interface"] not in ("velocity", "position"):
             raise ValueError("command_interface must be 'velocity' or 'position'")

@@ -11,7 +11,7 @@ from sensor_msgs.msg import CameraInfo, Image
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}
 
 
-def validate_image(msg: Image, expect_size: tuple[int, int] | None = None) -> tuple[int, int, int, int]:
+def check_image_msg(msg: Image, expect_size: tuple[int, int] | None = None) -> tuple[int, int, int, int]:
     """Check encoding, size and buffer length; return (height, width, channels, step)."""
     enc = msg.encoding.lower()
     if enc not in _CHANNELS:
@@ -31,7 +31,7 @@ def validate_image(msg: Image, expect_size: tuple[int, int] | None = None) -> tu
 
 def image_to_rgb(msg: Image, expect_size: tuple[int, int] | None = None) -> np.ndarray:
     """Return an (H, W, 3) uint8 RGB copy of the message's pixels."""
-    h, w, c, step = validate_image(msg, expect_size)
+    h, w, c, step = check_image_msg(msg, expect_size)
     data = msg.data
     data = np.frombuffer(data if isinstance(data, (bytes, bytearray)) else bytes(data), dtype=np.uint8) \
         if not isinstance(data, np.ndarray) else data.view(np.uint8)

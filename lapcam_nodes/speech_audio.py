@@ -44,15 +44,13 @@ from lapcam_nodes import topics
 from lapcam_nodes.common import OK, RELIABLE_QOS, Health, RateMeter, declare, declare_params, run
 from lapcam_nodes.core.asr import AsrParams, CommandRecognizer, EndpointerParams, EnergyEndpointer
 
-AUDIO_TOPIC = "/lapcam/voice/audio"
-ASR_TOPIC = "/lapcam/voice/asr"
 
 
 class SpeechAudio(Node):
     def __init__(self):
         super().__init__("speech_audio")
-        p = declare(self, audio_topic=AUDIO_TOPIC, audio_encoding="int16", sample_rate=16000,
-                    utterance_per_message=False, text_topic=topics.VOICE_TEXT, asr_topic=ASR_TOPIC,
+        p = declare(self, audio_topic=topics.VOICE_AUDIO, audio_encoding="int16", sample_rate=16000,
+                    utterance_per_message=False, text_topic=topics.VOICE_TEXT, asr_topic=topics.VOICE_ASR,
                     microphone=False, microphone_device="", audio_qos_depth=200, max_pending=4,
                     max_message_s=30.0)
         asr = declare_params(self, AsrParams, "asr.")

@@ -57,9 +57,9 @@ class SimNode(Node):
             physics_rate=100.0, camera_rate=30.0, use_wall_time=False, lockstep=True,
             lockstep_timeout=0.5, command_timeout=0.02, watchdog_decel=2.0, publish_truth=True,
             command_topic=topics.VELOCITY_COMMAND, joint_states_topic=topics.JOINT_STATES,
-            image_topic="/sim/camera/image_raw", camera_info_topic="/sim/camera/camera_info",
+            image_topic=topics.SIM_IMAGE, camera_info_topic=topics.SIM_CAMERA_INFO,
             truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""],
-            startup_timeout=30.0,
+            startup_timeout=30.0, progress_period=10.0,
         )
         self.p = p
         self.cam = declare_params(self, CameraModel)     # rendered with exactly this K (any cx, cy)
@@ -78,6 +78,7 @@ class SimNode(Node):
         self.watchdog_trips = 0
         self.watchdog_on = False
         self.frames = 0
+        self.in_view = [0, 0]              # truth samples with the tip in view, all (progress only)
         self.sim_time = not p["use_wall_time"]
         self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.sim_time else None
         self.js_pub = self.create_publisher(JointState, p["joint_states_topic"], SENSOR_QOS)
@@ -127,7 +128,10 @@ class SimNode(Node):
                                               self.p["frame_id"]))
             self.frames += 1
         if self.p["publish_truth"]:
-            self.truth_pub.publish(self.truth_msg(stamp))
+            msg = self.truth_msg(stamp)
+            self.in_view[0] += int(msg.tip_in_view)
+            self.in_view[1] += 1
+            self.truth_pub.publish(msg)
 
     def truth_msg(self, stamp) -> SimTruth:
         tr = self.world.truth()
@@ -196,7 +200,12 @@ class SimNode(Node):
         duration = float(self.p["duration"])
         lockstep = self.sim_time and self.p["lockstep"]
         wall0 = time.monotonic()
+        period = float(self.p["progress_period"])
+        next_report = wall0 + period
         while rclpy.ok() and (duration <= 0 or self.world.t < duration - 1e-9):
+            if period > 0 and time.monotonic() >= next_report:
+                next_report += period
+                self.get_logger().info(self.progress(duration, time.monotonic() - wall0))
             seen = self.cmd_count
             self.publish_state()
             if lockstep:
@@ -214,6 +223,18 @@ class SimNode(Node):
         self.get_logger().info(f"done: {self.world.t:.2f} s simulated in {wall:.1f} s wall "
                                f"(real-time factor {self.world.t / max(wall, 1e-9):.2f}), {self.frames} frames, "
                                f"{self.world.rejected_commands} non-finite commands")
+
+    def progress(self, duration: float, wall: float) -> str:
+        """One line for a person watching a long run: how far, how fast, how well, how long to go."""
+        rtf = self.world.t / max(wall, 1e-9)
+        line = f"sim {self.world.t:.1f}" + (f" / {duration:.0f} s" if duration > 0 else " s")
+        line += f", real-time factor {rtf:.2f}"
+        if self.in_view[1]:
+            line += f", tip in view {100.0 * self.in_view[0] / self.in_view[1]:.0f} % so far"
+        if duration > 0 and rtf > 0:
+            left = (duration - self.world.t) / rtf
+            line += f", ETA {int(left // 60)} min {int(left % 60):02d} s"
+        return line
 
     def close(self):
         self.world.close()

@@ -14,20 +14,16 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dds_utils import NodeProcess, wait_until
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-import bench_asr as B  # noqa: E402  (the synthesis helpers, shared with the benchmark)
-
-from lapcam_nodes.core import asr  # noqa: E402
-from lapcam_nodes.core import voice_commands as vc  # noqa: E402
+from lapcam_nodes.core import asr
+from lapcam_nodes.core import voice_commands as vc
+from offline import speech_corpus as B    # the utterances, shared with scripts/bench_asr.py
 
 _MISSING = B.tools_missing()
 
@@ -343,7 +339,7 @@ def test_speech_audio_node_publishes_text(tmp_path, ros_context, encoding):
 
     from lapcam_nodes import topics
     from lapcam_nodes.common import RELIABLE_QOS
-    from lapcam_nodes.speech_audio import ASR_TOPIC, AUDIO_TOPIC
+    from lapcam_nodes.topics import VOICE_ASR as ASR_TOPIC, VOICE_AUDIO as AUDIO_TOPIC
 
     x, rate = B.synthesize("move a bit closer", "en-us", 160)
     args = ["-p", f"sample_rate:={rate}", "-p", f"audio_encoding:={encoding}"]

@@ -17,7 +17,8 @@ import pytest
 from offline.video import read_rgb_frames
 
 from lapcam_nodes.core.tool_tracker import (
-    TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip, validate_image)
+    TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip)
+from lapcam_nodes.core.images import as_rgb8
 
 LABELS = Path(__file__).resolve().parents[1] / "docs" / "tracker" / "real_labels_every10.csv"
 
@@ -215,8 +216,8 @@ def test_bad_timestamp_raises():
             ToolTipTracker().update(img, t)
 
 
-def test_validate_image_returns_uint8_rgb():
-    out = validate_image(np.ones((20, 30, 3), np.float64) * 0.5)
+def test_float_frames_become_uint8_rgb():
+    out = as_rgb8(np.ones((20, 30, 3), np.float64) * 0.5)
     assert out.dtype == np.uint8 and out.shape == (20, 30, 3) and int(out[0, 0, 0]) == 128
 
 

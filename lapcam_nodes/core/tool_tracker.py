@@ -47,12 +47,13 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from lapcam_nodes.core.images import as_rgb8
+
 __all__ = [
     "TrackerParams",
     "TipDetection",
     "detect_tip",
     "detect_candidates",
-    "validate_image",
     "ToolTipTracker",
 ]
 
@@ -135,31 +136,6 @@ class TipDetection:
 
 # ----------------------------------------------------------------------------------
 # input validation
-
-
-def validate_image(image: object, min_side: int = 16) -> np.ndarray:
-    """Return the image as contiguous HxWx3 uint8 RGB or raise ValueError.
-
-    Accepted: uint8 in 0..255, or float16/32/64 in [0, 1] (finite). Why strict: a
-    silently misread image (BGR-vs-RGB aside) would steer the arm toward nonsense.
-    """
-    if not isinstance(image, np.ndarray):
-        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"image must be HxWx3 RGB, got shape {image.shape}")
-    h, w = image.shape[:2]
-    if h < min_side or w < min_side:
-        raise ValueError(f"image too small: {w}x{h}, need at least {min_side}x{min_side}")
-    if image.dtype == np.uint8:
-        return np.ascontiguousarray(image)
-    if np.issubdtype(image.dtype, np.floating):
-        if not np.all(np.isfinite(image)):
-            raise ValueError("float image contains NaN or Inf")
-        lo, hi = float(image.min()), float(image.max())
-        if lo < -1e-3 or hi > 1.0 + 1e-3:
-            raise ValueError(f"float image must be in [0, 1], got range [{lo:.3g}, {hi:.3g}]")
-        return np.ascontiguousarray(np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8))
-    raise ValueError(f"image dtype must be uint8 or float in [0, 1], got {image.dtype}")
 
 
 # ----------------------------------------------------------------------------------
@@ -424,7 +400,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     (level, area, why) for every rejected component (for tuning).
     """
     p = params or TrackerParams()
-    rgb = validate_image(image_rgb)
+    rgb = as_rgb8(image_rgb)
     h0, w0 = rgb.shape[:2]
     scale = min(1.0, p.work_long_side / float(max(h0, w0)))
     if scale < 1.0:
@@ -484,7 +460,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
 def detect_tip(image_rgb: np.ndarray, params: TrackerParams | None = None) -> TipDetection:
     """The best instrument tip of one frame, or ``TipDetection(visible=False)``.
 
-    Stateless. Raises ValueError on an invalid image (see ``validate_image``).
+    Stateless. Raises ValueError on an invalid image (lapcam_nodes.core.images.as_rgb8).
     """
     cands = detect_candidates(image_rgb, params)
     if cands and cands[0].visible:

@@ -105,6 +105,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lapcam_nodes.core.images import check_pixels
+
 __all__ = [
     "CLEAR",
     "MILD",
@@ -115,7 +117,6 @@ __all__ = [
     "FrameAnalysis",
     "ViewQualitySample",
     "ViewQualityMonitor",
-    "validate_image",
     "analyse",
     "focus",
     "contrast",
@@ -246,33 +247,8 @@ class ViewQualitySample:
 
 
 _DEFAULT = ViewQualityParams()
-
-
-def _checked(img: object) -> np.ndarray:
-    """The image as uint8 (as given) or float32 0..255 (H x W or H x W x 3); else ValueError."""
-    if not isinstance(img, np.ndarray):
-        raise ValueError(f"image must be a numpy array, got {type(img).__name__}")
-    if img.ndim == 3 and img.shape[2] == 1:
-        img = img[:, :, 0]
-    if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
-        raise ValueError(f"image must be HxW or HxWx3, got shape {img.shape}")
-    if min(img.shape[0], img.shape[1]) < 32:
-        raise ValueError(f"image too small ({img.shape[1]}x{img.shape[0]}); short side must be >= 32 px")
-    if img.dtype == np.uint8:
-        return img
-    if img.dtype in (np.float32, np.float64):
-        if not np.all(np.isfinite(img)):
-            raise ValueError("image contains NaN or inf")
-        lo, hi = float(img.min()), float(img.max())
-        if lo < 0.0 or hi > 1.0:
-            raise ValueError(f"float image must be in [0, 1], got range [{lo:.3g}, {hi:.3g}]")
-        return (img * 255.0).astype(np.float32)
-    raise ValueError(f"image dtype must be uint8 or float32/float64 in [0, 1], got {img.dtype}")
-
-
-def validate_image(img: object) -> np.ndarray:
-    """Return the image as float32 0..255 (H x W or H x W x 3) or raise ValueError."""
-    return _checked(img).astype(np.float32)
+#: px; shorter frames carry too few cells for the contamination map
+MIN_SIDE = 32
 
 
 def _to_working(img: np.ndarray, p: ViewQualityParams) -> np.ndarray:
@@ -289,7 +265,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     """Compute F, C and the degraded map B_t of one frame (stateless)."""
     p = params or _DEFAULT
     # resize first (uint8 resizing is about twice as fast), then work in float32
-    im = _to_working(np.ascontiguousarray(_checked(img)), p).astype(np.float32)
+    im = _to_working(np.ascontiguousarray(check_pixels(img, MIN_SIDE, grey_ok=True)), p).astype(np.float32)
     colour = im.ndim == 3
     if colour:
         r, g_, b = (im[..., 0], im[..., 1], im[..., 2]) if p.channel_order == "rgb" else (
