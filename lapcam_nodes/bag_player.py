@@ -57,7 +57,7 @@ PREFETCH = 64  # messages read ahead (a 640x480 image is 0.9 MB)
 MAX_DEPTH = 1000  # a latched topic's recorded depth is kept up to this (a damaged bag may say 2**63)
 
 
-def _qos(offered_yaml: str) -> QoSProfile:
+def playback_qos(offered_yaml: str) -> QoSProfile:
     """Recorded QoS (rosbag2 v8 ints or v9 names) -> a publisher profile.
 
     Best effort if any recorded publisher was; transient local (latched) only if all
@@ -197,7 +197,7 @@ def load_bag(bag: str, want: set[str] | None = None, exclude: list[re.Pattern] |
             sizer = cdr_sizer(normalize_type_name(ti.type), schema_text(ti.type))
         except BagError:  # no .msg file for an installed class: publish unchecked
             sizer = None
-        topics[name] = PlayTopic(name, out, ti.type, cls, _qos(ti.offered_qos_profiles), ti.count, sizer)
+        topics[name] = PlayTopic(name, out, ti.type, cls, playback_qos(ti.offered_qos_profiles), ti.count, sizer)
     if not topics:
         raise BagError(f"{bag}: nothing to play (no topic left after filters"
                        f"{f'; {skipped} skipped, e.g. {warnings[-1]}' if skipped else ''})")

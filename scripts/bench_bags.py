@@ -36,7 +36,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -104,7 +103,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
 
-    from lapcam_nodes.bag_player import _qos
+    from lapcam_nodes.bag_player import playback_qos
     from lapcam_nodes.msgtypes import get_message
     from lapcam_nodes.bag import BagReader
 
@@ -121,7 +120,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
     for name, ti in info.items():
         if name == "/clock":
             continue
-        q = _qos(ti.offered_qos_profiles)
+        q = playback_qos(ti.offered_qos_profiles)
         node.create_subscription(get_message(ti.type), name, lambda d, mi, t=name: cb(t, d, mi),
                                  QoSProfile(depth=5000, reliability=q.reliability, durability=q.durability),
                                  raw=True)
@@ -405,6 +404,546 @@ def report(args, rec: dict, reps: list[dict], load: list[str], started: str) -> 
     return "\n".join(lines) + "\n"
 
 
+# ----------------------------------------------------------------------------- sections of bags.txt
+SECTION = "=== "
+
+
+def write_section(path: Path, key: str, text: str) -> None:
+    """Replace (or append) the section ``=== key`` of benchmarks/bags.txt, keeping the others."""
+    old = path.read_text() if path.exists() else ""
+    parts, cur, name = [], [], None
+    for line in old.splitlines(keepends=True):
+        if line.startswith(SECTION):
+            parts.append((name, "".join(cur)))
+            cur, name = [], line[len(SECTION):].strip()
+        cur.append(line)
+    parts.append((name, "".join(cur)))
+    body = f"{SECTION}{key}\n{text.rstrip()}\n\n"
+    out, done = [], False
+    for n, t in parts:
+        if n == key:
+            out.append(body)
+            done = True
+        elif t:
+            out.append(t if t.endswith("\n\n") or not t else t.rstrip("\n") + "\n\n")
+    if not done:
+        out.append(body)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(out).rstrip("\n") + "\n")
+
+
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "load average: " + loadavg()
+
+
+# ----------------------------------------------------------------------------- a 30 fps stream
+REALDATA = Path(os.environ.get("LAPCAM_REALDATA", ROOT.parent / "shared" / "realdata"))
+VIDEO = REALDATA / "cholec_smoke_1000f_256px.mp4"
+JOINTS = [f"joint{i}" for i in range(1, 8)]
+
+
+def camera_frames(n: int, width: int = 640, height: int = 480) -> tuple[list, str]:
+    """n rgb8 frames: the real laparoscopic video (scaled to width x height) when it is
+    there, else a synthetic textured pattern; and where they came from."""
+    import numpy as np
+
+    frames = []
+    try:
+        import cv2
+
+        cap = cv2.VideoCapture(str(VIDEO))
+        while len(frames) < n:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            frames.append(np.ascontiguousarray(cv2.resize(bgr, (width, height))[:, :, ::-1]))
+        cap.release()
+    except ImportError:
+        pass
+    if len(frames) == n:
+        return frames, f"{VIDEO.name} scaled to {width}x{height}"
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[0:height, 0:width]
+    frames = [np.clip((np.sin(x / 37.0 + i / 5) * 60 + np.cos(y / 23.0) * 60 + 128)[..., None]
+                      + rng.normal(0, 6, (height, width, 3)), 0, 255).astype(np.uint8) for i in range(n)]
+    return frames, f"synthetic {width}x{height} pattern ({VIDEO} not found)"
+
+
+def image_cdr(rgb, t_ns: int) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+
+    h, w = rgb.shape[:2]
+    m = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)
+    m.header.frame_id = "camera_optical"
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    m.data = rgb.tobytes()
+    return bytes(serialize_message(m))
+
+
+def fast_msgs(k: int, t_ns: int):
+    """The three 100 Hz topics of the stack at tick k: (topic, type, message)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from lapcam_msgs.msg import ControllerStatus
+
+    js = JointState(name=JOINTS, position=[0.1 * i + 1e-3 * k for i in range(7)], velocity=[0.01 * i for i in range(7)])
+    js.header.stamp.sec, js.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    st = ControllerStatus()
+    st.header.stamp = js.header.stamp
+    return [("/joint_states", "sensor_msgs/msg/JointState", js),
+            ("/velocity_controller/commands", "std_msgs/msg/Float64MultiArray",
+             Float64MultiArray(data=[1e-3 * (k % 50)] * 7)),
+            ("/lapcam/controller/status", "lapcam_msgs/msg/ControllerStatus", st)]
+
+
+def stream(seconds: float, frames: list, t0_ns: int = 1_765_000_000_000_000_000, images: bool = True):
+    """(topic, type, log ns, publish ns, sequence, exact CDR) of a 30 fps camera and the
+    three 100 Hz topics, in time order (CDR as DDS delivers it: exact length)."""
+    from rclpy.serialization import serialize_message
+
+    from lapcam_nodes.bag.schema import cdr_sizer, schema_text
+
+    sizers: dict = {}
+    out, seq = [], {}
+    n_img = int(seconds * 30) if images else 0
+    events = [(j / 30, "img", j) for j in range(n_img)] + [(k / 100, "fast", k) for k in range(int(seconds * 100))]
+    for t_s, kind, i in sorted(events):
+        t = t0_ns + int(t_s * 1e9)
+        items = ([("/camera/image_raw", "sensor_msgs/msg/Image", None)] if kind == "img" else fast_msgs(i, t))
+        for topic, typ, msg in items:
+            data = image_cdr(frames[i % len(frames)], t) if msg is None else bytes(serialize_message(msg))
+            if typ not in sizers:
+                sizers[typ] = cdr_sizer(typ, schema_text(typ))
+            data = data[:sizers[typ](data)]
+            seq[topic] = seq.get(topic, 0) + 1
+            out.append((topic, typ, t + 150_000, t, seq[topic], data))
+    return out
+
+
+# ----------------------------------------------------------------------------- own code vs rosbags
+def _rosbags_qos():
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    inf = QosTime(9223372036, 854775807)
+    return [Qos(QosHistory.UNKNOWN, 0, QosReliability.RELIABLE, QosDurability.VOLATILE, inf, inf,
+                QosLiveliness.AUTOMATIC, inf, False)]
+
+
+def write_own(path: Path, msgs, **kw) -> None:
+    from lapcam_nodes.bag import BagWriter
+
+    with BagWriter(path, **kw) as w:
+        for topic, typ, t, pub, seq, data in msgs:
+            if topic not in w.topics:
+                w.add_topic(topic, typ)
+            w.write(topic, data, t, publish_time_ns=pub, sequence=seq)
+
+
+def write_rosbags(path: Path, msgs) -> None:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    from lapcam_nodes.bag.schema import installed_type_hash, schema_text
+
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    conns = {}
+    with w:
+        for topic, typ, t, _pub, _seq, data in msgs:
+            c = conns.get(topic)
+            if c is None:  # the same schema text and hash our writer embeds
+                c = conns[topic] = w.add_connection(topic, typ, msgdef=schema_text(typ),
+                                                    rihs01=installed_type_hash(typ),
+                                                    offered_qos_profiles=_rosbags_qos())
+            w.write(c, t, data)
+
+
+def timed(fn, *a, **kw) -> tuple[float, float, object]:
+    w0, c0 = time.perf_counter(), time.process_time()
+    res = fn(*a, **kw)
+    return time.perf_counter() - w0, time.process_time() - c0, res
+
+
+def read_own_raw(bag: Path) -> int:
+    from lapcam_nodes.bag import BagReader
+
+    return sum(len(d) for _, _, _, d in BagReader(bag).messages())
+
+
+def read_own_decoded(bag: Path, dynamic: bool = False) -> int:
+    from lapcam_nodes.bag import BagReader
+
+    return sum(1 for _ in BagReader(bag).decoded(dynamic=dynamic))
+
+
+def read_rosbags(bag: Path, decode: bool = True) -> int:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    n = 0
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        for conn, _t, raw in r.messages():
+            if decode:
+                r.deserialize(raw, conn.msgtype)
+            n += 1
+    return n
+
+
+def read_mcap_ros2(bag: Path) -> int:
+    """mcap-ros2-support's decoder: what our dynamic path used before rosbags."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    n = 0
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                n += 1
+    return n
+
+
+def bag_facts(bag: Path, msgs) -> dict:
+    """What rosbag2 (metadata.yaml) and Foxglove (MCAP summary, schemas) need, as found."""
+    import yaml
+    from mcap.reader import make_reader
+
+    from lapcam_nodes.bag.schema import schema_text
+
+    facts: dict = {}
+    meta_p = bag / "metadata.yaml"
+    info = yaml.safe_load(meta_p.read_text())["rosbag2_bagfile_information"] if meta_p.exists() else {}
+    facts["metadata.yaml (version)"] = f"yes (v{info.get('version')})" if info else "no"
+    facts["file name <bag>_0.mcap (rosbag2)"] = "yes" if (bag / f"{bag.name}_0.mcap").exists() else \
+        f"no ({', '.join(p.name for p in bag.glob('*.mcap'))})"
+    tops = info.get("topics_with_message_count", [])
+    facts["type_description_hash in metadata.yaml"] = "yes" if tops and all(
+        t["topic_metadata"].get("type_description_hash") for t in tops) else "no"
+    facts["offered_qos_profiles in metadata.yaml"] = "yes" if tops and all(
+        t["topic_metadata"].get("offered_qos_profiles") for t in tops) else "no"
+    facts["ros_distro"] = str(info.get("ros_distro"))
+    mcap_file = next(iter(sorted(bag.glob("*.mcap"))))
+    with open(mcap_file, "rb") as fh:
+        r = make_reader(fh)
+        header = r.get_header()
+        summ = r.get_summary()
+        facts["MCAP profile"] = header.profile
+        facts["summary: statistics + chunk indexes (Foxglove seeks by them)"] = \
+            "yes" if summ and summ.statistics and summ.chunk_indexes else "no"
+        schemas = list(summ.schemas.values())
+        facts["schema encoding"] = ",".join(sorted({s.encoding for s in schemas}))
+        facts["schema = rosbag2's full .msg text (with dependencies, comments)"] = "yes" if all(
+            s.data.decode() == schema_text(s.name) for s in schemas) else "no"
+        chans = list(summ.channels.values())
+        facts["channel metadata: topic_type_hash"] = "yes" if all(c.metadata.get("topic_type_hash") for c in chans) else "no"
+        facts["message index records"] = "yes" if any(ci.message_index_length for ci in summ.chunk_indexes) else "no"
+    # chunk CRCs, publish times and sequence numbers, from the records themselves
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import StreamReader
+
+    n_chunks = n_crc = 0
+    pubs, seqs = [], []
+    with open(mcap_file, "rb") as fh:
+        for rec in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(rec, Chunk):
+                n_chunks += 1
+                n_crc += rec.uncompressed_crc != 0
+    with open(mcap_file, "rb") as fh:
+        for _s, _c, m in make_reader(fh).iter_messages(log_time_order=False):
+            pubs.append(m.publish_time)
+            seqs.append(m.sequence)
+    facts["chunk CRC"] = f"{n_crc} of {n_chunks} chunks" if n_chunks else "no chunks"
+    facts["publish_time (DDS source time) kept"] = "yes" if sorted(pubs) == sorted(m[3] for m in msgs) else \
+        "no (= log time)"
+    facts["sequence (DDS publication seq) kept"] = "yes" if sorted(seqs) == sorted(m[4] for m in msgs) else \
+        f"no (all {seqs[0]})" if len(set(seqs)) == 1 else "no"
+    return facts
+
+
+def snapshot(src: Path, dst: Path) -> None:
+    """The bag folder as a SIGKILL at this moment would leave it: what the process has
+    handed to the OS (page cache survives the process), nothing still in its buffers."""
+    shutil.copytree(src, dst)
+
+
+def count_readable(bag: Path) -> str:
+    from lapcam_nodes.bag import BagEmptyError, BagError, BagReader
+
+    try:
+        return str(BagReader(bag).check(verify=True).messages)
+    except BagEmptyError:
+        return "0 (the .mcap file is empty)"
+    except (BagError, OSError) as exc:
+        return f"error: {str(exc)[-80:]}"
+
+
+def rosbags_reads(bag: Path) -> str:
+    try:
+        return f"{read_rosbags(bag, decode=True)} messages"
+    except Exception as exc:  # whatever rosbags raises on a damaged bag is the finding
+        return f"fails: {type(exc).__name__}: {str(exc).splitlines()[0][:90] if str(exc) else ''}"
+
+
+def compare_rosbags(args) -> str:
+    """Own writer/reader vs rosbags 0.11.9 on one 30 fps 640x480 rgb8 stream (+ 3 x 100 Hz)."""
+    import importlib.metadata as md
+
+    import numpy as np
+
+    work = Path(tempfile.mkdtemp(prefix="lapcam-bags-vs-rosbags-"))
+    load0 = uptime()
+    lines = []
+    try:
+        frames, source = camera_frames(60)
+        msgs = stream(args.compare_seconds, frames)
+        raw_mb = sum(len(m[5]) for m in msgs) / 1e6
+        n = len(msgs)
+        small = stream(args.compare_seconds, frames, images=False)
+        lines += [
+            f"date:     {dt.datetime.now().astimezone().isoformat(timespec='seconds')}",
+            f"machine:  {machine()}",
+            f"load:     before: {load0}",
+            f"command:  python scripts/bench_bags.py --compare-rosbags --compare-seconds {args.compare_seconds:g}",
+            f"versions: rosbags {md.version('rosbags')}, mcap {md.version('mcap')}, mcap-ros2-support "
+            f"{md.version('mcap-ros2-support')}, zstandard {md.version('zstandard')}",
+            f"stream:   {args.compare_seconds:g} s of 640x480 rgb8 at 30 fps ({source}) + /joint_states, "
+            f"/velocity_controller/commands, /lapcam/controller/status at 100 Hz: {n} messages, {raw_mb:.0f} MB raw CDR",
+            "          (in memory; each writer gets the same exact-length CDR; both zstd chunks, 1 MiB)",
+            "",
+            "## write (best of 3; CPU = process time, all threads)",
+            f"{'writer':<44}{'wall s':>8}{'CPU s':>8}{'MB/s':>8}{'us CPU/msg':>12}{'x real time':>12}{'file MB':>9}",
+        ]
+        runs = [("own BagWriter (zstd, CRC, trim check)", lambda p, m: write_own(p, m)),
+                ("own BagWriter, trim_cdr=False", lambda p, m: write_own(p, m, trim_cdr=False)),
+                ("rosbags Writer (MCAP, STORAGE zstd)", write_rosbags)]
+        results: dict = {}
+        for rep in range(3):
+            for name, fn in runs:
+                p = work / f"w{rep}_{len(results)}_{abs(hash(name)) % 1000}"
+                wall, cpu, _ = timed(fn, p, msgs)
+                size = sum(f.stat().st_size for f in p.glob("*.mcap")) / 1e6
+                best = results.get(name)
+                if best is None or wall < best[0]:
+                    if best is not None:
+                        shutil.rmtree(best[3], ignore_errors=True)
+                    results[name] = (wall, cpu, size, p)
+                else:
+                    shutil.rmtree(p, ignore_errors=True)
+        for name, (wall, cpu, size, _) in results.items():
+            lines.append(f"{name:<44}{wall:>8.2f}{cpu:>8.2f}{raw_mb / wall:>8.0f}{1e6 * cpu / n:>12.0f}"
+                         f"{args.compare_seconds / wall:>12.1f}{size:>9.0f}")
+        lines += ["", f"small messages only ({len(small)} x 100 Hz messages, no images), per message:"]
+        for name, fn in runs:
+            best = None
+            for rep in range(3):
+                p = work / f"s{rep}_{abs(hash(name)) % 1000}"
+                wall, cpu, _ = timed(fn, p, small)
+                shutil.rmtree(p, ignore_errors=True)
+                best = (wall, cpu) if best is None or wall < best[0] else best
+            lines.append(f"  {name:<42} {1e6 * best[0] / len(small):7.1f} us wall, {1e6 * best[1] / len(small):7.1f} us CPU")
+        own_bag = results[runs[0][0]][3]
+        rb_bag = results[runs[2][0]][3]
+
+        lines += ["", "## read + decode (CPU s; every message)",
+                  f"{'reader':<58}{'own bag':>16}{'rosbags bag':>16}"]
+        readers = [("own BagReader.messages() (raw CDR, CRC-checked chunks)", read_own_raw),
+                   ("own BagReader.decoded() (rclpy for installed types)", read_own_decoded),
+                   ("own BagReader.decoded(dynamic=True) (rosbags from schema)", lambda b: read_own_decoded(b, True)),
+                   ("rosbags AnyReader + deserialize", read_rosbags),
+                   ("rosbags AnyReader, raw only", lambda b: read_rosbags(b, decode=False)),
+                   ("mcap-ros2-support decoder (the former dynamic path)", read_mcap_ros2)]
+        for name, fn in readers:
+            cells = []
+            for b in (own_bag, rb_bag):
+                try:
+                    wall, cpu, _ = timed(fn, b)
+                    cells.append(f"{cpu:6.2f} ({raw_mb / wall:4.0f} MB/s)")
+                except Exception as exc:  # a reader that cannot read the other's bag is a finding
+                    cells.append(f"fails ({type(exc).__name__})")
+            lines.append(f"{name:<58}{cells[0]:>16}{cells[1]:>16}")
+
+        # embedded-schema decoder alone, per message type: rosbags vs mcap-ros2-support vs rclpy
+        from mcap_ros2.decoder import DecoderFactory
+        from rclpy.serialization import deserialize_message
+
+        from lapcam_nodes.bag.reader import get_message_class
+        from lapcam_nodes.bag.schema import schema_text, schema_typestore
+
+        lines += ["", "decode one message (us; rosbags from the embedded schema vs mcap-ros2-support vs rclpy):"]
+        from mcap.records import Schema as McSchema
+
+        for typ, data in {m[1]: m[5] for m in msgs}.items():
+            store = schema_typestore(typ, schema_text(typ))
+            dec_mc = DecoderFactory().decoder_for("cdr", McSchema(id=1, name=typ, encoding="ros2msg",
+                                                                  data=schema_text(typ).encode()))
+            cls = get_message_class(typ)
+            cells = []
+            for fn in (lambda: store.deserialize_cdr(data, typ), lambda: dec_mc(data),
+                       lambda: deserialize_message(data, cls)):
+                reps = 20 if len(data) > 100_000 else 2000
+                t0 = time.perf_counter()
+                for _ in range(reps):
+                    fn()
+                cells.append(1e6 * (time.perf_counter() - t0) / reps)
+            lines.append(f"  {typ:<36} rosbags {cells[0]:8.1f}   mcap-ros2 {cells[1]:8.1f}   rclpy {cells[2]:8.1f}")
+
+        # CDR serialisation: rosbags vs rclpy vs the sim's own encoder (moving to lapcam_nodes/bag/cdr.py)
+        lines += ["", "serialise one message (us) and byte equality:"]
+        from rclpy.serialization import serialize_message
+        from rosbags.typesys import Stores, get_typestore
+
+        ts = get_typestore(Stores.ROS2_JAZZY)
+        js_t = 1_765_000_000_123_456_789
+        pos = [0.1 * i for i in range(7)]
+        vel = [0.01 * i for i in range(7)]
+        rb_js = ts.types["sensor_msgs/msg/JointState"](
+            header=ts.types["std_msgs/msg/Header"](stamp=ts.types["builtin_interfaces/msg/Time"](
+                sec=js_t // 10**9, nanosec=js_t % 10**9), frame_id=""),
+            name=JOINTS, position=np.array(pos), velocity=np.array(vel), effort=np.array([], float))
+        from sensor_msgs.msg import JointState
+
+        rc_js = JointState(name=JOINTS, position=pos, velocity=vel)
+        rc_js.header.stamp.sec, rc_js.header.stamp.nanosec = divmod(js_t, 10**9)
+        sim_enc = None
+        for mod in ("lapcam_nodes.bag.cdr", "sim.procedures"):
+            try:
+                sim_enc = getattr(__import__(mod, fromlist=["cdr_joint_state"]), "cdr_joint_state")
+                sim_src = mod
+                break
+            except (ImportError, AttributeError):
+                continue
+        cands = [("rosbags serialize_cdr", lambda: bytes(ts.serialize_cdr(rb_js, "sensor_msgs/msg/JointState"))),
+                 ("rclpy serialize_message", lambda: bytes(serialize_message(rc_js)))]
+        if sim_enc is not None:
+            cands.append((f"{sim_src}.cdr_joint_state", lambda: sim_enc(js_t, JOINTS, pos, vel)))
+        outs = {}
+        for name, fn in cands:
+            t0 = time.perf_counter()
+            for _ in range(2000):
+                b = fn()
+            outs[name] = b
+            lines.append(f"  JointState {name:<44} {1e6 * (time.perf_counter() - t0) / 2000:7.1f} us, {len(b)} bytes")
+        ref = outs["rosbags serialize_cdr"]
+        for name, b in outs.items():
+            if name != "rosbags serialize_cdr":
+                same = "identical" if b == ref else ("identical after trimming" if b[:len(ref)] == ref else "DIFFERENT")
+                lines.append(f"  {name} vs rosbags: {same}")
+        if sim_enc is not None:
+            mod = __import__(sim_src, fromlist=["cdr_image_rgb8", "cdr_camera_info"])
+            T = ts.types
+            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=js_t // 10**9, nanosec=js_t % 10**9),
+                                           frame_id="camera_optical")
+            rgb = frames[0]
+            img = T["sensor_msgs/msg/Image"](header=hdr, height=480, width=640, encoding="rgb8", is_bigendian=0,
+                                             step=1920, data=rgb.reshape(-1))
+            K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+            P = np.zeros((3, 4))
+            P[:, :3] = K
+            roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+            ci = T["sensor_msgs/msg/CameraInfo"](header=hdr, height=480, width=640, distortion_model="plumb_bob",
+                                                 d=np.zeros(5), k=K.reshape(9), r=np.eye(3).reshape(9), p=P.reshape(12),
+                                                 binning_x=0, binning_y=0, roi=roi)
+            for typ, rb_fn, sim_fn in (
+                    ("Image", lambda: bytes(ts.serialize_cdr(img, "sensor_msgs/msg/Image")),
+                     lambda: mod.cdr_image_rgb8(js_t, "camera_optical", rgb)),
+                    ("CameraInfo", lambda: bytes(ts.serialize_cdr(ci, "sensor_msgs/msg/CameraInfo")),
+                     lambda: mod.cdr_camera_info(js_t, "camera_optical", K, 640, 480))):
+                cells = []
+                for fn in (rb_fn, sim_fn):
+                    reps = 50 if typ == "Image" else 2000
+                    t0 = time.perf_counter()
+                    for _ in range(reps):
+                        out = fn()
+                    cells.append((1e6 * (time.perf_counter() - t0) / reps, out))
+                lines.append(f"  {typ}: rosbags {cells[0][0]:7.1f} us, {sim_src} {cells[1][0]:7.1f} us: "
+                             f"{'identical' if cells[0][1] == cells[1][1] else 'DIFFERENT'} bytes")
+        a, b = (bytes(ts.serialize_cdr(rb_js, "sensor_msgs/msg/JointState")) for _ in range(2))
+        c, d = (bytes(serialize_message(rc_js)) for _ in range(2))
+        lines.append(f"  deterministic (two runs equal): rosbags {a == b}, rclpy {c == d}")
+
+        lines += ["", "## what rosbag2 (metadata.yaml) and Foxglove (MCAP) get",
+                  f"{'':<62}{'own BagWriter':>18}{'rosbags Writer':>22}"]
+        fo, fr = bag_facts(own_bag, msgs), bag_facts(rb_bag, msgs)
+        for k in fo:
+            lines.append(f"{k:<62}{fo[k]:>18}{fr.get(k, ''):>22}")
+
+        # a recorder killed with SIGKILL: what is on disk, 12 s into 100 Hz small topics
+        lines += ["", "## SIGKILL while recording (the files as the OS holds them at that moment)"]
+        from lapcam_nodes.bag import BagWriter
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+        from lapcam_nodes.bag.schema import installed_type_hash
+
+        for label, seq_msgs, secs in (("100 Hz topics only (recorder excluding the camera)", small, 12.0),
+                                      ("camera + 100 Hz topics", msgs, 4.0)):
+            own_p, rb_p = work / f"kill_own_{secs:g}", work / f"kill_rb_{secs:g}"
+            ow = BagWriter(own_p)
+            rw = Writer(rb_p, version=9, storage_plugin=StoragePlugin.MCAP)
+            rw.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            rw.open()
+            conns = {}
+            t_start = time.monotonic()
+            t_first = seq_msgs[0][2]
+            written, t_last = 0, t_first
+            for topic, typ, t, pub, sq, data in seq_msgs:
+                if (t - t_first) * 1e-9 > secs:
+                    break
+                while time.monotonic() < t_start + (t - t_first) * 1e-9:  # real time
+                    time.sleep(0.0005)
+                if topic not in conns:
+                    ow.add_topic(topic, typ)
+                    conns[topic] = rw.add_connection(topic, typ, msgdef=schema_text(typ),
+                                                     rihs01=installed_type_hash(typ),
+                                                     offered_qos_profiles=_rosbags_qos())
+                ow.write(topic, data, t, publish_time_ns=pub, sequence=sq)
+                rw.write(conns[topic], t, data)
+                written, t_last = written + 1, t
+            snapshot(own_p, work / f"killed_own_{secs:g}")
+            snapshot(rb_p, work / f"killed_rb_{secs:g}")
+            ow.close()
+            rw.close()
+            ko, kr = work / f"killed_own_{secs:g}", work / f"killed_rb_{secs:g}"
+            lines += [f"{label}, killed after {(t_last - t_first) * 1e-9:.1f} s of real-time writing "
+                      f"({written} messages handed to each writer):",
+                      f"  own:     metadata.yaml {'there (provisional)' if (ko / 'metadata.yaml').exists() else 'missing'}; "
+                      f"own reader reads {count_readable(ko)}; rosbags reads: {rosbags_reads(ko)}",
+                      f"  rosbags: metadata.yaml {'there' if (kr / 'metadata.yaml').exists() else 'missing'}; "
+                      f"own reader reads {count_readable(kr)}; rosbags reads: {rosbags_reads(kr)}"]
+            from lapcam_nodes.bag import recover
+
+            for who, kb in (("own", ko), ("rosbags", kr)):
+                try:
+                    rep = recover(kb, work / f"rec_{who}_{secs:g}")
+                    lines.append(f"  recover({who}) -> {rep.messages} messages, and rosbags then reads: "
+                                 f"{rosbags_reads(work / f'rec_{who}_{secs:g}')}")
+                except Exception as exc:
+                    lines.append(f"  recover({who}) fails: {exc}")
+        # a closed bag cut in half (a copy that ran out of disk)
+        cut = work / "cut_own"
+        shutil.copytree(own_bag, cut)
+        mf = next(iter(cut.glob("*.mcap")))
+        data = mf.read_bytes()
+        mf.write_bytes(data[:len(data) // 2])
+        cut_rb = work / "cut_rb"
+        shutil.copytree(rb_bag, cut_rb)
+        mf = next(iter(cut_rb.glob("*.mcap")))
+        data = mf.read_bytes()
+        mf.write_bytes(data[:len(data) // 2])
+        lines += ["closed bag cut at half its size (metadata.yaml of the whole bag left beside it):",
+                  f"  own bag:     own reader {count_readable(cut)}; rosbags: {rosbags_reads(cut)}",
+                  f"  rosbags bag: own reader {count_readable(cut_rb)}; rosbags: {rosbags_reads(cut_rb)}"]
+        lines += ["", "DDS sequence accounting (published vs recorded per topic): rosbags has no recording side "
+                  "and its writer stores sequence 0 and publish_time = log_time, so it cannot carry it; kept in "
+                  "lapcam_nodes/bag_recorder.py.",
+                  f"load:     after: {uptime()}"]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return "\n".join(lines)
+
+
 def main() -> int:
     if len(sys.argv) >= 2 and sys.argv[1] == "--sink":
         return sink_main(sys.argv[2], sys.argv[3], idle_s=5.0, rt=int(sys.argv[4]) if len(sys.argv) > 4 else 0)
@@ -417,7 +956,15 @@ def main() -> int:
                     help="also replay with the player's publishing thread and the subscriber's DDS threads "
                          "under SCHED_FIFO at this priority (0: skip)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "bags.txt"))
+    ap.add_argument("--compare-rosbags", action="store_true",
+                    help="only compare the own bag code with rosbags on a 30 fps 640x480 stream (no DDS)")
+    ap.add_argument("--compare-seconds", type=float, default=20.0, help="length of that stream (20 s)")
     args = ap.parse_args()
+    if args.compare_rosbags:
+        text = compare_rosbags(args)
+        write_section(Path(args.out), "own bag code vs rosbags (python scripts/bench_bags.py --compare-rosbags)", text)
+        print(text)
+        return 0
     from lapcam_nodes.launch import claim_domain_id, ros_env
 
     env = ros_env(claim_domain_id())

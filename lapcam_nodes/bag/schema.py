@@ -297,6 +297,7 @@ def schema_typestore(schema_name: str, text: str):
 # wheels) returns the *estimated* buffer length, i.e. the exact CDR plus up to ~8 stray
 # bytes for types with strings/sequences, and rosbags rejects such messages ("CDR message
 # size mismatch"); raw DDS payloads are exact. The writer trims to the size found here.
+@functools.lru_cache(maxsize=256)  # rosbags generates code per type: once per process
 def cdr_sizer(schema_name: str, text: str):
     """Return ``f(data) -> exact CDR length`` (incl. the 4-byte encapsulation header) for a
     ros2msg schema, or None when rosbags cannot handle the schema. ``f`` raises ValueError
