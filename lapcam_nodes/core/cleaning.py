@@ -50,6 +50,7 @@ from typing import Sequence
 
 import numpy as np
 
+from lapcam_nodes.core.view_quality import CLEAR, CONTAMINATED, MILD, SEVERE
 from lapcam_nodes.description import SCOPE_LENGTH
 
 __all__ = [
@@ -62,11 +63,10 @@ __all__ = [
     "quat_angle_deg",
 ]
 
+#: the states' numbers on the wire (lapcam_msgs/CleaningState; tests/test_msg_constants.py keeps them equal)
 IDLE, RETRACTING, WAITING, REINSERTING, RESTORING, VERIFYING, FAILED = range(7)
 STATE_NAMES = {IDLE: "IDLE", RETRACTING: "RETRACTING", WAITING: "WAITING", REINSERTING: "REINSERTING",
                RESTORING: "RESTORING", VERIFYING: "VERIFYING", FAILED: "FAILED"}
-# view-quality levels (lapcam_msgs/msg/ViewQuality.msg, lapcam_nodes.core.view_quality)
-_CLEAR, _MILD, _SEVERE, _CONTAMINATED = 0, 1, 2, 3
 
 Pose = tuple[Sequence[float], Sequence[float]]
 
@@ -218,7 +218,7 @@ class CleaningSupervisor:
         pose = _valid_pose(scope_pose)
         level = quality_level if (isinstance(quality_level, (int, np.integer))
                                   and not isinstance(quality_level, bool)
-                                  and int(quality_level) in (_CLEAR, _MILD, _SEVERE, _CONTAMINATED)) else None
+                                  and int(quality_level) in (CLEAR, MILD, SEVERE, CONTAMINATED)) else None
         confirmed = bool(cleaning_confirmed) if isinstance(cleaning_confirmed, (bool, np.bool_)) else None
         bad = [name for name, v in (("t", tv), ("lambda", lv), ("pose", pose), ("quality level", level),
                                     ("cleaning_confirmed", confirmed)) if v is None]
@@ -240,7 +240,7 @@ class CleaningSupervisor:
         st = self.state
 
         if st == IDLE:
-            if level in (_SEVERE, _CONTAMINATED):
+            if level in (SEVERE, CONTAMINATED):
                 if self._degraded_since is None:
                     self._degraded_since = t
             else:
@@ -249,10 +249,10 @@ class CleaningSupervisor:
             if self._requested is not None:
                 start = self._requested
             elif self._degraded_since is not None and t - self._degraded_since >= p.trigger_hold_s - 1e-9:
-                start = (f"view {'contaminated' if level == _CONTAMINATED else 'severely degraded'} "
+                start = (f"view {'contaminated' if level == CONTAMINATED else 'severely degraded'} "
                          f"for {t - self._degraded_since:.1f} s (>= {p.trigger_hold_s} s)")
             if start is None:
-                why = ("clear" if level == _CLEAR else "mild degradation: no withdrawal" if level == _MILD
+                why = ("clear" if level == CLEAR else "mild degradation: no withdrawal" if level == MILD
                        else f"degraded for {t - self._degraded_since:.1f} s (< {p.trigger_hold_s} s)")
                 return CleaningCommand(IDLE, f"idle: {why}")
             self._requested = None
@@ -288,7 +288,7 @@ class CleaningSupervisor:
             elif t - self._state_t0 > p.restore_timeout_s:
                 self._fail(f"pose not restored in {p.restore_timeout_s} s ({dp * 1e3:.1f} mm, {da:.2f} deg)", t)
         elif st == VERIFYING:
-            if level in (_CLEAR, _MILD):
+            if level in (CLEAR, MILD):
                 if self._recovered_since is None:
                     self._recovered_since = t
             else:

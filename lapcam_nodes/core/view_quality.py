@@ -125,6 +125,7 @@ __all__ = [
     "degraded_cells",
 ]
 
+#: levels as on the wire (lapcam_msgs/ViewQuality LEVEL_*; tests/test_msg_constants.py keeps them equal)
 CLEAR, MILD, SEVERE, CONTAMINATED = 0, 1, 2, 3
 LEVEL_NAMES = {CLEAR: "clear", MILD: "mild", SEVERE: "severe", CONTAMINATED: "contaminated"}
 
