@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # numpy's pool: not needed, fewer threads to fork past
 
 from offline.bag_fuzz import FAILURES, KINDS, OUTCOMES, FuzzSettings, run_campaign  # noqa: E402
