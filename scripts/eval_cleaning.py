@@ -39,13 +39,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-from lapcam_nodes.core import cleaning as cl  # noqa: E402
-from lapcam_nodes.core.params import ros_params  # noqa: E402
-from lapcam_nodes.core.view_quality import CONTAMINATED, ViewQualityMonitor, ViewQualityParams  # noqa: E402
-from sim.closed_loop import run_closed_loop  # noqa: E402
-from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter  # noqa: E402
+from lapcam_nodes.core import cleaning as cl
+from lapcam_nodes.core.params import ros_params
+from lapcam_nodes.core.view_quality import CONTAMINATED, ViewQualityMonitor, ViewQualityParams
+from sim.closed_loop import run_closed_loop
+from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter
 
 KINDS = ("blood", "fat")
 COVERAGES = (0.1, 0.2, 0.3, 0.4, 0.5)

@@ -27,7 +27,6 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -35,9 +34,8 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from lapcam_nodes.core.tool_tracker import (  # noqa: E402
+from lapcam_nodes.core.tool_tracker import (
     TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip)
 
 REALDATA = ROOT.parent / "shared" / "realdata"

@@ -18,11 +18,10 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from offline.events.params import EventParams  # noqa: E402
-from offline.events.parse import parse_video  # noqa: E402
-from offline.events.visibility import visibility_series  # noqa: E402
+from offline.events.params import EventParams
+from offline.events.parse import parse_video
+from offline.events.visibility import visibility_series
 
 COLOURS = {"interaction": "tab:blue", "depth": "tab:orange", "visibility": "tab:green",
            "contamination": "tab:red"}
