@@ -17,7 +17,9 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from lapcam_nodes.core.params import REPO_ROOT
+
+REPO = REPO_ROOT       # the checkout: node processes start there (config/ paths are relative to it)
 _LOCK_HANDLE = None
 
 

@@ -37,15 +37,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from lapcam_nodes.core.params import CONFIG_DIR, config, ros_params
+from lapcam_nodes.description import RobotConfig
 from lapcam_nodes.launch import REPO, NodeProcess, claim_domain_id, ros_env
 
 OUT = REPO / "benchmarks" / "faults.txt"
 ROBOT = ["--params-file", "config/robot.yaml"]
 CAMERA = ["--params-file", "config/camera.yaml", "-p", "width:=320", "-p", "height:=240"]
 SIMT = ["-p", "use_sim_time:=true"]
-LIMITS = yaml.safe_load((REPO / "config/controller.yaml").read_text())["/**"]["ros__parameters"]["limits"]
+LIMITS = {k.split(".", 1)[1]: v for k, v in ros_params(CONFIG_DIR / "controller.yaml").items()
+          if k.startswith("limits.")}
 QDDOT_MAX = float(LIMITS["qddot_max"])
 CONTROLLER = "/ibvs_rcm_controller"
 VICTIMS = ["camera_stream", "tool_tracker", "ibvs_rcm_controller", "speech_override",
@@ -55,8 +57,8 @@ VICTIMS = ["camera_stream", "tool_tracker", "ibvs_rcm_controller", "speech_overr
 def qdot_limits() -> np.ndarray:
     from lapcam_nodes.core.safety_filter import urdf_joint_limits
 
-    robot = yaml.safe_load((REPO / "config/robot.yaml").read_text())["/**"]["ros__parameters"]
-    _, _, vel = urdf_joint_limits(REPO / robot["urdf_path"], robot["joint_names"])
+    robot = config(RobotConfig, "robot.yaml")
+    _, _, vel = urdf_joint_limits(robot.urdf_path, robot.joint_names)
     return float(LIMITS["velocity_scale"]) * vel
 
 
@@ -403,7 +405,7 @@ def run_load(args, env, workdir: Path) -> list[dict]:
     from lapcam_nodes import topics
     from lapcam_nodes.common import SENSOR_QOS
 
-    robot = yaml.safe_load((REPO / "config/robot.yaml").read_text())["/**"]["ros__parameters"]
+    robot = config(RobotConfig, "robot.yaml")
     rows = []
     for case in ("idle", "cpu hog", "flood"):
         print(f"[campaign] load: {case} for {args.load_s:.0f} s", flush=True)
@@ -427,7 +429,7 @@ def run_load(args, env, workdir: Path) -> list[dict]:
 
         def tick():
             stamp = node.get_clock().now().to_msg()
-            js = JointState(name=list(robot["joint_names"]), position=list(robot["initial_joint_positions"]))
+            js = JointState(name=list(robot.joint_names), position=list(robot.initial_joint_positions))
             js.header.stamp = stamp
             js_pub.publish(js)
             info = CameraInfo(width=640, height=480)
@@ -498,7 +500,7 @@ def previous_section(path: Path, heading: str) -> list[str]:
 def write(results, summary, load_rows, args) -> str:
     stamp = (f"# {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
              f"load average before {args.load_before}; seed {args.seed}")
-    lines = [f"# Fault-injection campaign: python scripts/fault_campaign.py [--skip-kills | --skip-load]"]
+    lines = ["# Fault-injection campaign: python scripts/fault_campaign.py [--skip-kills | --skip-load]"]
     if args.skip_kills:
         lines += [""] + previous_section(args.out, KILLS)
     else:

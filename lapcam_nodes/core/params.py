@@ -13,6 +13,8 @@ from typing import Any, Mapping
 import yaml
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: the shipped parameter files (config/*.yaml)
+CONFIG_DIR = REPO_ROOT / "config"
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -30,6 +32,12 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
         else:
             out[key] = v
     return out
+
+
+def config(cls: type, *names: str, prefix: str = ""):
+    """Settings as the shipped config/ files give them (what a node started by the scripts runs
+    with), for offline tools and benchmarks: ``config(RobotConfig, "robot.yaml")``."""
+    return from_flat(cls, ros_params(*(CONFIG_DIR / n for n in names)), prefix, strict=False)
 
 
 def ros_params(*paths: str | Path) -> dict[str, Any]:
