@@ -154,3 +154,25 @@ def _build(cls: type, flat: Mapping[str, Any], prefix: str):
         elif name in flat:
             kw[f.name] = coerce(name, flat[name], default)
     return cls(**kw)
+
+
+def from_nested(cls: type, d: Mapping[str, Any] | None, where: str = ""):
+    """A settings dataclass tree from a nested dict (a JSON config such as config/events.json):
+    missing names keep their default, an unknown name is a ValueError (a typo must not pass
+    silently), dict-valued settings merge into their default."""
+    d = dict(d or {})
+    known = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} parameter(s): {', '.join(where + u for u in unknown)}")
+    kw: dict[str, Any] = {}
+    for name, value in d.items():
+        f = known[name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(default):
+            kw[name] = from_nested(type(default), value, f"{where}{name}.")
+        elif isinstance(default, dict):
+            kw[name] = {**default, **dict(value)}
+        else:
+            kw[name] = coerce(where + name, value, default)
+    return cls(**kw)

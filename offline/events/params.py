@@ -17,6 +17,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from lapcam_nodes.core.params import from_nested
 from lapcam_nodes.core.tool_tracker import TrackerParams
 from lapcam_nodes.core.view_quality import ViewQualityParams
 
@@ -182,31 +183,8 @@ class EventParams:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> "EventParams":
-        """Inverse of to_dict (unknown keys raise TypeError, missing keys keep defaults)."""
-        d = d or {}
-        sig = dict(d.get("signals", {}))
-        vq = sig.pop("view_quality", None)
-        tr = sig.pop("tracker", None)
-        sp = SignalParams(**sig)
-        if vq is not None:
-            vq = dict(vq)
-            if "yellow_hue_range" in vq:
-                vq["yellow_hue_range"] = tuple(vq["yellow_hue_range"])
-            sp.view_quality = ViewQualityParams(**vq)
-        if tr is not None:
-            tr = dict(tr)
-            for k in ("level_offsets", "split_px"):
-                if k in tr:
-                    tr[k] = tuple(tr[k])
-            sp.tracker = TrackerParams(**tr)
-        return cls(
-            signals=sp,
-            interaction=InteractionParams(**d.get("interaction", {})),
-            depth=DepthParams(**d.get("depth", {})),
-            visibility=VisibilityParams(**d.get("visibility", {})),
-            contamination=ContaminationParams(**d.get("contamination", {})),
-            representation=RepresentationParams(**d.get("representation", {})),
-        )
+        """Inverse of to_dict (unknown keys raise ValueError, missing keys keep defaults)."""
+        return from_nested(cls, d)
 
     def replace(self, **sections: dict[str, Any]) -> "EventParams":
         """A copy with some fields of some sections changed: ``replace(depth={"tau_z": 0.2})``."""

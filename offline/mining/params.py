@@ -6,9 +6,11 @@ open, each explained in docs/mining.md.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from lapcam_nodes.core.params import from_nested
 
 __all__ = ["GraphParams", "WSBGCParams", "KnowledgeBaseParams", "DatasetParams", "MiningParams",
            "load_params"]
@@ -103,20 +105,7 @@ class MiningParams:
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> "MiningParams":
         """Full or partial dict (unknown keys are an error: a typo must not pass silently)."""
-        out = cls()
-        for name, sub in (d or {}).items():
-            if name not in {f.name for f in fields(cls)}:
-                raise ValueError(f"unknown mining parameter group {name!r}")
-            cur = getattr(out, name)
-            known = {f.name: f for f in fields(cur)}
-            for k in sub:
-                if k not in known:
-                    raise ValueError(f"unknown mining parameter {name}.{k}")
-            kw = {k: (tuple(v) if isinstance(getattr(cur, k), tuple) else
-                      ({**getattr(cur, k), **v} if isinstance(getattr(cur, k), dict) else v))
-                  for k, v in sub.items()}
-            setattr(out, name, replace(cur, **kw))
-        return out
+        return from_nested(cls, d)
 
 
 def load_params(path: str | Path | None) -> MiningParams:
