@@ -148,9 +148,10 @@ class BagRecorder(Node):
         qdrop = sum(s.queue_dropped for s in self.stats.values())
         failed = sum(s.write_failed for s in self.stats.values())
         n = sum(s.recorded for s in self.stats.values())
+        got = sum(s.received for s in self.stats.values())
         return ((WARN if gaps or lost or qdrop or failed else OK),
                 f"{n} messages on {len(self.stats)} topics to {self.output}",
-                dict(messages=n, topics=len(self.stats), dropped=gaps, dds_lost=lost, queue_dropped=qdrop,
+                dict(messages=n, received=got, topics=len(self.stats), dropped=gaps, dds_lost=lost, queue_dropped=qdrop,
                      write_failed=failed, queued_mb=round(self.queue.queued_bytes / 2**20, 1)))
 
     def _collect(self):

@@ -28,6 +28,7 @@ import os
 import platform
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -944,7 +945,290 @@ def compare_rosbags(args) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------- (iii) a real 30 fps camera
+RT_TOPICS = ["/camera/image_raw", "/joint_states", "/velocity_controller/commands", "/lapcam/controller/status"]
+
+
+def publisher_main(out: str, seconds: float) -> int:
+    """A camera at 30 frames per wall second (640x480 rgb8, pre-serialized frames of the
+    real video, stamped with the wall clock) and the stack's three 100 Hz topics, on
+    absolute deadlines. Starts once the recorder has subscribed to all four topics;
+    writes what it published and how late."""
+    import struct
+
+    import numpy as np
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image, JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from lapcam_msgs.msg import ControllerStatus
+    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS
+
+    frames, source = camera_frames(60)
+    cdr = [image_cdr(f, 0) for f in frames]
+    rclpy.init()
+    node = Node("bench_camera")
+    types = {"/camera/image_raw": (Image, SENSOR_QOS), "/joint_states": (JointState, RELIABLE_QOS),
+             "/velocity_controller/commands": (Float64MultiArray, RELIABLE_QOS),
+             "/lapcam/controller/status": (ControllerStatus, RELIABLE_QOS)}
+    pubs = {t: node.create_publisher(c, t, q) for t, (c, q) in types.items()}
+    deadline = time.monotonic() + 60
+    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        if time.monotonic() > deadline:
+            print("no recorder subscribed within 60 s", file=sys.stderr)
+            return 2
+        rclpy.spin_once(node, timeout_sec=0.05)
+    count = {t: 0 for t in pubs}
+    nbytes = {t: 0 for t in pubs}
+    late_img, late_fast = [], []
+    t0, c0 = time.monotonic(), time.process_time()
+    j = k = 0
+    while True:
+        t_img, t_fast = t0 + j / 30, t0 + k / 100
+        nxt = min(t_img, t_fast)
+        if nxt - t0 >= seconds:
+            break
+        now = time.monotonic()
+        if nxt > now:
+            time.sleep(nxt - now)
+        now = time.monotonic()
+        if t_img <= now:
+            buf = bytearray(cdr[j % len(cdr)])
+            struct.pack_into("<iI", buf, 4, *divmod(time.time_ns(), 1_000_000_000))
+            data = bytes(buf)
+            pubs["/camera/image_raw"].publish(data)
+            count["/camera/image_raw"] += 1
+            nbytes["/camera/image_raw"] += len(data)
+            late_img.append(time.monotonic() - t_img)
+            j += 1
+        if t_fast <= now:
+            for topic, _typ, msg in fast_msgs(k, time.time_ns()):
+                pubs[topic].publish(msg)
+                count[topic] += 1
+            late_fast.append(time.monotonic() - t_fast)
+            k += 1
+    wall, cpu = time.monotonic() - t0, time.process_time() - c0
+    for t, p in pubs.items():
+        if t != "/camera/image_raw":
+            p.wait_for_all_acked(Duration(seconds=10))
+    li, lf = np.array(late_img) * 1e3, np.array(late_fast) * 1e3
+    # bytes of the small topics: one serialized sample each
+    from rclpy.serialization import serialize_message
+
+    for topic, _typ, msg in fast_msgs(0, 0):
+        nbytes[topic] = count[topic] * len(serialize_message(msg))
+    Path(out).write_text(json.dumps(dict(
+        count=count, bytes=nbytes, wall_s=wall, cpu_s=cpu, source=source, fps=count["/camera/image_raw"] / wall,
+        img_late_p50=float(np.percentile(li, 50)), img_late_p99=float(np.percentile(li, 99)),
+        img_late_max=float(li.max()), img_late_over_frame=int((li > 1000 / 30).sum()),
+        fast_late_p99=float(np.percentile(lf, 99)), fast_late_over_tick=int((lf > 10).sum()))))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def realtime_phase(name: str, seconds: float, work: Path, env: dict, params: list[str]) -> dict:
+    """One recording of the 30 fps stream: publisher and recorder processes (both started
+    with NodeProcess on the private domain, stopped by their id)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from lapcam_nodes.bag import BagReader
+    from lapcam_nodes.common import diagnostic_values
+    from lapcam_nodes.launch import NodeProcess
+
+    logs = work / f"logs_{name}"
+    logs.mkdir()
+    bag = work / name
+    tl = "[" + ", ".join(f"'{t}'" for t in RT_TOPICS) + "]"
+    rec_args = ["-p", f"output:={bag}", "-p", f"topics:={tl}", "-p", "compression:=zstd"]
+    for p in params:
+        rec_args += ["-p", p]
+    cmd = "python -m lapcam_nodes.bag_recorder --ros-args " + " ".join(
+        f'"{a}"' if " " in a else a for a in rec_args)
+    print(f"[{name}] $ {cmd}", flush=True)
+    rec = NodeProcess.module("lapcam_nodes.bag_recorder", rec_args, env, logs, "bag_recorder")
+    pub_out = work / f"pub_{name}.json"
+    pub = NodeProcess([sys.executable, __file__, "--publisher", str(pub_out), str(seconds)], env, logs, "publisher")
+    rss: list[tuple[float, float]] = []
+    cpu_samples: list[tuple[float, float]] = []
+    stop = threading.Event()
+
+    def sampler():
+        t0 = time.monotonic()
+        while not stop.is_set():
+            r, c = rss_mb(rec.proc.pid), cpu_seconds(rec.proc.pid)
+            if r is not None:
+                rss.append((time.monotonic() - t0, r))
+            if c is not None:
+                cpu_samples.append((time.monotonic(), c))
+            stop.wait(1.0)
+
+    th = threading.Thread(target=sampler, daemon=True)
+    th.start()
+    c0 = cpu_times()
+    load0 = uptime()
+    try:
+        rc = pub.proc.wait(seconds + 180)
+        c1 = cpu_times()
+        load1 = uptime()
+        if rc != 0:
+            sys.exit(f"publisher failed ({rc}):\n{pub.log()[-3000:]}\n{rec.log()[-2000:]}")
+        res = json.loads(pub_out.read_text())
+        total = sum(res["count"].values())
+        # wait for the recorder to have taken and written what arrived (its /diagnostics)
+        os.environ.update(env)
+        rclpy.init()
+        node = Node("bench_watch")
+        last: dict = {}
+        node.create_subscription(DiagnosticArray, "/diagnostics",
+                                 lambda m: last.update(diagnostic_values(m, "/bag_recorder") or {}), 10)
+        t_end, seen, still = time.monotonic() + 120, None, 0
+        while time.monotonic() < t_end:
+            rclpy.spin_once(node, timeout_sec=0.2)
+            if "received" in last:
+                got = int(last["received"]) + int(last.get("dropped", 0))
+                key = (last["received"], last["messages"], last.get("queued_mb"))
+                if got >= total and float(last.get("queued_mb", 0)) == 0.0:
+                    break
+                still = still + 1 if key == seen else 0
+                seen = key
+                if still > 25 and float(last.get("queued_mb", 0)) == 0.0:
+                    break  # nothing more arrives (lost in DDS): stop waiting
+        node.destroy_node()
+        rclpy.shutdown()
+    finally:
+        rc_rec = rec.stop(signal.SIGINT, timeout=120)
+        if pub.alive():
+            pub.stop()
+        stop.set()
+        th.join()
+    rec_log = rec.log_path.read_text(errors="replace")
+    if rc_rec != 0:
+        sys.exit(f"recorder failed ({rc_rec}):\n{rec_log[-3000:]}")
+    reader = BagReader(bag)
+    meta = reader.bag_metadata or {}
+    stats = json.loads((meta.get("custom_data") or {})["lapcam.recorder"])
+    size = sum(p.stat().st_size for p in reader.files)
+    t_first, t_last = reader.time_range()
+    proc_cpu = None
+    if len(cpu_samples) > 2:
+        (wa, ca), (wb, cb) = cpu_samples[1], cpu_samples[-1]
+        proc_cpu = (cb - ca) / max(wb - wa, 1e-9)
+    return dict(name=name, seconds=seconds, cmd=cmd, pub=res, stats=stats, size=size,
+                minutes=(t_last - t_first) * 1e-9 / 60 if t_first is not None else 0.0,
+                info={k: v.count for k, v in reader.topic_info().items()}, rss=rss, proc_cpu=proc_cpu,
+                machine_cpu=cpu_use(c0, c1), load=(load0, load1),
+                log_tail=[ln.split("]: ", 1)[-1][:400] for ln in rec_log.splitlines()
+                          if "closed bag" in ln or "recorder cpu" in ln or "not drained" in ln])
+
+
+def realtime_report(ph: dict, title: str) -> list[str]:
+    pub, st = ph["pub"], ph["stats"]
+    q = st.get("queue", {})
+    lines = [
+        f"## {title}",
+        f"$ {ph['cmd']}",
+        f"load:      start {ph['load'][0]}",
+        f"           end   {ph['load'][1]}",
+        f"machine CPU meanwhile: {ph['machine_cpu']}",
+        f"publisher: {pub['count']['/camera/image_raw']} frames in {pub['wall_s']:.1f} s wall = {pub['fps']:.2f} fps "
+        f"({pub['source']}); frame lateness p50 {pub['img_late_p50']:.1f} ms, p99 {pub['img_late_p99']:.1f} ms, "
+        f"max {pub['img_late_max']:.0f} ms, {pub['img_late_over_frame']} frames over one frame period late; "
+        f"100 Hz ticks over 10 ms late: {pub['fast_late_over_tick']}; publisher CPU "
+        f"{100 * pub['cpu_s'] / pub['wall_s']:.0f} % of a core",
+        "",
+        f"{'topic':<32}{'published':>10}{'received':>10}{'recorded':>10}{'DDS gaps':>10}{'queue drop':>11}"
+        f"{'before':>8}{'MB raw':>9}   in bag",
+    ]
+    drops = 0
+    for topic in RT_TOPICS:
+        s = st["topics"].get(topic, {})
+        drops += (s.get("dropped") or 0) + s.get("queue_dropped", 0) + s.get("write_failed", 0)
+        n_pub = pub["count"][topic]
+        missing = n_pub - s.get("recorded", 0)
+        lines.append(f"{topic:<32}{n_pub:>10}{s.get('received', 0):>10}{s.get('recorded', 0):>10}"
+                     f"{s.get('dropped')!s:>10}{s.get('queue_dropped', 0):>11}{s.get('before_subscribed')!s:>8}"
+                     f"{pub['bytes'][topic] / 1e6:>9.1f}   {s.get('recorded_as', topic)}"
+                     f"{'' if not missing else f'  (published - recorded = {missing})'}")
+    raw = sum(pub["bytes"].values()) / 1e6
+    minutes = pub["wall_s"] / 60
+    rss = [r for _, r in ph["rss"]]
+    half = len(rss) // 2
+    share = st.get("recording_cpu_share") or st.get("cpu_share") or 0
+    lines += [
+        "",
+        f"published vs recorded: {sum(pub['count'].values())} published, {st['messages']} recorded; "
+        f"drops (DDS gaps + queue + failed): {drops}",
+        f"recorder CPU: {100 * share:.1f} % of one core while recording (its process_time over wall)"
+        + (f"; /proc/<pid>/stat: {100 * ph['proc_cpu']:.1f} %" if ph["proc_cpu"] is not None else ""),
+        f"data: {raw / minutes:.0f} MB per minute raw CDR published; bag {ph['size'] / 1e6 / max(ph['minutes'], 1e-9):.0f} MB per "
+        f"minute on disk ({ph['size'] / 1e6:.0f} MB for {ph['minutes'] * 60:.0f} s)"
+        + (f"; written after the image encoder {q.get('bytes_written', 0) / 1e6 / max(ph['minutes'], 1e-9):.0f} MB per minute"
+           if any(s.get("recorded_as", t) != t for t, s in st["topics"].items()) else ""),
+        f"write queue: peak {q.get('peak_queued_bytes', 0) / 2**20:.1f} MiB / {q.get('peak_queued_messages', 0)} messages; "
+        f"recorder RSS (sampled each second) first {rss[0]:.0f} MiB, max {max(rss):.0f} MiB, "
+        f"max in the first half {max(rss[:half] or rss):.0f} MiB, in the second half {max(rss[half:] or rss):.0f} MiB, "
+        f"at the end {rss[-1]:.0f} MiB" if rss else "write queue: n/a",
+        "recorder log: " + " | ".join(ph["log_tail"]),
+    ]
+    return lines
+
+
+def realtime(args, env: dict) -> str:
+    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="lapcam-bench-rt-"))
+    work.mkdir(parents=True, exist_ok=True)
+    lines = [f"date:     {dt.datetime.now().astimezone().isoformat(timespec='seconds')}",
+             f"machine:  {machine()}",
+             f"command:  python scripts/bench_bags.py --realtime --realtime-seconds {args.realtime_seconds:g} "
+             f"--slow-seconds {args.slow_seconds:g} --slow-mbps {args.slow_mbps:g} --compressed-seconds "
+             f"{args.compressed_seconds:g}",
+             f"niceness: {os.nice(0)} (publisher and recorder inherit it)",
+             "stream:   a publisher process (scripts/bench_bags.py --publisher) sends 640x480 rgb8 at 30 frames per "
+             "wall second (best effort, sensor QoS) and /joint_states, /velocity_controller/commands, "
+             "/lapcam/controller/status at 100 Hz (reliable), on absolute deadlines; the real recorder node records "
+             "them (zstd chunks); published = the publisher's own count",
+             ""]
+    try:
+        phases = [("main", args.realtime_seconds, [],
+                   f"(a) {args.realtime_seconds / 60:g} min at 30 fps, raw images, zstd")]
+        if args.slow_seconds > 0:
+            phases.append(("slow_disk", args.slow_seconds,
+                           [f"write_limit_mbps:={args.slow_mbps:g}", f"queue_max_mb:={args.slow_queue_mb:g}"],
+                           f"(b) disk slower than the stream: writes capped at {args.slow_mbps:g} MB/s "
+                           f"(stream 28 MB/s), queue {args.slow_queue_mb:g} MiB, {args.slow_seconds:g} s"))
+        if args.compressed_seconds > 0:
+            phases.append(("compressed", args.compressed_seconds,
+                           ["compress:=['/camera/image_raw']", "compress_format:=jpeg"],
+                           f"(c) camera recorded as sensor_msgs/CompressedImage (JPEG q80, as image_transport), "
+                           f"{args.compressed_seconds:g} s"))
+        for name, secs, params, title in phases:
+            ph = realtime_phase(name, secs, work, env, params)
+            lines += realtime_report(ph, title) + [""]
+            if not args.keep:
+                shutil.rmtree(work / name, ignore_errors=True)
+    finally:
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+    return "\n".join(lines)
+
+
 def main() -> int:
+    if len(sys.argv) >= 2 and sys.argv[1] == "--publisher":
+        return publisher_main(sys.argv[2], float(sys.argv[3]))
     if len(sys.argv) >= 2 and sys.argv[1] == "--sink":
         return sink_main(sys.argv[2], sys.argv[3], idle_s=5.0, rt=int(sys.argv[4]) if len(sys.argv) > 4 else 0)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -959,7 +1243,24 @@ def main() -> int:
     ap.add_argument("--compare-rosbags", action="store_true",
                     help="only compare the own bag code with rosbags on a 30 fps 640x480 stream (no DDS)")
     ap.add_argument("--compare-seconds", type=float, default=20.0, help="length of that stream (20 s)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="only (iii): a real 30 fps camera + 100 Hz topics recorded by the recorder node")
+    ap.add_argument("--realtime-seconds", type=float, default=300.0, help="length of (iii a) (300 s)")
+    ap.add_argument("--slow-seconds", type=float, default=60.0, help="(iii b) slow disk phase (60 s; 0: skip)")
+    ap.add_argument("--slow-mbps", type=float, default=10.0, help="write cap of the slow disk phase (10 MB/s)")
+    ap.add_argument("--slow-queue-mb", type=float, default=128.0, help="write queue in the slow disk phase (MiB)")
+    ap.add_argument("--compressed-seconds", type=float, default=60.0,
+                    help="(iii c) CompressedImage phase (60 s; 0: skip)")
     args = ap.parse_args()
+    if args.realtime:
+        from lapcam_nodes.launch import claim_domain_id, ros_env
+
+        env = ros_env(claim_domain_id())
+        env.pop("LAPCAM_LOGDIR", None)
+        text = realtime(args, env)
+        write_section(Path(args.out), "recorder at a real 30 fps (python scripts/bench_bags.py --realtime)", text)
+        print(text)
+        return 0
     if args.compare_rosbags:
         text = compare_rosbags(args)
         write_section(Path(args.out), "own bag code vs rosbags (python scripts/bench_bags.py --compare-rosbags)", text)

@@ -269,3 +269,40 @@ def test_recorder_records_camera_topic_compressed(dds, tmp_path):
     msgs = [m for _, _, _, m in r.decoded(topics=["/camera/image_raw/compressed"])]
     assert isinstance(msgs[0], CompressedImage) and msgs[0].format == "rgb8; jpeg compressed bgr8"
     assert sum(len(m.data) for m in msgs) < 0.2 * FRAME * len(msgs)
+
+
+@pytest.mark.dds
+@pytest.mark.timeout(120)
+def test_record_sh_skips_sim_camera_and_compresses(dds, tmp_path):
+    """scripts/record.sh leaves /sim/camera/image_raw out (camera_stream republishes it) and
+    --compress records a camera topic as <topic>/compressed."""
+    from dds_utils import REPO, NodeProcess, wait_until
+    from sensor_msgs.msg import Image, JointState
+
+    from lapcam_nodes.bag import BagReader
+    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS
+
+    n, ex, started = dds
+    pubs = {"img": n.create_publisher(Image, "/camera/image_raw", SENSOR_QOS),
+            "sim": n.create_publisher(Image, "/sim/camera/image_raw", SENSOR_QOS),
+            "js": n.create_publisher(JointState, "/joint_states", RELIABLE_QOS)}
+    bag = tmp_path / "rec"
+    rec = NodeProcess(["bash", str(REPO / "scripts/record.sh"), str(bag), "--compress", "/camera/image_raw"],
+                      dict(os.environ), tmp_path, "record_sh")
+    started.append(rec)
+    wait_until(n, ex, lambda: pubs["img"].get_subscription_count() > 0 and pubs["js"].get_subscription_count() > 0,
+               30, "record.sh subscribed")
+    frame, _ = image_cdr(5, 64, 48)
+    for k in range(20):
+        pubs["img"].publish(frame)
+        pubs["sim"].publish(frame)
+        pubs["js"].publish(JointState(name=["j1"], position=[float(k)]))
+        ex.spin_once(timeout_sec=0.02)
+    assert pubs["sim"].get_subscription_count() == 0
+    assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()[-2000:]
+    info = BagReader(bag).topic_info()
+    assert "/sim/camera/image_raw" not in info and "/camera/image_raw" not in info
+    assert info["/camera/image_raw/compressed"].type == "sensor_msgs/msg/CompressedImage"
+    st = _stats(bag)["topics"]
+    assert info["/camera/image_raw/compressed"].count == st["/camera/image_raw"]["recorded"] > 0
+    assert info["/joint_states"].count == 20
