@@ -31,7 +31,7 @@ from lapcam_nodes.bag import (
     SchemaNotFoundError,
     recover,
 )
-from lapcam_nodes.bag.schema import find_interface_file, schema_text, split_schema
+from lapcam_nodes.bag.schema import find_interface_file, schema_text
 from lapcam_nodes.bag.writer import normalize_qos, qos_from_rclpy, qos_to_yaml
 
 pytestmark = pytest.mark.timeout(120)
@@ -123,7 +123,9 @@ def test_schema_text_is_rosbag2_layout():
             + "\n" + "=" * 80 + "\nMSG: std_msgs/Header\n" + raw("std_msgs/msg/Header")
             + "\n" + "=" * 80 + "\nMSG: builtin_interfaces/Time\n" + raw("builtin_interfaces/msg/Time"))
     assert schema_text("sensor_msgs/msg/Image") == want
-    parts = split_schema(schema_text("lapcam_msgs/msg/DirectionCommand"), "lapcam_msgs/msg/DirectionCommand")
+    from rosbags.typesys import get_types_from_msg
+
+    parts = get_types_from_msg(schema_text("lapcam_msgs/msg/DirectionCommand"), "lapcam_msgs/msg/DirectionCommand")
     assert list(parts) == ["lapcam_msgs/msg/DirectionCommand", "std_msgs/msg/Header",
                            "builtin_interfaces/msg/Time"]
     # depth-first, each once: Pose/Point/Quaternion before Header, Time once
@@ -302,10 +304,7 @@ def test_unknown_type_decodes_from_embedded_schema(tmp_path):
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     ts = get_typestore(Stores.EMPTY)
-    types = {}
-    for name, text in split_schema(FAKE_SCHEMA, "fake_pkg/msg/Thing").items():
-        types.update(get_types_from_msg(text, name))
-    ts.register(types)
+    ts.register(get_types_from_msg(FAKE_SCHEMA, "fake_pkg/msg/Thing"))
     Thing, Inner, Time = (ts.types[n] for n in ("fake_pkg/msg/Thing", "fake_pkg/msg/Inner",
                                                 "builtin_interfaces/msg/Time"))
     objs = [Thing(name=f"t{i}", values=np.array([0.5 * i, -1.0]), pair=np.array([i, -i], dtype=np.int32),

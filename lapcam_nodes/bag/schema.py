@@ -34,7 +34,6 @@ __all__ = [
     "schema_text",
     "type_hash",
     "installed_type_hash",
-    "split_schema",
     "load_yaml",
     "schema_typestore",
     "cdr_sizer",
@@ -246,27 +245,6 @@ def installed_type_hash(type_name: str) -> str:
 
 
 type_hash = installed_type_hash
-
-
-def split_schema(text: str, root_name: str) -> dict[str, str]:
-    """Split a ros2msg schema into {'pkg/msg/Type': msg text} (root first)."""
-    out: dict[str, str] = {}
-    current = normalize_type_name(root_name)
-    buf: list[str] = []
-    lines = text.split("\n")
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        if line.strip() == SEPARATOR and i + 1 < len(lines) and lines[i + 1].startswith("MSG: "):
-            out[current] = "\n".join(buf).strip("\n") + "\n"
-            current = normalize_type_name(lines[i + 1][5:].strip())
-            buf = []
-            i += 2
-            continue
-        buf.append(line)
-        i += 1
-    out[current] = "\n".join(buf).strip("\n") + "\n"
-    return out
 
 
 # --------------------------------------------------------------------------- CDR via rosbags
