@@ -1,4 +1,6 @@
 # ibvs_rcm_controller (lapcam_nodes/ibvs_rcm_controller.py). Use with robot.yaml and camera.yaml.
+# Every value here is the default of its dataclass (ControllerParams, IbvsRcmGains, SafetyLimits in
+# lapcam_nodes/core/, LoopSettings in core/realtime.py): this file documents them and changes none.
 /**:
   ros__parameters:
     rate_hz: 100.0
@@ -16,9 +18,9 @@
       gc_full_period_s: 60.0     # and a full collection this often (0: never)
       switch_interval_s: 0.0005  # sys.setswitchinterval: how long the woken cycle thread can wait for the
                                  # GIL held by the executor thread (Python's default is 5 ms)
-    mode: baseline               # baseline: keep the tool tip at the image centre (reactive IBVS);
+    mode: baseline               # baseline: keep the tool tip at the principal point (reactive IBVS);
                                  # predictor: execute DirectionCommand from the predictor / voice
-    # Staleness: past these ages (s, node clock) the controller holds (zero velocity).
+    # Staleness: past these ages (s, node clock) the controller holds (brakes to rest).
     joint_state_timeout: 0.1
     image_timeout: 0.3           # camera_info of each frame
     tool_timeout: 0.3
@@ -26,7 +28,7 @@
     voice_timeout: 2.0           # TTL of a voice command that carries ttl = 0
     min_tool_confidence: 0.3     # below it the tool counts as not visible
     z_d: 0.08                    # m, feature depth in J_int when the tracker gives none
-    feature_deadband_px: 8.0     # baseline: no lateral motion while |f - centre| is inside it
+    feature_deadband_px: 8.0     # baseline: no lateral motion while |f - principal point| is inside it
     s_u: 40.0                    # px shift of f_d per lateral direction step (Appendix B)
     s_v: 40.0
     s_z_mm: 5.0                  # mm of insertion change per depth step
@@ -37,22 +39,27 @@
                                  # once a second (streams at the 100 Hz control rate pass)
     cleaning_timeout: 1.0        # s: an active CleaningState not re-announced within this holds
                                  # (the supervisor re-announces it at its update rate while active)
+    k_joint: 1.0                 # 1/s, joint-space servo toward a stored pose (cleaning: restore)
     shutdown_brake_s: 1.0        # on SIGINT/SIGTERM: brake to rest at the acceleration limit (at most
                                  # this long), then send zero, then exit
     heartbeat_topic: /lapcam/controller/heartbeat   # std_msgs/UInt64, one per cycle, for the arm side
     # IBVS-RCM gains (diagonal K_f, K_rcm in 1/s), null-space gain for lambda, weighting and damping of J#.
     k_f: [1.5, 1.5]
-    k_rcm: [5.0, 5.0, 5.0]
+    k_rcm: [5.0, 5.0, 5.0]       # also the filter's first-order RCM correction (one gain)
     k_lambda: 3.0                # 1/s: lambda toward lambda_d, in the null space (baseline) or as a task
                                  # row that holds the depth while direction commands drive (voice, predictor)
     lambda_weight: 10.0          # cost of sliding lambda in J#'s minimum norm. 1 is the paper's plain J#,
-                                 # which also uses depth to centre the image: on the 60 s sweep the camera
-                                 # then travelled 94 mm in z; with 10, 18 mm (python -m sim.closed_loop --set lambda_weight=1)
+                                 # which also uses depth to centre the image (the camera then travels
+                                 # several times further in z: python -m sim.closed_loop --set lambda_weight=1)
     k_joint_limits: 0.0          # 1/s, null-space push toward mid-range joints (0 = the paper's law)
-    damping: 1.0e-4
+    damping: 1.0e-4              # mu^2 (max) of the damped pseudo-inverse
+    singular_threshold: 0.02     # damping starts below this smallest singular value (0: constant damping)
+    roll_rate: 0.35              # rad/s about the optical axis for a command with droll = +-1 (has_roll);
+                                 # droll = 0 holds the roll; without has_roll the roll is left free
     # Output in ros2_control's forward-command convention.
-    command_interface: velocity  # velocity: joint velocities; position: integrated positions
-    command_topic: /velocity_controller/commands
+    command_interface: velocity  # velocity: joint velocities; position: positions integrated from them
+    command_topic: ""            # "": /velocity_controller/commands (velocity) or
+                                 # /joint_group_position_controller/commands (position); or any topic
     # Safety limits: all enforced by the QP filter (lapcam_nodes/core/safety_filter.py).
     limits:
       velocity_scale: 0.5        # of the URDF joint velocity limits
@@ -60,17 +67,19 @@
       qddot_max: 2.0             # rad/s^2
       stop_time_s: 0.08          # s: joint speeds are capped at qddot_max x this, so any stop (a hold, the
                                  # arm side's watchdog braking at the same limit) completes within it; with the
-                                 # 20 ms watchdog that bounds a controller kill to 100 ms of motion. Costs
-                                 # e_cen 13.7 -> 17.4 px on the 40 s sweep (python -m sim.closed_loop
-                                 # --duration 40 --set limits.stop_time_s=0); 0 = off
+                                 # 20 ms watchdog that bounds a controller kill to 100 ms of motion. It costs
+                                 # centring accuracy (python -m sim.closed_loop --set limits.stop_time_s=0); 0 = off
       v_tip_max: 0.05            # m/s, scope tip speed
       lam_min: 0.2               # penetration ratio range
       lam_max: 0.9
       lam_dot_max: 0.2           # 1/s
+      lam_ddot_max: 1.0          # 1/s^2, braking assumed near the lambda box
       rcm_tolerance: 0.005       # m; the filter refuses to move past it
-      qp_solver: daqp            # daqp: dual active set, exact vertex, ~20 us a cycle (falls back to OSQP
-                                 # on a numerical failure); osqp: ADMM + polish + KKT polish, ~0.2 ms.
-                                 # Either answer is verified by the filter's own check before it is sent.
+      check_tolerance: 1.0e-6    # the filter's own check of each answer, scaled by (1 + |x|_inf)
+      qp_solver: daqp            # daqp: dual active set, exact vertex (falls back to OSQP on a numerical
+                                 # failure); osqp: ADMM + polish + KKT polish. Either answer is verified
+                                 # by the filter's own check before it is sent (figures: benchmarks/controller.txt)
       # No-go region as half-spaces n . p_tip <= b, flattened [nx, ny, nz, b, ...]:
       # keep the scope tip at least 15 mm above the tissue plane (z = -0.085).
       workspace: [0.0, 0.0, -1.0, 0.07]
+      workspace_decel: 0.5       # m/s^2, tip braking assumed near a half-space

@@ -31,9 +31,6 @@ import math
 import threading
 import time
 import traceback
-from dataclasses import asdict
-
-import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
@@ -42,13 +39,22 @@ from std_srvs.srv import Trigger
 
 from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
 from lapcam_nodes import topics
-from lapcam_nodes.common import (CAMERA_PARAMS, ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN,
-                                 Health, RateMeter, declare, now_sec, resolve_path, run, set_realtime_priority)
-from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, ControllerCore,
-                                          param_defaults, params_from_flat)
-from lapcam_nodes.core.kinematics import ScopeKinematics
-from lapcam_nodes.core.realtime import DeadlineLoop, GcGuard, LoopSettings, lock_memory, set_thread_fifo
+from lapcam_nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health,
+                                 RateMeter, declare, declare_params, now_sec, run, set_realtime_priority)
 from lapcam_nodes.core.camera import CameraModel
+from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, controller_from_params,
+                                          controller_param_defaults)
+from lapcam_nodes.core.realtime import DeadlineLoop, GcGuard, LoopSettings, lock_memory, set_thread_fifo
+
+
+#: The node's own parameters (the core's come from its dataclasses: controller_param_defaults()).
+NODE_PARAMS = dict(
+    realtime_priority=0, command_topic="", shutdown_brake_s=1.0,
+    joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
+    tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
+    voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
+    cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
+    heartbeat_topic=topics.CONTROLLER_HEARTBEAT)
 
 
 def _locked(fn):
@@ -64,33 +70,21 @@ class IbvsRcmControllerNode(Node):
     def __init__(self):
         super().__init__("ibvs_rcm_controller")
         self._lock = threading.Lock()
-        p = declare(
-            self,
-            **ROBOT_PARAMS, **CAMERA_PARAMS,
-            # controller (config/controller.yaml)
-            **param_defaults(),
-            realtime_priority=0, command_interface="velocity", command_topic=topics.VELOCITY_COMMAND,
-            joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
-            tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
-            voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
-            cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
-            heartbeat_topic=topics.CONTROLLER_HEARTBEAT, shutdown_brake_s=1.0,
-            **{f"loop.{k}": v for k, v in asdict(LoopSettings()).items()},
-        )
+        # Every core parameter is declared from its dataclass (one default each: config/controller.yaml
+        # lists them); the camera from CameraModel (config/camera.yaml), the loop from LoopSettings.
+        core_names = controller_param_defaults()
+        p = declare(self, **ROBOT_PARAMS, **core_names, **NODE_PARAMS)
         self.params = p
-        cam = CameraModel(p["width"], p["height"], p["vertical_fov_deg"], p["near_clip"], p["far_clip"])
-        cp = params_from_flat({k: p[k] for k in param_defaults()}, resolve_path(p["urdf_path"]),
-                              p["joint_names"])
-        if p["command_interface"] not in ("velocity", "position"):
-            raise ValueError("command_interface must be 'velocity' or 'position'")
+        cam = declare_params(self, CameraModel)
+        self.loop_settings = declare_params(self, LoopSettings, "loop.")
+        self.core = controller_from_params({k: p[k] for k in core_names}, p, cam)
+        cp = self.core.p
         self.joint_names = list(p["joint_names"])
-        kin = ScopeKinematics(str(resolve_path(p["urdf_path"])), self.joint_names, p["scope_base_frame"],
-                              p["scope_tip_frame"], p["camera_frame"])
-        self.core = ControllerCore(cp, kin, cam.K, (cam.width, cam.height), np.array(p["trocar_xyz"]),
-                                   p["scope_length"], p["lambda_initial"])
-        self.position_mode = p["command_interface"] == "position"
+        self.position_mode = cp.command_interface == "position"
+        # ros2_control's forward-command topics: velocities or positions (topics.py), unless named
+        self.command_topic = p["command_topic"] or (topics.POSITION_COMMAND if self.position_mode
+                                                    else topics.VELOCITY_COMMAND)
         self._last_logged: dict[str, float] = {}
-        self.q_cmd: np.ndarray | None = None
         self.dt = 1.0 / cp.rate_hz
 
         self.cycle_errors = 0
@@ -103,7 +97,7 @@ class IbvsRcmControllerNode(Node):
         self.missed = 0                    # cycles later than 1.5 periods
         self._t_prev_cycle: float | None = None
         self._closing = False
-        self.cmd_pub = self.create_publisher(Float64MultiArray, p["command_topic"], RELIABLE_QOS)
+        self.cmd_pub = self.create_publisher(Float64MultiArray, self.command_topic, RELIABLE_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, p["status_topic"], RELIABLE_QOS)
         self.heartbeat_pub = self.create_publisher(UInt64, p["heartbeat_topic"], RELIABLE_QOS)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state, SENSOR_QOS)
@@ -119,7 +113,6 @@ class IbvsRcmControllerNode(Node):
         self.create_subscription(CleaningState, p["cleaning_topic"], self.on_cleaning, LATCHED_QOS)
         self.create_service(Trigger, topics.ESTOP_RESET, self.on_reset)
         self.health = Health(self, self.report)
-        self.loop_settings = LoopSettings(**{k: type(v)(p[f"loop.{k}"]) for k, v in asdict(LoopSettings()).items()})
         ls = self.loop_settings
         sim_time = bool(self.get_parameter("use_sim_time").value)
         log = self.get_logger()
@@ -153,7 +146,8 @@ class IbvsRcmControllerNode(Node):
             self.loop_note = "ROS timer (" + ("sim time: follows /clock" if sim_time else "loop.own_thread false") + ")"
             log.info(self.sched_note)
         log.info(f"mode={cp.mode}, {cp.rate_hz:.0f} Hz, cycle: {self.loop_note}, qp_solver "
-                 f"{cp.limits.qp_solver}, command {p['command_interface']} on {p['command_topic']}")
+                 f"{cp.limits.qp_solver}, command {cp.command_interface} on {self.command_topic}")
+        self._log_rejections()   # the camera in force (configured until a valid camera_info)
         try:
             self.core.warm_up(p["initial_joint_positions"])
         except Exception as e:  # a warm-up is an optimisation: never a reason not to start
@@ -164,7 +158,11 @@ class IbvsRcmControllerNode(Node):
 
     # ----- inputs (executor thread; the core is shared with the cycle under self._lock) ----
     def _log_rejections(self):
-        """Log each kind of rejection at most once a second (a flood must not hide others)."""
+        """Log each kind of rejection at most once a second (a flood must not hide others), and
+        the core's notes (which camera model is in force)."""
+        for note in self.core.notes:
+            self.get_logger().info(note)
+        self.core.notes.clear()
         now = time.monotonic()
         for why in self.core.rejections:
             kind = why.split(":", 1)[0]
@@ -187,7 +185,7 @@ class IbvsRcmControllerNode(Node):
 
     @_locked
     def on_camera_info(self, msg: CameraInfo):
-        self.core.set_image(now_sec(self), msg.width, msg.height)
+        self.core.set_camera_info(now_sec(self), msg.k, msg.width, msg.height)
         self._log_rejections()
 
     @_locked
@@ -202,7 +200,8 @@ class IbvsRcmControllerNode(Node):
 
     @_locked
     def on_direction(self, msg: DirectionCommand, channel: str):
-        self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, channel, float(msg.ttl), msg.strategy_name)
+        self.core.set_direction(now_sec(self), msg.du, msg.dv, msg.dz, channel, float(msg.ttl), msg.strategy_name,
+                                droll=int(msg.droll) if msg.has_roll else None)
         self._log_rejections()
 
     @_locked
@@ -251,24 +250,17 @@ class IbvsRcmControllerNode(Node):
             self.cycles.tick(compute_ms)
             self.cycles_cpu.tick(compute_cpu_ms)
             self.out = out
-            self._send(out.qdot, out.mode == MODE_TRACKING)
+            self._send(out)
             self._publish_status(out, compute_ms)
         self.gc.after_cycle()
 
-    def _send(self, qdot: np.ndarray, tracking: bool) -> None:
-        cmd = Float64MultiArray()
-        if self.position_mode:
-            # Position-streaming arms: integrate the sent velocity from the measured pose.
-            q = self.core.q
-            if q is None:
-                return
-            if self.q_cmd is None or (not tracking and not qdot.any()):
-                self.q_cmd = q.copy()
-            self.q_cmd = self.q_cmd + self.dt * qdot
-            cmd.data = self.q_cmd.tolist()
-        else:
-            cmd.data = qdot.tolist()
-        self.cmd_pub.publish(cmd)
+    def _send(self, out) -> None:
+        """Velocities, or (position interface) the positions the core integrated from them;
+        nothing in position mode before the first joint state."""
+        data = out.q_cmd if self.position_mode else out.qdot
+        if data is None:
+            return
+        self.cmd_pub.publish(Float64MultiArray(data=data.tolist()))
         self.heartbeat += 1
         self.heartbeat_pub.publish(UInt64(data=self.heartbeat))
 
@@ -284,7 +276,7 @@ class IbvsRcmControllerNode(Node):
         try:
             while time.monotonic() < deadline:
                 out = self.core.brake_on_error("shutting down")
-                self._send(out.qdot, False)
+                self._send(out)
                 if not out.qdot.any():
                     break
                 time.sleep(self.dt)

@@ -8,27 +8,15 @@ Table I strategies (C1..C12). Every strategy is expressed as discrete directions
 "expert", so the recorded camera motion is what that controller (staleness, arbitration,
 QP safety filter) makes of the commands.
 
-One deviation, on purpose and documented (docs/procedures.md): the controller's
-IBVS-RCM law is replaced by ``ExpertLaw``, the same law (same gains, same Jacobians)
-with two more task rows:
-
-* depth row ``lambda_dot = k_lambda (lambda_d - lambda)`` with a *held* lambda_d. The
-  product law regulates lambda only in the null space of the feature + RCM task and,
-  in predictor mode, with lambda_d = lambda - dz s_z / L (relative). Then nothing holds
-  the depth: measured on the sim, a lateral command (du = 1) drives the scope 28 mm
-  deeper in 1 s and 54 mm in 2 s with the paper's plain J# (the minimum-norm solution
-  slides the shaft through the trocar), 3.4 and 7.6 mm with config/controller.yaml's
-  lambda_weight = 10, k_lambda = 3; 0.1 mm with this row.
-  Expert data with that coupling would label every lateral move a depth change.
-  (Since then the product law has the same depth row for direction commands,
-  ``IbvsRcmLaw.compute(hold_depth=True)``; the procedures were generated with this law,
-  which is kept so that they stay reproducible, and for its roll row.)
-* roll row ``omega_z = droll * roll_rate``: the optical-axis rotation is otherwise free
-  (the feature + RCM task does not constrain it) and drifted by up to 37 degrees. The
-  DirectionCommand message has an optional roll axis (``has_roll``, ``droll``) that
-  ControllerCore does not take yet, so the expert's roll goes through this row. With
-  droll = 0 the roll *rate* is held at zero; the horizon still tilts when the scope
-  pivots (geometric drift), which is what roll leveling (C8) corrects.
+The expert runs the product's law, nothing else: ``ControllerCore`` built by
+``controller_from_params`` from config/controller.yaml (the expert's style overrides the
+step sizes and the depth gain). Its direction commands carry a roll axis
+(``set_direction(..., droll=)``, DirectionCommand ``has_roll``/``droll``), so the law has
+the depth row (held depth while directions drive) and the roll row (omega_z = droll x
+roll_rate; droll = 0 holds the roll rate at zero, the horizon still tilts as the scope
+pivots, which is what roll levelling, C8, corrects). Until sim/procedures passes ``droll``
+to ``set_direction``, ``ExpertLaw`` carries it there (a shim over the same law, no rows of
+its own).
 
 Strategies (names in the truth sidecar):
 
@@ -41,7 +29,7 @@ Strategies (names in the truth sidecar):
   C7  yaw_pitch_reframing          (+-1, +-1, 0) for a large diagonal offset (with a
                                    0-degree scope pivoting about the trocar, du/dv *are*
                                    yaw/pitch of the scope; the label names the diagonal case)
-  C8  roll_leveling                (0, 0, 0) + droll = -+1 (the roll row above)
+  C8  roll_leveling                (0, 0, 0) + droll = -+1 (the law's roll row)
   C9  visibility_mild_retreat      (.., .., -1) on smoke: back off, keep the tool framed
   C10 contamination_withdrawal     (0, 0, -1) out, (0, 0, 0) while cleaning, (0, 0, +1) back
   C11 local_workspace_shift        small composite (du, dv[, dz]) to a nearby work site
@@ -52,22 +40,19 @@ deadband, reaction latency, preferred working distances, occasional overshoot.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
-from lapcam_nodes.core.controller import ControllerParams
-from lapcam_nodes.core.ibvs import (IbvsRcmGains, LawOutput, damped_pinv, interaction_matrix, pixel_to_normalized,
-                                    rcm_jacobian, rcm_point)
-from lapcam_nodes.core.safety_filter import SafetyLimits
-from lapcam_nodes.description import DEFAULT_URDF
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from lapcam_nodes.core.camera import CameraModel
+from lapcam_nodes.core.controller import ControllerCore, ControllerParams, controller_from_params
+from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, LawOutput
+from lapcam_nodes.core.params import resolve_path, ros_params
 
 STRATEGIES = (
     "stable_hold", "small_recentering", "depth_approach", "depth_withdrawal", "horizontal_tracking",
@@ -79,25 +64,18 @@ STRATEGY_CLUSTER = {name: f"C{i + 1}" for i, name in enumerate(STRATEGIES)}
 
 # =========================================================================== controller set-up
 def controller_params_from_yaml(path: str | Path | None = None, **overrides: Any) -> ControllerParams:
-    """ControllerParams as the controller node builds them from config/controller.yaml."""
-    path = Path(path) if path is not None else REPO_ROOT / "config" / "controller.yaml"
-    doc = yaml.safe_load(path.read_text()) or {}
-    p = next((v["ros__parameters"] for v in doc.values() if isinstance(v, dict) and "ros__parameters" in v), doc)
-    lim = dict(p.get("limits", {}))
-    ws = list(lim.pop("workspace", []))
-    planes = [(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws) - len(ws) % 4, 4)]
-    k_rcm = tuple(p.get("k_rcm", (5.0, 5.0, 5.0)))
-    limits = SafetyLimits(workspace=planes, k_rcm=k_rcm,
-                          urdf_path=str(DEFAULT_URDF),
-                          **{k: v for k, v in lim.items() if k in SafetyLimits.__dataclass_fields__})
-    gkw = {k: p[k] for k in IbvsRcmGains.__dataclass_fields__ if k in p and k not in ("k_f", "k_rcm")}
-    gains = IbvsRcmGains(k_f=tuple(p.get("k_f", (1.5, 1.5))), k_rcm=k_rcm, **gkw)
-    kw = {k: p[k] for k in ControllerParams.__dataclass_fields__ if k in p and k not in ("gains", "limits")}
-    kw.update(gains=gains, limits=limits)
-    kw.update(overrides)
-    if isinstance(kw.get("lambda_desired"), str):
-        kw["lambda_desired"] = float("nan")
-    return ControllerParams(**kw)
+    """ControllerParams as the controller node builds them: config/controller.yaml (or ``path``)
+    through the product's one reader, ``overrides`` in its flat names (mode, s_u, k_lambda, ...),
+    joint limits from config/robot.yaml's URDF."""
+    flat = ros_params(resolve_path(path if path is not None else "config/controller.yaml"))
+    robot = ros_params(resolve_path("config/robot.yaml"))
+    return ControllerParams.from_flat({**flat, **overrides}, robot["urdf_path"], robot["joint_names"])
+
+
+def expert_controller(camera: CameraModel, robot: Mapping[str, Any], **overrides: Any) -> ControllerCore:
+    """The expert's ControllerCore, built as the node builds its own (controller_from_params), in
+    predictor mode with the expert's overrides (flat names: rate_hz, s_u, s_v, s_z_mm, k_lambda)."""
+    return controller_from_params(controller_params_from_yaml(**{"mode": "predictor", **overrides}), robot, camera)
 
 
 def horizon_roll(R: np.ndarray) -> float:
@@ -111,55 +89,19 @@ def horizon_roll(R: np.ndarray) -> float:
     return math.atan2(float(np.dot(np.cross(h, x), z)), float(np.dot(h, x)))
 
 
-class ExpertLaw:
-    """The IBVS-RCM law plus a held-depth row and a roll-rate row (module docstring).
+class ExpertLaw(IbvsRcmLaw):
+    """Transition shim, to be removed once sim/procedures passes the expert's ``droll`` to
+    ``ControllerCore.set_direction``: the product law itself (IbvsRcmLaw, depth row and roll
+    row) with the expert's depth gain, fed the roll command set on ``droll``."""
 
-    Drop-in for ``ControllerCore.law``: same ``compute`` signature and output. The
-    controller passes lambda_d = lambda - dz s_z / L; a nonzero shift means "depth
-    command active" (lambda_hold follows lambda), zero means "hold lambda_hold".
-    """
-
-    def __init__(self, gains: IbvsRcmGains, lambda_initial: float, k_lambda: float = 2.0,
-                 roll_rate: float = 0.35) -> None:
-        self.gains = gains
-        self.lam_hold = float(lambda_initial)
-        self.k_lambda = float(k_lambda)
-        self.roll_rate = float(roll_rate)   # rad/s for droll = +-1
+    def __init__(self, gains: IbvsRcmGains, lambda_initial: float = 0.55, k_lambda: float = 2.0,
+                 roll_rate: float | None = None) -> None:
+        super().__init__(dataclasses.replace(gains, k_lambda=float(k_lambda),
+                                             roll_rate=gains.roll_rate if roll_rate is None else float(roll_rate)))
         self.droll = 0
 
-    def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar, q=None, q_lower=None,
-                q_upper=None, hold_depth: bool = True) -> LawOutput:
-        """Same signature as IbvsRcmLaw.compute (q and its limits feed the product law's optional
-        joint-limit term, which this law does not use; it always has the depth row, so
-        ``hold_depth`` changes nothing)."""
-        g = self.gains
-        K = np.asarray(K, dtype=float)
-        f, f_d = np.asarray(f, float), np.asarray(f_d, float)
-        n = kin.J_cam.shape[1]
-        if abs(lam_d - lam) > 1e-12:
-            self.lam_hold = lam
-            lam_target = lam_d
-        else:
-            lam_target = self.lam_hold
-        x_d, y_d = pixel_to_normalized(f_d, K)
-        J = np.zeros((7, n + 1))
-        J[:2, :n] = K[:2, :2] @ interaction_matrix(x_d, y_d, z_d) @ kin.J_cam
-        J[2:5] = rcm_jacobian(kin.J_base, kin.J_tip, kin.p_base, kin.p_tip, lam)
-        J[5, n] = 1.0
-        J[6, :n] = kin.J_cam[5]
-        e = np.zeros(7)
-        e[:2] = f_d - f
-        e[2:5] = np.asarray(p_trocar, float) - rcm_point(kin.p_base, kin.p_tip, lam)
-        rhs = np.empty(7)
-        rhs[:5] = np.array([g.k_f[0], g.k_f[1], *g.k_rcm]) * e[:5]
-        rhs[5] = self.k_lambda * (lam_target - lam)
-        rhs[6] = self.droll * self.roll_rate
-        if not (np.isfinite(J).all() and np.isfinite(rhs).all()):
-            return LawOutput(qdot=np.full(n, np.nan), lam_dot=math.nan, J=J[:5], e_t=e[:5])
-        w = np.array([1.0 / K[0, 0], 1.0 / K[1, 1], 1.0, 1.0, 1.0, 1.0, 1.0])
-        J_pinv = damped_pinv(w[:, None] * J, g.damping, g.singular_threshold) * w
-        x = J_pinv @ rhs
-        return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J[:5], e_t=e[:5])
+    def compute(self, *args, hold_depth: bool = True, droll: int | None = None, **kw) -> LawOutput:
+        return super().compute(*args, hold_depth=True, droll=self.droll if droll is None else droll, **kw)
 
 
 # =========================================================================== expert style
@@ -169,7 +111,7 @@ class ExpertParams:
 
     step_frac: float = 0.11            # s_u = s_v = step_frac * width (px per direction step)
     s_z_mm: float = 5.0                # mm per depth step (speed = k_lambda * s_z_mm per s)
-    k_lambda: float = 2.0              # 1/s, ExpertLaw depth gain
+    k_lambda: float = 2.0              # 1/s, the law's depth gain while this expert drives
     deadband_frac: float = 0.09        # no lateral correction inside this radius
     track_speed_frac: float = 0.07     # tool image speed (width/s) that counts as "moving"
     latency_s: float = 0.4             # perception-to-action delay
@@ -570,8 +512,6 @@ def strategy_intervals(log: list[tuple[float, Command]], t_end: float) -> list[d
         out[-1]["t_e"] = round(t_end, 4)
     for d in out:
         d.pop("_key")
-        if d["strategy"] == "roll_leveling":
-            d["approximated"] = "roll via ExpertLaw roll-rate row (ControllerCore has no roll input)"
         if d["strategy"] == "yaw_pitch_reframing":
             d["approximated"] = "yaw/pitch of the 0-degree scope = combined du, dv pivot about the trocar"
     return out

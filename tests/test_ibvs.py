@@ -293,7 +293,7 @@ def test_closed_loop_centres_the_feature_and_keeps_the_rcm(kin):
     h = _closed_loop(kin, Q_HOME, LAM0, 0.5, np.array([0.02, -0.015, 0.08]), seconds=10.0)
     px, rcm, lam = h[:, 0], h[:, 1], h[:, 2]
     assert px[0] > 100
-    assert px[20] < 0.8 * px[0]            # sign: the feature moves toward f_d from the start
+    assert px[20] < 0.85 * px[0]           # sign: the feature moves toward f_d from the start (k_f 1.5)
     assert px[-1] < 1.0                     # converged below 1 px
     assert np.all(px[300:] < 5.0)
     assert np.max(rcm) < 1e-3               # RCM error stays below 1 mm throughout

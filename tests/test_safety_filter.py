@@ -67,7 +67,7 @@ def reference_solve(lim: SafetyLimits, x_ref, w, q, qdot_prev, lam, J_rcm, p_rcm
     vb = lim.v_tip_max / math.sqrt(3.0)
     G = [np.c_[J_tip, np.zeros(3)], np.c_[-J_tip, np.zeros(3)]]
     h = [np.full(3, vb), np.full(3, vb)]
-    for nrm, b in lim.workspace:  # approach speed toward the half-space that can still stop
+    for nrm, b in lim.planes:  # approach speed toward the half-space that can still stop
         G.append(np.r_[nrm @ J_tip, 0.0][None, :])
         h.append(np.array([stop_speed(b - nrm @ p_tip, lim.workspace_decel)]))
     k = np.broadcast_to(np.asarray(lim.k_rcm, float), (3,))
@@ -99,7 +99,7 @@ def violations(lim: SafetyLimits, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, 
         "tip_norm": np.linalg.norm(v_tip) - lim.v_tip_max,
         "rcm": np.max(np.abs(J_rcm @ x - np.broadcast_to(np.asarray(lim.k_rcm, float), (3,)) * (p_trocar - p_rcm))),
     }
-    for i, (nrm, b) in enumerate(lim.workspace):
+    for i, (nrm, b) in enumerate(lim.planes):
         out[f"ws{i}_braking"] = nrm @ v_tip - stop_speed(b - nrm @ p_tip, lim.workspace_decel)
         out[f"ws{i}_step"] = (nrm @ (p_tip + DT * v_tip) - max(b, nrm @ p_tip)) / DT
     return {k: max(float(v), 0.0) for k, v in out.items()}
@@ -145,10 +145,14 @@ def test_default_limits_come_from_the_urdf(kin):
     lim = SafetyLimits()
     np.testing.assert_allclose(lim.q_lower, kin.lower)
     np.testing.assert_allclose(lim.q_upper, kin.upper)
-    np.testing.assert_allclose(lim.qdot_max, 0.5 * kin.velocity)
+    # the stop-time cap applies however the limits are built: qddot_max x stop_time_s
+    np.testing.assert_allclose(lim.qdot_max, np.minimum(0.5 * kin.velocity, 2.0 * 0.08))
     assert lim.v_tip_max == 0.05 and (lim.lam_min, lim.lam_max) == (0.2, 0.9)
-    lim2 = SafetyLimits.from_kinematics(kin, velocity_scale=0.3)
+    np.testing.assert_allclose(SafetyLimits(stop_time_s=0.0).qdot_max, 0.5 * kin.velocity)
+    lim2 = SafetyLimits.from_kinematics(kin, velocity_scale=0.3, stop_time_s=0.0)
     np.testing.assert_allclose(lim2.qdot_max, 0.3 * kin.velocity)
+    lim3 = SafetyLimits.from_kinematics(kin, velocity_scale=0.3)
+    np.testing.assert_allclose(lim3.qdot_max, np.minimum(0.3 * kin.velocity, 0.16))
 
 
 @pytest.mark.timeout(240)

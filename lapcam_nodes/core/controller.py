@@ -22,6 +22,12 @@ filter with the scaled command as reference, RCM equality kept) refines it. An i
 zero would break the acceleration limit; the filter's own joint-space ramp is not used
 because it can leave the RCM (measured: 2.3 mm in 5 cycles).
 
+One cycle (`step`) is a short sequence of named steps, each testable alone: `check_latches`,
+`check_fresh`, `pivot_state` (kinematics once, lambda, the RCM point and Jacobian, the RCM
+fault), `arbitrate` (a pure function of the inputs: the target or why to hold), `reference`
+(the law), the filter, `veto`; holds brake (`_held`). With ``command_interface: position`` the
+core also integrates the positions to send (`Output.q_cmd`).
+
 Freshness is judged on the time the node passes in; when that time goes backwards
 (a wall-clock step, a looping bag's /clock) every input is reset to stale, so old data
 never looks fresh, and the controller holds for one staleness window on the new timeline
@@ -29,25 +35,37 @@ never looks fresh, and the controller holds for one staleness window on the new 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 import numpy as np
 
 from lapcam_nodes.core.braking import brake_scale
-from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_jacobian, rcm_point
+from lapcam_nodes.core.camera import CameraModel
+from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_point  # noqa: F401 (rcm_point re-exported)
 from lapcam_nodes.core.kinematics import ScopeKinematics
-from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits, urdf_joint_limits
+from lapcam_nodes.core.params import flat_defaults, from_flat, resolve_path
+from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits
+from lapcam_nodes.description import DEFAULT_URDF
 
 MODE_HOLD, MODE_TRACKING, MODE_ESTOP, MODE_CLEANING, MODE_FAULT = range(5)
+COMMAND_INTERFACES = ("velocity", "position")
+_NOT_A_PARAMETER = {"ros": False}
+#: Flat ROS names: ControllerParams' own fields as named, the gains at the top level (k_f, ...),
+#: the limits under this prefix (limits.v_tip_max, ...), as config/controller.yaml has them.
+LIMITS_PREFIX = "limits."
 
 
 @dataclass
 class ControllerParams:
-    """Defaults are the shipped config (config/controller.yaml documents each)."""
+    """The controller core's settings. Every default is the shipped value (config/controller.yaml
+    documents each); `controller_param_defaults()` lists them under their ROS names."""
 
     rate_hz: float = 100.0
     mode: str = "baseline"             # "baseline": follow the tool; "predictor": direction commands
+    command_interface: str = "velocity"  # "velocity": joint velocities; "position": integrated positions
     joint_state_timeout: float = 0.1   # s
     image_timeout: float = 0.3         # s, camera_info/image freshness
     tool_timeout: float = 0.3          # s, tool observation freshness
@@ -65,56 +83,57 @@ class ControllerParams:
                                           # than 1/rate are a flood: dropped, counted, logged
     cleaning_timeout: float = 1.0      # s: an active cleaning state older than this holds (supervisor silent)
     k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
-    gains: IbvsRcmGains = field(default_factory=IbvsRcmGains)
-    limits: SafetyLimits = field(default_factory=SafetyLimits)
+    gains: IbvsRcmGains = field(default_factory=IbvsRcmGains, metadata=_NOT_A_PARAMETER)
+    limits: SafetyLimits = field(default_factory=SafetyLimits, metadata=_NOT_A_PARAMETER)
+
+    def __post_init__(self):
+        if self.mode not in ("baseline", "predictor"):
+            raise ValueError(f"mode must be 'baseline' or 'predictor', not {self.mode!r}")
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f"command_interface must be one of {COMMAND_INTERFACES}, not {self.command_interface!r}")
+        # One K_rcm: the filter's RCM equality uses the law's gain (one parameter, k_rcm).
+        self.limits.k_rcm = tuple(float(k) for k in self.gains.k_rcm)
+
+    @classmethod
+    def from_flat(cls, flat: Mapping[str, Any], urdf_path=DEFAULT_URDF, joint_names=None,
+                  strict: bool = False) -> "ControllerParams":
+        """From flat ROS parameters (missing names keep their default). Joint limits come from
+        ``urdf_path`` / ``joint_names`` (config/robot.yaml). A name under ``limits.`` that is no
+        limit is an error; with ``strict`` any name that is no controller parameter is one."""
+        names = controller_param_defaults()
+        unknown = sorted(k for k in flat if k not in names and (strict or k.startswith(LIMITS_PREFIX)))
+        if unknown:
+            raise ValueError(f"unknown controller parameter(s): {', '.join(unknown)}")
+
+        def section(c, prefix=""):
+            own = flat_defaults(c, prefix)
+            return from_flat(c, {k: v for k, v in flat.items() if k in own}, prefix)
+
+        limits = dataclasses.replace(section(SafetyLimits, LIMITS_PREFIX), urdf_path=str(resolve_path(urdf_path)),
+                                     joint_names=tuple(joint_names) if joint_names is not None else None,
+                                     q_lower=None, q_upper=None, qdot_max=None)
+        return dataclasses.replace(section(cls), gains=section(IbvsRcmGains), limits=limits)
 
 
-def param_defaults() -> dict:
-    """Flat ROS-parameter names -> defaults for everything ControllerParams holds
-    (gains as k_*, limits as limits.*), as config/controller.yaml names them."""
-    d, g, lim = ControllerParams(), IbvsRcmGains(), SafetyLimits()
-    out = {k: getattr(d, k) for k in (
-        "rate_hz", "mode", "joint_state_timeout", "image_timeout", "tool_timeout", "direction_timeout",
-        "voice_timeout", "min_tool_confidence", "z_d", "feature_deadband_px", "s_u", "s_v", "s_z_mm",
-        "lambda_desired", "rcm_fault_mm", "max_direction_rate_hz", "cleaning_timeout", "k_joint")}
-    out.update(k_f=list(g.k_f), k_rcm=list(g.k_rcm), k_lambda=g.k_lambda, lambda_weight=g.lambda_weight,
-               k_joint_limits=g.k_joint_limits, damping=g.damping)
-    out.update({"limits.velocity_scale": lim.velocity_scale, "limits.q_margin": lim.q_margin,
-                "limits.qddot_max": float(np.max(lim.qddot_max)), "limits.v_tip_max": lim.v_tip_max,
-                "limits.lam_min": lim.lam_min, "limits.lam_max": lim.lam_max,
-                "limits.lam_dot_max": lim.lam_dot_max, "limits.rcm_tolerance": lim.rcm_tolerance,
-                "limits.stop_time_s": 0.08,
-                "limits.workspace": [0.0, 0.0, -1.0, 0.07], "limits.qp_solver": lim.qp_solver})
-    return out
+def controller_param_defaults() -> dict[str, Any]:
+    """``{ROS name: default}`` of every controller core parameter (the one source of defaults)."""
+    return {**flat_defaults(ControllerParams), **flat_defaults(IbvsRcmGains),
+            **flat_defaults(SafetyLimits, LIMITS_PREFIX)}
 
 
-def params_from_flat(p: dict, urdf_path: str, joint_names) -> ControllerParams:
-    """ControllerParams from flat parameters (missing keys take param_defaults())."""
-    p = {**param_defaults(), **p}
-    if p["mode"] not in ("baseline", "predictor"):
-        raise ValueError(f"mode must be 'baseline' or 'predictor', not '{p['mode']}'")
-    ws = [float(x) for x in p["limits.workspace"]]
-    if len(ws) % 4:
-        raise ValueError("limits.workspace must be a flat list of [nx, ny, nz, b] planes")
-    gains = IbvsRcmGains(k_f=tuple(p["k_f"]), k_rcm=tuple(p["k_rcm"]), k_lambda=float(p["k_lambda"]),
-                         lambda_weight=float(p["lambda_weight"]), k_joint_limits=float(p["k_joint_limits"]),
-                         damping=float(p["damping"]))
-    qdot_max = None
-    if float(p["limits.stop_time_s"]) > 0:
-        # every joint can stop within stop_time_s at qddot_max: a bound on any stop (a hold, the
-        # arm side's watchdog braking at the same limit)
-        _, _, vel = urdf_joint_limits(urdf_path, joint_names)
-        qdot_max = np.minimum(p["limits.velocity_scale"] * vel, p["limits.qddot_max"] * float(p["limits.stop_time_s"]))
-    limits = SafetyLimits(
-        qdot_max=qdot_max,
-        velocity_scale=p["limits.velocity_scale"], q_margin=p["limits.q_margin"], qddot_max=p["limits.qddot_max"],
-        v_tip_max=p["limits.v_tip_max"], lam_min=p["limits.lam_min"], lam_max=p["limits.lam_max"],
-        lam_dot_max=p["limits.lam_dot_max"], workspace=[(ws[i:i + 3], ws[i + 3]) for i in range(0, len(ws), 4)],
-        k_rcm=tuple(p["k_rcm"]), rcm_tolerance=p["limits.rcm_tolerance"], urdf_path=str(urdf_path),
-        joint_names=tuple(joint_names), qp_solver=str(p["limits.qp_solver"]))
-    scalars = {f.name: p[f.name] for f in fields(ControllerParams) if f.name not in ("gains", "limits")}
-    return ControllerParams(**scalars, gains=gains, limits=limits)
-
+def controller_from_params(params: ControllerParams | Mapping[str, Any], robot: Mapping[str, Any],
+                           camera: CameraModel) -> "ControllerCore":
+    """THE way to build the controller core (the node, the in-process loop and the simulator's
+    expert all call it): ``params`` as flat ROS parameters (config/controller.yaml names) or
+    ready ControllerParams, ``robot`` the config/robot.yaml parameters, ``camera`` the
+    configured camera model (config/camera.yaml; a valid CameraInfo replaces it at run time)."""
+    if not isinstance(params, ControllerParams):
+        params = ControllerParams.from_flat(params, robot["urdf_path"], robot["joint_names"])
+    kin = ScopeKinematics(resolve_path(robot["urdf_path"]), robot["joint_names"],
+                          robot.get("scope_base_frame", "scope_base"), robot.get("scope_tip_frame", "scope_tip"),
+                          robot.get("camera_frame", "camera_optical"))
+    return ControllerCore(params, kin, camera, None, np.asarray(robot["trocar_xyz"], dtype=float),
+                          float(robot["scope_length"]), float(robot["lambda_initial"]))
 
 
 #: A time this much earlier than the latest one seen counts as the clock going backwards.
@@ -131,6 +150,7 @@ class Direction:
     received: float                    # node time (s)
     ttl: float
     strategy: str = ""
+    droll: int | None = None           # roll axis: None = not given (roll left free)
 
     def fresh(self, t: float) -> bool:
         return 0.0 <= t - self.received <= self.ttl
@@ -144,6 +164,50 @@ class ToolSample:
     confidence: float
     depth: float
     received: float
+
+
+@dataclass
+class Inputs:
+    """What the cycle decides from besides the pivot state: the latest accepted inputs and the
+    operator's holds. The core's setters write it; `arbitrate` only reads it."""
+
+    tool: ToolSample | None = None
+    predictor: Direction | None = None
+    voice: Direction | None = None
+    voice_stop: bool = False
+    cleaning_lambda: float | None = None
+    cleaning_q: np.ndarray | None = None
+    cleaning_hold: str = ""
+    cleaning_state: int = 0                  # the CleaningState being obeyed (reported, for recovery)
+    cleaning_received: float | None = None   # node time of that state (None: not tracked)
+    lam_hold: float | None = None            # depth held by a stream of directions (see arbitrate)
+
+
+@dataclass
+class Target:
+    """Arbitration's answer: who drives and toward what (pixels, penetration ratio), or a joint
+    reference ``x_ref`` (restoring a stored pose)."""
+
+    source: str
+    mode: int
+    f: np.ndarray                      # (2,) the feature (the tool tip, or the principal point)
+    f_d: np.ndarray                    # (2,) where it should go
+    z_d: float                         # m, depth in J_int
+    lam_d: float
+    lam_hold: float | None = None      # the held depth to carry into the next cycle
+    hold_depth: bool = False           # the law's depth row (direction commands)
+    droll: int | None = None           # the law's roll row (a command with a roll axis)
+    x_ref: np.ndarray | None = None
+
+
+@dataclass
+class Hold:
+    """A decision not to move: the mode and reason reported, and whether to brake without the
+    model (e-stop, RCM fault)."""
+
+    mode: int
+    reason: str
+    emergency: bool = False
 
 
 @dataclass
@@ -163,6 +227,7 @@ class Output:
     qp_ok: bool = True
     qp_max_violation: float = 0.0
     braking: str = ""                  # how a hold stopped: "at rest", "QP", "scaled"
+    q_cmd: np.ndarray | None = None    # position interface: the joint positions to send (None: send nothing)
 
 
 def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray) -> float:
@@ -183,47 +248,98 @@ def _age_ok(t: float, received: float, timeout: float) -> bool:
     return 0.0 <= t - received <= timeout
 
 
-class _Hold(Exception):
-    """Raised by a step of the cycle that decides to hold; carries the hold's fields."""
+def tool_usable(tool: ToolSample | None, t: float, p: ControllerParams) -> bool:
+    return (tool is not None and _age_ok(t, tool.received, p.tool_timeout) and tool.visible
+            and tool.confidence >= p.min_tool_confidence)
 
-    def __init__(self, mode: int, reason: str, emergency: bool = False, **info):
-        super().__init__(reason)
-        self.mode, self.reason, self.emergency, self.info = mode, reason, emergency, info
+
+def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerParams,
+              principal_point: np.ndarray, scope_length: float, lambda_baseline: float) -> Target | Hold:
+    """The target of this cycle, or why to hold, from the inputs alone (a pure function).
+
+    Order, highest first (the latches, e-stop and RCM fault, come before): voice stop >
+    cleaning sequence > voice direction > predictor direction > reactive baseline (mode
+    "baseline") > hold. A direction is camera motion (+du: the view moves right), so the
+    feature's setpoint moves the other way; its depth is held where the last dz != 0 command
+    left it (``lam_hold``; lambda_d = lambda would let it drift). The baseline centres the
+    tool on the principal point and holds the depth at ``lambda_baseline``."""
+    tool_ok = tool_usable(inp.tool, t, p)
+    tool = inp.tool
+    f = np.array([tool.u, tool.v]) if tool_ok else principal_point
+    z_d = tool.depth if tool_ok and math.isfinite(tool.depth) else p.z_d
+    if inp.voice_stop:
+        return Hold(MODE_HOLD, "voice stop: say 'resume'")
+    if (inp.cleaning_state != 0 and inp.cleaning_received is not None
+            and not _age_ok(t, inp.cleaning_received, p.cleaning_timeout)):
+        return Hold(MODE_CLEANING, "cleaning supervisor silent: holding")
+    if inp.cleaning_hold:
+        return Hold(MODE_CLEANING, inp.cleaning_hold)
+    if inp.cleaning_q is not None:
+        # Restoring the stored pose: joint-space servo; the filter keeps it on the RCM.
+        x_ref = np.empty(len(q) + 1)
+        np.multiply(p.k_joint, inp.cleaning_q - q, out=x_ref[:-1])
+        x_ref[-1] = 0.0
+        return Target("cleaning", MODE_CLEANING, f, f, z_d, lam, x_ref=x_ref)
+    if inp.cleaning_lambda is not None:
+        return Target("cleaning", MODE_CLEANING, f, f, z_d, inp.cleaning_lambda)
+    cmd = inp.voice if inp.voice is not None and inp.voice.fresh(t) else None
+    if cmd is None and inp.predictor is not None and inp.predictor.fresh(t):
+        cmd = inp.predictor
+    if cmd is not None:
+        f_d = np.array([f[0] - p.s_u * cmd.du, f[1] - p.s_v * cmd.dv])
+        if cmd.dz != 0 or inp.lam_hold is None:
+            lam_d, lam_hold = lam - cmd.dz * p.s_z_mm * 1e-3 / scope_length, lam
+        else:
+            lam_d = lam_hold = inp.lam_hold
+        return Target(cmd.source, MODE_TRACKING, f, f_d, z_d, lam_d, lam_hold=lam_hold, hold_depth=True,
+                      droll=cmd.droll)
+    if p.mode == "baseline":
+        if not tool_ok:
+            return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
+        dev = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1])
+        f_d = f if dev < p.feature_deadband_px else principal_point
+        return Target("baseline", MODE_TRACKING, f, f_d, z_d, lambda_baseline)
+    return Hold(MODE_HOLD, "no fresh direction command")
 
 
 class ControllerCore:
-    """Feed inputs with `set_*`, call `step(t)` at the control rate."""
+    """Feed inputs with `set_*`, call `step(t)` at the control rate.
 
-    def __init__(self, params: ControllerParams, kinematics: ScopeKinematics, K: np.ndarray,
-                 image_size: tuple[int, int], trocar: np.ndarray, scope_length: float,
+    ``camera``: the configured CameraModel (or a 3x3 K with ``image_size``); a valid
+    CameraInfo (`set_camera_info`) replaces it. The centring target is its principal point."""
+
+    def __init__(self, params: ControllerParams, kinematics: ScopeKinematics, camera: CameraModel | np.ndarray,
+                 image_size: tuple[int, int] | None, trocar: np.ndarray, scope_length: float,
                  lambda_initial: float):
         self.p = params
         self.kin = kinematics
-        self.K = np.asarray(K, dtype=float)
-        self.width, self.height = image_size
+        if not isinstance(camera, CameraModel):
+            if image_size is None:
+                raise ValueError("a K without image_size: pass a CameraModel or both")
+            camera = CameraModel.from_camera_info(np.asarray(camera, dtype=float).ravel(), *image_size)
+        elif image_size is not None and tuple(image_size) != (camera.width, camera.height):
+            raise ValueError(f"image_size {image_size} is not the camera's {camera.width}x{camera.height}")
+        self.width, self.height = camera.width, camera.height   # the images' size (fixed)
+        self._use_camera(camera, "configured camera model (config/camera.yaml)")
         self.trocar = np.asarray(trocar, dtype=float)
         self.L = float(scope_length)
         self.n = kinematics.n_joints
+        self.dt = 1.0 / params.rate_hz
         self.law = IbvsRcmLaw(params.gains)
-        self.filter = QpSafetyFilter(self.n, params.limits, 1.0 / params.rate_hz)
+        # The filter's "nearest" is measured as the law's minimum norm measures (lambda_weight: the
+        # cost of sliding lambda). With unit weights, a filter capped by the joint speed limit made
+        # lambda carry the RCM rows and reversed the law's depth motion: the veto then held for good
+        # (measured: a tool 150 px off-centre on kinematics never centred).
+        w = np.ones(self.n + 1)
+        w[-1] = params.gains.lambda_weight ** 2
+        self.filter = QpSafetyFilter(self.n, params.limits, self.dt, weights=w)
         self.lambda_home = float(lambda_initial)
         self.lam_d_baseline = (params.lambda_desired if math.isfinite(params.lambda_desired)
                                else self.lambda_home)
-        # Depth held by a stream of directions: where the last dz != 0 command left lambda
-        # (the law's depth row servoes to it; lambda_d = lambda would let it drift).
-        self.lam_hold: float | None = None
+        self.inp = Inputs()
         self.q: np.ndarray | None = None
         self.q_received = -math.inf
         self.image_received = -math.inf
-        self.tool: ToolSample | None = None
-        self.predictor: Direction | None = None
-        self.voice: Direction | None = None
-        self.voice_stop = False
-        self.cleaning_lambda: float | None = None
-        self.cleaning_q: np.ndarray | None = None
-        self.cleaning_hold = ""
-        self.cleaning_state = 0            # the CleaningState being obeyed (reported, for recovery)
-        self.cleaning_received: float | None = None  # node time of that state (None: not tracked)
         self.estop = False
         self.estop_released = True         # e-stop input heard released since the last press
         self.reset_refused = ""
@@ -233,12 +349,27 @@ class ControllerCore:
         self.clock_jumps = 0
         self.resync_until = -math.inf
         self.x_prev = np.zeros(self.n + 1)  # the last command sent, [qdot; lam_dot]
+        self.q_cmd: np.ndarray | None = None  # position interface: the last position sent
         self._a_dt = self.filter._a_max * self.filter.dt
         self._accepted = {VOICE: -math.inf, PREDICTOR: -math.inf}   # time of the last accepted command
         self.dropped = {VOICE: 0, PREDICTOR: 0}
-        self.rejections: list[str] = []   # drained by the node into its log
+        self.rejections: list[str] = []   # drained by the node into its log (warnings)
+        self.notes: list[str] = [f"camera: {self.camera_source}"]   # drained by the node (info)
+        self._rcm_J = np.empty((3, self.n + 1))
+        self._x_ref = np.empty(self.n + 1)
 
-    # ----- inputs -------------------------------------------------------------
+    # ----- inputs (the names tests and the node read) --------------------------------------
+    tool = property(lambda self: self.inp.tool)
+    voice = property(lambda self: self.inp.voice)
+    predictor = property(lambda self: self.inp.predictor)
+    voice_stop = property(lambda self: self.inp.voice_stop)
+    cleaning_state = property(lambda self: self.inp.cleaning_state)
+
+    def _use_camera(self, camera: CameraModel, source: str) -> None:
+        self.camera, self.camera_source = camera, source
+        self.K = camera.K
+        self.principal_point = camera.principal_point
+
     def _reject(self, why: str) -> bool:
         self.rejections.append(why)
         return False
@@ -252,10 +383,11 @@ class ControllerCore:
             # (still in a queue) can count as fresh
             self.resync_until = t + max(self.p.joint_state_timeout, self.p.image_timeout, self.p.tool_timeout)
             self.q_received = self.image_received = -math.inf
-            self.tool = self.predictor = self.voice = None
-            if self.cleaning_received is not None:
-                self.cleaning_received = -math.inf
-            self.lam_hold = None
+            inp = self.inp
+            inp.tool = inp.predictor = inp.voice = None
+            if inp.cleaning_received is not None:
+                inp.cleaning_received = -math.inf
+            inp.lam_hold = None
             self._accepted = dict.fromkeys(self._accepted, -math.inf)
             self.t_last = t
         else:
@@ -278,14 +410,38 @@ class ControllerCore:
             self.x_prev = np.zeros(self.n + 1)
             if v.shape == (self.n,) and _finite(v):
                 self.x_prev[: self.n] = v
+            self.q_cmd = None          # position interface: restart from the measured pose
         self.q, self.q_received = q, t
         return True
 
     def set_image(self, t: float, width: int, height: int) -> bool:
+        """A frame (or its CameraInfo) arrived: the image freshness."""
         self._observe_clock(t)
         if (width, height) != (self.width, self.height):
             return self._reject(f"image rejected: {width}x{height}, expected {self.width}x{self.height}")
         self.image_received = t
+        return True
+
+    def set_camera_info(self, t: float, k, width: int, height: int) -> bool:
+        """A CameraInfo: its K (focal lengths, principal point) replaces the camera in force when
+        it is valid and of the images' size. A size other than the images' is rejected (and
+        does not count as a fresh frame); a K without focal lengths (an uncalibrated driver's
+        zeros) is rejected, the frame still counts, and the camera in force stays."""
+        if not self.set_image(t, width, height):
+            self.rejections[-1] = (f"camera_info rejected: {width}x{height}, but the images are "
+                                   f"{self.width}x{self.height} (config/camera.yaml width, height)")
+            return False
+        try:
+            kk = np.asarray(k, dtype=float).ravel()
+            if kk.shape != (9,) or not _finite(kk):
+                raise ValueError(f"K is not 9 finite numbers: {kk.tolist()}")
+            cam = CameraModel.from_camera_info(kk, width, height)
+        except ValueError as e:
+            return self._reject(f"camera_info rejected: {e}; keeping the {self.camera_source}")
+        if not np.array_equal(cam.K, self.K):
+            self._use_camera(cam, f"CameraInfo K (fx {cam.fx:.2f}, fy {cam.fy:.2f}, "
+                                  f"cx {cam.cx:.2f}, cy {cam.cy:.2f})")
+            self.notes.append(f"camera: {self.camera_source}")
         return True
 
     def set_tool(self, t: float, visible: bool, u: float, v: float, confidence: float,
@@ -300,17 +456,19 @@ class ControllerCore:
                 return self._reject(f"tool observation rejected: confidence {confidence} outside [0, 1]")
             if math.isfinite(depth) and not 0.005 <= depth <= 0.5:
                 return self._reject(f"tool observation rejected: depth {depth} m out of range")
-        self.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth), t)
+        self.inp.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth), t)
         return True
 
     def set_direction(self, t: float, du, dv, dz, source: str, ttl: float = 0.0,
-                      strategy: str = "") -> bool:
+                      strategy: str = "", droll=None) -> bool:
         """``source`` is the channel the command came on (the node passes "voice" for the voice
-        topic and "predictor" for the predictor topic); anything but "voice" has predictor priority."""
+        topic and "predictor" for the predictor topic); anything but "voice" has predictor priority.
+        ``droll`` (DirectionCommand.has_roll / droll): None leaves the roll about the optical axis
+        free (the paper's law); -1, 0, +1 drives its rate to droll x roll_rate (0 holds it)."""
         self._observe_clock(t)
         channel = VOICE if source == VOICE else PREDICTOR
-        if not _valid_direction(du, dv, dz):
-            return self._reject(f"direction rejected: ({du}, {dv}, {dz}) not in {{-1, 0, +1}}")
+        if not _valid_direction(du, dv, dz) or (droll is not None and not _valid_direction(droll)):
+            return self._reject(f"direction rejected: ({du}, {dv}, {dz}, roll {droll}) not in {{-1, 0, +1}}")
         if not _finite(ttl) or ttl < 0.0 or ttl > 30.0:
             return self._reject(f"direction rejected: ttl {ttl} s")
         if 0.0 <= t - self._accepted[channel] < 1.0 / self.p.max_direction_rate_hz:
@@ -319,17 +477,18 @@ class ControllerCore:
                                 f"on the {channel} channel, dropped ({self.dropped[channel]} so far)")
         self._accepted[channel] = t
         d = Direction(int(du), int(dv), int(dz), source, t,
-                      ttl or (self.p.voice_timeout if channel == VOICE else self.p.direction_timeout), strategy)
+                      ttl or (self.p.voice_timeout if channel == VOICE else self.p.direction_timeout), strategy,
+                      None if droll is None else int(droll))
         if channel == VOICE:
-            self.voice = d
+            self.inp.voice = d
         else:
-            self.predictor = d
+            self.inp.predictor = d
         return True
 
     def set_voice_stop(self, stop: bool) -> None:
-        self.voice_stop = bool(stop)
+        self.inp.voice_stop = bool(stop)
         if stop:
-            self.voice = None
+            self.inp.voice = None
 
     def set_cleaning(self, lambda_target: float | None, joint_target=None, hold_reason: str = "") -> bool:
         """Obey the lens-cleaning supervisor: servo lambda along the shaft with the view axis
@@ -343,7 +502,8 @@ class ControllerCore:
                 return self._reject(f"cleaning target rejected: joint target is not {self.n} finite values")
         else:
             joint_target = None
-        self.cleaning_lambda, self.cleaning_q, self.cleaning_hold = lambda_target, joint_target, hold_reason
+        inp = self.inp
+        inp.cleaning_lambda, inp.cleaning_q, inp.cleaning_hold = lambda_target, joint_target, hold_reason
         return True
 
     def set_cleaning_state(self, state: int, lambda_target: float, joint_target, reason: str,
@@ -360,10 +520,10 @@ class ControllerCore:
             ok = self.set_cleaning(lam, joints or None,
                                    hold_reason="" if lam is not None or joints else f"cleaning: {reason}")
         if ok:
-            self.cleaning_state = int(state)
+            self.inp.cleaning_state = int(state)
             if t is not None:
                 self._observe_clock(t)
-                self.cleaning_received = t
+                self.inp.cleaning_received = t
         return ok
 
     def set_estop(self, pressed: bool) -> None:
@@ -386,169 +546,184 @@ class ControllerCore:
     def latches(self) -> dict[str, object]:
         """What holds the arm now, for diagnostics and for restarted nodes to recover from."""
         return {"estop": self.estop, "estop_input_released": self.estop_released, "fault": self.fault,
-                "voice_stop": self.voice_stop, "cleaning_state": self.cleaning_state}
+                "voice_stop": self.inp.voice_stop, "cleaning_state": self.inp.cleaning_state}
 
-    # ----- one control cycle ---------------------------------------------------
-    def _brake(self, use_qp: bool, state: dict | None = None) -> tuple[np.ndarray, str]:
+    # ----- one control cycle: freshness, latches, pivot, arbitration, law, filter, vetoes ----
+    def step(self, t: float) -> Output:
+        self._observe_clock(t)
+        hold = self.check_latches() or self.check_fresh(t)
+        if hold is not None:
+            return self._held(hold, False)
+        hold = self.pivot_state()
+        if hold is not None:
+            return self._held(hold, False, lam=self._lam, rcm_error_mm=self._rcm_mm)
+        target = arbitrate(t, self._lam, self.q, self.inp, self.p, self.principal_point, self.L,
+                           self.lam_d_baseline)
+        if isinstance(target, Hold):
+            self.inp.lam_hold = None
+            return self._held(target, True, feature=self._feature_of(t), lam=self._lam,
+                              rcm_error_mm=self._rcm_mm)
+        self.inp.lam_hold = target.lam_hold
+        law = self.reference(target)
+        res = self.filter.filter(self._x_ref, self.q, self.x_prev[: self.n], self._lam, self._rcm_J, self._p_rcm,
+                                 self.trocar, self.kin.J_tip, self.kin.p_tip)
+        info = dict(feature=(float(target.f[0]), float(target.f[1])),
+                    feature_desired=(float(target.f_d[0]), float(target.f_d[1])), lam=self._lam,
+                    lam_d=float(target.lam_d), rcm_error_mm=self._rcm_mm)
+        if not res.ok:
+            # Brake from the last feasible command (scaled: consistent with the pivot), not the
+            # filter's joint-space ramp, which dragged the shaft 2.3 mm through the wall in 5 cycles.
+            self.x_prev = self._brake(use_qp=False)[0]
+            return self._command(Output(self.x_prev[: self.n].copy(), MODE_HOLD, f"safety filter: {res.status}",
+                                        "none", qp_ok=False, qp_max_violation=res.max_violation,
+                                        braking="scaled", **info))
+        hold = self.veto(target, law, res.x)
+        if hold is not None:
+            return self._held(hold, True, **info)
+        self.x_prev = res.x.copy()
+        self.clock_note = ""
+        qdot = self.x_prev[: self.n].copy()
+        return self._command(Output(qdot, target.mode, "", target.source,
+                                    tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,
+                                    qp_max_violation=res.max_violation, **info))
+
+    def check_latches(self) -> Hold | None:
+        if self.estop:
+            return Hold(MODE_ESTOP, "e-stop latched: reset required", emergency=True)
+        if self.fault:
+            return Hold(MODE_FAULT, f"fault latched: {self.fault}; reset required", emergency=True)
+        return None
+
+    def check_fresh(self, t: float) -> Hold | None:
+        if t < self.resync_until:
+            return Hold(MODE_HOLD, "resynchronising")
+        if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
+            return Hold(MODE_HOLD, "joint_states stale")
+        if not _age_ok(t, self.image_received, self.p.image_timeout):
+            return Hold(MODE_HOLD, "image stale")
+        return None
+
+    def pivot_state(self) -> Hold | None:
+        """Kinematics at q (once per cycle), lambda, the RCM point and its Jacobian; a latched
+        fault past rcm_fault_mm."""
+        kin = self.kin
+        kin.update(self.q)
+        p_b, p_t = kin.p_base, kin.p_tip
+        axis = p_t - p_b
+        lam = float((self.trocar - p_b) @ axis / (axis @ axis))
+        self._lam = lam
+        self._p_rcm = p_b + lam * axis
+        d = self._p_rcm - self.trocar
+        self._rcm_mm = rcm_mm = 1000.0 * math.sqrt(float(d @ d))
+        if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
+            self.fault = f"RCM error {rcm_mm:.2f} mm > {self.p.rcm_fault_mm} mm"
+            return Hold(MODE_FAULT, self.fault, emergency=True)
+        J = self._rcm_J
+        np.subtract(kin.J_tip, kin.J_base, out=J[:, : self.n])
+        J[:, : self.n] *= lam
+        J[:, : self.n] += kin.J_base
+        J[:, self.n] = axis
+        return None
+
+    def reference(self, target: Target):
+        """The law's command for the target into self._x_ref (or the target's joint reference);
+        returns the law's output (None for a joint reference)."""
+        if target.x_ref is not None:
+            self._x_ref[:] = target.x_ref
+            return None
+        jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
+              if self.p.gains.k_joint_limits > 0 else {})
+        law = self.law.compute(self.kin, self.K, target.f, target.f_d, target.z_d, self._lam, target.lam_d,
+                               self.trocar, hold_depth=target.hold_depth, droll=target.droll, **jl)
+        self._x_ref[: self.n] = law.qdot
+        self._x_ref[self.n] = law.lam_dot
+        return law
+
+    def veto(self, target: Target, law, x: np.ndarray) -> Hold | None:
+        """Never let the filter's nearest feasible command work against the task (near a joint
+        limit it can: the projection is in joint space): hold instead."""
+        if law is None:
+            return None
+        e_u, e_v = target.f_d[0] - target.f[0], target.f_d[1] - target.f[1]
+        if math.hypot(e_u, e_v) > self.p.feature_deadband_px:
+            J_f = law.J[:2, : self.n]
+            fdot = J_f @ x[: self.n]
+            away = fdot[0] * e_u + fdot[1] * e_v
+            if away < 0:
+                # Holding would brake from the last command, which moves the view too (a switch of
+                # direction cannot turn within one cycle's acceleration): veto only a command
+                # worse than that braking.
+                fb = brake_scale(self.x_prev[: self.n], self._a_dt) * (J_f @ self.x_prev[: self.n])
+                if away < fb[0] * e_u + fb[1] * e_v - 1e-9:
+                    return Hold(MODE_HOLD, "safety filter: its command would move the view away from the target")
+        ref = self._x_ref[self.n]
+        if ref * x[self.n] < 0 and abs(ref) > 0.01 and abs(x[self.n]) > 0.002:
+            return Hold(MODE_HOLD, "safety filter: its command would reverse the depth motion")
+        return None
+
+    def _feature_of(self, t: float) -> tuple[float, float]:
+        tool = self.inp.tool
+        if tool_usable(tool, t, self.p):
+            return (tool.u, tool.v)
+        return (float(self.principal_point[0]), float(self.principal_point[1]))
+
+    def _command(self, out: Output) -> Output:
+        """The position interface: integrate the command from the measured pose (restarted from
+        it when the arm is at rest and not tracking, or after stale joint states)."""
+        if self.p.command_interface == "position" and self.q is not None:
+            if self.q_cmd is None or (out.mode != MODE_TRACKING and not out.qdot.any()):
+                self.q_cmd = self.q.copy()
+            self.q_cmd = self.q_cmd + self.dt * out.qdot
+            out.q_cmd = self.q_cmd.copy()
+        return out
+
+    def _brake(self, use_qp: bool) -> tuple[np.ndarray, str]:
         """The braking command (module docstring): zero once at rest."""
         s = brake_scale(self.x_prev[: self.n], self._a_dt)
         if s == 0.0:
             return np.zeros(self.n + 1), "at rest"
         scaled = s * self.x_prev
-        if use_qp and state is not None:
-            res = self.filter.filter(x_ref=scaled, qdot_prev=self.x_prev[: self.n], **state)
+        if use_qp:
+            res = self.filter.filter(scaled, self.q, self.x_prev[: self.n], self._lam, self._rcm_J, self._p_rcm,
+                                     self.trocar, self.kin.J_tip, self.kin.p_tip)
             if res.ok and np.linalg.norm(res.x[: self.n]) <= np.linalg.norm(self.x_prev[: self.n]) + 1e-12:
                 return res.x.copy(), "QP"
         return scaled, "scaled"
 
-    def _held(self, h: _Hold, state: dict | None) -> Output:
-        use_qp = not h.emergency and state is not None
-        x, how = self._brake(use_qp, state)
+    def _held(self, h: Hold, state_known: bool, **info) -> Output:
+        """Brake (the braking QP where the pivot state is known and it is no emergency)."""
+        x, how = self._brake(state_known and not h.emergency)
         self.x_prev = x
         reason = h.reason
         if h.mode == MODE_ESTOP and self.reset_refused:
             reason = f"{reason} ({self.reset_refused})"
         if self.clock_note and h.mode == MODE_HOLD:
             reason = f"{reason} ({self.clock_note})"
-        tip = float(np.linalg.norm(self.kin.J_tip @ x[: self.n])) if state is not None else 0.0
-        return Output(x[: self.n].copy(), h.mode, reason, "none", tip_speed=tip, braking=how, **h.info)
+        tip = float(np.linalg.norm(self.kin.J_tip @ x[: self.n])) if state_known else 0.0
+        return self._command(Output(x[: self.n].copy(), h.mode, reason, "none", tip_speed=tip, braking=how, **info))
 
     def brake_on_error(self, reason: str) -> Output:
         """For a node whose cycle raised, or that is shutting down: brake without the model."""
         x, how = self._brake(use_qp=False)
         self.x_prev = x
-        return Output(x[: self.n].copy(), MODE_HOLD, reason, "none", braking=how)
+        return self._command(Output(x[: self.n].copy(), MODE_HOLD, reason, "none", braking=how))
 
     def warm_up(self, q) -> None:
         """One untimed pass through kinematics, law and filter at q, then the filter's warm
         start is forgotten. Why: first calls load LAPACK paths and allocate BLAS buffers (tens
         of ms, prefaulted when memory is locked); that belongs to start-up, not to the first
         cycle. No state of the controller (inputs, latches, last command) is touched."""
-        q = np.asarray(q, dtype=float)
-        self.kin.update(q)
-        lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
-        p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
-        centre = np.array([self.width / 2.0, self.height / 2.0])
-        for hold_depth in (False, True):
-            law = self.law.compute(self.kin, self.K, centre + 30.0, centre, self.p.z_d, lam, lam, self.trocar,
-                                   hold_depth=hold_depth)
-            J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
-            self.filter.filter(np.concatenate([law.qdot, [law.lam_dot]]), q, np.zeros(self.n), lam, J_rcm,
-                               p_rcm, self.trocar, self.kin.J_tip, self.kin.p_tip)
-        self.filter.reset()
-
-    def step(self, t: float) -> Output:
-        self._observe_clock(t)
-        state = None
+        q_saved, fault_saved = self.q, self.fault
+        self.q = np.asarray(q, dtype=float)
         try:
-            self._check_latches()
-            self._check_fresh(t)
-            state, info = self._pivot_state()
-            target = self._arbitrate(t, state["lam"], info)
-            return self._track(target, state, info)
-        except _Hold as h:
-            return self._held(h, state)
-
-    def _check_latches(self) -> None:
-        if self.estop:
-            raise _Hold(MODE_ESTOP, "e-stop latched: reset required", emergency=True)
-        if self.fault:
-            raise _Hold(MODE_FAULT, f"fault latched: {self.fault}; reset required", emergency=True)
-
-    def _check_fresh(self, t: float) -> None:
-        if t < self.resync_until:
-            raise _Hold(MODE_HOLD, "resynchronising")
-        if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
-            raise _Hold(MODE_HOLD, "joint_states stale")
-        if not _age_ok(t, self.image_received, self.p.image_timeout):
-            raise _Hold(MODE_HOLD, "image stale")
-
-    def _pivot_state(self) -> tuple[dict, dict]:
-        """Kinematics at q, the RCM check (a latched fault past rcm_fault_mm) and the filter's state."""
-        self.kin.update(self.q)
-        lam = penetration_ratio(self.kin.p_base, self.kin.p_tip, self.trocar)
-        p_rcm = rcm_point(self.kin.p_base, self.kin.p_tip, lam)
-        rcm_mm = 1000.0 * float(np.linalg.norm(p_rcm - self.trocar))
-        if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
-            self.fault = f"RCM error {rcm_mm:.2f} mm > {self.p.rcm_fault_mm} mm"
-            raise _Hold(MODE_FAULT, self.fault, emergency=True, lam=lam, rcm_error_mm=rcm_mm)
-        J_rcm = rcm_jacobian(self.kin.J_base, self.kin.J_tip, self.kin.p_base, self.kin.p_tip, lam)
-        state = dict(q=self.q, lam=lam, J_rcm=J_rcm, p_rcm=p_rcm, p_trocar=self.trocar,
-                     J_tip=self.kin.J_tip, p_tip=self.kin.p_tip)
-        return state, dict(lam=lam, rcm_error_mm=rcm_mm)
-
-    def _arbitrate(self, t: float, lam: float, info: dict) -> dict:
-        """The target of this cycle: source, mode, f, f_d, z_d, lambda_d (or a joint reference)."""
-        centre = np.array([self.width / 2.0, self.height / 2.0])
-        tool_ok = (self.tool is not None and _age_ok(t, self.tool.received, self.p.tool_timeout)
-                   and self.tool.visible and self.tool.confidence >= self.p.min_tool_confidence)
-        f = np.array([self.tool.u, self.tool.v]) if tool_ok else centre
-        z_d = self.tool.depth if tool_ok and math.isfinite(self.tool.depth) else self.p.z_d
-        info["feature"] = tuple(f)
-        held, self.lam_hold = self.lam_hold, None        # kept only by the direction branch
-        target = dict(f=f, z_d=z_d, x_ref=None, hold_depth=False)
-        if self.voice_stop:
-            raise _Hold(MODE_HOLD, "voice stop: say 'resume'", **info)
-        if (self.cleaning_state != 0 and self.cleaning_received is not None
-                and not _age_ok(t, self.cleaning_received, self.p.cleaning_timeout)):
-            raise _Hold(MODE_CLEANING, "cleaning supervisor silent: holding", **info)
-        if self.cleaning_hold:
-            raise _Hold(MODE_CLEANING, self.cleaning_hold, **info)
-        if self.cleaning_q is not None:
-            # Restoring the stored pose: joint-space servo; the filter keeps it on the RCM.
-            return dict(target, source="cleaning", mode=MODE_CLEANING, f_d=f, lam_d=lam,
-                        x_ref=np.concatenate([self.p.k_joint * (self.cleaning_q - self.q), [0.0]]))
-        if self.cleaning_lambda is not None:
-            return dict(target, source="cleaning", mode=MODE_CLEANING, f_d=f, lam_d=self.cleaning_lambda)
-        cmd = next((d for d in (self.voice, self.predictor) if d is not None and d.fresh(t)), None)
-        if cmd is not None:
-            # d is camera motion (+u: view moves right), so the feature must move the other way.
-            f_d = f - np.array([self.p.s_u * cmd.du, self.p.s_v * cmd.dv])
-            if cmd.dz != 0 or held is None:
-                lam_d = lam - cmd.dz * self.p.s_z_mm * 1e-3 / self.L
-                self.lam_hold = lam
-            else:
-                lam_d = self.lam_hold = held
-            return dict(target, source=cmd.source, mode=MODE_TRACKING, f_d=f_d, lam_d=lam_d, hold_depth=True)
-        if self.p.mode == "baseline":
-            if not tool_ok:
-                why = "tool stale" if self.tool is not None and self.tool.visible else "tool not visible"
-                raise _Hold(MODE_HOLD, why, **info)
-            f_d = f if np.linalg.norm(f - centre) < self.p.feature_deadband_px else centre
-            return dict(target, source="baseline", mode=MODE_TRACKING, f_d=f_d, lam_d=self.lam_d_baseline)
-        raise _Hold(MODE_HOLD, "no fresh direction command", **info)
-
-    def _track(self, target: dict, state: dict, info: dict) -> Output:
-        """Law (unless the target is a joint reference), filter, and the vetoes on its answer."""
-        f, f_d, lam_d, lam = target["f"], target["f_d"], target["lam_d"], state["lam"]
-        info = dict(info, feature_desired=tuple(f_d), lam_d=lam_d)
-        law, x_ref = None, target["x_ref"]
-        if x_ref is None:
-            jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
-                  if self.p.gains.k_joint_limits > 0 else {})
-            if target["hold_depth"]:
-                jl["hold_depth"] = True
-            law = self.law.compute(self.kin, self.K, f, f_d, target["z_d"], lam, lam_d, self.trocar, **jl)
-            x_ref = np.concatenate([law.qdot, [law.lam_dot]])
-        res = self.filter.filter(x_ref=x_ref, qdot_prev=self.x_prev[: self.n], **state)
-        if not res.ok:
-            # Brake from the last feasible command (scaled: consistent with the pivot), not the
-            # filter's joint-space ramp, which dragged the shaft 2.3 mm through the wall in 5 cycles.
-            self.x_prev = self._brake(use_qp=False)[0]
-            return Output(self.x_prev[: self.n].copy(), MODE_HOLD, f"safety filter: {res.status}", "none",
-                          qp_ok=False, qp_max_violation=res.max_violation, braking="scaled", **info)
-        qdot = res.x[: self.n]
-        if law is not None:
-            # Never let the filter's nearest feasible command work against the task (near a
-            # joint limit it can: the projection is in joint space): hold instead.
-            e_f = np.asarray(f_d) - f
-            if np.linalg.norm(e_f) > self.p.feature_deadband_px and float(law.J[:2, : self.n] @ qdot @ e_f) < 0:
-                raise _Hold(MODE_HOLD, "safety filter: its command would move the view away from the target",
-                            **info)
-            if x_ref[-1] * res.x[-1] < 0 and abs(x_ref[-1]) > 0.01 and abs(res.x[-1]) > 0.002:
-                raise _Hold(MODE_HOLD, "safety filter: its command would reverse the depth motion", **info)
-        self.x_prev = res.x.copy()
-        self.clock_note = ""
-        return Output(qdot.copy(), target["mode"], "", target["source"],
-                      tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,
-                      qp_max_violation=res.max_violation, **info)
+            self.pivot_state()
+            pp = self.principal_point
+            for hold_depth, droll in ((False, None), (True, None), (True, 0)):
+                target = Target("warm-up", MODE_TRACKING, pp + 30.0, pp, self.p.z_d, self._lam,
+                                hold_depth=hold_depth, droll=droll)
+                self.reference(target)
+                self.filter.filter(self._x_ref, self.q, np.zeros(self.n), self._lam, self._rcm_J, self._p_rcm,
+                                   self.trocar, self.kin.J_tip, self.kin.p_tip)
+        finally:
+            self.q, self.fault = q_saved, fault_saved
+            self.filter.reset()

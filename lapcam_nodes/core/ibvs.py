@@ -86,17 +86,22 @@ def damped_pinv(J: np.ndarray, damping: float, threshold: float = 0.0) -> np.nda
 
 @dataclass
 class IbvsRcmGains:
-    k_f: tuple[float, float] = (2.0, 2.0)             # 1/s, pixel error gains (K_f diagonal)
+    """Gains of the law; the defaults are the shipped ones (config/controller.yaml documents each)."""
+
+    k_f: tuple[float, float] = (1.5, 1.5)             # 1/s, pixel error gains (K_f diagonal)
     k_rcm: tuple[float, float, float] = (5.0, 5.0, 5.0)  # 1/s, RCM error gains (K_rcm diagonal)
-    k_lambda: float = 1.0                             # 1/s, penetration regulation (null space)
+    k_lambda: float = 3.0                             # 1/s, penetration regulation (null space, or the
+                                                      # depth row while directions drive)
     k_joint_limits: float = 0.0                       # 1/s, null-space push away from joint limits (0 = paper)
-    lambda_weight: float = 1.0                        # cost of lam_dot against qdot in J#'s minimum norm;
+    lambda_weight: float = 10.0                       # cost of lam_dot against qdot in J#'s minimum norm;
                                                       # > 1 stops the RCM rows from sliding lambda (depth)
                                                       # to centre the image. 1 = the paper's plain J#
     damping: float = 1e-4                             # mu^2 (max) of the damped pseudo-inverse (task-scaled J)
     singular_threshold: float = 0.02                  # damping starts below this smallest singular value
                                                       # (task-scaled J: 0.05 at home, >= 0.02 over q_home
                                                       # +- 0.3 rad); 0 = constant damping
+    roll_rate: float = 0.35                           # rad/s about the optical axis for droll = +-1 (the
+                                                      # roll row, used only when a command has a roll axis)
 
 
 @dataclass
@@ -124,6 +129,10 @@ class IbvsRcmLaw:
     feature + RCM rows slides the shaft through the trocar to do it (measured on kinematics:
     2 s of "left" took the camera 46 mm closer to the tissue; with the row, 1.8 mm:
     tests/test_controller_core.py).  The reactive baseline keeps the paper's law.
+
+    ``droll`` adds a seventh row, the camera's rotation rate about its optical axis
+    omega_z = droll * roll_rate: the feature + RCM task leaves that roll free (it drifts as
+    the scope pivots), and roll levelling (strategy C8) needs to drive it; droll = 0 holds it.
     """
 
     def __init__(self, gains: IbvsRcmGains | None = None):
@@ -138,15 +147,16 @@ class IbvsRcmLaw:
         key = (n, rows, fx, fy)
         sc = self._w.get(key)
         if sc is None:
-            w = np.array([1.0 / fx, 1.0 / fy, 1.0, 1.0, 1.0, 1.0])[:rows]
+            w = np.array([1.0 / fx, 1.0 / fy, 1.0, 1.0, 1.0, 1.0, 1.0])[:rows]
             c = np.ones(n + 1)
             c[-1] = 1.0 / self.gains.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
             sc = self._w[key] = (w, c)
         return sc
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
-                q=None, q_lower=None, q_upper=None, hold_depth: bool = False) -> LawOutput:
-        """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam)."""
+                q=None, q_lower=None, q_upper=None, hold_depth: bool = False, droll: int | None = None) -> LawOutput:
+        """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam).
+        ``droll`` (not None) adds the roll row omega_z = droll * roll_rate (camera frame)."""
         g = self.gains
         K = np.asarray(K, dtype=float)
         J_cam = kin.J_cam
@@ -162,7 +172,7 @@ class IbvsRcmLaw:
         iz = 1.0 / z_d
         J_int = np.array([[-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d],
                           [0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d]])
-        rows = 6 if hold_depth else 5
+        rows = 5 + bool(hold_depth) + (droll is not None)
         J = np.zeros((rows, n + 1))
         np.matmul(K[:2, :2] @ J_int, J_cam, out=J[:2, :n])   # pixel velocity per qdot
         p_b, p_t, J_b = kin.p_base, kin.p_tip, kin.J_base
@@ -171,6 +181,8 @@ class IbvsRcmLaw:
         J[2:5, n] = axis
         if hold_depth:
             J[5, n] = 1.0
+        if droll is not None:
+            J[rows - 1, :n] = J_cam[5]                          # rotation about the optical axis
 
         e_t = np.empty(5)
         e_t[0], e_t[1] = fdu - fu, fdv - fv
@@ -188,6 +200,8 @@ class IbvsRcmLaw:
         np.multiply(self._gain_rhs[:5], e_t, out=rhs[:5])
         if hold_depth:
             rhs[5] = g.k_lambda * (lam_d - lam)
+        if droll is not None:
+            rhs[rows - 1] = droll * g.roll_rate
         # Null-space term (I - J# J) omega: lambda toward lambda_d (the paper) and,
         # optionally, joints toward mid-range (also valid with the weighted J#, whose
         # projector is C (I - (WJC)# WJC) C^-1). x = J# rhs + (I - J# J) omega

@@ -110,30 +110,43 @@ def urdf_joint_limits(urdf_path: str | Path = DEFAULT_URDF,
     return arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
 
 
+_NOT_A_PARAMETER = {"ros": False}
+
+
 @dataclass
 class SafetyLimits:
-    """Motion limits. Joint arrays left as None are read from `urdf_path`
-    (qdot_max = velocity_scale * URDF velocity limit)."""
+    """Motion limits; the defaults are the shipped ones (config/controller.yaml, ``limits.*``).
 
-    q_lower: np.ndarray | None = None        # rad, hard joint limits
-    q_upper: np.ndarray | None = None        # rad
-    qdot_max: np.ndarray | None = None       # rad/s per joint
+    Joint arrays left as None are read from `urdf_path` (qdot_max = velocity_scale * URDF
+    velocity limit). ``stop_time_s`` > 0 then caps every joint speed at qddot_max x
+    stop_time_s, so any stop at the acceleration limit (a hold, the arm side's watchdog)
+    completes within it; the cap is applied here, so every way of building the limits gets it.
+    """
+
+    q_lower: np.ndarray | None = field(default=None, metadata=_NOT_A_PARAMETER)   # rad, hard joint limits
+    q_upper: np.ndarray | None = field(default=None, metadata=_NOT_A_PARAMETER)   # rad
+    qdot_max: np.ndarray | None = field(default=None, metadata=_NOT_A_PARAMETER)  # rad/s per joint
     velocity_scale: float = 0.5              # applied to the URDF velocity when qdot_max is None
     q_margin: float = 0.05                   # rad kept from each hard limit
-    qddot_max: float | np.ndarray = 2.0      # rad/s^2 (scalar or per joint)
+    qddot_max: float = 2.0                   # rad/s^2 (scalar; an array per joint is accepted)
+    stop_time_s: float = 0.08                # s: joint speed cap qddot_max x this (0 = no cap)
     v_tip_max: float = 0.05                  # m/s, scope tip speed
     lam_min: float = 0.2
     lam_max: float = 0.9
     lam_dot_max: float = 0.2                 # 1/s (0.2 * 0.38 m = 76 mm/s along the shaft)
     lam_ddot_max: float = 1.0                # 1/s^2, braking assumed near the lambda box (0.38 m/s^2)
-    workspace: list = field(default_factory=list)  # [(n (3,), b)]: n . p_tip <= b (allowed side)
+    # No-go half-spaces n . p_tip <= b as flat (nx, ny, nz, b) rows (the ROS parameter is the
+    # flattened list); default: the scope tip 15 mm above the tissue plane z = -0.085.
+    # (n (3,), b) pairs are accepted too. `planes` holds them normalised.
+    workspace: tuple = ((0.0, 0.0, -1.0, 0.07),)
     workspace_decel: float = 0.5             # m/s^2, tip braking assumed near a half-space
-    k_rcm: float | tuple = 5.0               # 1/s, first-order RCM correction (match the law's K_rcm)
+    k_rcm: float | tuple = field(default=5.0, metadata=_NOT_A_PARAMETER)  # 1/s, first-order RCM
+                                             # correction: the law's K_rcm (ControllerParams sets it)
     rcm_tolerance: float = 0.005             # m: past this RCM error the filter holds (model not trusted)
     check_tolerance: float = 1e-6            # scaled by (1 + ||x||_inf)
-    urdf_path: str = str(DEFAULT_URDF)
-    joint_names: tuple | None = None         # joints read from the URDF (None: all, in file order)
-    qp_solver: str = "daqp"                  # "daqp" (active set, exact, ~20 us) or "osqp" (ADMM + polish)
+    urdf_path: str = field(default=str(DEFAULT_URDF), metadata=_NOT_A_PARAMETER)   # (config/robot.yaml)
+    joint_names: tuple | None = field(default=None, metadata=_NOT_A_PARAMETER)     # None: all, file order
+    qp_solver: str = "daqp"                  # "daqp" (active set, exact) or "osqp" (ADMM + polish)
 
     def __post_init__(self):
         if self.qp_solver not in QP_SOLVERS:
@@ -149,8 +162,21 @@ class SafetyLimits:
         self.q_lower = np.asarray(self.q_lower, dtype=float)
         self.q_upper = np.asarray(self.q_upper, dtype=float)
         self.qdot_max = np.asarray(self.qdot_max, dtype=float)
-        self.workspace = [(np.asarray(n, dtype=float) / np.linalg.norm(n), float(b) / np.linalg.norm(n))
-                          for n, b in self.workspace]
+        if self.stop_time_s > 0:
+            self.qdot_max = np.minimum(self.qdot_max, np.asarray(self.qddot_max, dtype=float) * self.stop_time_s)
+        planes = []
+        for row in self.workspace:
+            if len(row) == 4:
+                nrm, b = np.asarray(row[:3], dtype=float), float(row[3])
+            elif len(row) == 2:
+                nrm, b = np.asarray(row[0], dtype=float), float(row[1])
+            else:
+                raise ValueError(f"workspace plane {row!r}: need (nx, ny, nz, b)")
+            norm = float(np.linalg.norm(nrm))
+            if nrm.shape != (3,) or not norm > 0 or not math.isfinite(b):
+                raise ValueError(f"workspace plane {row!r}: need a non-zero normal and a finite b")
+            planes.append((nrm / norm, b / norm))
+        self.planes: list[tuple[np.ndarray, float]] = planes
 
     @classmethod
     def from_kinematics(cls, kin, velocity_scale: float = 0.5, **kw) -> "SafetyLimits":
@@ -229,8 +255,8 @@ class QpSafetyFilter:
         if np.any(~(self._a_stop > 0)) or not L.workspace_decel > 0:
             raise ValueError("qddot_max, lam_ddot_max and workspace_decel must be > 0 (inf allowed)")
         self._k_rcm = np.broadcast_to(np.asarray(L.k_rcm, dtype=float), (3,)).copy()
-        self._ws_n = np.array([n for n, _ in L.workspace]).reshape(-1, 3)
-        self._ws_b = np.array([b for _, b in L.workspace], dtype=float)
+        self._ws_n = np.array([n for n, _ in L.planes]).reshape(-1, 3)
+        self._ws_b = np.array([b for _, b in L.planes], dtype=float)
         self.n_ws = len(self._ws_b)
         # default cost weights W (diagonal); a call's `weights` overrides them for that call only
         self.default_weights = np.ones(self.nx) if weights is None else np.asarray(weights, dtype=float).copy()
@@ -366,7 +392,7 @@ class QpSafetyFilter:
             "tip_speed": max(float(mx(np.abs(v_tip))) - self._vb, 0.0),
             "workspace": 0.0,
         }
-        if self.n_ws:  # (the half-spaces of L.workspace, stacked at construction)
+        if self.n_ws:  # (the half-spaces of L.planes, stacked at construction)
             ws_hi = brake(self._ws_b - self._ws_n @ np.asarray(p_tip), L.workspace_decel, dt)
             out["workspace"] = max(float(mx(self._ws_n @ v_tip - ws_hi)), 0.0)
         rhs = self._k_rcm * (np.asarray(p_trocar) - np.asarray(p_rcm))
