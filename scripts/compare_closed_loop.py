@@ -55,8 +55,9 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
     from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
     from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
         horizon_roll
-    from sim.procedures import (LensContamination, ProcedureConfig, SmokeEffect, _apply_deformation, _Geom,
-                                build_script)
+    from sim.effects import LensContamination, SmokeEffect
+    from sim.procedures import ProcedureConfig, build_script
+    from sim.procedures import ScriptGeometry as _Geom, apply_deformation as _apply_deformation
     from sim.world import REPO_ROOT, SimWorld, WorldConfig
 
     import torch

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generate simulated procedures with the expert camera operator (sim/procedures.py).
+"""Generate simulated procedures with the expert camera operator (sim.procedures).
 
 Usage:
     nice -n 10 python scripts/generate_procedures.py --out DIR --seeds 0-19 --workers 2
@@ -23,10 +23,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -115,12 +111,12 @@ def pick_example_times(truth: dict) -> dict[str, float]:
 
 
 def write_deformation_example(path: Path, width: int = 320, height: int = 240, quality: int = 85) -> str:
-    """Undeformed | press (4 mm) | pull (10 mm) crops around the tip, same frame (sim/effects.deform_tissue)."""
+    """Undeformed | press (4 mm) | pull (10 mm) crops around the tip, same frame (sim.procedures.apply_deformation)."""
     import cv2
     import numpy as np
 
     from lapcam_nodes.core.camera import CameraModel
-    from sim.procedures import Interaction, _apply_deformation
+    from sim.procedures import Interaction, apply_deformation
     from sim.world import SimWorld, WorldConfig
 
     with SimWorld(WorldConfig.from_yaml(camera=CameraModel(width, height), scenario="dwell",
@@ -133,9 +129,9 @@ def write_deformation_example(path: Path, width: int = 320, height: int = 240, q
         back[2] = 0.0
         pull_dir = back / np.linalg.norm(back) + np.array([0.0, 0.0, 1.4])
         pull_dir /= np.linalg.norm(pull_dir)
-        press = _apply_deformation(img, mask, Interaction("press", "press", 0.004, c, np.array([0, 0, -1.0])),
+        press = apply_deformation(img, mask, Interaction("press", "press", 0.004, c, np.array([0, 0, -1.0])),
                                    T, w.camera)
-        pull = _apply_deformation(img, mask, Interaction("pull", "pull", 0.010, c, pull_dir), T, w.camera)
+        pull = apply_deformation(img, mask, Interaction("pull", "pull", 0.010, c, pull_dir), T, w.camera)
         uv = w.camera.project(T[:3, :3].T @ (c - T[:3, 3]))
     cw, ch = width * 5 // 8, height * 5 // 8
     u0 = int(np.clip(uv[0] - cw / 2, 0, width - cw))

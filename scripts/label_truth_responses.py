@@ -3,7 +3,7 @@
 
 Usage: python scripts/label_truth_responses.py DIR [DIR ...]   (folders of proc_*/truth.json)
 
-Sidecars written by sim/procedures.py since the response labels exist already carry
+Sidecars written by sim.procedures since the response labels exist already carry
 them; this gives older ones the same fields (``response``, ``response_cluster``,
 ``response_shares``) with the same function, ``sim.procedures.event_responses``.
 """
@@ -13,14 +13,10 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from sim.procedures import event_responses
 
 
 def main(argv: list[str]) -> int:
-    from sim.procedures import event_responses
-
     if not argv:
         print(__doc__)
         return 2

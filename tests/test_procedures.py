@@ -16,7 +16,8 @@ from lapcam_nodes.core.camera import CameraModel
 from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter, deform_tissue
 from sim.expert import (STRATEGIES, ExpertLaw, ExpertOperator, ExpertParams, Observation,
                         controller_params_from_yaml)
-from sim.procedures import (PRESS_HOVER, ProcedureConfig, _Geom, build_script, depth_events, run_procedure)
+from sim.procedures import PRESS_HOVER, ProcedureConfig, build_script, depth_events, run_procedure
+from sim.procedures import ScriptGeometry as _Geom
 from sim.world import SimWorld, WorldConfig
 
 W, H = 160, 120
@@ -196,7 +197,7 @@ def test_contamination_is_static_in_image_space(world):
 
 
 def test_press_and_pull_deform_the_tissue_around_the_tip(world):
-    from sim.procedures import Interaction, _apply_deformation
+    from sim.procedures import Interaction, apply_deformation as _apply_deformation
 
     img, _, mask = world.render_with_labels()
     tr = world.truth()
@@ -351,7 +352,7 @@ def test_cdr_encoders_match_rclpy():
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
     from lapcam_nodes.image_codec import camera_info, rgb_to_image
-    from sim.procedures import cdr_camera_info, cdr_image_rgb8, cdr_joint_state
+    from lapcam_nodes.bag.cdr import cdr_camera_info, cdr_image_rgb8, cdr_joint_state
 
     t_ns, stamp = 12_340_000_001, Time(sec=12, nanosec=340_000_001)
     names = [f"joint{i}" for i in range(1, 8)]

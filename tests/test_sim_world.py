@@ -15,7 +15,7 @@ import pytest
 
 from lapcam_nodes.core.camera import CameraModel
 from sim.scenario import SCENARIOS, make_scenario
-from sim.world import DEFAULT_CAMERA_YAML, SimWorld, WorldConfig, _matrix_from_quat
+from sim.world import DEFAULT_CAMERA_YAML, SimWorld, WorldConfig, matrix_from_quat as _matrix_from_quat
 
 
 @pytest.fixture(scope="module")

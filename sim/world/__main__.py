@@ -1,0 +1,3 @@
+from sim.world.cli import main
+
+main()
