@@ -124,8 +124,8 @@ def test_qwen_backbone_trains_through_the_same_command(tiny, tmp_path):
 
 @pytest.mark.timeout(300)
 def test_torchrun_ddp_with_two_cpu_processes_on_gloo(tiny, tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1", MASTER_ADDR="127.0.0.1")
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "0",
+    env = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo")   # gloo on loopback only
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "offline.train", *_args(tiny, tmp_path, "--epochs", "2")]
     r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=280)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

@@ -1,6 +1,6 @@
 """python -m offline.train --dataset DIR --backbone cnn|qwen [--out DIR] [--epochs N] [--resume] ...
 
-Several processes: ``torchrun --nproc_per_node 2 -m offline.train ...`` (gloo on CPU,
+Several processes: ``torchrun --standalone --nproc_per_node 2 -m offline.train ...`` (gloo on CPU,
 nccl on GPUs). Every TrainConfig field is a flag (``--image-size 96x128``).
 """
 from __future__ import annotations
