@@ -20,7 +20,6 @@ import datetime as _dt
 import json
 import math
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,13 +27,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from lapcam_nodes.core.predictor import AXES, load_model_file
+from offline.mining.dataset import SupervisionDataset
+from offline.train.data import FrameSet
+from offline.train.evaluate import direction_metrics, predict_all
 
-from lapcam_nodes.core.predictor import AXES, load_model_file  # noqa: E402
-from offline.mining.dataset import SupervisionDataset  # noqa: E402
-from offline.train.data import FrameSet  # noqa: E402
-from offline.train.evaluate import direction_metrics, predict_all  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def full_frames(root: str, split: str) -> tuple[list[dict], np.ndarray]:
@@ -76,9 +74,8 @@ def latency(model: torch.nn.Module, frame: np.ndarray, n: int = 200) -> tuple[fl
 
 
 def node_run(model_path: str, frames: np.ndarray, seconds: float, with_predictor: bool, quantize: str) -> dict:
-    """Controller (predictor mode, FakeRig at 100 Hz) with or without the predictor node fed
+    """Controller (predictor mode, a rig at 100 Hz) with or without the predictor node fed
     30 Hz test frames; the figures both nodes report on /diagnostics at the end."""
-    sys.path.insert(0, str(ROOT / "tests"))
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -88,7 +85,6 @@ def node_run(model_path: str, frames: np.ndarray, seconds: float, with_predictor
     from lapcam_nodes.common import SENSOR_QOS, diagnostic_values
     from lapcam_nodes.image_codec import rgb_to_image
     from lapcam_nodes.launch import NodeProcess, claim_domain_id, ros_env
-    from test_controller_dds import FakeRig
 
     env = ros_env(claim_domain_id())
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
@@ -105,7 +101,7 @@ def node_run(model_path: str, frames: np.ndarray, seconds: float, with_predictor
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
-    rig = FakeRig(ctx, ex)
+    rig = Rig(ctx, ex)
     seen: list = []
     rig.node.create_subscription(DiagnosticArray, "/diagnostics", seen.append, 50)
     pub = rig.node.create_publisher(Image, topics.IMAGE, SENSOR_QOS)
@@ -135,6 +131,45 @@ def node_run(model_path: str, frames: np.ndarray, seconds: float, with_predictor
             p.stop()
 
 
+class Rig:
+    """Arm driver + camera info + tool tracker as the controller sees them (100 Hz), and the camera."""
+
+    def __init__(self, ctx, ex) -> None:
+        from rclpy.node import Node
+        from sensor_msgs.msg import CameraInfo, JointState
+
+        from lapcam_msgs.msg import ControllerStatus, ToolObservation
+        from lapcam_nodes import topics
+        from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS
+        from lapcam_nodes.core.params import resolve_path, ros_params
+
+        robot = ros_params(resolve_path("config/robot.yaml"))
+        self.q = list(map(float, robot["initial_joint_positions"]))
+        self.names = list(robot["joint_names"])
+        self.node = Node("bench_rig", context=ctx)
+        ex.add_node(self.node)
+        self.msgs = (JointState, CameraInfo, ToolObservation)
+        self.js = self.node.create_publisher(JointState, topics.JOINT_STATES, SENSOR_QOS)
+        self.info = self.node.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+        self.tool = self.node.create_publisher(ToolObservation, topics.TOOL_TIP, SENSOR_QOS)
+        self.status: list = []
+        self.node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self.status.append, RELIABLE_QOS)
+        self.node.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        JointState, CameraInfo, ToolObservation = self.msgs
+        stamp = self.node.get_clock().now().to_msg()
+        js = JointState(name=self.names, position=self.q)
+        js.header.stamp = stamp
+        self.js.publish(js)
+        info = CameraInfo(width=640, height=480)
+        info.header.stamp = stamp
+        self.info.publish(info)
+        t = ToolObservation(visible=True, u=330.0, v=250.0, confidence=0.9, depth=math.nan)
+        t.header.stamp = stamp
+        self.tool.publish(t)
+
+
 def fmt_row(name: str, m: dict) -> str:
     s = m.get("acc_strategy", math.nan)
     return (f"  {name:<34s} " + " ".join(f"{m[f'acc_{a}']:.3f}" for a in AXES) + "   "
@@ -156,7 +191,6 @@ def main(argv=None) -> int:
     torch.set_num_threads(a.threads)
     rows, frames = full_frames(a.dataset, a.split)
     truth = np.array([[r["du"] + 1, r["dv"] + 1, r["dz"] + 1] for r in rows])
-    s_truth = np.array([r["strategy_id"] for r in rows])
     res: dict = {"dataset": a.dataset, "split": a.split, "n": len(rows), "models": {}, "baselines": {}}
     res["baselines"]["majority class (train split)"] = direction_metrics(truth, majority(a.dataset, rows))
     res["baselines"]["reactive rule (tool tracker, 15 px)"] = direction_metrics(truth, reactive_rule(frames))
@@ -199,7 +233,7 @@ def report(res: dict) -> str:
         L.append(f"  {k:<34s} {m['latency_ms_p50']:.2f} / {m['latency_ms_p99']:.2f}   {m['parameters']:>9d}   "
                  f"{m['file_mb']} MB")
     if "dds" in res:
-        L += ["", f"Inside the running nodes ({res['dds']['model']}; FakeRig at 100 Hz, 30 Hz frames):"]
+        L += ["", f"Inside the running nodes ({res['dds']['model']}; rig at 100 Hz, 30 Hz frames):"]
         for k, v in res["dds"].items():
             if k == "model":
                 continue

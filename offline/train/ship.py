@@ -30,7 +30,9 @@ def _summary(run: Path) -> dict:
 
 
 def ship(run: Path, name: str, quantize: str = "none", compare: list[Path] | None = None,
-         out_dir: Path = MODELS) -> Path:
+         out_dir: Path = MODELS, command: str = "", figures: Path | None = REPO / "docs" / "predictor") -> Path:
+    """``command``: the command that reproduces the run when it is not the one recorded (a run
+    that was stopped and evaluated with --resume: give the equivalent --stop-after command)."""
     m = json.loads((run / "metrics.json").read_text())
     out_dir.mkdir(parents=True, exist_ok=True)
     dst = out_dir / f"{name}.pt"
@@ -49,7 +51,8 @@ def ship(run: Path, name: str, quantize: str = "none", compare: list[Path] | Non
         "dataset_hash": prov["dataset_hash"],
         "dataset_code_version": prov.get("dataset_code_version", ""),
         "git_commit": prov["git_commit"],
-        "command": prov["command"],
+        "command": command or prov["command"],
+        "recorded_command": prov["command"],
         "ship_command": f"python -m offline.train.ship --run {run} --name {name} --quantize {quantize}"
                         + "".join(f" --compare {c}" for c in (compare or [])),
         "metrics": _summary(run),
@@ -57,6 +60,13 @@ def ship(run: Path, name: str, quantize: str = "none", compare: list[Path] | Non
     }
     path = out_dir / "direction_model.json"
     path.write_text(json.dumps(card, indent=1))
+    if figures is not None:   # the runs' own figures beside the docs, named by backbone
+        figures.mkdir(parents=True, exist_ok=True)
+        for r in [run] + list(compare or []):
+            bb = json.loads((r / "metrics.json").read_text())["provenance"]["train"]["backbone"]
+            for f in ("curves.png", "confusion_test.png"):
+                if (r / f).is_file():
+                    shutil.copyfile(r / f, figures / f"{bb}_{f}")
     return path
 
 
@@ -66,8 +76,9 @@ def main(argv=None) -> int:
     ap.add_argument("--name", default="direction_cnn")
     ap.add_argument("--quantize", default="none", choices=("none", "int8"))
     ap.add_argument("--compare", type=Path, action="append", default=[])
+    ap.add_argument("--command", default="", help="the reproducing command, when not the recorded one")
     a = ap.parse_args(argv)
-    print(ship(a.run, a.name, a.quantize, a.compare))
+    print(ship(a.run, a.name, a.quantize, a.compare, command=a.command))
     return 0
 
 
