@@ -8,7 +8,8 @@
       # pixel classification
       redness_offset: 20.0          # grey levels added to max(R,G,B) in rn's denominator
       field_dark_v: 12              # max(R,G,B) <= this may be the black field stop ...
-      stop_depth_fraction: 0.12     # ... if it hugs the image edge (within this x short side)
+      stop_depth_fraction: 0.12     # ... if it hugs the picture's edge (within this x short side)
+      bar_dark_share: 0.97          # edge rows/columns this dark are bars around the picture
       specular_min: 235             # min(R,G,B) >= this is a specular highlight (not classified)
       rel_threshold: 0.35           # instrument: rn < rel_threshold * median tissue rn ...
       thr_min: 0.0                  # ... clipped to [thr_min, thr_max]

@@ -363,3 +363,49 @@ def test_candidates_are_sorted_and_bounded(real_run):
         assert len(c) <= TrackerParams().max_candidates
         assert all(c[i].confidence >= c[i + 1].confidence for i in range(len(c) - 1))
         assert all(isinstance(x, TipDetection) for x in c)
+
+
+# ----------------------------------------------------------------------------- field of view
+def _in_bars(img: np.ndarray, aspect: float, height: int) -> tuple[np.ndarray, float, int, int]:
+    """The picture scaled into a black frame of another aspect ratio (a scope tower's recording)."""
+    h, w = img.shape[:2]
+    out = np.zeros((height, int(round(height * aspect)), 3), np.uint8)
+    s = min(out.shape[0] / h, out.shape[1] / w)
+    pic = cv2.resize(img, (int(w * s), int(h * s)), interpolation=cv2.INTER_AREA)
+    y, x = (out.shape[0] - pic.shape[0]) // 2, (out.shape[1] - pic.shape[1]) // 2
+    out[y:y + pic.shape[0], x:x + pic.shape[1]] = pic
+    return out, s, x, y
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("aspect, height", [(16 / 9, 480), (4 / 3, 480), (16 / 9, 1080), (1.0, 400)])
+def test_the_picture_inside_black_bars_is_the_field_of_view(real_run, aspect, height):
+    """Letterboxed / pillarboxed real footage gives the tips of the bare picture: the bars are
+    outside the field of view, so instruments enter the picture from its edge, not the frame's."""
+    frames, plain, _ = real_run
+    found = agree = 0
+    errors = []
+    for i in range(0, len(frames), 20):
+        boxed, s, x, y = _in_bars(frames[i], aspect, height)
+        det = detect_tip(boxed)
+        found += det.visible
+        agree += det.visible == plain[i].visible
+        if det.visible and plain[i].visible:
+            errors.append(math.hypot((det.u - x) / s - plain[i].u, (det.v - y) / s - plain[i].v))
+    n = len(range(0, len(frames), 20))
+    assert agree >= 0.9 * n, (agree, n)
+    assert found >= 0.6 * n
+    assert np.percentile(errors, 90) < 4.0, errors       # px of the 256 px picture
+
+
+def test_bars_and_a_round_stop_together():
+    """A round field stop inside a pillarboxed frame: both are outside, the tool still enters."""
+    img = tissue(240, 240)
+    yy, xx = np.mgrid[:240, :240]
+    img[(yy - 120) ** 2 + (xx - 120) ** 2 > 118 ** 2] = 0
+    cv2.line(img, (0, 200), (110, 120), (150, 150, 155), 12)      # a shaft from the lower left rim
+    framed = np.zeros((240, 427, 3), np.uint8)
+    framed[:, 93:333] = img
+    plain, boxed = detect_tip(img), detect_tip(framed)
+    assert plain.visible and boxed.visible
+    assert math.hypot(boxed.u - 93 - plain.u, boxed.v - plain.v) < 3.0

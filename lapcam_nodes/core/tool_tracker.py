@@ -66,7 +66,8 @@ class TrackerParams:
     # --- pixel classification ---
     redness_offset: float = 20.0       # grey levels added to max(R,G,B) in rn's denominator
     field_dark_v: int = 12             # max(R,G,B) <= this may be the black field stop ...
-    stop_depth_fraction: float = 0.12  # ... if it hugs the image edge (within this x short side)
+    stop_depth_fraction: float = 0.12  # ... if it hugs the picture's edge (within this x short side)
+    bar_dark_share: float = 0.97       # edge rows/columns this dark are bars around the picture
     specular_min: int = 235            # min(R,G,B) >= this is a specular highlight (not classified)
     rel_threshold: float = 0.35        # instrument: rn < rel_threshold * median tissue rn ...
     thr_min: float = 0.0               # ... clipped to [thr_min, thr_max]
@@ -185,14 +186,41 @@ def _features(rgb: np.ndarray, p: TrackerParams):
     return rn, usable, field_mask, band, rim, tip_zone
 
 
+def _picture_box(dark: np.ndarray, p: TrackerParams) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1) of the picture inside black bars (letterbox, pillarbox, a 5:4 picture
+    in a 16:9 recording): edge rows / columns that are nearly all dark. Whole image if none."""
+    h, w = dark.shape
+    cols = dark.mean(axis=0) >= p.bar_dark_share
+    rows = dark.mean(axis=1) >= p.bar_dark_share
+
+    def run(flags: np.ndarray) -> int:
+        n = int(np.argmin(flags)) if not flags.all() else flags.size
+        return n if n >= 2 else 0       # one dark edge line is vignetting, not a bar
+
+    x0, x1 = run(cols), w - run(cols[::-1])
+    y0, y1 = run(rows), h - run(rows[::-1])
+    if x1 - x0 < 0.25 * w or y1 - y0 < 0.25 * h:
+        return 0, h, 0, w               # (nearly) all dark: no picture to frame
+    return y0, y1, x0, x1
+
+
 def _field_stop(mx: np.ndarray, p: TrackerParams) -> np.ndarray:
-    """uint8 mask of the black field stop (the dark corners/crescents of real scopes).
+    """uint8 mask of everything outside the field of view: black bars around the picture,
+    and the field stop inside it (the dark corners/crescents of real scopes).
 
     Why not simply "dark = outside": a black instrument shaft is as dark as the stop.
-    The stop hugs the image edge (all its pixels lie within ``stop_depth_fraction``
-    of the short side from the nearest edge); a shaft reaches into the image.
+    Bars are whole dark rows/columns at the edges; the stop hugs the picture's edge (its
+    pixels lie within ``stop_depth_fraction`` of the picture's short side from the nearest
+    edge); a shaft reaches into the picture.
     """
     dark = (mx <= p.field_dark_v).astype(np.uint8)
+    y0, y1, x0, x1 = _picture_box(dark, p)
+    stop = np.ones_like(dark)
+    stop[y0:y1, x0:x1] = _stop_in_picture(dark[y0:y1, x0:x1], p)
+    return stop
+
+
+def _stop_in_picture(dark: np.ndarray, p: TrackerParams) -> np.ndarray:
     if not (dark[0].any() or dark[-1].any() or dark[:, 0].any() or dark[:, -1].any()):
         return np.zeros_like(dark)          # nothing dark touches the edge: no stop
     h, w = dark.shape
