@@ -159,6 +159,18 @@ def test_predictor_holds_on_bad_frames_without_raising(model_file):
         assert not out.ok and out.direction == (0, 0, 0) and out.reason
 
 
+def test_config_file_documents_exactly_the_node_parameters_with_their_defaults():
+    import yaml
+
+    from lapcam_nodes.core.params import REPO_ROOT
+    from lapcam_nodes.direction_predictor import DEFAULTS
+
+    cfg = yaml.safe_load((REPO_ROOT / "config" / "predictor.yaml").read_text())["/**"]["ros__parameters"]
+    assert set(cfg) == set(DEFAULTS)
+    for k, v in DEFAULTS.items():
+        assert cfg[k] == v, k
+
+
 def test_min_axis_prob_holds_an_unsure_axis(model_file):
     path, _ = model_file
     p = Predictor(PredictorSettings(model_path=str(path), min_axis_prob=0.999))
@@ -169,13 +181,21 @@ def test_min_axis_prob_holds_an_unsure_axis(model_file):
 def test_shipped_model_loads_matches_its_card_and_meets_the_latency_budget():
     from lapcam_nodes.core.params import REPO_ROOT
 
+    import hashlib
+
     card = REPO_ROOT / "lapcam_nodes" / "models" / "direction_model.json"
-    if not card.is_file():
-        pytest.skip("no shipped model yet")
     c = json.loads(card.read_text())
+    path = REPO_ROOT / c["model_file"]
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == c["sha256"], "the card describes another file"
+    assert path.stat().st_size < 8 * 2 ** 20, "small enough to commit"
+    assert c["dataset_hash"] and c["kb_hash"] and c["git_commit"] and "offline.train" in c["command"]
     p = Predictor(PredictorSettings(model_path=c["model_file"], quantize=c.get("quantize", "none")), root=REPO_ROOT)
     assert p.error == ""
     assert p.strategies == c["strategies"]
+    assert p.info["meta"]["kb_hash"] == c["kb_hash"]
+    from lapcam_nodes.direction_predictor import DEFAULTS
+
+    assert DEFAULTS["model_path"] == c["model_file"], "the node's default is the shipped model"
     frame = np.clip(np.random.default_rng(0).normal(120, 20, (240, 320, 3)), 0, 255).astype(np.uint8)
     lat = sorted(p.predict(frame).latency_ms for _ in range(30))
     assert lat[len(lat) // 2] < 50.0     # the 10 Hz budget (p99 measured in the node: benchmarks/predictor.txt)
