@@ -123,8 +123,10 @@ class BagRecorder(Node):
         self.compress = {t if t.startswith("/") else "/" + t for t in p["compress"] if t}
         self.compress_fn = compressor(p["compress_format"], int(p["jpeg_quality"]),
                                       int(p["png_level"])) if self.compress else None
+        # trim_cdr off: DDS payloads are exact CDR already (the check is for rclpy's
+        # serialize_message output), and it would cost the writer thread per message
         self.writer = BagWriter(p["output"], compression=p["compression"],
-                                flush_interval_s=float(p["flush_period"]))
+                                flush_interval_s=float(p["flush_period"]), trim_cdr=False)
         self.queue = WriteQueue(self.writer, max_bytes=int(float(p["queue_max_mb"]) * 2**20),
                                 write_limit_bytes_s=float(p["write_limit_mbps"]) * 1e6)
         self.stats: dict[str, TopicStats] = {}
