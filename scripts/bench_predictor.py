@@ -11,7 +11,9 @@ beside it, with and without the predictor running).
 Baselines: *majority* answers each axis with the train split's most frequent class;
 *reactive rule* is the reactive IBVS baseline as a classifier: the classical tool tracker
 (lapcam_nodes.core.tool_tracker) on the frame, du = sign(u - c_x), dv = sign(v - c_y) outside
-the knowledge base's deadband (15 px), dz = 0 (the reactive follower never changes depth).
+the knowledge base's deadband (15 px), dz = 0 (the reactive follower never changes depth);
+*same rule on the true tip* applies it to the truth sidecar's tip pixel (30 px), when the
+sidecars are beside the bags: what a perfect single-frame tool position says about the label.
 """
 from __future__ import annotations
 
@@ -55,6 +57,30 @@ def reactive_rule(frames: np.ndarray, deadband_px: float = 15.0) -> np.ndarray:
         det = ToolTipTracker(TrackerParams()).update(f, 0.0)   # fresh tracker: single-frame, like the model
         if det.visible:
             for j, (x, c) in enumerate(((det.u, w / 2), (det.v, h / 2))):
+                if abs(x - c) > deadband_px:
+                    out[i, j] = 2 if x > c else 0
+    return out
+
+
+def oracle_tip_rule(root: str, rows: list[dict], deadband_px: float = 30.0) -> np.ndarray | None:
+    """The same rule on the *true* tip pixel (truth sidecars beside the bags named in dataset.json):
+    how much a perfect single-frame tool position says about the label. None without sidecars."""
+    meta = json.loads((Path(root) / "dataset.json").read_text())
+    out = np.ones((len(rows), 3), int)
+    cache: dict = {}
+    for i, r in enumerate(rows):
+        p = Path(meta.get("bags", {}).get(r["procedure"], "")) / "truth.json"
+        if not p.is_file():
+            return None
+        if p not in cache:
+            tr = json.loads(p.read_text())
+            fr = tr["frames"]
+            cache[p] = (np.asarray(fr["t"], float), np.asarray(fr["primary_uv"], float),
+                        np.asarray(fr["primary_in_view"], bool), tr["resolution"])
+        ft, uv, vis, (w, h) = cache[p]
+        k = int(np.argmin(np.abs(ft - (ft[0] + r["t"]))))
+        if vis[k]:
+            for j, (x, c) in enumerate(((uv[k, 0], w / 2), (uv[k, 1], h / 2))):
                 if abs(x - c) > deadband_px:
                     out[i, j] = 2 if x > c else 0
     return out
@@ -194,6 +220,9 @@ def main(argv=None) -> int:
     res: dict = {"dataset": a.dataset, "split": a.split, "n": len(rows), "models": {}, "baselines": {}}
     res["baselines"]["majority class (train split)"] = direction_metrics(truth, majority(a.dataset, rows))
     res["baselines"]["reactive rule (tool tracker, 15 px)"] = direction_metrics(truth, reactive_rule(frames))
+    oracle = oracle_tip_rule(a.dataset, rows)
+    if oracle is not None:
+        res["baselines"]["same rule on the true tip (30 px)"] = direction_metrics(truth, oracle)
     for spec in a.model:
         name, path = spec.split("=", 1)
         for q in ("none", "int8"):
