@@ -501,3 +501,16 @@ def test_joint_approaching_its_limit_brakes_within_the_acceleration_limit(kin):
         q = q + DT * qd
         assert q[6] <= lim.q_upper[6] - lim.q_margin + 1e-9
     assert q[6] > lim.q_upper[6] - lim.q_margin - 1e-3 and abs(qd[6]) < 0.05
+
+
+def test_check_max_is_the_largest_violation_of_check(kin):
+    """The cycle's path uses check_max (fewer numpy calls); it must agree with check."""
+    lim = SafetyLimits.from_kinematics(kin, workspace=[tissue_plane()])
+    f = QpSafetyFilter(kin.n_joints, lim, 0.01)
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        x_ref, _, state = random_problem(rng, kin, lim)
+        for scale in (0.01, 0.3, 3.0):
+            x = scale * rng.standard_normal(kin.n_joints + 1)
+            assert f.check_max(x, *state) == pytest.approx(max(max(f.check(x, *state).values()), 0.0),
+                                                           rel=1e-12, abs=1e-15)

@@ -236,6 +236,9 @@ def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray)
     return float(np.dot(trocar - p_base, axis) / np.dot(axis, axis))
 
 
+_sum = np.add.reduce   # one C call (NaN or inf anywhere makes the sum non-finite)
+
+
 def _finite(*xs) -> bool:
     return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
 
@@ -356,6 +359,7 @@ class ControllerCore:
         self.rejections: list[str] = []   # drained by the node into its log (warnings)
         self.notes: list[str] = [f"camera: {self.camera_source}"]   # drained by the node (info)
         self._rcm_J = np.empty((3, self.n + 1))
+        self._q_min, self._q_max = kinematics.lower - 0.05, kinematics.upper + 0.05
         self._x_ref = np.empty(self.n + 1)
 
     # ----- inputs (the names tests and the node read) --------------------------------------
@@ -368,6 +372,7 @@ class ControllerCore:
     def _use_camera(self, camera: CameraModel, source: str) -> None:
         self.camera, self.camera_source = camera, source
         self.K = camera.K
+        self._K_flat = self.K.ravel()
         self.principal_point = camera.principal_point
 
     def _reject(self, why: str) -> bool:
@@ -400,10 +405,9 @@ class ControllerCore:
         the start of the next acceleration-limited ramp."""
         self._observe_clock(t)
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.n,) or not _finite(q):
+        if q.shape != (self.n,) or not math.isfinite(_sum(q)):
             return self._reject(f"joint_states rejected: need {self.n} finite positions, got {q.tolist()}")
-        lo, hi = self.kin.lower, self.kin.upper
-        if np.any(q < lo - 0.05) or np.any(q > hi + 0.05):
+        if (q < self._q_min).any() or (q > self._q_max).any():
             return self._reject("joint_states rejected: position outside the joint range")
         if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
             v = np.asarray(qdot, dtype=float) if qdot is not None else np.zeros(self.n)
@@ -433,6 +437,8 @@ class ControllerCore:
             return False
         try:
             kk = np.asarray(k, dtype=float).ravel()
+            if kk.shape == (9,) and (kk == self._K_flat).all():
+                return True                       # the camera in force (every frame re-sends it)
             if kk.shape != (9,) or not _finite(kk):
                 raise ValueError(f"K is not 9 finite numbers: {kk.tolist()}")
             cam = CameraModel.from_camera_info(kk, width, height)
@@ -448,7 +454,7 @@ class ControllerCore:
                  depth: float = math.nan) -> bool:
         self._observe_clock(t)
         if visible:
-            if not _finite(u, v, confidence):
+            if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(confidence)):
                 return self._reject("tool observation rejected: non-finite pixel or confidence")
             if not (0.0 <= u <= self.width and 0.0 <= v <= self.height):
                 return self._reject(f"tool observation rejected: pixel ({u:.1f}, {v:.1f}) outside the image")
@@ -583,8 +589,9 @@ class ControllerCore:
         self.x_prev = res.x.copy()
         self.clock_note = ""
         qdot = self.x_prev[: self.n].copy()
+        v_tip = self.kin.J_tip @ qdot
         return self._command(Output(qdot, target.mode, "", target.source,
-                                    tip_speed=float(np.linalg.norm(self.kin.J_tip @ qdot)), qp_ok=True,
+                                    tip_speed=math.sqrt(float(v_tip @ v_tip)), qp_ok=True,
                                     qp_max_violation=res.max_violation, **info))
 
     def check_latches(self) -> Hold | None:
@@ -634,7 +641,8 @@ class ControllerCore:
         jl = (dict(q=self.q, q_lower=self.kin.lower, q_upper=self.kin.upper)
               if self.p.gains.k_joint_limits > 0 else {})
         law = self.law.compute(self.kin, self.K, target.f, target.f_d, target.z_d, self._lam, target.lam_d,
-                               self.trocar, hold_depth=target.hold_depth, droll=target.droll, **jl)
+                               self.trocar, hold_depth=target.hold_depth, droll=target.droll,
+                               J_rcm=self._rcm_J, p_rcm=self._p_rcm, **jl)   # J_rcm: once per cycle
         self._x_ref[: self.n] = law.qdot
         self._x_ref[self.n] = law.lam_dot
         return law

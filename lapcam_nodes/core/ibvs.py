@@ -21,6 +21,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv, dpotrf as _dpotrf, dsyevd as _dsyevd
+
+_sum = np.add.reduce   # the ufunc's own reduce: one C call
 
 
 def interaction_matrix(x: float, y: float, z: float) -> np.ndarray:
@@ -138,47 +141,98 @@ class IbvsRcmLaw:
     def __init__(self, gains: IbvsRcmGains | None = None):
         self.gains = gains if gains is not None else IbvsRcmGains()
         g = self.gains
-        # per-cycle constants, built once (the law runs at 100 Hz; its arrays are tiny, so
-        # numpy's per-call overhead, not arithmetic, is the cost)
-        self._gain_rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2], g.k_lambda])
-        self._w = {}  # (n, rows, fx, fy) -> (w column (rows, 1), c (n+1,))
+        # per-cycle constants and buffers, built once: the law runs at 100 Hz and its arrays are
+        # tiny, so numpy's per-call overhead and allocations, not arithmetic, are the cost
+        self._gain_rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
+        self._bufs: dict = {}   # (n, rows, fx, fy) -> preallocated buffers of that problem size
+        self._J_int = np.zeros((2, 6))
 
-    def _scales(self, n: int, rows: int, fx: float, fy: float):
+    def _buffers(self, n: int, rows: int, fx: float, fy: float):
         key = (n, rows, fx, fy)
-        sc = self._w.get(key)
-        if sc is None:
+        b = self._bufs.get(key)
+        if b is None:
             w = np.array([1.0 / fx, 1.0 / fy, 1.0, 1.0, 1.0, 1.0, 1.0])[:rows]
             c = np.ones(n + 1)
             c[-1] = 1.0 / self.gains.lambda_weight   # weighted minimum norm: J# = C (W J C)# W
-            sc = self._w[key] = (w, c)
-        return sc
+            b = self._bufs[key] = dict(
+                w=w, c=c, wc=w[:, None] * c[None, :], J=np.zeros((rows, n + 1)), A=np.empty((rows, n + 1)),
+                G=np.empty((rows, rows)), Gs=np.empty((rows, rows)), eye=np.eye(rows),
+                rhs=np.empty(rows), r=np.empty(rows), x=np.empty(n + 1), omega=np.zeros(n + 1))
+            if len(self._bufs) > 16:           # a camera model that keeps changing: do not grow
+                self._bufs = {key: b}
+        return b
+
+    def _solve(self, b: dict, r: np.ndarray) -> np.ndarray:
+        """y = A# r for the scaled A (buffers b): the damped pseudo-inverse as
+        A^T (A A^T + mu^2 I)^-1, which equals V diag(s / (s^2 + mu^2)) U^T (damped_pinv) and
+        costs two small Cholesky factorisations instead of an SVD: A A^T - threshold^2 I is
+        positive definite exactly when s_min > threshold (mu^2 = 0); only below it are the
+        eigenvalues computed for mu^2. Falls back to the SVD when a factorisation fails."""
+        g = self.gains
+        A, G = b["A"], b["G"]
+        np.matmul(A, A.T, out=G)
+        thr = g.singular_threshold
+        if thr > 0.0:
+            Gs = b["Gs"]
+            np.subtract(G, (thr * thr) * b["eye"], out=Gs)
+            _, info = _dpotrf(Gs, lower=0, clean=0, overwrite_a=1)
+            if info == 0:
+                mu2 = 0.0
+            else:
+                ev, _, info = _dsyevd(G, compute_v=0)
+                s_min = math.sqrt(max(float(ev[0]), 0.0)) if info == 0 else 0.0
+                mu2 = g.damping * (1.0 - (s_min / thr) ** 2) if s_min < thr else 0.0
+        else:
+            mu2 = g.damping
+        if mu2 > 0.0:
+            Gd = b["Gs"]
+            np.add(G, mu2 * b["eye"], out=Gd)
+        else:
+            Gd = G
+        _, y, info = _dposv(Gd, r, lower=0, overwrite_a=1, overwrite_b=0)
+        if info != 0:   # singular without damping (damping 0 at a singularity): the SVD form
+            return damped_pinv(A, g.damping, thr) @ r
+        return A.T @ y
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
-                q=None, q_lower=None, q_upper=None, hold_depth: bool = False, droll: int | None = None) -> LawOutput:
+                q=None, q_lower=None, q_upper=None, hold_depth: bool = False, droll: int | None = None,
+                J_rcm=None, p_rcm=None) -> LawOutput:
         """kin: an updated ScopeKinematics (or anything with p_base, p_tip, J_base, J_tip, J_cam).
-        ``droll`` (not None) adds the roll row omega_z = droll * roll_rate (camera frame)."""
+        ``droll`` (not None) adds the roll row omega_z = droll * roll_rate (camera frame).
+        ``J_rcm``, ``p_rcm``: the RCM Jacobian and point at lam when the caller has them already
+        (the controller computes them once per cycle). LawOutput.J is a view of a buffer that the
+        next compute overwrites."""
         g = self.gains
-        K = np.asarray(K, dtype=float)
         J_cam = kin.J_cam
         n = J_cam.shape[1]
         fx, s_k, cx = float(K[0, 0]), float(K[0, 1]), float(K[0, 2])
         fy, cy = float(K[1, 1]), float(K[1, 2])
         fu, fv = float(f[0]), float(f[1])
         fdu, fdv = float(f_d[0]), float(f_d[1])
+        rows = 5 + bool(hold_depth) + (droll is not None)
+        b = self._buffers(n, rows, fx, fy)
+        J = b["J"]
 
-        # pixel_to_normalized and interaction_matrix, inline (scalars)
+        # pixel_to_normalized and interaction_matrix, inline (scalars), then K[:2, :2] J_int
         y_d = (fdv - cy) / fy
         x_d = (fdu - cx - s_k * y_d) / fx
         iz = 1.0 / z_d
-        J_int = np.array([[-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d],
-                          [0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d]])
-        rows = 5 + bool(hold_depth) + (droll is not None)
-        J = np.zeros((rows, n + 1))
-        np.matmul(K[:2, :2] @ J_int, J_cam, out=J[:2, :n])   # pixel velocity per qdot
-        p_b, p_t, J_b = kin.p_base, kin.p_tip, kin.J_base
-        axis = p_t - p_b
-        J[2:5, :n] = J_b + lam * (kin.J_tip - J_b)              # rcm_jacobian, in place
-        J[2:5, n] = axis
+        Ji = self._J_int
+        r0 = (-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d)
+        r1 = (0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d)
+        Ji[0] = [fx * a + s_k * c for a, c in zip(r0, r1)]
+        Ji[1] = [fy * c for c in r1]
+        np.matmul(Ji, J_cam, out=J[:2, :n])                     # pixel velocity per qdot
+        p_b = kin.p_base
+        if J_rcm is None:
+            p_t, J_b = kin.p_tip, kin.J_base
+            np.subtract(kin.J_tip, J_b, out=J[2:5, :n])
+            J[2:5, :n] *= lam
+            J[2:5, :n] += J_b                                  # rcm_jacobian, in place
+            J[2:5, n] = p_t - p_b
+            p_rcm = p_b + lam * J[2:5, n]
+        else:
+            J[2:5] = J_rcm
         if hold_depth:
             J[5, n] = 1.0
         if droll is not None:
@@ -186,18 +240,15 @@ class IbvsRcmLaw:
 
         e_t = np.empty(5)
         e_t[0], e_t[1] = fdu - fu, fdv - fv
-        np.subtract(p_trocar, p_b + lam * axis, out=e_t[2:])   # p_trocar - rcm_point
+        np.subtract(p_trocar, p_rcm, out=e_t[2:])              # p_trocar - rcm_point
 
-        if not (math.isfinite(np.add.reduce(J, axis=None)) and math.isfinite(np.add.reduce(e_t))
-                and math.isfinite(lam_d - lam)):
+        if not (math.isfinite(_sum(J, axis=None)) and math.isfinite(_sum(e_t)) and math.isfinite(lam_d - lam)):
             # Garbage in (e.g. a NaN feature): NaN out, which the safety filter rejects
-            # (hold), rather than an exception from the SVD in the control loop.
+            # (hold), rather than an exception from the factorisation in the control loop.
             nan = np.full(n, np.nan)
             return LawOutput(qdot=nan, lam_dot=math.nan, J=J[:5], e_t=e_t)
-        w, c = self._scales(n, rows, fx, fy)
-        J_pinv = c[:, None] * damped_pinv(w[:, None] * J * c, g.damping, g.singular_threshold) * w  # (n+1, 5|6)
-        rhs = np.empty(rows)
-        np.multiply(self._gain_rhs[:5], e_t, out=rhs[:5])
+        rhs = b["rhs"]
+        np.multiply(self._gain_rhs, e_t, out=rhs[:5])
         if hold_depth:
             rhs[5] = g.k_lambda * (lam_d - lam)
         if droll is not None:
@@ -206,13 +257,26 @@ class IbvsRcmLaw:
         # optionally, joints toward mid-range (also valid with the weighted J#, whose
         # projector is C (I - (WJC)# WJC) C^-1). x = J# rhs + (I - J# J) omega
         #                                           = J# (rhs - J omega) + omega.
-        omega = np.zeros(n + 1)
-        if not hold_depth:
-            omega[-1] = g.k_lambda * (lam_d - lam)
-        if g.k_joint_limits > 0 and q is not None:
+        omega = b["omega"]
+        omega[-1] = 0.0 if hold_depth else g.k_lambda * (lam_d - lam)
+        joint_term = g.k_joint_limits > 0 and q is not None
+        if joint_term:
             # -grad of sum(((q - mid) / range)^2): toward mid-range, only where it costs no task.
             mid, rng = 0.5 * (q_upper + q_lower), (q_upper - q_lower)
             omega[:n] = -g.k_joint_limits * 2.0 * (np.asarray(q) - mid) / rng ** 2 * rng.mean()
-        x = J_pinv @ (rhs - J @ omega)
+        r = b["r"]
+        if joint_term:
+            np.subtract(rhs, J @ omega, out=r)
+        elif omega[-1] != 0.0:
+            np.multiply(J[:, n], -omega[-1], out=r)
+            r += rhs
+        else:
+            r[:] = rhs
+        r *= b["w"]
+        np.multiply(J, b["wc"], out=b["A"])                   # W J C
+        x = self._solve(b, r)
+        x *= b["c"]
         x += omega
+        if joint_term:
+            omega[:n] = 0.0
         return LawOutput(qdot=x[:n], lam_dot=float(x[-1]), J=J[:5], e_t=e_t)

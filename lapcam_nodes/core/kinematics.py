@@ -25,6 +25,8 @@ import pinocchio as pin
 from lapcam_nodes.core.params import resolve_path
 from lapcam_nodes.description import DEFAULT_URDF
 
+_LWA, _LOCAL = pin.LOCAL_WORLD_ALIGNED, pin.LOCAL
+
 
 class ScopeKinematics:
     """Forward kinematics and Jacobians of the arm + rigid scope.
@@ -92,7 +94,11 @@ class ScopeKinematics:
         return self.T_cam[:3, 3]
 
     def update(self, q) -> None:
-        """Everything for one cycle at q (user joint order): FK + frame Jacobians, once."""
+        """Everything for one cycle at q (user joint order): FK + frame Jacobians, once.
+
+        Only the three frames used are placed (`updateFramePlacement`, not all of the model's
+        frames), and their placements are read from the returned SE3, not through data.oMf
+        (each oMf access builds a Python object: it was most of this call's time)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n_joints,):
             raise ValueError(f"q must have shape ({self.n_joints},), got {q.shape}")
@@ -103,16 +109,18 @@ class ScopeKinematics:
             qm[self._perm] = q
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, qm)  # forward kinematics + all joint Jacobians
-        pin.updateFramePlacements(m, d)
-        J_b = pin.getFrameJacobian(m, d, self._fid_base, pin.LOCAL_WORLD_ALIGNED)
-        J_t = pin.getFrameJacobian(m, d, self._fid_tip, pin.LOCAL_WORLD_ALIGNED)
-        J_c = pin.getFrameJacobian(m, d, self._fid_cam, pin.LOCAL)
+        M_b = pin.updateFramePlacement(m, d, self._fid_base)
+        M_t = pin.updateFramePlacement(m, d, self._fid_tip)
+        M_c = pin.updateFramePlacement(m, d, self._fid_cam)
+        J_b = pin.getFrameJacobian(m, d, self._fid_base, _LWA)
+        J_t = pin.getFrameJacobian(m, d, self._fid_tip, _LWA)
+        J_c = pin.getFrameJacobian(m, d, self._fid_cam, _LOCAL)
         if not self._identity:
             J_b, J_t, J_c = J_b[:, self._perm], J_t[:, self._perm], J_c[:, self._perm]
         self.q = q.copy()
-        self.p_base = d.oMf[self._fid_base].translation.copy()
-        self.p_tip = d.oMf[self._fid_tip].translation.copy()
-        self.T_cam = d.oMf[self._fid_cam].homogeneous.copy()
+        self.p_base = M_b.translation
+        self.p_tip = M_t.translation
+        self.T_cam = M_c.homogeneous
         self.J_base = J_b[:3]
         self.J_tip = J_t[:3]
         self.J_cam = J_c

@@ -221,6 +221,7 @@ def _brake1(d: float, a: float, dt: float) -> float:
     return 2.0 * d / (dt + math.sqrt(dt * dt + 2.0 * d / a))
 
 
+_min = np.minimum.reduce
 _max = np.maximum.reduce   # the ufunc's own reduce: one C call (ndarray.max goes through Python)
 _sum = np.add.reduce
 
@@ -318,6 +319,13 @@ class QpSafetyFilter:
         self._adt = self._a_max * self.dt
         self._a_q2 = np.concatenate([self._a_max, self._a_max])
         self._vb = self.limits.v_tip_max / math.sqrt(3.0)
+        # check_max's constants and buffers
+        self._q_hi_m = self.limits.q_upper - self.limits.q_margin
+        self._q_lo_m = self.limits.q_lower + self.limits.q_margin
+        self._two_over_a = 2.0 / self._a_q2
+        self._cd, self._ct = np.empty(2 * n), np.empty(2 * n)
+        self._ws_cycle = None                 # this cycle's workspace bounds (the check reuses them)
+        self._clo, self._chi = np.empty(n), np.empty(n)
 
     # ------------------------------------------------------------------ bounds
     def _box(self, q, qdot_prev, lam):
@@ -454,16 +462,19 @@ class QpSafetyFilter:
             w = self.default_weights if weights is None else np.asarray(weights, dtype=float)
         except (TypeError, ValueError) as e:
             return self._hold(f"invalid input: {e}", q, qdot_prev)
-        for name, arr, shape in (("x_ref", x_ref, (nx,)), ("q", q, (n,)), ("qdot_prev", qdot_prev, (n,)),
-                                 ("J_rcm", J_rcm, (3, nx)), ("p_rcm", p_rcm, (3,)),
-                                 ("p_trocar", p_trocar, (3,)), ("J_tip", J_tip, (3, n)),
-                                 ("p_tip", p_tip, (3,)), ("weights", w, (nx,))):
+        inputs = (("x_ref", x_ref, (nx,)), ("q", q, (n,)), ("qdot_prev", qdot_prev, (n,)),
+                  ("J_rcm", J_rcm, (3, nx)), ("p_rcm", p_rcm, (3,)), ("p_trocar", p_trocar, (3,)),
+                  ("J_tip", J_tip, (3, n)), ("p_tip", p_tip, (3,)), ("weights", w, (nx,)))
+        for name, arr, shape in inputs:
             if arr.shape != shape:
                 return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
-            if not _all_finite(arr):
-                return self._hold(f"invalid input: {name} is not finite", q, qdot_prev)
-        if not math.isfinite(lam):
-            return self._hold("invalid input: lam is not finite", q, qdot_prev)
+        # Finiteness: one sum over the inputs (NaN or inf in any entry makes it non-finite; a
+        # finite overflow is refused too); only a failure names the culprit.
+        if not (math.isfinite(lam) and math.isfinite(_sum(x_ref) + _sum(q) + _sum(qdot_prev) + _sum(J_rcm, axis=None)
+                                                     + _sum(p_rcm) + _sum(p_trocar) + _sum(J_tip, axis=None)
+                                                     + _sum(p_tip) + _sum(w))):
+            bad = next((nm for nm, arr, _ in inputs if not _all_finite(arr)), "lam")
+            return self._hold(f"invalid input: {bad} is not finite", q, qdot_prev)
         if w is not self.default_weights and (w <= 0).any():
             return self._hold("invalid input: weights must be > 0", q, qdot_prev)
         state = (q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip)
@@ -475,8 +486,8 @@ class QpSafetyFilter:
                               f"{1e3 * self.limits.rcm_tolerance:.2f} mm", q, qdot_prev, state)
 
         lo, hi = self._bounds(q, qdot_prev, lam)
-        gap = lo - hi
-        if (gap > 0).any():
+        if (lo > hi).any():
+            gap = lo - hi
             bad = np.nonzero(gap > 1e-12)[0]
             if bad.size:
                 _, _, comp, lam_comp = self._box(q, qdot_prev, lam)
@@ -503,7 +514,7 @@ class QpSafetyFilter:
         l, u = self._l, self._u
         l[:nx], u[:nx] = lo, hi
         l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -self._vb, self._vb
-        ws_upper = self._ws_upper(p_tip) if self.n_ws else None
+        ws_upper = self._ws_cycle = self._ws_upper(p_tip) if self.n_ws else None
         if self.n_ws:
             u[self._r_ws:self._r_rcm] = ws_upper
         l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
@@ -524,7 +535,8 @@ class QpSafetyFilter:
                 # daqp applies the simple bounds in its factored space, so an active bound comes
                 # back off by rounding (0.02 + 2e-17); put it exactly on the box, as OSQP's polish
                 # does (a joint at its acceleration bound must read as stoppable in one cycle).
-                np.clip(x, lo, hi, out=x)
+                np.maximum(x, lo, out=x)
+                np.minimum(x, hi, out=x)
                 max_v, tol, worst = self._checked(x, state)
                 if max_v > tol:  # not trusted: solved again below (the check decides)
                     x, max_v, fail = None, None, f"check failed on {worst} by {max_v:.3g}"
@@ -579,12 +591,54 @@ class QpSafetyFilter:
         return None, iters, "infeasible" if flag == -1 else f"exit flag {flag}"
 
     def _checked(self, x, state) -> tuple[float, float, str]:
-        """(largest violation per `check`, its tolerance, the worst group); inf for a non-finite x."""
+        """(largest violation per `check`, its tolerance, the worst group); inf for a non-finite x.
+        The cycle's path computes the largest violation only (`check_max`, the same formulas);
+        the groups are named (`check`) only when it is above the tolerance."""
         if not _all_finite(x):
             return math.inf, 0.0, "non-finite solution"
+        tol = self.limits.check_tolerance * (1.0 + float(_max(np.abs(x))))
+        v = self.check_max(x, *state, ws_upper=self._ws_cycle)
+        if v <= tol:
+            return v, tol, ""
         viol = self.check(x, *state)
         worst = max(viol, key=viol.get)
-        return viol[worst], self.limits.check_tolerance * (1.0 + float(_max(np.abs(x)))), worst
+        return viol[worst], tol, worst
+
+    def check_max(self, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip, ws_upper=None) -> float:
+        """max(check(...).values()) in fewer numpy calls (preallocated, one box for the joint
+        groups): the same constraints, computed from the limits and the state, not the QP."""
+        L, dt, n = self.limits, self.dt, self.n
+        qd, ld = x[:n], float(x[n])
+        d, t = self._cd, self._ct
+        np.subtract(self._q_hi_m, q, out=d[:n])
+        np.subtract(q, self._q_lo_m, out=d[n:])
+        np.maximum(d, 0.0, out=d)                         # brake(d, a, dt), in place
+        np.multiply(d, self._two_over_a, out=t)
+        t += dt * dt
+        np.sqrt(t, out=t)
+        t += dt
+        np.divide(d, t, out=t)
+        t *= 2.0                                          # [upper stop speeds; lower stop speeds]
+        lo, hi = self._clo, self._chi
+        np.minimum(t[n:], L.qdot_max, out=lo)
+        np.minimum(lo, self._adt - qdot_prev, out=lo)     # -(max of the lower bounds)
+        np.minimum(t[:n], L.qdot_max, out=hi)
+        np.minimum(hi, qdot_prev + self._adt, out=hi)
+        lo += qd                                          # qd - lower bound (>= 0 when inside)
+        np.subtract(hi, qd, out=hi)                       # upper bound - qd
+        m = -min(float(_min(lo)), float(_min(hi)))
+        lam_hi = _brake1(L.lam_max - lam, L.lam_ddot_max, dt)
+        lam_lo = _brake1(lam - L.lam_min, L.lam_ddot_max, dt)
+        m = max(m, abs(ld) - L.lam_dot_max, ld - lam_hi, -lam_lo - ld)
+        v_tip = J_tip @ qd
+        m = max(m, float(_max(np.abs(v_tip))) - self._vb)
+        if self.n_ws:
+            if ws_upper is None:
+                ws_upper = self._ws_upper(p_tip)
+            m = max(m, float(_max(self._ws_n @ v_tip - ws_upper)))
+        r = J_rcm @ x
+        r -= self._k_rcm * (p_trocar - p_rcm)
+        return max(m, float(_max(np.abs(r))), 0.0)
 
     def _solve_osqp(self, x_ref):
         """(x, note, iterations, failure) from OSQP, with the KKT polish when ADMM stops short."""
