@@ -37,6 +37,8 @@ FRAME_ID = "camera_optical"
 
 @dataclass
 class ProcedureResult:
+    """What the generator CLI reports per procedure (the sidecar is also on disk beside the bag)."""
+
     bag: Path
     truth: dict
     wall_s: float

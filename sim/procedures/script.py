@@ -3,7 +3,7 @@
 Why one builder draws everything from one generator: the seed alone must fix the whole
 procedure (tasks, their order and lengths, every tool motion, smoke puffs and lens
 splatters), and the draws interleave as the tasks are composed, so their order is part
-of the format: a new draw anywhere changes every later procedure of every seed.
+of the format: one more draw anywhere changes everything drawn after it, for every seed.
 """
 from __future__ import annotations
 
@@ -84,13 +84,10 @@ def _site_in_disk(rng: np.random.Generator, anchor: np.ndarray, r_max: float, ne
 class _ScriptBuilder:
     """Composes the tasks of one procedure (both instruments, effects, task list)."""
 
-    def __init__(self, seed: int, geom: ScriptGeometry, duration: float) -> None:
+    def __init__(self, seed: int, geom: ScriptGeometry) -> None:
         self.rng = np.random.default_rng([int(seed), 4242])
         self.g = geom
-        self.duration = float(duration)
         self.site = geom.anchor[:2].copy()
-        h = lambda: float(self.rng.uniform(0.003, 0.006))  # noqa: E731
-        self.hover = h
         self.p1 = PathBuilder(self._pt(self.site, 0.004))
         self.p2 = PathBuilder(self._pt(self.site + 0.015 * geom.ey * -1, 0.0), out=True)
         self.tasks: list[Task] = []
@@ -99,11 +96,16 @@ class _ScriptBuilder:
         self.n_smoke = 0
 
     # ---------------------------------------------------------------- helpers
-    def _pt(self, xy: np.ndarray, r: float, hover: float | None = None) -> np.ndarray:
+    def hover(self) -> float:
+        """Tip height above the tissue while moving (m)."""
+        return float(self.rng.uniform(0.003, 0.006))
+
+    def _pt(self, xy: np.ndarray, r: float) -> np.ndarray:
+        """A tip point uniformly in the disk of radius ``r`` around ``xy``, at a hover height."""
         a = self.rng.uniform(-math.pi, math.pi)
         rr = r * math.sqrt(self.rng.uniform(0, 1))
         p = np.asarray(xy, float) + rr * np.array([math.cos(a), math.sin(a)])
-        return np.array([p[0], p[1], self.rng.uniform(0.003, 0.006) if hover is None else hover])
+        return np.array([p[0], p[1], self.hover()])
 
     def _pull_dir(self, port: np.ndarray, at: np.ndarray) -> np.ndarray:
         """Up and back toward the tool's own port, with some sideways scatter."""
@@ -335,7 +337,7 @@ TASKS = tuple(_DURATIONS)   # every task kind ProcedureConfig.tasks accepts
 
 def build_script(seed: int, geom: ScriptGeometry, cfg: ProcedureConfig) -> ProcedureScript:
     """Draw the task sequence of a procedure and build both tool paths and the effects."""
-    b = _ScriptBuilder(seed, geom, cfg.duration)
+    b = _ScriptBuilder(seed, geom)
     rng = b.rng
     if cfg.tasks is not None:
         order = list(cfg.tasks)

@@ -52,7 +52,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--view-angle", type=float, default=0.0)
     a = ap.parse_args(argv)
-    cfg = WorldConfig.from_yaml(scenario=a.scenario, seed=a.seed, **({"view_angle_deg": a.view_angle} if a.view_angle else {}))
+    angle = {"view_angle_deg": a.view_angle} if a.view_angle else {}
+    cfg = WorldConfig.from_yaml(scenario=a.scenario, seed=a.seed, **angle)
     if a.bench:
         for k, v in bench(cfg=cfg).items():
             print(f"{k:>22s}: {v:9.2f}")

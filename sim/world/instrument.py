@@ -50,11 +50,13 @@ class StaticPath:
 
 
 def path_present(path: Any, t: float) -> bool:
+    """``present`` is optional in the protocol: scenario paths are always in the abdomen."""
     f = getattr(path, "present", None)
     return True if f is None else bool(f(t))
 
 
 def path_jaw(path: Any, t: float) -> float:
+    """``jaw_opening_deg`` is optional in the protocol: scenario paths get JAW_OPENING_DEG."""
     f = getattr(path, "jaw_opening_deg", None)
     return JAW_OPENING_DEG if f is None else float(f(t))
 
@@ -75,6 +77,7 @@ def visual_shapes(cid: int) -> tuple[int, int, int]:
 
 
 def instrument_bodies(cid: int, vs: tuple[int, int, int]) -> Bodies:
+    """One instrument's bodies (shaft, clevis, jaw, jaw), created in this order so body ids stay stable."""
     shaft_vs, clevis_vs, jaw_vs = vs
     return body(cid, shaft_vs), body(cid, clevis_vs), body(cid, jaw_vs), body(cid, jaw_vs)
 

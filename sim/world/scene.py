@@ -39,6 +39,7 @@ def body(cid: int, vs: int, pos: Sequence[float] = (0, 0, 0), orn: Sequence[floa
 
 def mesh_body(cid: int, path: Path, rgba: Sequence[float], texture: Path | None = None,
               pos: Sequence[float] = (0, 0, 0), orn: Sequence[float] = (0, 0, 0, 1)) -> int:
+    """A body showing an OBJ mesh; pybullet binds a texture to a body only once it exists."""
     vs = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), rgbaColor=list(rgba),
                               specularColor=[0.25, 0.22, 0.22], physicsClientId=cid)
     if vs < 0:
@@ -51,6 +52,7 @@ def mesh_body(cid: int, path: Path, rgba: Sequence[float], texture: Path | None 
 
 
 def tissue_texture(ts: TissueSurface, cfg: WorldConfig, tkey: str) -> Path:
+    """The tissue texture PNG; with fine grain its key also covers the grain's own code and amount."""
     if cfg.tissue_detail > 0.0:
         return textures.cached_png(
             "tissue_tex", textures.cache_key(k=tkey, n=cfg.texture_size, detail=round(cfg.tissue_detail, 4),
@@ -63,6 +65,8 @@ def tissue_texture(ts: TissueSurface, cfg: WorldConfig, tkey: str) -> Path:
 
 @dataclass(frozen=True)
 class SceneBodies:
+    """pybullet body ids of the static scene (nothing moves them after the build)."""
+
     tissue: int
     background: int
     wall: int
