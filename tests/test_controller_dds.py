@@ -184,3 +184,38 @@ def test_non_finite_input_rejected_and_holds(controller, rig):
     wait_until(rig.node, rig.ex, lambda: "rejected" in controller.log(), 10, "a logged rejection")
     log = controller.log()
     assert "tool observation rejected: non-finite" in log and "joint_states rejected" in log
+
+
+def test_position_interface_publishes_positions_on_the_position_topic(tmp_path, rig):
+    """command_interface: position integrates in the core and publishes on the position topic
+    (ros2_control's JointGroupPositionController), nothing on the velocity topic; the log names
+    the camera model in force and why a CameraInfo without focal lengths was not taken."""
+    import os
+
+    from std_msgs.msg import Float64MultiArray
+
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import RELIABLE_QOS
+
+    proc = NodeProcess.module(
+        "lapcam_nodes.ibvs_rcm_controller",
+        ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
+         "--params-file", "config/controller.yaml", "-p", "mode:=baseline", "-p", "command_interface:=position",
+         "-p", "joint_state_timeout:=0.5"], dict(os.environ), tmp_path, "controller_position")
+    positions: list = []
+    rig.node.create_subscription(Float64MultiArray, topics.POSITION_COMMAND,
+                                 lambda m: positions.append(np.array(m.data)), RELIABLE_QOS)
+    try:
+        rig.wait_connected(proc)
+        rig.wait_status(tracking, 30, "tracking")
+        wait_until(rig.node, rig.ex, lambda: len(positions) > 20, 10, "position commands")
+        assert all(p.shape == (7,) and np.all(np.isfinite(p)) for p in positions)
+        assert np.abs(positions[0] - Q0).max() < 0.01         # integrated from the measured pose
+        assert not rig.commands                                 # nothing on the velocity topic
+        log = proc.log()
+        assert "camera: configured camera model" in log
+        assert "camera_info rejected: CameraInfo.k has no focal lengths" in log
+        assert topics.POSITION_COMMAND in log
+    finally:
+        rc = proc.stop()
+    assert rc in (0, -2, 130), proc.log()[-3000:]
