@@ -104,7 +104,8 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
     q = np.array(robot["initial_joint_positions"], dtype=float)
     plant.update(q)
     # Target: a point 80 mm in front of the lens circling at 0.5 rad/s (15 mm radius),
-    # jumping by up to 25 mm every 4 s so that the limits bind now and then.
+    # jumping by up to 15 mm every 4 s so that the limits bind now and then (and the tip stays
+    # in view: a tip that leaves it makes the baseline hold, which is not the cycle to time).
     R0, c0 = plant.T_cam[:3, :3].copy(), plant.T_cam[:3, 3].copy()
     centre = c0 + R0 @ np.array([0.0, 0.0, 0.08])
     offset = np.zeros(3)
@@ -136,7 +137,7 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
         t_wake[k] = time.monotonic_ns()
         t = k * dt
         if k % int(4 * rate) == 0 and k > 0:
-            offset = R0 @ np.r_[rng.uniform(-0.025, 0.025, 2), 0.0]
+            offset = R0 @ np.r_[rng.uniform(-0.015, 0.015, 2), 0.0]
         P = centre + offset + R0 @ (0.015 * np.array([math.cos(0.5 * t), math.sin(0.5 * t), 0.0]))
         plant.update(q)
         Pc = plant.T_cam[:3, :3].T @ (P - plant.T_cam[:3, 3])

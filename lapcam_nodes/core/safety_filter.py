@@ -319,6 +319,8 @@ class QpSafetyFilter:
         self._adt = self._a_max * self.dt
         self._a_q2 = np.concatenate([self._a_max, self._a_max])
         self._vb = self.limits.v_tip_max / math.sqrt(3.0)
+        self._l[self._r_tip:self._r_ws], self._u[self._r_tip:self._r_ws] = -self._vb, self._vb  # constant
+        self._neg_w = -self.weights
         # check_max's constants and buffers
         self._q_hi_m = self.limits.q_upper - self.limits.q_margin
         self._q_lo_m = self.limits.q_lower + self.limits.q_margin
@@ -513,7 +515,6 @@ class QpSafetyFilter:
         A[self._r_rcm:, :] = J_rcm
         l, u = self._l, self._u
         l[:nx], u[:nx] = lo, hi
-        l[self._r_tip:self._r_ws], u[self._r_tip:self._r_ws] = -self._vb, self._vb
         ws_upper = self._ws_cycle = self._ws_upper(p_tip) if self.n_ws else None
         if self.n_ws:
             u[self._r_ws:self._r_rcm] = ws_upper
@@ -524,9 +525,9 @@ class QpSafetyFilter:
             weights_changed = not np.array_equal(w, self.weights)
         if weights_changed:
             self.weights = w.copy()
+            self._neg_w = -self.weights
         self._on_default = weights is None or (self._on_default and not weights_changed)
-        np.multiply(self.weights, x_ref, out=self._f)
-        np.negative(self._f, out=self._f)
+        np.multiply(self._neg_w, x_ref, out=self._f)          # f = -W x_ref
 
         x, how, iters, solver, fail, max_v = None, "", 0, self.solver_name, "", None
         if self.solver_name == "daqp":
