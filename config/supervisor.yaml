@@ -38,3 +38,7 @@
       close_cells: 2           # close 2-cell gaps (a sharp edge behind a see-through splatter shows through)
       change_colour_levels: 25.0  # still view: weak cells next to a core whose colour left their history
       yellow_min_saturation: 90   # fat on the lens is pale yellow (HSV S ~ 120 on the simulator)
+      yellow_tex_ratio: 0.45      # yellow cells are degraded below 0.45 x the frame's texture reference (fat lets
+                                  # 5-20 % of the scene through; at 0.25 only half of a fat splatter was seen)
+      change_keep_landing: true   # a splatter that lands on a clear still view stays a candidate when the view
+                                  # then moves (the controller chasing a tool it lost behind the splatter)

@@ -190,13 +190,18 @@ def closed_loop_run(kind, share, view, params, w, h, out):
         row["pose_mm"] = round(float(1000 * np.linalg.norm(r.camera_xyz[i1] - r.camera_xyz[i0])), 3)
         row["pose_deg"] = round(quat_angle_deg(r.camera_quat[i1], r.camera_quat[i0]), 3)
     row["idle_again_s"] = round(float(t[done[0]] - t[i0]), 2) if done.size else None
+    if done.size:   # where the scope is when the sequence hands the view back (it servos on while verifying)
+        i2 = done[0]
+        row["handback_mm"] = round(float(1000 * np.linalg.norm(r.camera_xyz[i2] - r.camera_xyz[i0])), 3)
+        row["handback_deg"] = round(quat_angle_deg(r.camera_quat[i2], r.camera_quat[i0]), 3)
     row["states"] = " -> ".join(cl.STATE_NAMES[s] for k, s in enumerate(st) if k == 0 or s != st[k - 1])
     row["rcm_max_mm"] = round(float(r.rcm_error_mm.max()), 3)
-    ok = (row["latency_s"] <= 2.5 and restored.size and row["pose_mm"] <= 2.0 and row["pose_deg"] <= 1.0
-          and row["recovery_s"] <= 20.0)
+    ok = bool(row["latency_s"] <= 2.5 and restored.size and row["pose_mm"] <= 2.0 and row["pose_deg"] <= 1.0
+              and row["recovery_s"] <= 20.0 and done.size and row["handback_mm"] <= 2.0 and row["handback_deg"] <= 1.0)
     out.append(f"{kind:6} {view:7} {100 * got:5.1f}% | latency {row['latency_s']:.2f} s | recovery "
                f"{row.get('recovery_s', float('nan')):.2f} s | pose {row.get('pose_mm', float('nan')):.3f} mm "
-               f"{row.get('pose_deg', float('nan')):.3f} deg | IDLE again after {row['idle_again_s']} s | "
+               f"{row.get('pose_deg', float('nan')):.3f} deg (at hand-back {row.get('handback_mm', float('nan')):.3f} mm "
+               f"{row.get('handback_deg', float('nan')):.3f} deg) | IDLE again after {row['idle_again_s']} s | "
                f"RCM max {row['rcm_max_mm']:.3f} mm | {'ok' if ok else 'FAIL'} | {row['states']}")
     row["ok"] = bool(ok)
     return row
@@ -224,12 +229,17 @@ def procedure_bags(dirs):
 
 
 def false_withdrawals_procedures(dirs, params, out):
+    """Replay every procedure bag; withdrawals outside its contamination intervals (3 s margins)
+    are false, except a severe-fog start inside a severe-smoke event (the designed response to
+    SEVERE: listed, not counted).  Returns (clean-lens minutes, false withdrawals, bags, rows)."""
     from offline.events.parse import iter_bag_frames
 
-    total_min, total_n, bags = 0.0, 0, 0
+    total_min, total_n, bags, rows = 0.0, 0, 0, []
     for bag, truth in procedure_bags(dirs):
         tr = json.loads(truth.read_text())
         cont = [(e["t_s"], e["t_e"]) for e in tr["events"] if e["type"] == "contamination"]
+        severe = [(e["t_s"], e["t_e"]) for e in tr["events"]
+                  if e["type"] == "visibility" and e.get("subtype") == "severe"]
         frames, times = [], []
         try:
             for t, rgb in iter_bag_frames(bag):
@@ -245,21 +255,32 @@ def false_withdrawals_procedures(dirs, params, out):
         excl = np.zeros(len(times), bool)
         for a, b in cont:
             excl |= (t_rel >= a - 3.0) & (t_rel <= b + 3.0)
-        # run each clean stretch on its own (the monitor restarts after the excluded gap)
         s_cont, levels, starts = replay(frames, times, params)
-        bad = [(t0, why) for t0, why in starts if not excl[min(int(np.searchsorted(times, t0)), len(times) - 1)]]
+        outside = [(t0, why) for t0, why in starts if not excl[min(int(np.searchsorted(times, t0)), len(times) - 1)]]
+
+        def in_severe(t0):
+            tr0 = t0 - times[0]
+            return any(a - 3.0 <= tr0 <= b + 3.0 for a, b in severe)
+        expected = [(t0, why) for t0, why in outside if "severely degraded" in why and in_severe(t0)]
+        bad = [x for x in outside if x not in expected]
         clean_s = float(np.sum(np.diff(times)[~excl[1:]]))
         total_min += clean_s / 60.0
         total_n += len(bad)
         bags += 1
         n_cont = sum("contaminated" in why for _, why in bad)
-        out.append(f"{bag.parent.name}/{bag.name}: {clean_s:.0f} s clean (contamination {cont}); S_cont max outside "
-                   f"{s_cont[~excl].max() if (~excl).any() else 0:.3f}; withdrawals outside the contamination {len(bad)} "
-                   f"({n_cont} for contamination, {len(bad) - n_cont} for severe fog)")
-        for t0, why in bad:
+        name = f"{bag.parent.name}/{bag.name}"
+        s_out = float(s_cont[~excl].max()) if (~excl).any() else 0.0
+        rows.append(dict(bag=name, clean_s=round(clean_s, 1), s_cont_max_outside=round(s_out, 3),
+                         false=len(bad), false_contamination=n_cont, severe_smoke_starts=len(expected)))
+        out.append(f"{name}: {clean_s:.0f} s clean lens (contamination {cont}); S_cont max outside {s_out:.3f}; "
+                   f"false withdrawals {len(bad)} ({n_cont} for contamination, {len(bad) - n_cont} for severe fog "
+                   f"outside severe smoke); severe-smoke starts (designed response, not counted) {len(expected)}")
+        for t0, why in outside:
             k = int(np.searchsorted(times, t0))
-            out.append(f"    WITHDRAWAL at t = {t0 - times[0]:.2f} s (frame {k}): {why}")
-    return total_min, total_n, bags
+            k0 = int(np.searchsorted(times, t0 - params.trigger_hold_s - 0.8))
+            tag = "severe smoke (expected)" if (t0, why) in expected else "FALSE WITHDRAWAL"
+            out.append(f"    {tag} at t = {t0 - times[0]:.2f} s (frames {k0}-{k}): {why}")
+    return total_min, total_n, bags, rows
 
 
 def main(argv=None) -> int:
@@ -286,7 +307,8 @@ def main(argv=None) -> int:
 
     out.append("")
     out.append("## 2. closed-loop runs (whole sequence; the lens is wiped while the scope is out, 10 s wait, no "
-               "confirmation; pose = camera pose when VERIFYING starts vs when the sequence started)")
+               "confirmation; pose = camera pose when VERIFYING starts, and when the sequence hands back (IDLE), vs when "
+               "it started; target: latency <= 2.5 s, both poses within 2 mm and 1 deg, recovery <= 20 s)")
     if a.full == "all":
         cases = [(k, c, v) for k in KINDS for v in VIEWS for c in COVERAGES if c >= 0.2]
     elif a.full == "none":
@@ -312,20 +334,23 @@ def main(argv=None) -> int:
         m, n = false_withdrawals_frames(f"sim {view} view, clean (recorded above)", frames, times, params, out)
         tot_min += m
         tot_n += n
+    proc_rows = []
     if a.procedures:
-        m, n, bags = false_withdrawals_procedures(a.procedures, params, out)
+        m, n, bags, proc_rows = false_withdrawals_procedures(a.procedures, params, out)
         out.append(f"simulated procedures: {bags} bags, {m:.1f} min outside contamination intervals, "
                    f"{n} false withdrawals")
         tot_min += m
         tot_n += n
     out.append(f"simulated clean views in all: {tot_min:.1f} min, {tot_n} false withdrawals (target 0 over >= 30 min)")
+    real_n = None
     if REALCLIP.exists():
         from offline.video import read_rgb_frames
 
         frames, fps = read_rgb_frames(REALCLIP)
         fps = 1000.0 / 30.0
         times = np.arange(len(frames)) / fps
-        false_withdrawals_frames(f"real clip {REALCLIP.name}", frames, times, params, out, f" at {fps:.1f} fps")
+        _, real_n = false_withdrawals_frames(f"real clip {REALCLIP.name}", frames, times, params, out,
+                                             f" at {fps:.1f} fps")
     else:
         out.append(f"real clip not found at {REALCLIP}")
 
@@ -333,13 +358,17 @@ def main(argv=None) -> int:
     ok_lat = all(r["ok"] for r in lat_rows)
     out.append(f"summary: latency targets met in {sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases"
                f"{'' if ok_lat else ' (NOT all)'}; closed-loop runs ok "
-               f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; wall {time.time() - t_wall:.0f} s")
+               f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; false withdrawals {tot_n} in "
+               f"{tot_min:.1f} min of clean simulated views (target 0 over >= 30 min), {real_n} on the real clip; "
+               f"wall {time.time() - t_wall:.0f} s")
     text = "\n".join(out) + "\n"
     if not a.no_write:
         (ROOT / "benchmarks").mkdir(exist_ok=True)
         (ROOT / "benchmarks" / "cleaning.txt").write_text(text)
         (ROOT / "benchmarks" / "cleaning.json").write_text(json.dumps(
-            {"latency": lat_rows, "closed_loop": full_rows}, indent=1) + "\n")
+            {"latency": lat_rows, "closed_loop": full_rows, "procedures": proc_rows,
+             "false_withdrawals": {"sim_minutes": round(tot_min, 2), "sim": tot_n, "real_clip": real_n}},
+            indent=1) + "\n")
     return 0
 
 

@@ -35,7 +35,8 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
   75th percentile inside R_surg (a lens blob is out of focus, so smooth) and not dark
   (``smooth_min_level``: a smooth dark cell is an instrument shaft or a shadow), or
   abnormal colour (saturated blood red, pale-to-saturated fat yellow) with local
-  gradient below ``colour_tex_ratio`` x that percentile; and W_t = "weakly degraded"
+  gradient below ``colour_tex_ratio`` (red) or ``yellow_tex_ratio`` (yellow: fat lets
+  part of the scene through) x that percentile; and W_t = "weakly degraded"
   cells, the same with the looser ``weak_*`` ratios (the soft, partly see-through rim
   of a splatter, or fat that lets 5-20 % of the scene through).  Relative to the
   frame, so a global haze (which lowers all gradients together) is a visibility
@@ -58,7 +59,14 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
     to be seen.  Sustained motion forgets the history (another part of the scene);
     contaminated cells keep theirs frozen.  Weakly degraded cells whose colour moved
     ``change_colour_levels`` away from their history extend a core (a splatter over
-    tissue that was already smooth).
+    tissue that was already smooth).  Landing memory (``change_keep_landing``): a cell
+    that turns weakly degraded while the view is still and its history is clear is a
+    candidate from that moment; it is a core once it has stayed weakly degraded in
+    >= tau_persist of the K_w since, whatever the view did meanwhile, and is dropped
+    otherwise.  Without it a view that starts moving right after the landing (in the
+    closed loop the tracker takes the splatter for the tool and the controller chases
+    it for 0.6-1.4 s) forgets the clear history before the window is full, and the
+    splatter then reads as "smooth all along".
 
   The cores (regions under ``min_region_frac`` of the field dropped) grow
   ``grow_cells`` into persistently weakly degraded cells, gaps of ``close_cells`` are
@@ -160,6 +168,11 @@ class ViewQualityParams:
     yellow_min_value: int = 100
     yellow_min_saturation: int = 90   # fat on the lens is pale (S ~ 120 on the simulator); the real clip
                                       # reads the same with 80-150
+    yellow_tex_ratio: float = 0.45    # yellow cells: degraded below 0.45 x reference.  Fat lets 5-20 % of the
+                                      # scene through: its cells read 0.16 / 0.23 / 0.42 x reference (25/50/75th
+                                      # percentile), so 0.25 saw half of it; textured yellow tissue of the
+                                      # simulator is below 0.45 in 8 % of its cells, which do not persist
+                                      # through motion (the real clip has few yellow cells: 15 % below 0.45)
     weak_tex_ratio: float = 0.45      # "weakly degraded" (the soft, partly see-through rim of a blob):
     weak_colour_tex_ratio: float = 0.60  # texture below these ratios; only counts next to a contaminated core
     motion_gate: bool = True          # motion channel: count a frame only when the view moved
@@ -179,6 +192,10 @@ class ViewQualityParams:
                                       # (RGB distance, grey levels) from their history are covered too
     change_still_min: float = 0.8     # the change channel needs this share of still frames in K_w; below
                                       # it the view is moving and the cells' history is forgotten
+    change_keep_landing: bool = True  # a cell that turned weakly degraded while its still history was clear
+                                      # stays a candidate through later motion (the view moves right after a
+                                      # splatter lands: the controller chases a tool it no longer sees); it
+                                      # counts once weakly degraded in >= tau_persist of the K_w since then
     grow_cells: int = 1               # grow the contaminated cores this many cells into weakly degraded ones
     close_cells: int = 2              # morphological closing (cells) of the contaminated regions
     fill_hole_frac: float = 0.02      # holes (non-contaminated cells enclosed by contamination) up to this
@@ -336,7 +353,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
             ylo, yhi = p.yellow_hue_range
             yellow = (hh >= ylo) & (hh <= yhi) & (vv >= p.yellow_min_value) & (ss >= p.yellow_min_saturation)
             odd = red | yellow
-            degraded |= odd & (E < p.colour_tex_ratio * ref)
+            degraded |= (red & (E < p.colour_tex_ratio * ref)) | (yellow & (E < p.yellow_tex_ratio * ref))
             weak |= odd & (E < p.weak_colour_tex_ratio * ref)
         degraded &= roi
         weak = (weak & roi) | degraded
@@ -418,6 +435,7 @@ class ViewQualityMonitor:
         self._awin_start: float | None = None
         self._weak_persist: np.ndarray | None = None
         self._recoloured: np.ndarray | None = None   # weak-persistent cells whose colour left their history
+        self._land_t0: np.ndarray | None = None      # per cell: when it turned degraded on a clear history (nan: no)
 
     def _reset_history(self) -> None:
         self._bg_w: np.ndarray | None = None   # decayed seconds of history per cell
@@ -594,6 +612,7 @@ class ViewQualityMonitor:
                 self._bg_w[~keep] = 0.0
                 self._bg_s[~keep] = 0.0
                 self._bg_c[~keep] = 0.0
+        landed = self._update_landing(a, t, n, still)
         covered = (t - self._awin_start) + (dt if dt > 0 else 0.0)
         if n == 0 or covered < p.persist_window_s - 1e-6:
             self._weak_persist = None
@@ -605,14 +624,40 @@ class ViewQualityMonitor:
         known = self._bg_w >= p.change_bg_min_s - 1e-9
         was_clear = known & (self._bg_s <= p.change_bg_max * np.maximum(self._bg_w, 1e-9))
         core = self._weak_persist if p.change_on_weak else (self._acount_s >= need)
+        if landed is not None:
+            # landed on a clear history and weakly degraded over the K_w since, whatever the view did
+            mature = (t - self._land_t0) >= p.persist_window_s - 1e-6
+            ok = mature & self._weak_persist
+            self._land_t0[mature & ~self._weak_persist] = np.nan   # it showed texture again: not on the lens
+            landed = ok
         if still < p.change_still_min:
-            return np.zeros_like(a.roi)
+            return landed if landed is not None else np.zeros_like(a.roi)
         # cells whose colour moved away from their still history: a splatter over tissue that was
         # already smooth (a clear-history core next to it extends over them, see _regions)
         ref = self._bg_c / np.maximum(self._bg_w, 1e-9)[..., None]
         shift = np.linalg.norm(a.cell_rgb - ref, axis=2) if a.cell_rgb is not None else np.zeros(a.roi.shape)
         self._recoloured = known & self._weak_persist & (shift >= p.change_colour_levels)
-        return core & was_clear & a.roi
+        out = core & was_clear & a.roi
+        return out | landed if landed is not None else out
+
+    def _update_landing(self, a: FrameAnalysis, t: float, n: int, still: float) -> np.ndarray | None:
+        """Landing candidates (``change_keep_landing``): while the view is still, a cell that is
+        weakly degraded now and whose still history is known and clear becomes a candidate
+        (its time kept in ``_land_t0``); the caller confirms it once it has stayed weakly
+        degraded over K_w, or drops it.  Returns the candidate map (None: off / no history)."""
+        p = self.p
+        if not (p.change_channel and p.change_keep_landing):
+            return None
+        if self._land_t0 is None or self._land_t0.shape != a.roi.shape:
+            self._land_t0 = np.full(a.roi.shape, np.nan, np.float64)
+        self._land_t0[~a.roi] = np.nan
+        if self._bg_w is not None and n and still >= p.change_still_min:
+            known = self._bg_w >= p.change_bg_min_s - 1e-9
+            was_clear = known & (self._bg_s <= p.change_bg_max * np.maximum(self._bg_w, 1e-9))
+            weak = a.weak if a.weak is not None else a.degraded
+            new = weak & was_clear & a.roi & np.isnan(self._land_t0)
+            self._land_t0[new] = t
+        return ~np.isnan(self._land_t0)
 
     def _add_history(self, t0: float, d: np.ndarray, roi: np.ndarray, rgb: np.ndarray | None = None) -> None:
         """Fold a frame that left the window into each cell's decayed degraded history.
