@@ -64,6 +64,9 @@ def quantize_int8(model: DirectionModel) -> DirectionModel:
     """Dynamic int8 quantisation of nn.Linear (weights int8, activations quantised on the fly)."""
     from torch.ao.quantization import quantize_dynamic
 
+    enc = model.encoder
+    if hasattr(enc, "lm") and hasattr(enc.lm, "merge_and_unload"):
+        enc.lm = enc.lm.merge_and_unload()     # fold LoRA into q/v first: peft's layers do not quantise
     q = quantize_dynamic(model, {torch.nn.Linear}, dtype=torch.qint8)
     q.cfg = model.cfg
     return q
