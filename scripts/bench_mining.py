@@ -10,7 +10,9 @@ synthetic mix of four kinds when none is given), jittered by 5 % per dimension a
 laid out as procedures of 50 events, so the graph has the real density of temporal
 and attribute neighbours.  Each size runs in its own process (peak RSS = that
 process's ru_maxrss; wall and CPU seconds, since the machine is shared) with the default parameters (config/mining.json): fit (all
-stages) and predict of 200 new events.
+stages) and predict of 200 new events.  When the event folders hold truth sidecars, each
+copy carries its source event's expert-response label and the row gives the purity / NMI of
+the fitted clusters against them (does the clustering stay as good at this M?).
 """
 from __future__ import annotations
 
@@ -56,7 +58,22 @@ def make_events(M: int, sources: list[str], seed: int = 0):
     tb = EventTable(x, M0[pick].copy(), T0[pick].astype("<U16"), np.array([""] * M, "<U16"), t_s, t_e, video,
                     [f"v{v}" for v in range(n_v)], [""] * n_v, [{"parallax_depth": "on"} for _ in range(n_v)])
     assert len(FEATURE_NAMES) == x.shape[1]
+    tb.source_index = pick if sources else None      # which real event each one is a jittered copy of
     return tb
+
+
+def source_labels(sources: list[str]):
+    """Expert-response labels of the real events (when the folders hold truth sidecars), else None."""
+    from pathlib import Path as _P
+
+    from offline.mining.evaluate import load_labelled
+
+    dirs = [str(_P(s).parent) if _P(s).name == "events" else s for s in sources]
+    try:
+        _, lab, _ = load_labelled(dirs)
+    except (OSError, ValueError, KeyError):
+        return None
+    return lab
 
 
 def child(M: int, sources: list[str]) -> dict:
@@ -73,9 +90,17 @@ def child(M: int, sources: list[str]) -> dict:
     pred_s = time.perf_counter() - t1
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
     stages = {"adjacency_s": round(m.timings_["adjacency_s"], 3), **m.model_.timings_}
+    quality = {}
+    lab = source_labels(sources) if sources else None
+    if lab is not None:   # each copy carries its source event's label: are the clusters still as pure at this M?
+        from offline.mining.metrics import nmi, purity
+
+        y = [lab[i] for i in tb.source_index]
+        quality = {"purity": round(purity(m.labels_, y), 4), "nmi": round(nmi(m.labels_, y), 4)}
     return {"M": M, "fit_s": round(fit_s, 2), "fit_cpu_s": round(fit_cpu, 2), "predict_200_s": round(pred_s, 2), "peak_rss_mib": round(rss, 1),
             "stages": stages, "edges_S": int(m.model_.S_.nnz), "edges_A": int(m.model_.A_.nnz),
-            "edges_G": int(m.model_.G_.nnz)}
+            "edges_G": int(m.model_.G_.nnz), "gaae_epochs": int(getattr(m.model_, "gaae_epochs_run_", 0)),
+            "nmf_iter": int(m.model_.n_iter_), "torch_threads": 1, "quality": quality}
 
 
 def main() -> int:
@@ -127,7 +152,8 @@ def write_scaling_section(bench: Path, rows: list, when: str, load) -> None:
     lines = [f"# Scaling (scripts/bench_mining.py), {when}, load {[round(v, 1) for v in load]}, "
              f"{os.cpu_count()} cores shared; wall and CPU seconds (CPU = what a quiet core needs)",
              f"{'M':>6} {'fit wall':>9} {'fit CPU':>8} {'peak RSS':>9}  stage wall / CPU s: similarity, "
-             "self-expression, embedding, NMF; predict 200"]
+             "self-expression, embedding, NMF; predict 200; GAAE epochs, NMF iterations; purity / NMI "
+             "against the source events' labels"]
     for r in rows:
         if "error" in r:
             lines.append(f"{r['M']:>6}  {r['error']}")
@@ -136,7 +162,8 @@ def write_scaling_section(bench: Path, rows: list, when: str, load) -> None:
         cells = ", ".join(f"{st[k + '_s']:.1f}/{st[k + '_cpu_s']:.1f}" for k in
                           ("similarity", "self_expression", "embedding", "nmf"))
         lines.append(f"{r['M']:>6} {r['fit_s']:>8.1f}s {r['fit_cpu_s']:>7.1f}s {r['peak_rss_mib']:>6.0f} MiB  {cells}; "
-                     f"{r['predict_200_s']:.1f} s")
+                     f"{r['predict_200_s']:.1f} s; {r.get('gaae_epochs', '-')}, {r.get('nmf_iter', '-')}; "
+                     + (f"{r['quality']['purity']:.3f} / {r['quality']['nmi']:.3f}" if r.get("quality") else "-"))
     old = bench.read_text() if bench.is_file() else ""
     head = old[:old.index("# Scaling")] if "# Scaling" in old else old
     bench.write_text(head + "\n".join(lines) + "\n")

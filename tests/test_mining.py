@@ -368,3 +368,48 @@ def test_config_file_equals_the_defaults():
     assert json.loads(json.dumps(MiningParams().to_dict())) == d
     with pytest.raises(ValueError):
         MiningParams.from_dict({"wsbgc": {"K": 3}})
+
+
+# ------------------------------------------------------------------ context block, encoder graph, fast GAAE
+@pytest.mark.timeout(30)
+def test_context_features_cover_share_of_detected_contamination_and_visibility():
+    from offline.mining.features import context_features, weighted_features
+
+    ev = [[{"type": "contamination", "subtype": "", "t_s": 10.0, "t_e": 20.0},
+           {"type": "depth", "subtype": "retreat", "t_s": 9.0, "t_e": 11.0},       # half inside, all with pad 1
+           {"type": "interaction", "subtype": "", "t_s": 30.0, "t_e": 31.0},     # far from it
+           {"type": "visibility", "subtype": "", "t_s": 40.0, "t_e": 42.0}],
+          [{"type": "depth", "subtype": "retreat", "t_s": 12.0, "t_e": 13.0}]]   # other procedure
+    tb = EventTable.from_events(ev)
+    c0 = context_features(tb, pad_s=0.0)
+    assert np.allclose(c0[:, 0], [0.0, 0.5, 0.0, 0.0, 0.0]) and c0[:, 1].sum() == 0.0
+    c1 = context_features(tb, pad_s=1.0)
+    assert np.allclose(c1[:, 0], [0.0, 1.0, 0.0, 0.0, 0.0])
+    X, M = weighted_features(np.zeros((5, len(FEATURE_NAMES))), np.zeros((5, len(FEATURE_NAMES)), bool), tb.types,
+                             {}, 0.0, c1, 2.0)
+    assert X.shape[1] == len(FEATURE_NAMES) + 2 and M[:, -2:].all() and X[1, -2] == 2.0
+
+
+@pytest.mark.timeout(30)
+def test_cap_degree_keeps_the_strongest_edges_symmetrised():
+    from offline.mining.gaae import cap_degree
+
+    G = sp.random(50, 50, 0.4, random_state=0)
+    G = sp.csr_matrix(G.maximum(G.T))
+    H = cap_degree(G, 5)
+    assert (H != H.T).nnz == 0 and H.nnz < G.nnz
+    assert abs(H - G.multiply(H.astype(bool))).max() == 0          # values are G's
+    for i in range(0, 50, 7):
+        row = G.getrow(i).toarray().ravel()
+        top = np.argsort(-row)[:5]
+        assert (H.getrow(i).toarray().ravel()[top] == row[top]).all()   # its own top 5 are kept
+    assert cap_degree(G, 0).nnz == G.nnz
+
+
+@pytest.mark.timeout(120)
+def test_gaae_early_stopping_and_degree_cap_still_cluster(fitted):
+    _, X, M, A, kinds = fitted
+    est = WSBGC(n_clusters=4, knn=8, embed_knn=8, **{**FAST, "gaae_epochs": 200}, gaae_tol=1e-2,
+                gaae_max_degree=4).fit(X, mask=M, adjacency=A)
+    assert 20 < est.gaae_epochs_run_ < 200
+    assert nmi(est.labels_, kinds) > 0.8

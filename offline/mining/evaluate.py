@@ -32,7 +32,8 @@ from .params import MiningParams
 from .snmf import wsnmf
 from .wsbgc import degree_normalise
 
-__all__ = ["load_labelled", "scores", "spectral_clustering", "baselines", "evaluate_sets", "ABLATIONS"]
+__all__ = ["load_labelled", "scores", "spectral_clustering", "baselines", "evaluate_sets", "ABLATIONS",
+           "commanded_directions", "label_bounds", "compare_variants", "response_window_actions", "window_shift_rule"]
 
 _ACT = [FEATURE_NAMES.index(n) for n in ("delta_z", "delta_u", "delta_v")]
 ABLATIONS = {"WSBGC without self-expression": {"use_self_expression": False},
@@ -84,6 +85,51 @@ def baselines(X: np.ndarray, M: np.ndarray, types: Sequence[str], directions: np
             "hand rule: type x direction label": np.array([f"{t}|{tuple(d)}" for t, d in zip(types, directions)])}
 
 
+def commanded_directions(tb: EventTable, dirs: Sequence[str | Path]) -> list[tuple[int, ...]]:
+    """Per event: the direction the expert commanded for the largest share of its interval
+    (the sidecar's strategy intervals; evaluation only, for the label bounds)."""
+    files = {Path(f).name.replace(".events.json", ""): f for d in dirs for f in find_event_files(d)}
+    out: list[tuple[int, ...]] = []
+    cache: dict[str, list] = {}
+    for i in range(len(tb)):
+        name = tb.videos[tb.video[i]]
+        if name not in cache:
+            cache[name] = load_truth_file(Path(files[name]).parent.parent / name / "truth.json")["strategies"]
+        share: dict[tuple[int, ...], float] = {}
+        for st in cache[name]:
+            o = min(tb.t_e[i], float(st["t_e"])) - max(tb.t_s[i], float(st["t_s"]))
+            if o > 0:
+                d = tuple(int(v) for v in st.get("direction", (0, 0, 0)))
+                share[d] = share.get(d, 0.0) + o
+        out.append(max(share.items(), key=lambda kv: (kv[1], kv[0]))[0] if share else (0, 0, 0))
+    return out
+
+
+def label_bounds(tb: EventTable, labels: Sequence[str], directions: np.ndarray, commanded: Sequence[tuple],
+                 context: np.ndarray, x_norm: np.ndarray) -> dict[str, dict[str, Any]]:
+    """How pure can a clustering of these events be?  Groups of events that share discrete
+    descriptors (type, measured direction label d_i, context flags = covered >= 30 % by a detected
+    contamination / visibility event), and the same with the direction the expert actually
+    commanded (truth).  "merged": every group is given its majority label (this uses the labels:
+    an in-sample oracle, <= 12 clusters), the best any clustering that is a function of those
+    descriptors can reach; NMI rises when groups with one label merge, purity does not change."""
+    from collections import Counter
+
+    lab = np.asarray(labels)
+    flags = [tuple(int(v) for v in (c >= 0.3)) for c in context]
+    defs = {"type x direction": [f"{t}|{tuple(d)}" for t, d in zip(tb.types, directions.tolist())],
+            "type x direction x context": [f"{t}|{tuple(d)}|{f}" for t, d, f in zip(tb.types, directions.tolist(), flags)],
+            "type x commanded direction (truth)": [f"{t}|{d}" for t, d in zip(tb.types, commanded)],
+            "type x commanded direction (truth) x context": [f"{t}|{d}|{f}" for t, d, f in zip(tb.types, commanded, flags)]}
+    out: dict[str, dict[str, Any]] = {}
+    for name, g in defs.items():
+        g = np.asarray(g)
+        maj = {k: Counter(lab[g == k].tolist()).most_common(1)[0][0] for k in set(g.tolist())}
+        merged = np.array([maj[k] for k in g])
+        out[name] = {"groups": scores(g, lab, x_norm), "merged_by_majority_label": scores(merged, lab, x_norm)}
+    return out
+
+
 def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | Path], params: MiningParams | None = None,
                   ks: Sequence[int] = (8, 10, 12, 14, 16), with_ablations: bool = True,
                   say=print) -> dict[str, Any]:
@@ -112,15 +158,25 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
         return m
 
     main = fit_eval("WSBGC")
+    # how much of a difference between two rows is the seed: WSBGC over random_state 0..4
+    spread = []
+    for seed in range(5):
+        ps = MiningParams.from_dict({**p.to_dict(), "wsbgc": {**p.to_dict()["wsbgc"], "random_state": seed}})
+        ms = StrategyMiner(ps).fit(tb_t)
+        xh = ms.scaler_.transform(tb_h.x, tb_h.mask, tb_h.video)
+        spread.append({"seed": seed, "in_sample_tune": scores(ms.labels_, lab_t, ms.x_norm_),
+                       "out_of_sample_heldout": scores(ms.predict(tb_h), lab_h, xh)})
+    out["seed_spread"] = spread
+    say(f"seed spread: {spread}")
     if with_ablations:
         for name, kw in ABLATIONS.items():
             fit_eval(name, **kw)
         # the paper's plain x_k: no group weights, no type block
         plain = MiningParams.from_dict({**p.to_dict(), "graph": {
-            **p.to_dict()["graph"], "type_weight": 0.0,
+            **p.to_dict()["graph"], "type_weight": 0.0, "context_weight": 0.0, "action_encoding": "normalised",
             "group_weights": {g: 1.0 for g in p.graph.group_weights}}})
         keep, p = p, plain
-        fit_eval("WSBGC on the paper's x_k (unweighted, no type)")
+        fit_eval("WSBGC on the paper's x_k (unweighted, no type, no context)")
         tb_p = StrategyMiner(plain)
         Xp, _ = tb_p.features(tb_h, fit=True)
         rows["k-means on the paper's x_k"] = {"in_sample_heldout": scores(
@@ -150,6 +206,24 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
     kh = ((Xh[:, None, :] - C[None]) ** 2).sum(-1).argmin(1)
     rows["k-means on X"]["out_of_sample_heldout"] = scores(kh, lab_h, mm.scaler_.transform(tb_h.x, tb_h.mask, tb_h.video))
     out["table"] = rows
+    # label quality: the bounds of any clustering on discrete descriptors
+    from .features import context_features
+    from .knowledge_base import direction_labels as _dl
+    from .miner import metric_depth_flags as _md
+
+    out["label_bounds"] = {}
+    for split, tb, lab, dirs in (("tune", tb_t, lab_t, tune_dirs), ("heldout", tb_h, lab_h, heldout_dirs)):
+        mm = StrategyMiner(p)
+        mm.features(tb, fit=True)
+        out["label_bounds"][split] = label_bounds(
+            tb, lab, _dl(tb.x, _md(tb), p.kb), commanded_directions(tb, dirs),
+            context_features(tb, p.graph.context_pad_s), mm.scaler_.transform(tb.x, tb.mask, tb.video))
+        for name, r in out["label_bounds"][split].items():
+            say(f"label bound {split} {name}: {r}")
+        if all(Path(str(src).replace(".events.json", ".signals.npz")).is_file() for src in tb.sources):
+            out.setdefault("window_shift", {})[split] = window_shift_rule(
+                tb, lab, p.kb, mm.scaler_.transform(tb.x, tb.mask, tb.video))
+            say(f"window shift {split}: {out['window_shift'][split]}")
     # K ablation
     kab = []
     for k in ks:
@@ -181,3 +255,99 @@ def _majority(clusters: np.ndarray, labels: Sequence[str], k: int) -> dict[str, 
         return {}
     name, n = Counter(lab).most_common(1)[0]
     return {"label": name, "share": round(n / len(lab), 3)}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) else v
+    return out
+
+
+def compare_variants(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | Path], base: MiningParams,
+                     variants: dict[str, dict[str, Any]], seeds: Sequence[int] = (0, 1, 2), say=print
+                     ) -> list[dict[str, Any]]:
+    """Each variant (a partial params dict over ``base``), averaged over ``seeds``:
+    in-sample on the tuning procedures, tuning cross-fit (fit on two tuning procedures, predict
+    the other two, both ways: the out-of-sample figure the choices are made on) and, only
+    reported, out-of-sample on the held-out procedures (fit on tuning, predict held-out)."""
+    tb_t, lab_t, _ = load_labelled(tune_dirs)
+    tb_h, lab_h, _ = load_labelled(heldout_dirs)
+    lab_t_a = np.asarray(lab_t)
+    vids = np.unique(tb_t.video)
+    halves = (vids[: len(vids) // 2], vids[len(vids) // 2:])
+    rows = []
+    for name, over in variants.items():
+        per_seed = []
+        for seed in seeds:
+            p = MiningParams.from_dict(_merge(base.to_dict(), {**over, "wsbgc": {**over.get("wsbgc", {}),
+                                                                                  "random_state": int(seed)}}))
+            m = StrategyMiner(p).fit(tb_t)
+            ins = scores(m.labels_, lab_t, m.x_norm_)
+            cv_p, cv_n = [], []
+            for a, b in ((halves[0], halves[1]), (halves[1], halves[0])):
+                ia, ib = np.flatnonzero(np.isin(tb_t.video, a)), np.flatnonzero(np.isin(tb_t.video, b))
+                ma = StrategyMiner(p).fit(tb_t.subset(ia))
+                s = scores(ma.predict(tb_t.subset(ib)), lab_t_a[ib], m.x_norm_[ib])
+                cv_p.append(s["purity"])
+                cv_n.append(s["nmi"])
+            xh = m.scaler_.transform(tb_h.x, tb_h.mask, tb_h.video)
+            oos = scores(m.predict(tb_h), lab_h, xh)
+            per_seed.append([ins["purity"], ins["nmi"], float(np.mean(cv_p)), float(np.mean(cv_n)),
+                             oos["purity"], oos["nmi"]])
+        v = np.array(per_seed)
+        keys = ("tune_in_purity", "tune_in_nmi", "tune_cv_purity", "tune_cv_nmi", "heldout_oos_purity",
+                "heldout_oos_nmi")
+        row = {"name": name, "override": over, "seeds": list(seeds),
+               **{k: round(float(v[:, i].mean()), 4) for i, k in enumerate(keys)},
+               **{k + "_sd": round(float(v[:, i].std()), 4) for i, k in enumerate(keys)}}
+        rows.append(row)
+        say(f"{name}: " + ", ".join(f"{k} {row[k]:.3f}" for k in keys))
+    return rows
+
+
+def response_window_actions(tb: EventTable, lead_s: float, lag_s: float) -> np.ndarray:
+    """(Delta u, Delta v, Delta z) over [t_s + lead_s, t_e + lag_s] from the parsed signals
+    (DIR/events/<name>.signals.npz, the depth signal the parser used): what the camera did in
+    a window shifted towards the expert's response.  (0, 0) reproduces x_k's action block."""
+    import dataclasses
+    import json
+
+    from offline.events.camera_motion import aggregate_motion
+    from offline.events.depth import depth_signal
+    from offline.events.params import DepthParams
+    from offline.events.signals import Signals
+
+    out = np.zeros((len(tb), 3))
+    known = {f.name for f in dataclasses.fields(DepthParams)}
+    for v, src in enumerate(tb.sources):
+        d = json.loads(Path(src).read_text())["params"]
+        dp = DepthParams(**{k: val for k, val in d.get("depth", {}).items() if k in known})
+        sg = d.get("signals", {})
+        sig = Signals.load(str(src).replace(".events.json", ".signals.npz"))
+        logz, _, _ = depth_signal(sig, dp, sg.get("urdf_path", ""), sg.get("depth_cutoff_hz", 2.5),
+                                  sg.get("depth_filter_order", 2))
+        z = np.exp(logz)
+        for i in np.flatnonzero(tb.video == v):
+            out[i] = aggregate_motion(sig.t, sig.du, sig.dv, z, tb.t_s[i] + lead_s, tb.t_e[i] + lag_s)
+    return out
+
+
+def window_shift_rule(tb: EventTable, labels: Sequence[str], kb: Any, x_norm: np.ndarray,
+                      windows: Sequence[tuple[float, float]] = ((0.0, 0.0), (0.3, 0.3), (0.45, 0.45), (0.0, 1.0),
+                                                               (0.45, 1.0), (0.0, 2.0))) -> list[dict[str, Any]]:
+    """The hand rule (type x direction label) with the action measured over shifted windows."""
+    from .knowledge_base import direction_labels
+    from .miner import metric_depth_flags
+
+    rows = []
+    for lead, lag in windows:
+        x = tb.x.copy()
+        x[:, _ACT_RAW] = response_window_actions(tb, lead, lag)
+        d = direction_labels(x, metric_depth_flags(tb), kb)
+        g = [f"{t}|{tuple(r)}" for t, r in zip(tb.types, d.tolist())]
+        rows.append({"lead_s": lead, "lag_s": lag, **scores(g, labels, x_norm)})
+    return rows
+
+
+_ACT_RAW = [FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z")]

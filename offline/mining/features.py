@@ -19,7 +19,10 @@ import numpy as np
 from offline.events.params import RepresentationParams
 from offline.events.representation import EVENT_TYPES, FEATURE_GROUPS, FEATURE_NAMES
 
-__all__ = ["EventTable", "FeatureScaler", "load_event_files", "find_event_files", "weighted_features"]
+__all__ = ["EventTable", "FeatureScaler", "load_event_files", "find_event_files", "weighted_features",
+           "context_features", "CONTEXT_KINDS"]
+
+CONTEXT_KINDS = ("contamination", "visibility")
 
 FORMAT = "lapcam-events/1"
 
@@ -169,11 +172,38 @@ class FeatureScaler:
         return {"median": [float(v) for v in self.med_], "span": [float(v) for v in self.span_]}
 
 
-def weighted_features(xn: np.ndarray, m: np.ndarray, types: np.ndarray, group_weights: dict[str, float],
-                      type_weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-group weights on the normalised x_k, plus an optional one-hot type block.
+def context_features(table: "EventTable", pad_s: float = 1.0, kinds: Sequence[str] = CONTEXT_KINDS) -> np.ndarray:
+    """M x len(kinds): share of each event's interval covered by a *detected* event of each kind
+    (the same procedure, that kind's interval widened by ``pad_s`` on both sides; an event is not
+    its own context).  What the temporal relation A says about an event, as an attribute: a depth
+    retreat inside a detected cleaning withdrawal or smoke episode is part of that response.
+    Uses only the parsed events (never a sidecar).  O(M x events of those kinds per procedure)."""
+    n = len(table)
+    out = np.zeros((n, len(kinds)))
+    dur = np.maximum(table.t_e - table.t_s, 1e-9)
+    for v in np.unique(table.video):
+        idx = np.flatnonzero(table.video == v)
+        for k, kind in enumerate(kinds):
+            cj = idx[table.types[idx] == kind]
+            if cj.size == 0:
+                continue
+            ci = idx[table.types[idx] != kind]
+            if ci.size == 0:
+                continue
+            lo = np.maximum(table.t_s[ci][:, None], table.t_s[cj][None] - pad_s)
+            hi = np.minimum(table.t_e[ci][:, None], table.t_e[cj][None] + pad_s)
+            cover = np.clip(hi - lo, 0.0, None).max(axis=1)
+            out[ci, k] = np.minimum(cover / dur[ci], 1.0)
+    return out
 
-    Returns (X, M) for the similarity; with all weights 1 and type_weight 0 it is x_k.
+
+def weighted_features(xn: np.ndarray, m: np.ndarray, types: np.ndarray, group_weights: dict[str, float],
+                      type_weight: float, context: np.ndarray | None = None, context_weight: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-group weights on the normalised x_k, plus an optional one-hot type block and an
+    optional context block (``context_features`` times ``context_weight``, all dims valid).
+
+    Returns (X, M) for the similarity; with all weights 1, type_weight 0 and no context it is x_k.
     """
     w = np.ones(len(FEATURE_NAMES))
     for g, names in FEATURE_GROUPS.items():
@@ -188,4 +218,7 @@ def weighted_features(xn: np.ndarray, m: np.ndarray, types: np.ndarray, group_we
                 oh[i, EVENT_TYPES.index(t)] = type_weight
         X = np.hstack([X, oh])
         M = np.hstack([M, np.ones_like(oh, bool)])
+    if context is not None and context_weight > 0:
+        X = np.hstack([X, context_weight * np.asarray(context, float)])
+        M = np.hstack([M, np.ones(np.shape(context), bool)])
     return X, M

@@ -14,7 +14,24 @@ import scipy.sparse as sp
 import torch
 from torch import nn
 
-__all__ = ["GATLayer", "GAAE", "train_gaae", "encode_new"]
+__all__ = ["GATLayer", "GAAE", "train_gaae", "encode_new", "cap_degree"]
+
+
+def cap_degree(G: sp.spmatrix, d: int, symmetric: bool = True) -> sp.csr_matrix:
+    """Keep each row's ``d`` largest entries (0: all), then max(G, G') if ``symmetric``."""
+    G = sp.csr_matrix(G)
+    if d <= 0 or G.nnz == 0 or int(np.diff(G.indptr).max()) <= d:
+        return G
+    rows, cols, vals = [], [], []
+    for i in range(G.shape[0]):
+        a, b = G.indptr[i], G.indptr[i + 1]
+        v = G.data[a:b]
+        keep = np.argpartition(-v, d - 1)[:d] if b - a > d else np.arange(b - a)
+        rows.append(np.full(keep.size, i))
+        cols.append(G.indices[a:b][keep])
+        vals.append(v[keep])
+    H = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=G.shape)
+    return H.maximum(H.T).tocsr() if symmetric else H
 
 
 class GATLayer(nn.Module):
@@ -64,18 +81,24 @@ def _edges_with_self(G: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
 
 def train_gaae(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix, hidden: int = 32, d_out: int = 16,
                epochs: int = 150, lr: float = 0.01, neg_ratio: float = 1.0, w_zero: float = 0.05,
-               seed: int = 0, layers: int = 1) -> tuple[GAAE, np.ndarray, np.ndarray]:
-    """Train on (X, G_R) full-batch with Adam; returns (model, H1, Z) as numpy."""
+               seed: int = 0, layers: int = 1, tol: float = 0.0, history: list | None = None
+               ) -> tuple[GAAE, np.ndarray, np.ndarray]:
+    """Train on (X, G_R) full-batch with Adam; returns (model, H1, Z) as numpy.
+
+    Early stopping: with ``tol`` > 0, stop once the loss fell by less than ``tol`` (relative)
+    over the last 10 epochs (the sampled non-edges make single-epoch losses noisy; 10-epoch
+    windows are not).  ``history`` (a list) receives the loss of every epoch run."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)     # the graphs are small per op; more threads only contend (measured)
     try:
-        return _train(X, G, Wconf, hidden, d_out, epochs, lr, neg_ratio, w_zero, seed, layers)
+        return _train(X, G, Wconf, hidden, d_out, epochs, lr, neg_ratio, w_zero, seed, layers, tol, history)
     finally:
         torch.set_num_threads(threads)
 
 
 def _train(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix | None, hidden: int, d_out: int, epochs: int,
-           lr: float, neg_ratio: float, w_zero: float, seed: int, layers: int) -> tuple[GAAE, np.ndarray, np.ndarray]:
+           lr: float, neg_ratio: float, w_zero: float, seed: int, layers: int, tol: float = 0.0,
+           history: list | None = None) -> tuple[GAAE, np.ndarray, np.ndarray]:
     g = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
     n = X.shape[0]
@@ -83,26 +106,36 @@ def _train(X: np.ndarray, G: sp.csr_matrix, Wconf: sp.csr_matrix | None, hidden:
     x = torch.as_tensor(np.asarray(X, np.float32))
     dst, src = (torch.as_tensor(a) for a in _edges_with_self(G))
     coo = sp.coo_matrix(G)
-    er, ec = torch.as_tensor(coo.row), torch.as_tensor(coo.col)
-    ev = torch.as_tensor(coo.data.astype(np.float32))
-    wv = torch.as_tensor(np.asarray(sp.csr_matrix(Wconf)[coo.row, coo.col]).ravel().astype(np.float32)) if Wconf is not None \
-        else torch.ones_like(ev)
-    n_neg = max(1, int(neg_ratio * max(len(ev), 1)))
-    n_zero_total = max(n * n - n - len(ev), 1)
-    neg_scale = float(n_zero_total) / n_neg
+    wfull = np.asarray(sp.csr_matrix(Wconf)[coo.row, coo.col]).ravel().astype(np.float32) if Wconf is not None \
+        else np.ones(coo.nnz, np.float32)
+    n_edges = max(coo.nnz, 1)
+    # G_R and W are symmetric and sigma(z_i'z_j) is too: the loss over (i, j) and (j, i) is
+    # twice the loss over i < j, so only the upper triangle is reconstructed (weight 2), and the
+    # sampled non-edges are half as many (their mean is what estimates the zero entries' sum)
+    up = coo.row < coo.col
+    er, ec = torch.as_tensor(coo.row[up]), torch.as_tensor(coo.col[up])
+    ev = torch.as_tensor(coo.data[up].astype(np.float32))
+    wv2 = torch.as_tensor(2.0 * wfull[up] ** 2)
+    n_neg = max(1, int(neg_ratio * n_edges) // 2)
+    n_zero_total = max(n * n - n - coo.nnz, 1)
+    neg_scale = float(n_zero_total) / n_neg      # the sampled pairs' mean stands for every zero entry
     opt = torch.optim.Adam(model.parameters(), lr=lr)
-    for _ in range(int(epochs)):
+    hist: list[float] = [] if history is None else history
+    for ep in range(int(epochs)):
         opt.zero_grad()
         _, z = model.encode(x, dst, src)
         rec = torch.sigmoid((z[er] * z[ec]).sum(-1))
-        loss = (wv * wv * (ev - rec) ** 2).sum()
+        loss = (wv2 * (ev - rec) ** 2).sum()
         ni = torch.randint(0, n, (n_neg,), generator=g)
         nj = torch.randint(0, n, (n_neg,), generator=g)
         rneg = torch.sigmoid((z[ni] * z[nj]).sum(-1))
         loss = loss + w_zero * w_zero * neg_scale * (rneg ** 2).sum()
-        loss = loss / max(len(ev), 1)
+        loss = loss / n_edges
         loss.backward()
         opt.step()
+        hist.append(float(loss.detach()))
+        if tol > 0 and ep >= 20 and hist[-11] - hist[-1] < tol * abs(hist[-11]):
+            break
     with torch.no_grad():
         h, z = model.encode(x, dst, src)
     return model, h.numpy().astype(float), z.numpy().astype(float)

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .features import EventTable, FeatureScaler, weighted_features
+from .features import EventTable, FeatureScaler, context_features, weighted_features
 from .graph import temporal_adjacency
 from .knowledge_base import build_knowledge_base, direction_labels
 from .params import MiningParams
@@ -33,7 +33,7 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
     w.update(override)
     return WSBGC(n_clusters=w["n_clusters"], mu=w["mu"], lam=w["lam"], alpha=w["alpha"], knn=p.graph.knn,
                  min_shared_dims=p.graph.min_shared_dims, se_iters=w["se_iters"], embed_dim=w["embed_dim"],
-                 hidden_dim=w["hidden_dim"], gaae_layers=w["gaae_layers"], gaae_epochs=w["gaae_epochs"], gaae_lr=w["gaae_lr"],
+                 hidden_dim=w["hidden_dim"], gaae_layers=w["gaae_layers"], gaae_epochs=w["gaae_epochs"], gaae_lr=w["gaae_lr"], gaae_tol=w["gaae_tol"], gaae_max_degree=w["gaae_max_degree"],
                  neg_ratio=w["neg_ratio"], embed_knn=w["embed_knn"], embed_mix=w["embed_mix"], w_edge=w["w_edge"],
                  w_agree=w["w_agree"], w_zero=w["w_zero"], nmf_iters=w["nmf_iters"], nmf_tol=w["nmf_tol"],
                  nmf_restarts=w["nmf_restarts"], temporal_weight=w["temporal_weight"], use_self_expression=w["use_self_expression"],
@@ -76,7 +76,8 @@ class StrategyMiner:
             xn = soft_direction_action(xn, table.x, table.mask, metric_depth_flags(table), self.params.kb)
         elif g.action_encoding != "normalised":
             raise ValueError(f"unknown action_encoding {g.action_encoding!r}")
-        return weighted_features(xn, table.mask, table.types, g.group_weights, g.type_weight)
+        ctx = context_features(table, g.context_pad_s) if g.context_weight > 0 else None
+        return weighted_features(xn, table.mask, table.types, g.group_weights, g.type_weight, ctx, g.context_weight)
 
     def fit(self, table: EventTable, progress: Callable[[str], None] | None = None) -> "StrategyMiner":
         say = progress or (lambda s: None)

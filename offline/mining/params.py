@@ -26,9 +26,10 @@ class GraphParams:
     min_shared_dims: int = 3        # S_ij = 0 when fewer valid dimensions are shared
     eps: float = 1e-9
     # Per-group weights applied to x_k before the similarity (all 1 = the paper's plain x_k;
-    # act = 10 chosen on the tuning procedures, docs/mining.md "Descriptor weighting").
+    # state 0.3 / act 3 with the soft-direction action chosen on the tuning procedures,
+    # docs/mining.md "Descriptor weighting").
     group_weights: dict[str, float] = field(default_factory=lambda: {
-        "kin": 1.0, "bio": 1.0, "nav": 1.0, "vis": 1.0, "time": 1.0, "act": 10.0})
+        "kin": 0.3, "bio": 0.3, "nav": 0.3, "vis": 0.3, "time": 0.3, "act": 3.0})
     # One-hot event type appended to x_k (weight; 0 = off): the type is known for
     # every event and masked cosine cannot see it (two types sharing only "act" look alike).
     type_weight: float = 2.0
@@ -36,7 +37,11 @@ class GraphParams:
     # "normalised": as x_k (the paper's hierarchical normalisation);
     # "soft_direction": tanh(Delta / deadband) of the raw action (kb deadbands), i.e. a
     # smooth version of the direction label d_i that Section III-D derives from it.
-    action_encoding: str = "normalised"
+    action_encoding: str = "soft_direction"
+    # Context block: share of the event covered by a detected contamination / visibility
+    # event (widened by context_pad_s), times context_weight (0 = off; docs/mining.md).
+    context_weight: float = 2.0
+    context_pad_s: float = 1.0
 
 
 @dataclass
@@ -53,6 +58,8 @@ class WSBGCParams:
     gaae_layers: int = 1            # attention layers of the encoder (paper: one)
     gaae_epochs: int = 100
     gaae_lr: float = 0.01
+    gaae_max_degree: int = 10       # encoder graph: each node's strongest G_R edges (0: all), symmetrised
+    gaae_tol: float = 0.0           # early stop: relative loss fall over 10 epochs below (0: all epochs)
     neg_ratio: float = 1.0          # sampled non-edges per edge in the reconstruction loss
     embed_knn: int = 20             # kNN graph in embedding space fed to the NMF
     embed_mix: float = 0.5          # NMF graph = embed_mix * G_Z + (1 - embed_mix) * G_R
@@ -60,7 +67,7 @@ class WSBGCParams:
     w_agree: float = 1.0            # added per extra relation (A, S, S_c) that agrees
     w_zero: float = 1.0             # weight of the unobserved (zero) entries
     nmf_iters: int = 300
-    nmf_tol: float = 1e-5           # relative objective change that stops the NMF
+    nmf_tol: float = 1e-4           # relative objective change that stops the NMF
     nmf_restarts: int = 1           # restart 0 starts from k-means on the embedding; others random
     temporal_weight: float = 0.0    # beta: the factorised graph is G + beta A (0: A only through G_A)
     use_self_expression: bool = True

@@ -50,13 +50,19 @@ def wsnmf(G: sp.spmatrix, Om: np.ndarray | None, K: int, w_zero: float = 1.0, it
         U = np.maximum(np.asarray(U0, float), 1e-6)
     OG = G.copy()
     OG.data = Om * G.data
-    P = G.copy()                 # same sparsity pattern, data replaced every iteration
+    # P_ij = (Omega_ij - w_zero) u_i'u_j is zero where Omega equals w_zero (an edge only one
+    # relation sees, or no confidence weights): P keeps only the other entries
+    sel = np.flatnonzero(np.abs(Om - w_zero) > 1e-12 * max(abs(w_zero), 1.0))
+    pr, pc, pw = coo.row[sel], coo.col[sel], (Om - w_zero)[sel]   # CSR order (G's indices are sorted)
+    P = sp.csr_matrix((np.ones(sel.size), pc, np.r_[0, np.cumsum(np.bincount(pr, minlength=n))]), shape=(n, n))
     prev = objective(coo, Om, w_zero, U)
     it = 0
     for it in range(1, int(iters) + 1):
         num = OG @ U
-        P.data = (Om - w_zero) * _pair_dots(U, coo.row, coo.col)
-        den = w_zero * (U @ (U.T @ U)) + P @ U
+        den = w_zero * (U @ (U.T @ U))
+        if sel.size:
+            P.data = pw * _pair_dots(U, pr, pc)
+            den = den + P @ U
         U = U * (0.5 + 0.5 * num / np.maximum(den, 1e-12))
         if it % 10 == 0:
             cur = objective(coo, Om, w_zero, U)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .gaae import encode_new, train_gaae
+from .gaae import cap_degree, encode_new, train_gaae
 from .graph import masked_cosine_knn, masked_cosine_to
 from .kmeans import kmeans
 from .selfexpress import penalties, self_expression, solve_columns
@@ -58,7 +58,7 @@ class WSBGC:
 
     def __init__(self, n_clusters: int = 12, mu: float = 0.5, lam: float = 0.5, alpha: float = 0.05,
                  knn: int = 20, min_shared_dims: int = 3, se_iters: int = 200, embed_dim: int = 16,
-                 hidden_dim: int = 32, gaae_layers: int = 1, gaae_epochs: int = 100, gaae_lr: float = 0.01, neg_ratio: float = 1.0,
+                 hidden_dim: int = 32, gaae_layers: int = 1, gaae_epochs: int = 100, gaae_lr: float = 0.01, gaae_tol: float = 0.0, gaae_max_degree: int = 0, neg_ratio: float = 1.0,
                  embed_knn: int = 20, embed_mix: float = 0.5, w_edge: float = 1.0, w_agree: float = 1.0,
                  w_zero: float = 1.0, nmf_iters: int = 300, nmf_tol: float = 1e-5, nmf_restarts: int = 1,
                  temporal_weight: float = 0.0, use_self_expression: bool = True, use_embedding: bool = True, use_confidence: bool = True,
@@ -75,6 +75,8 @@ class WSBGC:
         self.gaae_layers = gaae_layers
         self.gaae_epochs = gaae_epochs
         self.gaae_lr = gaae_lr
+        self.gaae_tol = gaae_tol
+        self.gaae_max_degree = gaae_max_degree
         self.neg_ratio = neg_ratio
         self.embed_knn = embed_knn
         self.embed_mix = embed_mix
@@ -152,8 +154,12 @@ class WSBGC:
         Wc = self._confidence(GR, [A, S, Sc])
         # embedding
         if self.use_embedding:
-            model, H1, Z = train_gaae(X, GR, Wc, self.hidden_dim, self.embed_dim, self.gaae_epochs, self.gaae_lr,
-                                      self.neg_ratio, self.w_zero, seed, self.gaae_layers)
+            hist: list[float] = []
+            GE = cap_degree(GR, int(self.gaae_max_degree))   # the encoder's attention / reconstruction graph
+            model, H1, Z = train_gaae(X, GE, Wc, self.hidden_dim, self.embed_dim, self.gaae_epochs, self.gaae_lr,
+                                      self.neg_ratio, self.w_zero, seed, self.gaae_layers, self.gaae_tol, hist)
+            self.gaae_epochs_run_ = len(hist)
+            self.gaae_loss_ = hist
             GZ = topk_cosine(Z, self.embed_knn)
             G = (self.embed_mix * GZ + (1.0 - self.embed_mix) * GR).tocsr()
             init_feats = Z / np.maximum(np.linalg.norm(Z, axis=1, keepdims=True), 1e-12)
@@ -258,7 +264,7 @@ class WSBGC:
                 Cq = Cq * (self.S_.data.mean() / self.S_c_.data.mean())
             rows = (lam * Cq + (1.0 - lam) * Sq).tocsr()
         if self.use_embedding:
-            Zq = encode_new(self.model_, Xq, Xr, self.hidden_, rows)
+            Zq = encode_new(self.model_, Xq, Xr, self.hidden_, cap_degree(rows, int(self.gaae_max_degree), False))
             ones = np.ones_like(self.embedding_, bool)
             Zg = masked_cosine_to(Zq, np.ones_like(Zq, bool), self.embedding_, ones, self.embed_knn, 1)
             rows = (self.embed_mix * Zg + (1.0 - self.embed_mix) * rows).tocsr()
