@@ -105,12 +105,15 @@ def test_model_file_round_trip_gives_the_same_outputs(model_file):
     assert info["strategies"] == NAMES
 
 
-def test_int8_quantisation_keeps_the_predictions_close(model_file):
-    path, _ = model_file
+@pytest.mark.parametrize("backbone", ["cnn", "qwen"])
+def test_int8_quantisation_keeps_the_predictions_close(tmp_path, backbone):
+    torch.manual_seed(0)
+    m = build_model(ModelConfig(backbone=backbone, n_strategies=3, image_size=(48, 64) if backbone == "cnn" else (56, 56)))
+    path = save_model_file(tmp_path / "m.pt", m.eval(), NAMES)
     fp, _ = load_model_file(path)
-    q, _ = load_model_file(path, quantize="int8")
+    q, _ = load_model_file(path, quantize="int8")     # qwen: LoRA folded into q/v first
     assert any("quantized" in type(mod).__module__ for mod in q.modules())
-    x = torch.randint(0, 256, (8, 3, 48, 64), dtype=torch.uint8)
+    x = torch.randint(0, 256, (8, 3, 56, 64), dtype=torch.uint8)
     with torch.no_grad():
         pa, pb = torch.softmax(fp(x)[1], -1), torch.softmax(q(x)[1], -1)
     assert (pa - pb).abs().max() < 0.1
