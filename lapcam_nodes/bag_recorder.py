@@ -20,6 +20,8 @@ Writing runs on its own thread behind a queue bounded in bytes (``queue_max_mb``
 slow disk never stalls reception and never grows memory without bound: when the queue
 is full the newest message is dropped and counted (``queue_dropped`` per topic).
 ``write_limit_mbps`` caps the write rate (a slow disk, for tests and benchmarks).
+``compression_level``: zstd level of the chunks, 1 by default (zstd's own default, 3,
+costs the writer thread about three times the CPU on camera images; docs/bags.md).
 
 ``compress``: Image topics recorded as ``<topic>/compressed``
 (sensor_msgs/CompressedImage, ``compress_format`` jpeg or png, as image_transport's
@@ -107,7 +109,7 @@ class BagRecorder(Node):
     def __init__(self):
         super().__init__("bag_recorder")
         p = declare(self, output="", topics=["all"], exclude=["/rosout", "/parameter_events"],
-                    compression="zstd", discovery_period=0.1, flush_period=1.0, queue_depth=1000,
+                    compression="zstd", compression_level=1, discovery_period=0.1, flush_period=1.0, queue_depth=1000,
                     queue_max_mb=256.0, write_limit_mbps=0.0, compress=[""], compress_format="jpeg",
                     jpeg_quality=80, png_level=3)
         if not p["output"]:
@@ -126,7 +128,8 @@ class BagRecorder(Node):
         # trim_cdr off: DDS payloads are exact CDR already (the check is for rclpy's
         # serialize_message output), and it would cost the writer thread per message
         self.writer = BagWriter(p["output"], compression=p["compression"],
-                                flush_interval_s=float(p["flush_period"]), trim_cdr=False)
+                                flush_interval_s=float(p["flush_period"]), trim_cdr=False,
+                                compression_level=int(p["compression_level"]))
         self.queue = WriteQueue(self.writer, max_bytes=int(float(p["queue_max_mb"]) * 2**20),
                                 write_limit_bytes_s=float(p["write_limit_mbps"]) * 1e6)
         self.stats: dict[str, TopicStats] = {}

@@ -1039,7 +1039,7 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
-def realtime_phase(name: str, seconds: float, work: Path, env: dict, params: list[str]) -> dict:
+def realtime_phase(name: str, seconds: float, work: Path, env: dict, params: list[str], level: int) -> dict:
     """One recording of the 30 fps stream: publisher and recorder processes (both started
     with NodeProcess on the private domain, stopped by their id)."""
     import rclpy
@@ -1054,7 +1054,8 @@ def realtime_phase(name: str, seconds: float, work: Path, env: dict, params: lis
     logs.mkdir()
     bag = work / name
     tl = "[" + ", ".join(f"'{t}'" for t in RT_TOPICS) + "]"
-    rec_args = ["-p", f"output:={bag}", "-p", f"topics:={tl}", "-p", "compression:=zstd"]
+    rec_args = ["-p", f"output:={bag}", "-p", f"topics:={tl}", "-p", "compression:=zstd",
+                "-p", f"compression_level:={level}"]
     for p in params:
         rec_args += ["-p", p]
     cmd = "python -m lapcam_nodes.bag_recorder --ros-args " + " ".join(
@@ -1195,7 +1196,7 @@ def realtime(args, env: dict) -> str:
              f"machine:  {machine()}",
              f"command:  python scripts/bench_bags.py --realtime --realtime-seconds {args.realtime_seconds:g} "
              f"--slow-seconds {args.slow_seconds:g} --slow-mbps {args.slow_mbps:g} --compressed-seconds "
-             f"{args.compressed_seconds:g}",
+             f"{args.compressed_seconds:g} --zstd-level {args.zstd_level}",
              f"niceness: {os.nice(0)} (publisher and recorder inherit it)",
              "stream:   a publisher process (scripts/bench_bags.py --publisher) sends 640x480 rgb8 at 30 frames per "
              "wall second (best effort, sensor QoS) and /joint_states, /velocity_controller/commands, "
@@ -1204,7 +1205,7 @@ def realtime(args, env: dict) -> str:
              ""]
     try:
         phases = [("main", args.realtime_seconds, [],
-                   f"(a) {args.realtime_seconds / 60:g} min at 30 fps, raw images, zstd")]
+                   f"(a) {args.realtime_seconds / 60:g} min at 30 fps, raw images, zstd level {args.zstd_level}")]
         if args.slow_seconds > 0:
             phases.append(("slow_disk", args.slow_seconds,
                            [f"write_limit_mbps:={args.slow_mbps:g}", f"queue_max_mb:={args.slow_queue_mb:g}"],
@@ -1216,7 +1217,7 @@ def realtime(args, env: dict) -> str:
                            f"(c) camera recorded as sensor_msgs/CompressedImage (JPEG q80, as image_transport), "
                            f"{args.compressed_seconds:g} s"))
         for name, secs, params, title in phases:
-            ph = realtime_phase(name, secs, work, env, params)
+            ph = realtime_phase(name, secs, work, env, params, args.zstd_level)
             lines += realtime_report(ph, title) + [""]
             if not args.keep:
                 shutil.rmtree(work / name, ignore_errors=True)
@@ -1251,6 +1252,7 @@ def main() -> int:
     ap.add_argument("--slow-queue-mb", type=float, default=128.0, help="write queue in the slow disk phase (MiB)")
     ap.add_argument("--compressed-seconds", type=float, default=60.0,
                     help="(iii c) CompressedImage phase (60 s; 0: skip)")
+    ap.add_argument("--zstd-level", type=int, default=1, help="the recorder's compression_level (1, its default)")
     args = ap.parse_args()
     if args.realtime:
         from lapcam_nodes.launch import claim_domain_id, ros_env
@@ -1258,7 +1260,8 @@ def main() -> int:
         env = ros_env(claim_domain_id())
         env.pop("LAPCAM_LOGDIR", None)
         text = realtime(args, env)
-        write_section(Path(args.out), "recorder at a real 30 fps (python scripts/bench_bags.py --realtime)", text)
+        write_section(Path(args.out), f"recorder at a real 30 fps, zstd level {args.zstd_level} "
+                      f"(python scripts/bench_bags.py --realtime --zstd-level {args.zstd_level})", text)
         print(text)
         return 0
     if args.compare_rosbags:

@@ -306,3 +306,27 @@ def test_record_sh_skips_sim_camera_and_compresses(dds, tmp_path):
     st = _stats(bag)["topics"]
     assert info["/camera/image_raw/compressed"].count == st["/camera/image_raw"]["recorded"] > 0
     assert info["/joint_states"].count == 20
+
+
+@pytest.mark.timeout(60)
+def test_zstd_level_is_per_writer(tmp_path):
+    """BagWriter's compression_level reaches mcap's chunk compression, for that writer only."""
+    import zstandard
+
+    from lapcam_nodes.bag import BagReader, BagWriter
+    from lapcam_nodes.bag.schema import BagError
+
+    payload, _ = image_cdr(6)
+    sizes = {}
+    for level in (1, 19, None):
+        bag = tmp_path / f"l{level}"
+        with BagWriter(bag, compression_level=level) as w:
+            w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image")
+            for i in range(3):
+                w.write("/camera/image_raw", payload, T0 + i)
+        sizes[level] = next(bag.glob("*.mcap")).stat().st_size
+        assert BagReader(bag).check(verify=True).messages == 3
+    assert sizes[19] < sizes[None] < sizes[1], sizes
+    assert zstandard.compress(b"x" * 1000) == zstandard.ZstdCompressor(level=3).compress(b"x" * 1000)
+    with pytest.raises(BagError):
+        BagWriter(tmp_path / "bad", compression_level=99)

@@ -19,7 +19,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import mcap.writer as _mcap_writer_module
 import yaml
+import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel as _Channel
 from mcap.records import Schema as _Schema
@@ -193,6 +195,37 @@ def qos_to_yaml(profiles: list[dict[str, Any]]) -> str:
     return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).rstrip("\n")
 
 
+class _ZstdAtLevel:
+    """Stands in for the ``zstandard`` module inside ``mcap.writer``.
+
+    Why: mcap's writer compresses each chunk with ``zstandard.compress(data)``, always at
+    zstd's default level 3, and has no setting for it; on camera images level 1 costs a
+    third of the CPU for slightly larger chunks (docs/bags.md). The level is that of the
+    BagWriter whose call is running on this thread (set around its mcap calls), so
+    writers with different levels never mix; without one, zstandard's default applies."""
+
+    def __init__(self) -> None:
+        self.local = threading.local()
+
+    def compress(self, data: bytes) -> bytes:
+        level = getattr(self.local, "level", None)
+        if level is None:
+            return zstandard.compress(data)
+        cache = self.local.__dict__.setdefault("compressors", {})  # not shareable across threads
+        comp = cache.get(level)
+        if comp is None:
+            comp = cache[level] = zstandard.ZstdCompressor(level=level)
+        return comp.compress(data)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(zstandard, name)
+
+
+if not isinstance(_mcap_writer_module.zstandard, _ZstdAtLevel):
+    _mcap_writer_module.zstandard = _ZstdAtLevel()
+_ZSTD: _ZstdAtLevel = _mcap_writer_module.zstandard
+
+
 class _DirectStream:
     """Unbuffered pass-through file so every record the mcap writer emits reaches the OS
     at once (a killed process then loses nothing already handed to write())."""
@@ -259,8 +292,10 @@ class BagWriter:
     ``trim_cdr`` (default True): CDR payloads longer than their schema says are cut to
     the exact length. rclpy.serialization.serialize_message in these wheels returns a
     few stray tail bytes for types with strings/sequences, which rosbags rejects; raw
-    DDS payloads are already exact and pass unchanged (2-25 us per message). Only a
-    surplus of at most MAX_TRIM bytes is cut; a longer one is kept and logged.
+    DDS payloads are already exact and pass unchanged. Only a surplus of at most
+    MAX_TRIM bytes is cut; a longer one is kept and logged.
+
+    ``compression_level``: the zstd level of the chunks (None: zstd's default, 3).
     """
 
     def __init__(
@@ -273,9 +308,15 @@ class BagWriter:
         ros_distro: str = "jazzy",
         custom_data: Mapping[str, str] | None = None,
         trim_cdr: bool = True,
+        compression_level: int | None = None,
     ) -> None:
         if compression not in _COMPRESSION:
             raise BagError(f"unknown compression {compression!r} (zstd, lz4 or none)")
+        if compression_level is not None and not (-(1 << 17) <= int(compression_level)
+                                                  <= zstandard.MAX_COMPRESSION_LEVEL):
+            raise BagError(f"zstd compression level {compression_level} out of range "
+                           f"(-131072..{zstandard.MAX_COMPRESSION_LEVEL})")
+        self._level = None if compression_level is None else int(compression_level)
         self.path = Path(path_dir)
         if self.path.exists() or self.path.is_symlink():
             raise BagExistsError(f"{self.path} exists already, not overwriting")
@@ -406,30 +447,38 @@ class BagWriter:
                         log.warning("%s: message does not match the %s schema (%s); "
                                     "written unchanged", topic, t.type, exc)
             t.sequence += 1
-            self._mcap.add_message(
-                channel_id=t.channel_id,
-                log_time=log_time_ns,
-                data=data,
-                publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                sequence=(t.sequence if sequence is None else int(sequence)) & 0xFFFFFFFF,
-            )
+            _ZSTD.local.level = self._level
+            try:
+                self._mcap.add_message(
+                    channel_id=t.channel_id,
+                    log_time=log_time_ns,
+                    data=data,
+                    publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
+                    sequence=(t.sequence if sequence is None else int(sequence)) & 0xFFFFFFFF,
+                )
+                now = time.monotonic()
+                if self._chunk_started is None:
+                    self._chunk_started = now  # first message of the open chunk
+                if (self._flush_interval is not None
+                        and now - self._chunk_started >= self._flush_interval):
+                    self._mcap.flush()
+                    self._chunk_started = None
+            finally:
+                _ZSTD.local.level = None
             t.count += 1
             self._count += 1
             self._t_min = log_time_ns if self._t_min is None else min(self._t_min, log_time_ns)
             self._t_max = log_time_ns if self._t_max is None else max(self._t_max, log_time_ns)
-            now = time.monotonic()
-            if self._chunk_started is None:
-                self._chunk_started = now  # first message of the open chunk
-            if (self._flush_interval is not None
-                    and now - self._chunk_started >= self._flush_interval):
-                self._mcap.flush()
-                self._chunk_started = None
 
     def flush(self) -> None:
         """Close the open chunk now (e.g. from a recorder timer when traffic is sparse)."""
         with self._lock:
             if not self._closed:
-                self._mcap.flush()
+                _ZSTD.local.level = self._level
+                try:
+                    self._mcap.flush()
+                finally:
+                    _ZSTD.local.level = None
                 self._chunk_started = None
 
     # ---------------------------------------------------------------- closing
@@ -439,6 +488,7 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
+            _ZSTD.local.level = self._level
             try:
                 self._mcap.flush()
                 meta = self._metadata(provisional=False)
@@ -448,6 +498,7 @@ class BagWriter:
                         meta, default_flow_style=False, sort_keys=False)})
                 self._mcap.finish()
             finally:
+                _ZSTD.local.level = None
                 self._stream.close()
             self._write_metadata_yaml(provisional=False)
 
