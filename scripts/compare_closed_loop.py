@@ -10,6 +10,9 @@ paths, smoke), with the paper's metrics (offline/metrics.py).
 Arms (all through the product's ControllerCore and QP safety filter, 100 Hz, camera 15 fps):
   full      mode predictor; the predictor runs at 10 Hz on the rendered frame (smoke and tissue
             deformation included), the classical tool tracker gives the feature
+  full+reactive  the same predictor with the controller in baseline mode: the arbitration's
+            "predictor direction > reactive baseline": non-zero directions drive, a predicted
+            hold leaves the view to the reactive centring
   reactive  mode baseline: centre the tracked tool tip, hold the depth
   human     the assistant model: the expert's decisions with human delay, overshoot, fatigue;
             its hand tremor and sway added to the joint velocities (keeping the trocar point)
@@ -70,12 +73,14 @@ def report(runs: list[dict], summary: dict, args) -> str:
          f"# written by scripts/compare_closed_loop.py on {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC; "
          f"model {args.model} (quantize {args.quantize})",
          f"# tasks {', '.join(TASKS)} (cut at the duration); paper margins vs human: e_cen -35.26 %, S -62.33 %", "",
-         f"  {'metric':<26s}" + "".join(f"{a:>14s}" for a in arms) + "   full vs human   full vs reactive"]
+         f"  {'metric':<26s}" + "".join(f"{a:>14s}" for a in arms)
+         + "".join(f"   {f_arm + ' vs human, vs reactive':>19s}" for f_arm in ("full", "full+reactive") if f_arm in arms)]
     for k, name, f in KEYS:
         row = f"  {name:<26s}" + "".join(f"{f.format(summary[a][k]):>14s}" for a in arms)
         if k != "targets_reached" and "full" in summary:
-            row += f"   {rel(summary['full'][k], summary.get('human', {}).get(k, math.nan)):>13s}" \
-                   f"   {rel(summary['full'][k], summary.get('reactive', {}).get(k, math.nan)):>15s}"
+            for f_arm in [x for x in ("full", "full+reactive") if x in summary]:
+                row += f"   {rel(summary[f_arm][k], summary.get('human', {}).get(k, math.nan)):>9s}" \
+                       f" {rel(summary[f_arm][k], summary.get('reactive', {}).get(k, math.nan)):>9s}"
         L.append(row)
     L += ["", "Per run:"]
     for r in runs:

@@ -32,7 +32,7 @@ import numpy as np
 #: Task list of the comparison scenarios (no lens contamination: the cleaning sequence is not in this loop).
 TASKS = ("sweep", "dissection", "local_shift", "suturing", "global_transition", "inspect", "two_instruments",
          "exchange", "sweep")
-ARMS = ("full", "reactive", "human")
+ARMS = ("full", "full+reactive", "reactive", "human")
 
 
 @dataclass
@@ -130,7 +130,7 @@ class HumanAssistant:
 # =========================================================================== comparison loop
 def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 320, height: int = 240,
             fps: float = 15.0, control_hz: float = 100.0, quantize: str = "none", root: str | Path = ".") -> dict:
-    """One arm ("full" | "reactive" | "human" | "expert") on the scenario of a held-out seed: the
+    """One arm ("full" | "full+reactive" | "reactive" | "human" | "expert") on the scenario of a held-out seed: the
     procedure generator's script and effects, the product's ControllerCore; returns the metrics
     (offline/metrics.py) and a short trace for the figure. Ground truth is read for the human /
     expert arms' perception (a person sees the scene) and for the metrics only."""
@@ -170,7 +170,9 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         lens = LensContamination(script.splatters, width, height)
         ep = ExpertParams.sample(int(seed))
         s_u = ep.step_frac * width
-        mode = "baseline" if arm == "reactive" else "predictor"
+        # full+reactive: the controller's arbitration as designed (predictor direction > reactive
+        # baseline): the predictor's non-zero directions drive, its holds leave the tracking to the baseline
+        mode = "baseline" if arm in ("reactive", "full+reactive") else "predictor"
         params = controller_params_from_yaml(mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u, s_z_mm=ep.s_z_mm)
         kin = ScopeKinematics(str(REPO_ROOT / robot["urdf_path"]), robot["joint_names"])
         ctl = ControllerCore(params, kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
@@ -190,7 +192,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
             human = HumanAssistant(ep, AssistantParams(seed=int(seed)), width, height, robot["scope_length"],
                                    lateral, float(params.limits.lam_max))
             operator = human
-        elif arm == "full":
+        elif arm in ("full", "full+reactive"):
             from lapcam_nodes.core.predictor import Predictor, PredictorSettings
 
             predictor = Predictor(PredictorSettings(model_path=model_path, quantize=quantize), root=root)
@@ -225,7 +227,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
                         img = _apply_deformation(img, mask, ia, T, cam)
                 rgb = lens.apply(smoke.apply(img, t), t)
                 ctl.set_image(t, width, height)
-                if arm in ("full", "reactive"):
+                if arm in ("full", "full+reactive", "reactive"):
                     det = tracker.update(rgb, t)
                     ctl.set_tool(t, det.visible, det.u if det.visible else math.nan,
                                  det.v if det.visible else math.nan, det.confidence)
@@ -247,7 +249,8 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
                 p = predictor.predict(rgb)
                 lat.append(p.latency_ms)
                 strategies.append(p.strategy_name)
-                ctl.set_direction(t, p.du, p.dv, p.dz, "predictor", ttl=0.3, strategy=p.strategy_name)
+                if arm == "full" or p.direction != (0, 0, 0):
+                    ctl.set_direction(t, p.du, p.dv, p.dz, "predictor", ttl=0.3, strategy=p.strategy_name)
             elif decide and operator is not None:
                 tk = script.task_at(t)
                 site = np.array([tk.site[0], tk.site[1], float(world.tissue.height(*tk.site))])
