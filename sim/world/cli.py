@@ -44,7 +44,7 @@ def bench(n_render: int = 20, n_step: int = 2000, cfg: WorldConfig | None = None
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="lapcam pybullet world")
+    ap = argparse.ArgumentParser(prog="python -m sim.world", description="lapcam pybullet world")
     ap.add_argument("--bench", action="store_true", help="print render/step timings")
     ap.add_argument("--snapshot", metavar="PNG", help="write the view at --time to a PNG")
     ap.add_argument("--time", type=float, default=0.0)
