@@ -409,8 +409,14 @@ def report(args, rec: dict, reps: list[dict], load: list[str], started: str) -> 
 SECTION = "=== "
 
 
+SIM_SECTION = "sim run recorded and replayed (python scripts/bench_bags.py)"
+
+
 def write_section(path: Path, key: str, text: str) -> None:
-    """Replace (or append) the section ``=== key`` of benchmarks/bags.txt, keeping the others."""
+    """Replace (or append) the section ``=== key`` of benchmarks/bags.txt, keeping the others.
+
+    Text before the first section is the sim run's report from before there were sections;
+    the sim run's section replaces it."""
     old = path.read_text() if path.exists() else ""
     parts, cur, name = [], [], None
     for line in old.splitlines(keepends=True):
@@ -422,6 +428,8 @@ def write_section(path: Path, key: str, text: str) -> None:
     body = f"{SECTION}{key}\n{text.rstrip()}\n\n"
     out, done = [], False
     for n, t in parts:
+        if n is None and key == SIM_SECTION:
+            continue
         if n == key:
             out.append(body)
             done = True
@@ -1307,8 +1315,7 @@ def main() -> int:
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    write_section(Path(args.out), SIM_SECTION, text)
     print(text)
     return 0
 
