@@ -190,8 +190,9 @@ def _picture_box(dark: np.ndarray, p: TrackerParams) -> tuple[int, int, int, int
     """(y0, y1, x0, x1) of the picture inside black bars (letterbox, pillarbox, a 5:4 picture
     in a 16:9 recording): edge rows / columns that are nearly all dark. Whole image if none."""
     h, w = dark.shape
-    cols = dark.mean(axis=0) >= p.bar_dark_share
-    rows = dark.mean(axis=1) >= p.bar_dark_share
+    # dark.mean(axis=...) with the exact integer sums from OpenCV (same values, much faster)
+    cols = cv2.reduce(dark, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / h >= p.bar_dark_share
+    rows = cv2.reduce(dark, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / w >= p.bar_dark_share
 
     def run(flags: np.ndarray) -> int:
         n = int(np.argmin(flags)) if not flags.all() else flags.size

@@ -283,9 +283,17 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     """Compute F, C and the degraded map B_t of one frame (stateless)."""
     p = params or _DEFAULT
     # resize first (uint8 resizing is about twice as fast), then work in float32
-    im = _to_working(np.ascontiguousarray(check_pixels(img, MIN_SIDE, grey_ok=True)), p).astype(np.float32)
+    im8 = _to_working(np.ascontiguousarray(check_pixels(img, MIN_SIDE, grey_ok=True)), p)
+    im = im8.astype(np.float32)
     colour = im.ndim == 3
-    if colour:
+    if colour and im8.dtype == np.uint8 and im8.shape[2] == 3:
+        # same values as the float path below, from contiguous planes (about twice as fast)
+        c8 = cv2.split(im8)
+        r8, g8, b8 = (c8[0], c8[1], c8[2]) if p.channel_order == "rgb" else (c8[2], c8[1], c8[0])
+        grey = (0.299 * r8.astype(np.float32) + 0.587 * g8.astype(np.float32)
+                + 0.114 * b8.astype(np.float32))
+        brightest = cv2.max(cv2.max(r8, g8), b8).astype(np.float32)
+    elif colour:
         r, g_, b = (im[..., 0], im[..., 1], im[..., 2]) if p.channel_order == "rgb" else (
             im[..., 2], im[..., 1], im[..., 0])
         grey = 0.299 * r + 0.587 * g_ + 0.114 * b
@@ -404,6 +412,7 @@ class ViewQualityMonitor:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         self._baseline: deque[tuple[float, float, float]] = deque()
+        self._baseline_refs: tuple | None = None   # (percentile, F_ref, C_ref) of the deque as it is
         self._last_baseline_t = -math.inf
         self._reset_windows()
         self._fog_level = CLEAR
@@ -732,14 +741,20 @@ class ViewQualityMonitor:
         p = self.p
         if a.fov_fraction >= p.min_fov_fraction and t - self._last_baseline_t >= p.baseline_sample_dt_s - 1e-9:
             self._baseline.append((t, a.focus, a.contrast))
+            self._baseline_refs = None
             self._last_baseline_t = t
         while self._baseline and self._baseline[0][0] < t - p.baseline_window_s:
             self._baseline.popleft()
+            self._baseline_refs = None
         if self._baseline:
-            fs = np.fromiter((b[1] for b in self._baseline), float)
-            cs = np.fromiter((b[2] for b in self._baseline), float)
-            f_ref = float(np.percentile(fs, p.baseline_percentile))
-            c_ref = float(np.percentile(cs, p.baseline_percentile))
+            # the percentiles change only when the (decimated) history does: most frames reuse them
+            refs = self._baseline_refs
+            if refs is None or refs[0] != p.baseline_percentile:
+                fs = np.fromiter((b[1] for b in self._baseline), float)
+                cs = np.fromiter((b[2] for b in self._baseline), float)
+                refs = self._baseline_refs = (p.baseline_percentile, float(np.percentile(fs, p.baseline_percentile)),
+                                              float(np.percentile(cs, p.baseline_percentile)))
+            f_ref, c_ref = refs[1], refs[2]
             span = t - self._baseline[0][0]
         else:
             f_ref = c_ref = float("nan")

@@ -169,6 +169,22 @@ def lowpass(x: np.ndarray, fs: float, fc: float, order: int) -> np.ndarray:
     return filtfilt(b, a, x, padlen=pad)
 
 
+def _max3(img: np.ndarray) -> np.ndarray:
+    """img.max(axis=2) of an H x W x 3 uint8 image (OpenCV: several times faster, same values)."""
+    return cv2.max(cv2.max(img[..., 0], img[..., 1]), img[..., 2])
+
+
+def _min3(img: np.ndarray) -> np.ndarray:
+    """img.min(axis=2) of an H x W x 3 uint8 image."""
+    return cv2.min(cv2.min(img[..., 0], img[..., 1]), img[..., 2])
+
+
+def _mean_u8(img: np.ndarray) -> float:
+    """float(img.mean()) of a 2-D uint8 image: the sum is an exact integer either way, and
+    sum / size is the division NumPy's mean does, so the value is bit-identical."""
+    return float(cv2.sumElems(img)[0]) / img.size
+
+
 def _fill_nan(x: np.ndarray, fill: float = 0.0) -> np.ndarray:
     x = np.asarray(x, float).copy()
     good = np.isfinite(x)
@@ -258,7 +274,7 @@ class SignalExtractor:
         """Grid masks of one frame: field of view (eroded), texture, tool."""
         p, G = self.p, self._grid
         H, W = grey.shape
-        mx = work.max(axis=2)
+        mx = _max3(work)
         fov = (cv2.blur(mx, (9, 9)) > p.fov_dark_level).astype(np.uint8)
         if not fov.all():
             k = 2 * p.border_px + 1
@@ -369,10 +385,10 @@ class SignalExtractor:
         cut = False
         s_raw = near = ref = float("nan")
         small = cv2.resize(work, (max(8, W // 4), max(8, H // 4)), interpolation=cv2.INTER_AREA)
-        smx = small.max(axis=2).astype(np.float32)
-        smn = small.min(axis=2)
+        smx = _max3(small).astype(np.float32)
+        smn = _min3(small)
         lit = smx > p.fov_dark_level
-        bright = float(grey.mean())
+        bright = _mean_u8(grey)
         if lit.any():
             sat = float(((smx - smn) / (smx + 1.0))[lit].mean())
             dch = float(cv2.erode(smn, np.ones((3, 3), np.uint8))[lit].mean())
@@ -382,7 +398,7 @@ class SignalExtractor:
         pose = self._camera_pose(t)
         par_rho, par_px = float("nan"), 0.0
         if prev is not None:
-            diff = float(cv2.absdiff(prev["grey"], grey).mean())
+            diff = _mean_u8(cv2.absdiff(prev["grey"], grey))
             cut = diff > p.cut_grey_diff
             if not cut:
                 flow = self._dis.calc(prev["grey"], grey, None)
