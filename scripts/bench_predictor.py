@@ -212,6 +212,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="node run length")
     ap.add_argument("--no-dds", action="store_true")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--min-axis-prob", type=float, action="append", default=[],
+                    help="also score each fp32 model with this abstention threshold (an axis below it: 0)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "predictor.txt")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
@@ -235,6 +237,14 @@ def main(argv=None) -> int:
             m["file_mb"] = round(Path(path).stat().st_size / 2 ** 20, 2)
             m["command"] = info["meta"].get("command", "")
             res["models"][f"{name} ({'int8' if q == 'int8' else 'fp32'})"] = m
+            if q == "none":
+                _, _, prob = predict_all(model, ev.images)
+                for th in a.min_axis_prob:
+                    dd = np.where(prob.max(-1) >= th, prob.argmax(-1), 1)
+                    g = direction_metrics(ev.direction.numpy(), dd, ev.strategy.numpy(), s, model.cfg.n_strategies)
+                    g.update({k: m[k] for k in ("latency_ms_p50", "latency_ms_p99", "parameters", "file_mb")},
+                             command="")
+                    res["models"][f"{name} (fp32, min_axis_prob {th})"] = g
     if not a.no_dds and a.model:
         shipped = dict(s.split("=", 1) for s in a.model)[a.shipped or a.model[0].split("=", 1)[0]]
         sample = frames[:: max(1, len(frames) // 300)]

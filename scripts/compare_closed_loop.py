@@ -71,14 +71,14 @@ def report(runs: list[dict], summary: dict, args) -> str:
     L = [f"# Closed loop on held-out simulated procedures: seeds {args.seeds}, {args.duration:.0f} s each, "
          f"{args.width}x{args.height} at 15 fps, control 100 Hz",
          f"# written by scripts/compare_closed_loop.py on {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC; "
-         f"model {args.model} (quantize {args.quantize})",
+         f"model {args.model} (quantize {args.quantize}, min_axis_prob {args.min_axis_prob})",
          f"# tasks {', '.join(TASKS)} (cut at the duration); paper margins vs human: e_cen -35.26 %, S -62.33 %", "",
-         f"  {'metric':<26s}" + "".join(f"{a:>14s}" for a in arms)
-         + "".join(f"   {f_arm + ' vs human, vs reactive':>19s}" for f_arm in ("full", "full+reactive") if f_arm in arms)]
+         f"  {'metric':<26s}" + "".join(f"{a:>18s}" for a in arms)
+         + "".join(f"   {f_arm + ' vs hum/react':>19s}" for f_arm in arms if f_arm.startswith("full"))]
     for k, name, f in KEYS:
-        row = f"  {name:<26s}" + "".join(f"{f.format(summary[a][k]):>14s}" for a in arms)
-        if k != "targets_reached" and "full" in summary:
-            for f_arm in [x for x in ("full", "full+reactive") if x in summary]:
+        row = f"  {name:<26s}" + "".join(f"{f.format(summary[a][k]):>18s}" for a in arms)
+        if k != "targets_reached":
+            for f_arm in [x for x in summary if x.startswith("full")]:
                 row += f"   {rel(summary[f_arm][k], summary.get('human', {}).get(k, math.nan)):>9s}" \
                        f" {rel(summary[f_arm][k], summary.get('reactive', {}).get(k, math.nan)):>9s}"
         L.append(row)
@@ -100,7 +100,7 @@ def figure(runs: list[dict], path: Path) -> None:
     seeds = sorted({r["seed"] for r in runs})
     fig, ax = plt.subplots(2, len(seeds), figsize=(6.5 * len(seeds), 6), squeeze=False)
     for j, s in enumerate(seeds):
-        for r in (r for r in runs if r["seed"] == s):
+        for r in (r for r in runs if r["seed"] == s and "trace" in r):
             tr = r["trace"]
             ax[0, j].plot(tr["t"], tr["err"], lw=0.8, label=r["arm"])
             ax[1, j].plot(tr["t"], 1e3 * np.asarray(tr["z"]), lw=0.8, label=r["arm"])
@@ -120,6 +120,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default="lapcam_nodes/models/direction_cnn.pt")
     ap.add_argument("--quantize", default="none")
+    ap.add_argument("--min-axis-prob", type=float, default=None, help="default: the node's (config/predictor.yaml)")
+    ap.add_argument("--arms", default=",".join(ARMS), help="NAME[@min_axis_prob],...")
+    ap.add_argument("--merge", type=Path, action="append", default=[],
+                    help="add the runs of an earlier .json of this script to the table (same scenarios)")
     ap.add_argument("--seeds", default="100,101")
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--width", type=int, default=320)
@@ -130,28 +134,31 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "predictor" / "closed_loop.png")
     a = ap.parse_args(argv)
     seeds = [int(s) for s in a.seeds.split(",")]
-    arms = list(ARMS) + (["expert"] if a.expert else [])
+    arms = a.arms.split(",") + (["expert"] if a.expert else [])
     jobs = [(s, arm) for s in seeds for arm in arms]
     if a.workers > 1:
         with ProcessPoolExecutor(a.workers) as pool:
             runs = list(pool.map(_job, [(s, arm, a) for s, arm in jobs]))
     else:
         runs = [_job((s, arm, a)) for s, arm in jobs]
+    for prev in a.merge:
+        old = json.loads(prev.read_text())["runs"]
+        runs = old + runs
+        arms = [x for x in dict.fromkeys(r["arm"] for r in old) if x not in arms] + arms
     summary = summarise(runs, arms)
     text = report(runs, summary, a)
     print(text)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(text)
-    a.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "runs": [{k: v for k, v in r.items()
-                                                                                  if k != "trace"} for r in runs]},
-                                                     indent=1))
+    a.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "runs": runs}, indent=1))
     figure(runs, a.figure)
     return 0
 
 
 def _job(x) -> dict:
     s, arm, a = x
-    r = run_arm(s, arm, a.duration, a.model, a.width, a.height, quantize=a.quantize, root=ROOT)
+    r = run_arm(s, arm, a.duration, a.model, a.width, a.height, quantize=a.quantize, root=ROOT,
+                min_axis_prob=a.min_axis_prob)
     print(f"seed {s} {arm}: e_cen {r['e_cen_px']:.1f} px, S {r['S_px']:.3f}, in view {r['tip_in_view']:.3f} "
           f"({r['wall_s']} s)", flush=True)
     return r

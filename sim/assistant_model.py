@@ -129,7 +129,8 @@ class HumanAssistant:
 
 # =========================================================================== comparison loop
 def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 320, height: int = 240,
-            fps: float = 15.0, control_hz: float = 100.0, quantize: str = "none", root: str | Path = ".") -> dict:
+            fps: float = 15.0, control_hz: float = 100.0, quantize: str = "none", root: str | Path = ".",
+            min_axis_prob: float | None = None) -> dict:
     """One arm ("full" | "full+reactive" | "reactive" | "human" | "expert") on the scenario of a held-out seed: the
     procedure generator's script and effects, the product's ControllerCore; returns the metrics
     (offline/metrics.py) and a short trace for the figure. Ground truth is read for the human /
@@ -150,6 +151,10 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
 
     import torch
     torch.set_num_threads(1)
+    name = arm
+    if "@" in arm:                      # "full@0.8": the predictor arm with min_axis_prob 0.8
+        arm, th = arm.split("@", 1)
+        min_axis_prob = float(th)
     cfg = ProcedureConfig(duration=duration, width=width, height=height, fps=fps, tasks=TASKS, write_images=False)
     robot = yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())["/**"]["ros__parameters"]
     cam = CameraModel.from_params(yaml.safe_load((REPO_ROOT / "config" / "camera.yaml").read_text())) \
@@ -195,7 +200,10 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         elif arm in ("full", "full+reactive"):
             from lapcam_nodes.core.predictor import Predictor, PredictorSettings
 
-            predictor = Predictor(PredictorSettings(model_path=model_path, quantize=quantize), root=root)
+            ps = PredictorSettings(model_path=model_path, quantize=quantize)
+            if min_axis_prob is not None:
+                ps.min_axis_prob = float(min_axis_prob)
+            predictor = Predictor(ps, root=root)
             if predictor.error:
                 raise RuntimeError(predictor.error)
         names = list(robot["joint_names"])
@@ -278,7 +286,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         world.close()
     res = {k: np.asarray(v) for k, v in rec.items()}
     m = metrics(res, grays, cam, width, robot["scope_length"])
-    m.update(seed=seed, arm=arm, wall_s=round(time.perf_counter() - wall0, 1), frames=len(grays))
+    m.update(seed=seed, arm=name, min_axis_prob=min_axis_prob, wall_s=round(time.perf_counter() - wall0, 1), frames=len(grays))
     if lat:
         m["predictor_latency_ms_p50"] = float(np.percentile(lat, 50))
         m["predictor_latency_ms_p99"] = float(np.percentile(lat, 99))
