@@ -162,7 +162,7 @@ def test_layout_matches_rosbag2(written):
     with (bag / "demo_0.mcap").open("rb") as f:
         r = make_reader(f, validate_crcs=True)
         hdr = r.get_header()
-        assert hdr.profile == "ros2" and hdr.library.startswith("lapcam-offline-bag")
+        assert hdr.profile == "ros2" and hdr.library.startswith("lapcam-bag/")
         summ = r.get_summary()
         assert {s.name for s in summ.schemas.values()} == {t for _, t, _, _ in msgs}
         assert all(s.encoding == "ros2msg" for s in summ.schemas.values())

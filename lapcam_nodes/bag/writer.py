@@ -46,7 +46,7 @@ __all__ = [
 
 METADATA_VERSION = 9  # rosbag2 Jazzy
 DEFAULT_CHUNK_SIZE = 1024 * 1024
-LIBRARY = f"lapcam-offline-bag/0.1 ({LIBRARY_IDENTIFIER})"
+LIBRARY = f"lapcam-bag/0.2 ({LIBRARY_IDENTIFIER})"
 PROVISIONAL_KEY = "lapcam.provisional"
 # rclpy's serialize_message over-reports by 0 or 8 bytes (seen: JointState 8, String 0);
 # anything longer than this is left alone rather than risk cutting real data.
