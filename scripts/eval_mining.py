@@ -55,6 +55,9 @@ ATTEMPTS = {
     "defaults, embed_mix 0.25": {"wsbgc": {"embed_mix": 0.25}},
     "defaults, 3 NMF restarts": {"wsbgc": {"nmf_restarts": 3}},
     "defaults, context pad 0 s": {"graph": {"context_pad_s": 0.0}},
+    "defaults, state 0.1": {"graph": {"group_weights": {**_STATE03, **{g: 0.1 for g in ("kin", "bio", "nav", "vis", "time")}}}},
+    "defaults, act 5": {"graph": {"group_weights": {**_STATE03, "act": 5.0}}},
+    "defaults, type weight 4": {"graph": {"type_weight": 4.0}},
 }
 
 
@@ -71,14 +74,14 @@ def attempts_text(rows: list) -> str:
 def table_text(res: dict) -> str:
     lines = []
     cols = ("in_sample_tune", "in_sample_heldout", "out_of_sample_heldout")
-    lines.append(f"{'method':<40} " + " ".join(f"{c:>28}" for c in cols))
-    lines.append(f"{'':<40} " + " ".join(f"{'purity  NMI   Var  #cl':>28}" for _ in cols))
+    lines.append(f"{'method':<62} " + " ".join(f"{c:>28}" for c in cols))
+    lines.append(f"{'':<62} " + " ".join(f"{'purity  NMI   Var  #cl':>28}" for _ in cols))
     for name, r in res["table"].items():
         cells = []
         for c in cols:
             s = r.get(c)
             cells.append(f"{s['purity']:.3f} {s['nmi']:.3f} {s['var_intra']:.3f} {s['clusters']:>3}" if s else "-")
-        lines.append(f"{name:<40} " + " ".join(f"{x:>28}" for x in cells))
+        lines.append(f"{name:<62} " + " ".join(f"{x:>28}" for x in cells))
     if res.get("seed_spread"):
         sp_ = res["seed_spread"]
         for c in ("in_sample_tune", "out_of_sample_heldout"):

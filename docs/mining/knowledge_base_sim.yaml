@@ -3,26 +3,38 @@ n_clusters: 12
 strategies:
 - id: 0
   cluster: C1
-  size: 9
+  size: 10
   name: visibility_mild_retreat
   base_name: visibility_mild_retreat
   dominant_type: visibility
   type_share:
-    visibility: 1.0
+    visibility: 0.9
+    interaction: 0.1
   direction:
   - 0
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.889
-    -1,0,-1: 0.111
+    0,0,-1: 0.8
+    -1,0,0: 0.1
+    -1,0,-1: 0.1
   action_median:
-    delta_u_px: 1.22
-    delta_v_px: -0.05
-    delta_z: 0.01204
-    lateral_px: 3.59
-  duration_median_s: 4.14
+    delta_u_px: 1.51
+    delta_v_px: 0.74
+    delta_z: 0.0109
+    lateral_px: 4.2
+  duration_median_s: 4.07
   prototype:
+    speed_mean: 0.5417
+    speed_peak: 0.3882
+    speed_var: 0.3441
+    acc_mean: 0.1281
+    acc_peak: 0.0357
+    tip_visible_frac: 0.0045
+    sdef_mean: 0.2112
+    sdef_peak: 0.4035
+    sdef_var: 0.3002
+    sdef_energy: 0.1141
     f_q10: 0.297
     f_q50: 0.2593
     f_q90: -0.1508
@@ -33,99 +45,48 @@ strategies:
     scont_q50: 0.1098
     scont_q90: -0.0191
     scont_max: -0.0277
-    duration: 0.3536
-    delta_u: 0.0208
-    delta_v: 0.0142
-    delta_z: 0.1208
+    duration: 0.3258
+    delta_u: 0.0215
+    delta_v: 0.0101
+    delta_z: 0.1127
 - id: 1
   cluster: C2
-  size: 11
-  name: vertical_tracking
-  base_name: vertical_tracking
-  dominant_type: interaction
-  type_share:
-    interaction: 0.636
-    depth: 0.364
-  direction:
-  - 0
-  - -1
-  - 0
-  direction_share:
-    0,-1,0: 0.364
-    0,0,0: 0.273
-    -1,-1,-1: 0.182
-    0,-1,-1: 0.091
-    0,0,-1: 0.091
-  action_median:
-    delta_u_px: 0.06
-    delta_v_px: 37.62
-    delta_z: 0.0004
-    lateral_px: 37.64
-  duration_median_s: 1.73
-  prototype:
-    speed_mean: 0.095
-    speed_peak: -0.0294
-    speed_var: 0.0122
-    acc_mean: -0.0061
-    acc_peak: -0.0885
-    tip_visible_frac: 0.0
-    sdef_mean: -0.2622
-    sdef_peak: -0.0953
-    sdef_var: -0.0169
-    sdef_energy: -0.1487
-    depth_dir: 0.0365
-    depth_abs_dlogz: -0.161
-    depth_rate_mean: 0.0352
-    duration: 0.0475
-    delta_u: -0.0038
-    delta_v: 0.7492
-    delta_z: 0.0011
-- id: 2
-  cluster: C3
-  size: 28
-  name: depth_approach
-  base_name: depth_approach
+  size: 8
+  name: depth_withdrawal
+  base_name: depth_withdrawal
   dominant_type: depth
   type_share:
-    depth: 0.964
-    interaction: 0.036
+    depth: 1.0
   direction:
   - 0
   - 0
-  - 1
+  - -1
   direction_share:
-    0,0,1: 0.679
-    -1,0,1: 0.107
-    -1,1,1: 0.071
-    -1,-1,1: 0.071
-    0,-1,1: 0.036
+    0,0,-1: 0.875
+    -1,0,-1: 0.125
   action_median:
-    delta_u_px: 6.65
-    delta_v_px: 1.38
-    delta_z: -0.02236
-    lateral_px: 9.06
-  duration_median_s: 2.235
+    delta_u_px: 0.08
+    delta_v_px: -1.5
+    delta_z: 0.015
+    lateral_px: 5.37
+  duration_median_s: 1.27
   prototype:
-    speed_mean: -0.0543
-    speed_peak: -0.0012
-    speed_var: -0.0025
-    acc_mean: -0.0423
-    acc_peak: -0.0314
-    tip_visible_frac: 0.0
-    sdef_mean: -0.0785
-    sdef_peak: -0.187
-    sdef_var: -0.1356
-    sdef_energy: 0.0274
-    depth_dir: -0.7703
-    depth_abs_dlogz: 0.0579
-    depth_rate_mean: -0.3082
-    duration: 0.0671
-    delta_u: 0.0745
-    delta_v: 0.0104
-    delta_z: -0.2586
-- id: 3
-  cluster: C4
-  size: 18
+    speed_mean: -0.0533
+    speed_peak: -0.0047
+    speed_var: 0.0132
+    acc_mean: 0.0592
+    acc_peak: 0.1482
+    tip_visible_frac: -0.4513
+    depth_dir: 0.0315
+    depth_abs_dlogz: -0.0255
+    depth_rate_mean: 0.1704
+    duration: -0.0516
+    delta_u: 0.0059
+    delta_v: 0.0115
+    delta_z: 0.2049
+- id: 2
+  cluster: C3
+  size: 9
   name: stable_hold
   base_name: stable_hold
   dominant_type: interaction
@@ -136,193 +97,294 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 0.889
-    0,0,1: 0.111
+    0,-1,0: 0.444
+    0,0,0: 0.444
+    1,0,0: 0.111
   action_median:
-    delta_u_px: 0.06
-    delta_v_px: 0.09
-    delta_z: 4.0e-05
-    lateral_px: 0.38
-  duration_median_s: 1.3
+    delta_u_px: -1.82
+    delta_v_px: 11.46
+    delta_z: -0.00019
+    lateral_px: 23.89
+  duration_median_s: 2.07
   prototype:
-    speed_mean: -0.4968
-    speed_peak: -0.4141
-    speed_var: -0.0785
-    acc_mean: -0.1796
-    acc_peak: -0.2203
-    tip_visible_frac: 0.0198
-    sdef_mean: -0.2716
-    sdef_peak: -0.1645
-    sdef_var: -0.0833
-    sdef_energy: -0.3946
-    duration: -0.231
-    delta_u: -0.011
-    delta_v: -0.0561
-    delta_z: -0.0083
-- id: 4
-  cluster: C5
-  size: 9
-  name: vertical_tracking#2
-  base_name: vertical_tracking
-  dominant_type: interaction
-  type_share:
-    interaction: 0.778
-    depth: 0.222
-  direction:
-  - 0
-  - 1
-  - 0
-  direction_share:
-    0,1,0: 0.444
-    0,1,1: 0.222
-    0,0,-1: 0.111
-    1,1,1: 0.111
-    0,0,1: 0.111
-  action_median:
-    delta_u_px: 0.9
-    delta_v_px: -33.41
-    delta_z: -0.00184
-    lateral_px: 33.43
-  duration_median_s: 1.47
-  prototype:
-    speed_mean: 0.2575
-    speed_peak: 0.0614
-    speed_var: 0.0182
-    acc_mean: 0.0344
-    acc_peak: -0.007
-    tip_visible_frac: 0.0
-    sdef_mean: 0.0293
-    sdef_peak: 0.2351
-    sdef_var: 0.0818
-    sdef_energy: -0.1019
-    depth_dir: -0.4156
-    depth_abs_dlogz: 0.0559
-    depth_rate_mean: -0.1442
-    duration: -0.0453
-    delta_u: -0.011
-    delta_v: -0.4519
-    delta_z: -0.0376
-- id: 5
-  cluster: C6
-  size: 21
-  name: stable_hold#2
-  base_name: stable_hold
+    speed_mean: 0.0924
+    speed_peak: -0.0404
+    speed_var: 0.0041
+    acc_mean: 0.1343
+    acc_peak: 0.1778
+    tip_visible_frac: 0.0101
+    sdef_mean: -0.1156
+    sdef_peak: -0.0848
+    sdef_var: -0.0172
+    sdef_energy: 0.1533
+    duration: 0.1963
+    delta_u: -0.0392
+    delta_v: 0.4982
+    delta_z: -0.0162
+- id: 3
+  cluster: C4
+  size: 8
+  name: depth_approach
+  base_name: depth_approach
   dominant_type: interaction
   type_share:
     interaction: 1.0
   direction:
   - 0
   - 0
+  - 1
+  direction_share:
+    0,0,1: 0.75
+    0,0,0: 0.125
+    -1,0,1: 0.125
+  action_median:
+    delta_u_px: 1.7
+    delta_v_px: 0.45
+    delta_z: -0.0115
+    lateral_px: 3.97
+  duration_median_s: 1.765
+  prototype:
+    speed_mean: 0.0009
+    speed_peak: -0.1765
+    speed_var: -0.094
+    acc_mean: 0.0823
+    acc_peak: 0.0297
+    tip_visible_frac: 0.0
+    sdef_mean: -0.1713
+    sdef_peak: -0.003
+    sdef_var: 0.0083
+    sdef_energy: -0.1134
+    duration: -0.0102
+    delta_u: -0.0025
+    delta_v: -0.0026
+    delta_z: -0.1831
+- id: 4
+  cluster: C5
+  size: 27
+  name: stable_hold#2
+  base_name: stable_hold
+  dominant_type: interaction
+  type_share:
+    interaction: 0.926
+    depth: 0.074
+  direction:
+  - 0
+  - 0
   - 0
   direction_share:
-    0,0,0: 0.619
-    0,0,1: 0.19
-    -1,0,1: 0.048
-    1,0,1: 0.048
-    -1,0,-1: 0.048
+    0,0,0: 0.815
+    -1,1,1: 0.074
+    0,1,0: 0.074
+    0,1,1: 0.037
   action_median:
-    delta_u_px: 0.81
-    delta_v_px: 0.28
-    delta_z: -0.00064
-    lateral_px: 1.71
-  duration_median_s: 2.0
+    delta_u_px: 0.02
+    delta_v_px: -0.07
+    delta_z: 0.00013
+    lateral_px: 0.42
+  duration_median_s: 1.47
   prototype:
-    speed_mean: 0.2081
+    speed_mean: 0.1993
     speed_peak: 0.117
-    speed_var: 0.0538
-    acc_mean: 0.6531
-    acc_peak: 0.4238
-    tip_visible_frac: 0.0034
-    sdef_mean: 0.0077
-    sdef_peak: -0.0484
-    sdef_var: -0.0274
-    sdef_energy: 0.0255
-    duration: 0.0458
-    delta_u: -0.0007
-    delta_v: 0.0
-    delta_z: -0.0245
-- id: 6
-  cluster: C7
-  size: 5
-  name: local_workspace_shift
-  base_name: local_workspace_shift
+    speed_var: 0.0182
+    acc_mean: 0.0964
+    acc_peak: 0.057
+    tip_visible_frac: 0.0048
+    sdef_mean: 0.418
+    sdef_peak: 0.4213
+    sdef_var: 0.2164
+    sdef_energy: 0.1929
+    depth_dir: -0.3858
+    depth_abs_dlogz: 0.3471
+    depth_rate_mean: -0.2743
+    duration: -0.0018
+    delta_u: -0.0011
+    delta_v: -0.0229
+    delta_z: -0.0025
+- id: 5
+  cluster: C6
+  size: 23
+  name: depth_approach#2
+  base_name: depth_approach
   dominant_type: depth
   type_share:
     depth: 1.0
   direction:
+  - 0
+  - 0
   - 1
-  - -1
-  - -1
   direction_share:
-    1,-1,-1: 0.4
-    0,-1,-1: 0.2
-    1,0,-1: 0.2
-    0,0,-1: 0.2
+    0,0,1: 0.739
+    -1,0,1: 0.13
+    -1,-1,1: 0.087
+    0,-1,1: 0.043
   action_median:
-    delta_u_px: -16.45
-    delta_v_px: 21.4
-    delta_z: 0.04919
-    lateral_px: 21.7
-  duration_median_s: 3.26
+    delta_u_px: 6.82
+    delta_v_px: 2.79
+    delta_z: -0.02008
+    lateral_px: 7.97
+  duration_median_s: 2.0
   prototype:
-    speed_mean: -0.2887
-    speed_peak: -0.1742
-    speed_var: -0.0256
-    acc_mean: -0.1283
-    acc_peak: -0.1276
+    speed_mean: -0.0823
+    speed_peak: -0.0021
+    speed_var: -0.0045
+    acc_mean: -0.0593
+    acc_peak: -0.0324
     tip_visible_frac: 0.0
-    depth_dir: 0.0236
-    depth_abs_dlogz: 0.3604
-    depth_rate_mean: 0.1599
-    duration: 0.2989
-    delta_u: -0.1343
-    delta_v: 0.2537
-    delta_z: 0.5632
-- id: 7
-  cluster: C8
+    depth_dir: -0.7885
+    depth_abs_dlogz: 0.0331
+    depth_rate_mean: -0.3109
+    duration: 0.0091
+    delta_u: 0.0687
+    delta_v: 0.0383
+    delta_z: -0.257
+- id: 6
+  cluster: C7
   size: 14
-  name: depth_withdrawal
-  base_name: depth_withdrawal
+  name: global_workspace_transition
+  base_name: global_workspace_transition
   dominant_type: depth
   type_share:
-    depth: 0.857
-    interaction: 0.143
+    depth: 0.643
+    interaction: 0.286
+    contamination: 0.071
   direction:
   - 0
+  - 1
+  - -1
+  direction_share:
+    0,1,-1: 0.286
+    0,0,-1: 0.214
+    1,1,-1: 0.214
+    0,1,0: 0.143
+    1,0,0: 0.071
+  action_median:
+    delta_u_px: -7.03
+    delta_v_px: -16.47
+    delta_z: 0.02186
+    lateral_px: 29.72
+  duration_median_s: 1.935
+  prototype:
+    speed_mean: 0.099
+    speed_peak: 0.166
+    speed_var: 0.0301
+    acc_mean: -0.0358
+    acc_peak: -0.0378
+    tip_visible_frac: -0.0119
+    sdef_mean: 0.0615
+    sdef_peak: 0.1689
+    sdef_var: 0.1601
+    sdef_energy: -0.0214
+    depth_dir: 0.0188
+    depth_abs_dlogz: 0.0749
+    depth_rate_mean: 0.1829
+    f_q10: -0.1737
+    f_q50: -0.1895
+    f_q90: 0.3155
+    c_q10: -0.2999
+    c_q50: -0.2844
+    c_q90: 0.3413
+    v_min: -0.2157
+    scont_q50: 0.1055
+    scont_q90: 0.1454
+    scont_max: 0.1389
+    duration: -0.0155
+    delta_u: -0.1103
+    delta_v: -0.2966
+    delta_z: 0.2919
+- id: 7
+  cluster: C8
+  size: 11
+  name: local_workspace_shift
+  base_name: local_workspace_shift
+  dominant_type: depth
+  type_share:
+    depth: 0.727
+    contamination: 0.273
+  direction:
+  - 1
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.571
-    0,1,-1: 0.214
-    1,1,-1: 0.143
-    1,0,-1: 0.071
+    1,-1,-1: 0.364
+    0,0,-1: 0.364
+    1,0,-1: 0.182
+    0,-1,-1: 0.091
   action_median:
-    delta_u_px: -7.03
-    delta_v_px: -5.89
-    delta_z: 0.02842
-    lateral_px: 11.54
-  duration_median_s: 2.3
+    delta_u_px: -16.45
+    delta_v_px: 12.29
+    delta_z: 0.04919
+    lateral_px: 20.54
+  duration_median_s: 3.6
   prototype:
-    speed_mean: -0.005
-    speed_peak: 0.133
-    speed_var: 0.0244
-    acc_mean: -0.0671
-    acc_peak: -0.0522
-    tip_visible_frac: -0.0359
-    sdef_mean: 0.1028
-    sdef_peak: 0.0274
-    sdef_var: -0.0073
-    sdef_energy: 0.057
-    depth_dir: 0.0365
-    depth_abs_dlogz: 0.1669
-    depth_rate_mean: 0.2376
-    duration: 0.062
-    delta_u: -0.1149
-    delta_v: -0.1886
-    delta_z: 0.449
+    speed_mean: -0.0294
+    speed_peak: 0.0933
+    speed_var: 0.0241
+    acc_mean: -0.0708
+    acc_peak: -0.0352
+    tip_visible_frac: -0.0143
+    depth_dir: 0.0361
+    depth_abs_dlogz: 0.225
+    depth_rate_mean: 0.175
+    f_q10: -0.0908
+    f_q50: -0.0918
+    f_q90: 0.2056
+    c_q10: -0.2113
+    c_q50: -0.1918
+    c_q90: 0.2042
+    v_min: -0.1405
+    scont_q50: -0.0327
+    scont_q90: 0.2076
+    scont_max: 0.2067
+    duration: 0.2849
+    delta_u: -0.1343
+    delta_v: 0.2463
+    delta_z: 0.2814
 - id: 8
   cluster: C9
-  size: 21
+  size: 15
+  name: local_workspace_shift#2
+  base_name: local_workspace_shift
+  dominant_type: depth
+  type_share:
+    depth: 0.8
+    interaction: 0.2
+  direction:
+  - -1
+  - 0
+  - -1
+  direction_share:
+    -1,0,-1: 0.4
+    0,0,-1: 0.267
+    -1,-1,-1: 0.133
+    -1,0,0: 0.067
+    0,-1,-1: 0.067
+  action_median:
+    delta_u_px: 20.1
+    delta_v_px: 1.82
+    delta_z: 0.00802
+    lateral_px: 20.41
+  duration_median_s: 1.0
+  prototype:
+    speed_mean: 0.3065
+    speed_peak: 0.0478
+    speed_var: 0.0031
+    acc_mean: -0.0317
+    acc_peak: -0.0885
+    tip_visible_frac: 0.0
+    sdef_mean: -0.0249
+    sdef_peak: -0.0484
+    sdef_var: 0.0035
+    sdef_energy: -0.005
+    depth_dir: 0.0393
+    depth_abs_dlogz: -0.1647
+    depth_rate_mean: 0.1415
+    duration: -0.1509
+    delta_u: 0.3156
+    delta_v: 0.0772
+    delta_z: 0.1393
+- id: 9
+  cluster: C10
+  size: 14
   name: stable_hold#3
   base_name: stable_hold
   dominant_type: interaction
@@ -333,161 +395,108 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 0.952
-    0,0,1: 0.048
+    0,0,0: 0.5
+    0,0,-1: 0.214
+    0,0,1: 0.214
+    -1,0,1: 0.071
   action_median:
-    delta_u_px: 0.01
-    delta_v_px: -0.02
-    delta_z: 0.0003
-    lateral_px: 0.37
-  duration_median_s: 1.74
+    delta_u_px: 1.28
+    delta_v_px: 0.49
+    delta_z: -0.00108
+    lateral_px: 2.15
+  duration_median_s: 1.8
   prototype:
-    speed_mean: -0.0316
-    speed_peak: -0.0103
-    speed_var: 0.0041
-    acc_mean: 0.0605
-    acc_peak: 0.0477
+    speed_mean: 0.0637
+    speed_peak: 0.0285
+    speed_var: 0.0147
+    acc_mean: 0.691
+    acc_peak: 0.3938
     tip_visible_frac: 0.0
-    sdef_mean: 0.4775
-    sdef_peak: 0.4694
-    sdef_var: 0.457
-    sdef_energy: 0.3272
-    duration: -0.0012
-    delta_u: -0.0026
-    delta_v: -0.0052
-    delta_z: 0.0001
-- id: 9
-  cluster: C10
-  size: 13
-  name: depth_withdrawal#2
-  base_name: depth_withdrawal
-  dominant_type: depth
-  type_share:
-    depth: 0.692
-    contamination: 0.308
-  direction:
-  - 0
-  - 0
-  - -1
-  direction_share:
-    0,0,-1: 0.615
-    1,-1,-1: 0.154
-    0,1,-1: 0.077
-    1,0,-1: 0.077
-    1,1,-1: 0.077
-  action_median:
-    delta_u_px: -4.51
-    delta_v_px: 1.43
-    delta_z: 0.01431
-    lateral_px: 9.72
-  duration_median_s: 1.2
-  prototype:
-    speed_mean: -0.1163
-    speed_peak: -0.0403
-    speed_var: -0.0008
-    acc_mean: 0.0698
-    acc_peak: 0.1479
-    tip_visible_frac: -0.0157
-    depth_dir: 0.0175
-    depth_abs_dlogz: -0.0452
-    depth_rate_mean: 0.1126
-    f_q10: -0.1128
-    f_q50: -0.1128
-    f_q90: 0.2233
-    c_q10: -0.2156
-    c_q50: -0.1994
-    c_q90: 0.2333
-    v_min: -0.1571
-    scont_q50: -0.0298
-    scont_q90: 0.1765
-    scont_max: 0.1728
-    duration: -0.038
-    delta_u: -0.0441
-    delta_v: -0.0013
-    delta_z: 0.1451
+    sdef_mean: -0.0038
+    sdef_peak: -0.0789
+    sdef_var: -0.027
+    sdef_energy: -0.0018
+    duration: 0.0754
+    delta_u: 0.0101
+    delta_v: 0.0258
+    delta_z: -0.0324
 - id: 10
   cluster: C11
-  size: 11
-  name: global_workspace_transition
-  base_name: global_workspace_transition
-  dominant_type: depth
-  type_share:
-    depth: 0.636
-    interaction: 0.364
-  direction:
-  - -1
-  - 0
-  - -1
-  direction_share:
-    -1,0,-1: 0.545
-    -1,0,0: 0.182
-    0,0,-1: 0.091
-    -1,0,1: 0.091
-    -1,1,-1: 0.091
-  action_median:
-    delta_u_px: 31.31
-    delta_v_px: 1.86
-    delta_z: 0.0071
-    lateral_px: 31.33
-  duration_median_s: 1.0
-  prototype:
-    speed_mean: 0.421
-    speed_peak: 0.1577
-    speed_var: 0.0307
-    acc_mean: 0.0749
-    acc_peak: 0.0186
-    tip_visible_frac: 0.0
-    sdef_mean: 0.2065
-    sdef_peak: 0.1474
-    sdef_var: 0.1474
-    sdef_energy: -0.0039
-    depth_dir: 0.0311
-    depth_abs_dlogz: -0.1074
-    depth_rate_mean: 0.1979
-    duration: -0.177
-    delta_u: 0.5201
-    delta_v: 0.0772
-    delta_z: 0.1409
-- id: 11
-  cluster: C12
-  size: 9
-  name: local_workspace_shift#2
+  size: 12
+  name: local_workspace_shift#3
   base_name: local_workspace_shift
   dominant_type: depth
   type_share:
-    depth: 0.667
-    interaction: 0.333
+    depth: 0.833
+    interaction: 0.167
   direction:
   - 1
   - 0
   - 1
   direction_share:
-    1,0,1: 0.778
-    1,0,0: 0.222
+    1,0,1: 0.75
+    1,1,1: 0.083
+    0,0,1: 0.083
+    0,1,1: 0.083
   action_median:
-    delta_u_px: -51.83
-    delta_v_px: -1.42
-    delta_z: -0.01108
-    lateral_px: 52.5
-  duration_median_s: 1.14
+    delta_u_px: -38.89
+    delta_v_px: -3.0
+    delta_z: -0.01775
+    lateral_px: 46.28
+  duration_median_s: 1.83
   prototype:
-    speed_mean: 0.2728
-    speed_peak: 0.0683
-    speed_var: -0.0036
-    acc_mean: -0.0045
-    acc_peak: -0.0451
-    tip_visible_frac: 0.0
-    sdef_mean: -0.283
-    sdef_peak: -0.1875
-    sdef_var: -0.0761
-    sdef_energy: -0.2824
-    depth_dir: -0.598
-    depth_abs_dlogz: -0.0095
-    depth_rate_mean: -0.2527
-    duration: -0.0903
-    delta_u: -0.4969
-    delta_v: -0.0434
-    delta_z: -0.1317
+    speed_mean: 0.2135
+    speed_peak: 0.0828
+    speed_var: -0.0051
+    acc_mean: -0.0311
+    acc_peak: 0.0045
+    tip_visible_frac: -0.0032
+    sdef_mean: 0.0108
+    sdef_peak: 0.0218
+    sdef_var: 0.0374
+    sdef_energy: 0.2516
+    depth_dir: -0.5491
+    depth_abs_dlogz: 0.0188
+    depth_rate_mean: -0.214
+    duration: -0.0139
+    delta_u: -0.2802
+    delta_v: -0.0616
+    delta_z: -0.1556
+- id: 11
+  cluster: C12
+  size: 18
+  name: stable_hold#4
+  base_name: stable_hold
+  dominant_type: interaction
+  type_share:
+    interaction: 1.0
+  direction:
+  - 0
+  - 0
+  - 0
+  direction_share:
+    0,0,0: 1.0
+  action_median:
+    delta_u_px: 0.05
+    delta_v_px: 0.09
+    delta_z: 0.00033
+    lateral_px: 0.34
+  duration_median_s: 1.365
+  prototype:
+    speed_mean: -0.4864
+    speed_peak: -0.4045
+    speed_var: -0.0785
+    acc_mean: -0.1711
+    acc_peak: -0.1888
+    tip_visible_frac: 0.0141
+    sdef_mean: -0.163
+    sdef_peak: -0.1645
+    sdef_var: -0.0681
+    sdef_energy: -0.3545
+    duration: -0.2125
+    delta_u: -0.0023
+    delta_v: -0.05
+    delta_z: 0.0091
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -495,7 +504,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: ef1ade11ff4e4a6951c0ef517d7e3bf4d7fca448+dirty
+  code_version: a0f96e36d8aace03975ed6d4faec154ddd2f6f26+dirty
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -511,14 +520,16 @@ provenance:
       min_shared_dims: 3
       eps: 1.0e-09
       group_weights:
-        kin: 1.0
-        bio: 1.0
-        nav: 1.0
-        vis: 1.0
-        time: 1.0
-        act: 10.0
+        kin: 0.3
+        bio: 0.3
+        nav: 0.3
+        vis: 0.3
+        time: 0.3
+        act: 3.0
       type_weight: 2.0
-      action_encoding: normalised
+      action_encoding: soft_direction
+      context_weight: 2.0
+      context_pad_s: 1.0
     wsbgc:
       n_clusters: 12
       mu: 0.5
@@ -530,6 +541,8 @@ provenance:
       gaae_layers: 1
       gaae_epochs: 100
       gaae_lr: 0.01
+      gaae_max_degree: 10
+      gaae_tol: 0.0
       neg_ratio: 1.0
       embed_knn: 20
       embed_mix: 0.5
@@ -537,7 +550,7 @@ provenance:
       w_agree: 1.0
       w_zero: 1.0
       nmf_iters: 300
-      nmf_tol: 1.0e-05
+      nmf_tol: 0.0001
       nmf_restarts: 1
       temporal_weight: 0.0
       use_self_expression: true
@@ -563,4 +576,4 @@ provenance:
       - 0
       - 0
   events: 169
-  kb_hash: a5ddf15c7c523044
+  kb_hash: a23dc7cdbb04a0e7

@@ -106,7 +106,8 @@ def commanded_directions(tb: EventTable, dirs: Sequence[str | Path]) -> list[tup
 
 
 def label_bounds(tb: EventTable, labels: Sequence[str], directions: np.ndarray, commanded: Sequence[tuple],
-                 context: np.ndarray, x_norm: np.ndarray) -> dict[str, dict[str, Any]]:
+                 context: np.ndarray, x_norm: np.ndarray, matched: np.ndarray | None = None
+                 ) -> dict[str, dict[str, Any]]:
     """How pure can a clustering of these events be?  Groups of events that share discrete
     descriptors (type, measured direction label d_i, context flags = covered >= 30 % by a detected
     contamination / visibility event), and the same with the direction the expert actually
@@ -127,6 +128,9 @@ def label_bounds(tb: EventTable, labels: Sequence[str], directions: np.ndarray, 
         maj = {k: Counter(lab[g == k].tolist()).most_common(1)[0][0] for k in set(g.tolist())}
         merged = np.array([maj[k] for k in g])
         out[name] = {"groups": scores(g, lab, x_norm), "merged_by_majority_label": scores(merged, lab, x_norm)}
+        if matched is not None and (~matched).any() and matched.any():   # is the fallback rule's label as pure?
+            out[name]["groups_matched_only_purity"] = round(purity(g[matched], lab[matched]), 4)
+            out[name]["groups_fallback_only_purity"] = round(purity(g[~matched], lab[~matched]), 4)
     return out
 
 
@@ -212,12 +216,14 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
     from .miner import metric_depth_flags as _md
 
     out["label_bounds"] = {}
-    for split, tb, lab, dirs in (("tune", tb_t, lab_t, tune_dirs), ("heldout", tb_h, lab_h, heldout_dirs)):
+    for split, tb, lab, dirs, mt in (("tune", tb_t, lab_t, tune_dirs, m_t), ("heldout", tb_h, lab_h, heldout_dirs, m_h)):
         mm = StrategyMiner(p)
         mm.features(tb, fit=True)
         out["label_bounds"][split] = label_bounds(
             tb, lab, _dl(tb.x, _md(tb), p.kb), commanded_directions(tb, dirs),
-            context_features(tb, p.graph.context_pad_s), mm.scaler_.transform(tb.x, tb.mask, tb.video))
+            context_features(tb, p.graph.context_pad_s), mm.scaler_.transform(tb.x, tb.mask, tb.video), mt)
+        out[split]["label_counts_by_type"] = {t: _counts([l_ for l_, tt in zip(lab, tb.types) if tt == t])
+                                              for t in sorted(set(tb.types.tolist()))}
         for name, r in out["label_bounds"][split].items():
             say(f"label bound {split} {name}: {r}")
         if all(Path(str(src).replace(".events.json", ".signals.npz")).is_file() for src in tb.sources):
