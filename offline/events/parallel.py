@@ -41,12 +41,14 @@ def parse_one(bag: str, out_dir: str, params: dict[str, Any] | None = None,
     if skip_existing and out_json.is_file() and out_npz.is_file():
         return {"bag": bag, "name": name, "ok": True, "skipped": True}
     t0 = time.perf_counter()
+    c0 = time.process_time()
     try:
         res = parse_bag(bag, EventParams.from_dict(params), allow_truncated=allow_truncated)
         write_result(res, out_json, out_npz)
         return {"bag": bag, "name": name, "ok": True, "events": len(res.events),
                 "frames": res.info["frames"], "video_s": res.info["duration_s"] + 1.0 / res.info["fps"],
-                "wall_s": time.perf_counter() - t0, "host": os.uname().nodename, "pid": os.getpid()}
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                "host": os.uname().nodename, "pid": os.getpid()}
     except EventParseError as exc:
         return {"bag": bag, "name": name, "ok": False, "error": str(exc)}
     except Exception as exc:  # a bug must not take the other bags down; report it
@@ -108,7 +110,9 @@ def parse_dir(directory: str | Path, out_dir: str | Path | None = None, workers:
             cluster.close()
     results.sort(key=lambda r: r["name"])
     video = sum(r.get("video_s", 0.0) for r in results if r["ok"] and not r.get("skipped"))
+    cpu = sum(r.get("cpu_s", 0.0) for r in results if r["ok"] and not r.get("skipped"))
     return {
+        "cpu_s": cpu,   # CPU seconds the workers spent parsing (process time, each bag's worker)
         "bags": len(bag_list), "ok": sum(r["ok"] for r in results),
         "failed": [r for r in results if not r["ok"]], "results": results,
         "workers": n_cores, "wall_s": time.perf_counter() - t0, "map_wall_s": wall_map,
