@@ -365,6 +365,7 @@ def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
                  "--json", str(tmp_path / "run.json")]) == 0
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["ok"] == 1 and run["video_s_per_wall_s_per_core"] > 0
+    assert run["cpu_s"] > 0 and run["results"][0]["cpu_s"] > 0     # the workers' parse CPU seconds
     assert (d / "events" / f"{tiny_bag.name}.events.json").is_file()
     capsys.readouterr()
     assert main(["evaluate", str(d), "--no-parse", "--json", str(tmp_path / "ev.json")]) == 0
