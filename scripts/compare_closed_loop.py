@@ -21,7 +21,9 @@ Scenarios: the procedure generator's scripts for held-out seeds (never trained o
 with a fixed task list without lens contamination (the cleaning sequence is not in this
 in-process loop; see docs/predictor.md).
 Metrics: e_cen (px, tip to principal point, frames with the tip in view), image shaking S
-(KLT, px/frame), time to target (after each task start: error < 10 % of the width for 0.5 s),
+(KLT, px/frame), time to target (each time the tip leaves the target zone, 10 % of the width
+from the centre, or is lost: time until it is back inside for 0.5 s; "targets reached" counts
+the recoveries),
 e_depth on the working distance against the task's preferred distance (mm and relative),
 R (>= 4 Hz, printed and mean-removed), pose jitter J (RMS, 2 Hz Butterworth), tip in view.
 """

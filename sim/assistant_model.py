@@ -310,11 +310,11 @@ def metrics(res: dict, grays: list, cam, width: int, scope_length: float) -> dic
     S = M.image_shaking(grays).S
     err = _err(res, cam)
     ttt = []
-    starts = np.unique(res["task"])
-    for k, t0 in enumerate(starts[1:], 1):          # each new task (the first starts centred)
-        sel = (res["t"] >= t0) & (res["t"] < (starts[k + 1] if k + 1 < len(starts) else np.inf))
-        v = M.time_to_target(res["t"][sel], err[sel], threshold_px=0.1 * width, hold_s=0.5)
-        ttt.append(float(v))           # from the task start (NaN: never reached)
+    thr = 0.1 * width
+    off = ~(np.nan_to_num(err, nan=np.inf) < thr)        # off target (or tip lost)
+    for i in np.nonzero(off & ~np.r_[False, off[:-1]])[0]:   # each time the tip leaves the target zone
+        v = M.time_to_target(res["t"][i:], err[i:], threshold_px=thr, hold_s=0.5)
+        ttt.append(float(v))                              # back on target for 0.5 s (NaN: never)
     ttt = np.array(ttt)
     d = M.depth_error(res["z"], res["zdes"])
     R = M.high_frequency_ratio(res["t"], res["cam"])
