@@ -123,9 +123,9 @@ class SimNode(Node):
         if self.world.t + 1e-9 >= self.next_frame_t:
             self.next_frame_t += self.frame_dt
             rgb = self.world.render()
-            self.image_pub.publish(rgb_to_image(rgb, stamp, self.p["frame_id"]))
+            self.image_pub.publish(rgb_to_image(rgb, stamp, self.cam.frame_id))
             self.info_pub.publish(camera_info(self.cam.K, self.cam.width, self.cam.height, stamp,
-                                              self.p["frame_id"]))
+                                              self.cam.frame_id))
             self.frames += 1
         if self.p["publish_truth"]:
             msg = self.truth_msg(stamp)

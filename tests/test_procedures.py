@@ -5,6 +5,7 @@ the effect tests work on single rendered frames. Whole file: ~30-45 s on a quiet
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -14,8 +15,7 @@ import pytest
 from lapcam_nodes.core import view_quality as vq
 from lapcam_nodes.core.camera import CameraModel
 from sim.effects import LensContamination, SmokeEffect, SmokePuff, Splatter, deform_tissue
-from sim.expert import (STRATEGIES, ExpertLaw, ExpertOperator, ExpertParams, Observation,
-                        controller_params_from_yaml)
+from sim.expert import STRATEGIES, ExpertOperator, ExpertParams, Observation
 from sim.procedures import PRESS_HOVER, ProcedureConfig, build_script, depth_events, run_procedure
 from sim.procedures import ScriptGeometry as _Geom
 from sim.world import SimWorld, WorldConfig
@@ -220,7 +220,6 @@ def test_press_and_pull_deform_the_tissue_around_the_tip(world):
 
 # --------------------------------------------------------------------------- script, depth events
 def test_default_script_has_every_situation(world):
-    from sim.procedures import ToolPath  # noqa: F401
 
     T0 = world.camera_pose_matrix()
     geom = _Geom(world.anchor, world.tissue.height, world.port, world.port2,
@@ -313,25 +312,19 @@ def test_expert_strategy_choices():
 
 @pytest.mark.timeout(60)
 def test_expert_law_keeps_depth_during_lateral_motion():
-    """The reason for ExpertLaw: lateral commands must not slide the scope in."""
-    import yaml
+    """The product law the expert runs holds the depth: lateral commands must not slide the scope in."""
+    from lapcam_nodes.core.params import config
+    from lapcam_nodes.description import RobotConfig
+    from sim.expert import expert_controller
 
-    from lapcam_nodes.core.controller import ControllerCore
-    from lapcam_nodes.core.kinematics import ScopeKinematics
-    from sim.world import REPO_ROOT
-
-    robot = yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())["/**"]["ros__parameters"]
+    robot = config(RobotConfig, "robot.yaml")
     w = SimWorld(WorldConfig.from_yaml(camera=CameraModel(W, H), scenario="dwell", texture_size=512, tissue_seed=3))
     try:
-        params = controller_params_from_yaml(mode="predictor", s_u=15.0, s_v=15.0)
-        kin = ScopeKinematics(str(REPO_ROOT / robot["urdf_path"]), robot["joint_names"])
-        ctl = ControllerCore(params, kin, w.camera.K, (W, H), np.array(robot["trocar_xyz"]), robot["scope_length"],
-                             robot["lambda_initial"])
-        ctl.law = ExpertLaw(params.gains, robot["lambda_initial"])
+        ctl = expert_controller(w.camera, dataclasses.asdict(robot), s_u=15.0, s_v=15.0)
         lam0, uv0 = w.truth().lambda_ratio, w.truth().tip_uv
         for i in range(150):
             t = i * 0.01
-            ctl.set_joint_state(t, robot["joint_names"], w.q)
+            ctl.set_joint_state(t, robot.joint_names, w.q)
             ctl.set_image(t, W, H)
             ctl.set_tool(t, False, math.nan, math.nan, 0.0)
             ctl.set_direction(t, 1, 0, 0, "expert", ttl=0.25)

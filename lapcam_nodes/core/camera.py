@@ -83,9 +83,11 @@ class CameraModel:
         return from_flat(cls, d, strict=False)
 
     def scaled(self, width: int, height: int) -> "CameraModel":
-        """The same camera at another resolution (e.g. 320x240 for speed): K scales with it."""
+        """The same optics at another resolution (e.g. 320x240 for speed): the vertical field of
+        view and the pixel aspect are kept, the principal point keeps its place in the picture
+        (at another aspect ratio the view is cropped or widened at the sides, not stretched)."""
         sx, sy = width / self.width, height / self.height
-        return replace(self, width=int(width), height=int(height), fx=self.fx * sx, fy=self.fy * sy,
+        return replace(self, width=int(width), height=int(height), fx=self.fx * sy, fy=self.fy * sy,
                        cx=self.cx * sx, cy=self.cy * sy)
 
     # ------------------------------------------------------------------ projection

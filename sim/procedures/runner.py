@@ -9,28 +9,26 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import yaml
 from rclpy.qos import qos_profile_sensor_data
 
-from lapcam_nodes.core.controller import ControllerCore
-from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.bag import BagWriter
 from lapcam_nodes.bag.cdr import cdr_camera_info, cdr_image_rgb8, cdr_joint_state
 from lapcam_nodes.bag.writer import qos_from_rclpy
 from lapcam_nodes.core.camera import CameraModel
+from lapcam_nodes.core.params import config
+from lapcam_nodes.description import RobotConfig
 from sim.effects import LensContamination, SmokeEffect
-from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
-    horizon_roll
+from sim.expert import ExpertOperator, ExpertParams, Observation, expert_controller, horizon_roll
 from sim.procedures.config import ProcedureConfig
 from sim.procedures.frames import compose_frame, scope_out_fade
 from sim.procedures.script import ProcedureScript, ScriptGeometry, build_script
 from sim.procedures.sidecar import FrameLog, build_truth, write_truth
-from sim.world import REPO_ROOT, SimWorld, Truth, WorldConfig
+from sim.world import SimWorld, Truth, WorldConfig
 
 FRAME_ID = "camera_optical"
 
@@ -111,9 +109,8 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
     wall0 = time.perf_counter()
     name = name or f"proc_{int(seed):04d}"
     bag_dir = Path(out_dir) / name
-    robot = yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())["/**"]["ros__parameters"]
-    cam = CameraModel.from_params(yaml.safe_load((REPO_ROOT / "config" / "camera.yaml").read_text())) \
-        .scaled(cfg.width, cfg.height)
+    robot = config(RobotConfig, "robot.yaml")
+    cam = config(CameraModel, "camera.yaml").scaled(cfg.width, cfg.height)
     tissue_seed = int(cfg.tissue_seed if cfg.tissue_seed is not None else 1000 + int(seed) % 997)
     world = SimWorld(WorldConfig.from_yaml(camera=cam, scenario="dwell", seed=int(seed), tissue_seed=tissue_seed,
                                            second_instrument=True, tissue_detail=cfg.tissue_detail,
@@ -129,17 +126,13 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
 
         ep = _expert_params(seed, cfg.expert_overrides)
         s_u = ep.step_frac * cfg.width
-        params = controller_params_from_yaml(mode="predictor", rate_hz=cfg.control_hz, s_u=s_u, s_v=s_u,
-                                             s_z_mm=ep.s_z_mm)
-        kin = ScopeKinematics(str(REPO_ROOT / robot["urdf_path"]), robot["joint_names"])
-        ctl = ControllerCore(params, kin, cam.K, (cfg.width, cfg.height), np.array(robot["trocar_xyz"]),
-                             robot["scope_length"], robot["lambda_initial"])
-        law = ExpertLaw(params.gains, robot["lambda_initial"], k_lambda=ep.k_lambda)
-        ctl.law = law
-        expert = ExpertOperator(ep, cfg.width, cfg.height, robot["scope_length"],
+        ctl = expert_controller(cam, asdict(robot), rate_hz=cfg.control_hz, s_u=s_u, s_v=s_u, s_z_mm=ep.s_z_mm,
+                                k_lambda=ep.k_lambda)
+        params = ctl.p
+        expert = ExpertOperator(ep, cfg.width, cfg.height, robot.scope_length,
                                 lateral_speed_px=float(params.gains.k_f[0]) * s_u,
                                 lambda_max=float(params.limits.lam_max))
-        names = list(robot["joint_names"])
+        names = list(robot.joint_names)
         roll0 = horizon_roll(T0[:3, :3])
         bag = _open_bag(bag_dir)
 
@@ -177,8 +170,8 @@ def run_procedure(seed: int, out_dir: str | Path, cfg: ProcedureConfig | None = 
                     lens.clean(t)
                     expert.request_clean = False
                 ctl.p.s_z_mm = ep.withdraw_s_z_mm if cmd.strategy == "contamination_withdrawal" else ep.s_z_mm
-                law.droll = cmd.droll
-                ctl.set_direction(t, cmd.du, cmd.dv, cmd.dz, "expert", ttl=0.25, strategy=cmd.strategy)
+                ctl.set_direction(t, cmd.du, cmd.dv, cmd.dz, "expert", ttl=0.25, strategy=cmd.strategy,
+                                  droll=cmd.droll)
             out = ctl.step(t)
             world.step(dt, out.qdot)
         bag.close()

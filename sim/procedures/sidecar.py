@@ -112,8 +112,8 @@ def build_truth(seed: int, cfg: ProcedureConfig, script: ProcedureScript, log: F
         "tissue_seed": tissue_seed,
         "camera_K": np.asarray(K).round(6).tolist(),
         "expert": ep.to_dict(),
-        "controller": {"mode": "predictor", "source": "expert", "law": "ExpertLaw (IBVS-RCM + held-depth row + "
-                       "roll-rate row, sim/expert.py)", "s_u_px": round(s_u, 3), "s_z_mm": round(ep.s_z_mm, 3),
+        "controller": {"mode": "predictor", "source": "expert", "law": "IbvsRcmLaw (the product law: depth row "
+                       "and roll row, lapcam_nodes/core/ibvs.py)", "s_u_px": round(s_u, 3), "s_z_mm": round(ep.s_z_mm, 3),
                        "k_f": list(k_f)},
         "events": events,
         "strategies": strategies,

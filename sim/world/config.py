@@ -8,36 +8,37 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from sim import textures
 from lapcam_nodes.core.camera import CameraModel
-from lapcam_nodes.core.params import REPO_ROOT
-from lapcam_nodes.description import DEFAULT_URDF, JOINT_NAMES, URDF_30DEG, ScopeGeometry, write_urdf
+from lapcam_nodes.core.params import REPO_ROOT, from_flat, ros_params
+from lapcam_nodes.description import DEFAULT_URDF, SCOPE_LENGTH, URDF_30DEG, RobotConfig, ScopeGeometry, write_urdf
 
 DEFAULT_ROBOT_YAML = REPO_ROOT / "config" / "robot.yaml"
 DEFAULT_CAMERA_YAML = REPO_ROOT / "config" / "camera.yaml"
 _PREBUILT_URDF = {0.0: DEFAULT_URDF, 30.0: URDF_30DEG}
+_ROBOT = RobotConfig()       # the one default of the arm, scope and trocar
 
 
 @dataclass
 class WorldConfig:
-    """Everything needed to build a SimWorld (defaults = config/robot.yaml, camera.yaml)."""
+    """Everything needed to build a SimWorld (robot and camera defaults: RobotConfig, CameraModel)."""
 
     urdf_path: str | None = None              # None: the URDF matching view_angle_deg/scope_length
-    joint_names: tuple[str, ...] = JOINT_NAMES
-    initial_q: tuple[float, ...] = (0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0)
-    trocar_xyz: tuple[float, float, float] = (0.65, 0.0, 0.15)
-    lambda_initial: float = 0.55
-    scope_length: float = 0.38
+    joint_names: tuple[str, ...] = _ROBOT.joint_names
+    initial_q: tuple[float, ...] = _ROBOT.initial_joint_positions
+    trocar_xyz: tuple[float, float, float] = _ROBOT.trocar_xyz
+    lambda_initial: float = _ROBOT.lambda_initial
+    scope_length: float = _ROBOT.scope_length
     camera: CameraModel = field(default_factory=CameraModel)
     scenario: str = "sweep"
     seed: int = 0
     view_angle_deg: float = 0.0
     # Frames (config/robot.yaml names).
-    scope_base_frame: str = "scope_base"
-    scope_tip_frame: str = "scope_tip"
-    camera_frame: str = "camera_optical"
+    scope_base_frame: str = _ROBOT.scope_base_frame
+    scope_tip_frame: str = _ROBOT.scope_tip_frame
+    camera_frame: str = _ROBOT.camera_frame
     # Scene.
     tissue_z: float = -0.085                  # base plane of the tissue (m, world z)
     tissue_seed: int = 0                      # organ layout and texture (independent of the path seed)
@@ -58,7 +59,7 @@ class WorldConfig:
             p = Path(self.urdf_path)
             return p if p.is_absolute() else REPO_ROOT / p
         va = float(self.view_angle_deg)
-        if abs(self.scope_length - 0.38) < 1e-12 and va in _PREBUILT_URDF:
+        if abs(self.scope_length - SCOPE_LENGTH) < 1e-12 and va in _PREBUILT_URDF:
             return _PREBUILT_URDF[va]
         key = textures.cache_key(kind="urdf", va=va, L=self.scope_length)
         return write_urdf(textures.cache_dir() / f"er7pro_scope_{key}.urdf",
@@ -72,24 +73,18 @@ class WorldConfig:
         If ``view_angle_deg`` is overridden but ``urdf_path`` is not, the URDF is
         chosen to match the view angle (the robot.yaml one is for the 0-degree scope).
         """
-        rp = _ros_params(robot_yaml or DEFAULT_ROBOT_YAML)
-        cp = _ros_params(camera_yaml or DEFAULT_CAMERA_YAML)
-        kw: dict[str, Any] = {"camera": CameraModel.from_params(cp)}
+        rp = ros_params(robot_yaml or DEFAULT_ROBOT_YAML)
+        robot = from_flat(RobotConfig, rp, strict=False)
+        kw: dict[str, Any] = {
+            "camera": from_flat(CameraModel, ros_params(camera_yaml or DEFAULT_CAMERA_YAML), strict=False),
+            "joint_names": robot.joint_names, "initial_q": robot.initial_joint_positions,
+            "trocar_xyz": robot.trocar_xyz, "lambda_initial": robot.lambda_initial,
+            "scope_length": robot.scope_length, "scope_base_frame": robot.scope_base_frame,
+            "scope_tip_frame": robot.scope_tip_frame, "camera_frame": robot.camera_frame}
         if "urdf_path" in rp:
-            kw["urdf_path"] = str(rp["urdf_path"])
-        if "joint_names" in rp:
-            kw["joint_names"] = tuple(str(n) for n in rp["joint_names"])
-        if "initial_joint_positions" in rp:
-            kw["initial_q"] = tuple(float(v) for v in rp["initial_joint_positions"])
-        if "trocar_xyz" in rp:
-            kw["trocar_xyz"] = tuple(float(v) for v in rp["trocar_xyz"])
-        for key in ("lambda_initial", "scope_length", "view_angle_deg"):
-            if key in rp:
-                kw[key] = float(rp[key])
-        for key, name in (("scope_base_frame", "scope_base_frame"), ("scope_tip_frame", "scope_tip_frame"),
-                          ("camera_frame", "camera_frame")):
-            if key in rp:
-                kw[name] = str(rp[key])
+            kw["urdf_path"] = robot.urdf_path
+        if "view_angle_deg" in rp:       # not a robot setting: the sim node's (config/sim.yaml)
+            kw["view_angle_deg"] = float(rp["view_angle_deg"])
         if "view_angle_deg" in overrides and "urdf_path" not in overrides:
             kw["urdf_path"] = None
         known = {f.name for f in fields(cls)}
@@ -98,14 +93,3 @@ class WorldConfig:
             raise TypeError(f"unknown WorldConfig fields: {sorted(unknown)}")
         kw.update(overrides)
         return cls(**kw)
-
-
-def _ros_params(path: str | Path) -> dict[str, Any]:
-    import yaml
-
-    with open(path) as fh:
-        doc = yaml.safe_load(fh) or {}
-    for node in doc.values():  # "/**" or a node name
-        if isinstance(node, Mapping) and "ros__parameters" in node:
-            return dict(node["ros__parameters"])
-    return dict(doc)
