@@ -3,13 +3,18 @@
 # ibvs_rcm_controller, with speech_override (scripts/say.sh) and lens_cleaning_supervisor.
 # Extra "-p name:=value" arguments (after --) go to the controller.
 #   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor]
-#                        [--record BAG_DIR] [--small] [-- extra controller ros-args]
+#                        [--record BAG_DIR [--record-sim-camera] [--record-compressed]] [--small]
+#                        [-- extra controller ros-args]
+# --record leaves out the sim's raw camera topic (camera_stream republishes the same frames on
+# /camera/image_raw, which is recorded): --record-sim-camera keeps it; --record-compressed
+# records /camera/image_raw as sensor_msgs/CompressedImage (JPEG) for long runs.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 . scripts/setup_env.sh
 . scripts/lib.sh
 DURATION=60; SCENARIO=sweep; SEED=0; MODE=baseline; RECORD=""; SIM_EXTRA=(); CAMERA=(--params-file config/camera.yaml)
+RECORD_SIM_CAMERA=false; RECORDER_EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --duration) DURATION=$2; shift 2 ;;
@@ -17,6 +22,8 @@ while [ $# -gt 0 ]; do
     --seed) SEED=$2; shift 2 ;;
     --mode) MODE=$2; shift 2 ;;
     --record) RECORD=$2; shift 2 ;;
+    --record-sim-camera) RECORD_SIM_CAMERA=true; shift ;;
+    --record-compressed) RECORDER_EXTRA=(-p "compress:=['/camera/image_raw']"); shift ;;
     --small) CAMERA=(--params-file config/camera.yaml -p width:=320 -p height:=240); shift ;;
     --) shift; break ;;
     *) echo "unknown option $1" >&2; exit 2 ;;
@@ -38,7 +45,13 @@ WAIT="camera_stream,tool_tracker,ibvs_rcm_controller,lens_cleaning_supervisor"
 if [ -n "$RECORD" ]; then
   WAIT="$WAIT,bag_recorder"
   SIM_EXTRA=(-p "wait_for_subscribers:=['bag_recorder']")
-  start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" -p topics:="['all']"
+  EXCLUDE="'/rosout', '/parameter_events'"
+  if ! $RECORD_SIM_CAMERA; then
+    EXCLUDE="$EXCLUDE, '/sim/camera/image_raw'"
+    SIM_EXTRA+=(-p "wait_for_subscribers_skip:=['/sim/camera/image_raw']")
+  fi
+  start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" -p topics:="['all']" \
+    -p exclude:="[$EXCLUDE]" "${RECORDER_EXTRA[@]}"
 fi
 # The simulator runs in the foreground and sets the duration; the rest stop when it ends.
 python -m sim.sim_node --ros-args "${ROBOT[@]}" "${CAMERA[@]}" --params-file config/sim.yaml \

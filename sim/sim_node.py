@@ -58,7 +58,7 @@ class SimNode(Node):
             lockstep_timeout=0.5, command_timeout=0.02, watchdog_decel=2.0, publish_truth=True,
             command_topic=topics.VELOCITY_COMMAND, joint_states_topic=topics.JOINT_STATES,
             image_topic=topics.SIM_IMAGE, camera_info_topic=topics.SIM_CAMERA_INFO,
-            truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""],
+            truth_topic=topics.SIM_TRUTH, wait_for_nodes=[""], wait_for_subscribers=[""], wait_for_subscribers_skip=[""],
             startup_timeout=30.0, progress_period=10.0,
         )
         self.p = p
@@ -174,8 +174,9 @@ class SimNode(Node):
             mine.append("/clock")
         if self.p["publish_truth"]:
             mine.append(self.p["truth_topic"])
+        skip = set(self.p["wait_for_subscribers_skip"])       # topics those subscribers leave out
         for sub in (n.lstrip("/") for n in self.p["wait_for_subscribers"] if n):
-            for topic in mine:
+            for topic in (t for t in mine if t not in skip):
                 if sub not in {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
                     missing.add(f"{sub} on {topic}")
         return missing
