@@ -6,7 +6,8 @@
 # (camera_stream republishes the same frames as /camera/image_raw); --with-sim-camera keeps it.
 # --compress TOPIC records that Image topic as TOPIC/compressed (sensor_msgs/CompressedImage,
 # as image_transport's compressed plugin; JPEG by default): for long recordings.
-# Uses the caller's ROS_DOMAIN_ID (ROS default 0 when unset) and localhost-only DDS.
+# Records your running stack (sim_stack.sh, replay.sh --stack) unless you set ROS_DOMAIN_ID;
+# localhost-only DDS.
 # After a hard kill: python -m lapcam_nodes.bag.cli recover OUT_DIR OUT_DIR.recovered
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -35,7 +36,8 @@ plist() { local out="" x; for x in "$@"; do out+="${out:+, }'$x'"; done; echo "[
 [ ${#COMPRESS[@]} -eq 0 ] || EXTRA+=(-p compress:="$(plist "${COMPRESS[@]}")" -p compress_format:="$FORMAT")
 cd "$ROOT"
 . scripts/setup_env.sh
-echo "[lapcam] recording $(plist "${TOPICS[@]}") to $OUT, excluding $(plist "${EXCLUDE[@]}")" \
-  "(ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0})" >&2
+. scripts/lib.sh
+use_stack
+echo "[lapcam] recording $(plist "${TOPICS[@]}") to $OUT, excluding $(plist "${EXCLUDE[@]}")" >&2
 exec python -m lapcam_nodes.bag_recorder --ros-args -p output:="$OUT" \
   -p topics:="$(plist "${TOPICS[@]}")" -p exclude:="$(plist "${EXCLUDE[@]}")" ${EXTRA[@]+"${EXTRA[@]}"}
