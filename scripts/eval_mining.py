@@ -58,6 +58,7 @@ ATTEMPTS = {
     "defaults, state 0.1": {"graph": {"group_weights": {**_STATE03, **{g: 0.1 for g in ("kin", "bio", "nav", "vis", "time")}}}},
     "defaults, act 5": {"graph": {"group_weights": {**_STATE03, "act": 5.0}}},
     "defaults, type weight 4": {"graph": {"type_weight": 4.0}},
+    "defaults, hard direction (d_i itself) as the action": {"graph": {"action_encoding": "direction"}},
 }
 
 

@@ -413,3 +413,20 @@ def test_gaae_early_stopping_and_degree_cap_still_cluster(fitted):
                 gaae_max_degree=4).fit(X, mask=M, adjacency=A)
     assert 20 < est.gaae_epochs_run_ < 200
     assert nmi(est.labels_, kinds) > 0.8
+
+
+@pytest.mark.timeout(30)
+def test_action_encodings_soft_and_hard_direction():
+    from offline.mining.miner import soft_direction_action
+
+    kb = KnowledgeBaseParams()
+    x = np.zeros((3, len(FEATURE_NAMES)))
+    x[:, IU] = [-60.0, 5.0, 20.0]          # background motion: -60 px means the view moved right
+    x[:, IZ] = [0.0, -0.01, 0.001]
+    m = np.zeros_like(x, bool)
+    m[:, [IU, IV, IZ]] = True
+    xn = np.where(m, 0.5, 0.0)
+    soft = soft_direction_action(xn, x, m, np.ones(3, bool), kb)
+    hard = soft_direction_action(xn, x, m, np.ones(3, bool), kb, hard=True)
+    assert soft[0, IU] > 0.99 and 0 < -soft[2, IU] < 1 and abs(soft[1, IU]) < 0.5
+    assert hard[:, IU].tolist() == [1.0, 0.0, -1.0] and hard[:, IZ].tolist() == [0.0, 1.0, 0.0]

@@ -42,7 +42,7 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
 
 
 def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, metric: np.ndarray,
-                          kb: Any) -> np.ndarray:
+                          kb: Any, hard: bool = False) -> np.ndarray:
     """Replace the action block by tanh(Delta / deadband) (camera-command sign), state block re-scaled
     so that the state part keeps its unit norm: the row is then [state (norm 1) || soft direction]."""
     from offline.events.representation import FEATURE_NAMES
@@ -54,9 +54,10 @@ def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, m
     nrm = np.linalg.norm(out[:, st], axis=1, keepdims=True)
     out[:, st] = np.where(nrm > 0, out[:, st] / np.where(nrm > 0, nrm, 1.0), 0.0)
     dzb = np.where(np.asarray(metric, bool), kb.dz_deadband_m, kb.dz_deadband_rel)
-    out[:, iu] = -np.tanh(x_raw[:, iu] / kb.du_deadband_px)
-    out[:, iv] = -np.tanh(x_raw[:, iv] / kb.dv_deadband_px)
-    out[:, iz] = -np.tanh(x_raw[:, iz] / dzb)
+    f = (lambda r: np.sign(r) * (np.abs(r) > 1.0)) if hard else np.tanh   # hard: the label d_i itself
+    out[:, iu] = -f(x_raw[:, iu] / kb.du_deadband_px)
+    out[:, iv] = -f(x_raw[:, iv] / kb.dv_deadband_px)
+    out[:, iz] = -f(x_raw[:, iz] / dzb)
     return np.where(mask, out, 0.0)
 
 
@@ -72,8 +73,9 @@ class StrategyMiner:
         else:
             xn = self.scaler_.transform(table.x, table.mask, table.video)
         g = self.params.graph
-        if g.action_encoding == "soft_direction":
-            xn = soft_direction_action(xn, table.x, table.mask, metric_depth_flags(table), self.params.kb)
+        if g.action_encoding in ("soft_direction", "direction"):
+            xn = soft_direction_action(xn, table.x, table.mask, metric_depth_flags(table), self.params.kb,
+                                       hard=g.action_encoding == "direction")
         elif g.action_encoding != "normalised":
             raise ValueError(f"unknown action_encoding {g.action_encoding!r}")
         ctx = context_features(table, g.context_pad_s) if g.context_weight > 0 else None

@@ -36,7 +36,8 @@ class GraphParams:
     # How the action block (Delta u, Delta v, Delta z) enters the similarity:
     # "normalised": as x_k (the paper's hierarchical normalisation);
     # "soft_direction": tanh(Delta / deadband) of the raw action (kb deadbands), i.e. a
-    # smooth version of the direction label d_i that Section III-D derives from it.
+    # smooth version of the direction label d_i that Section III-D derives from it;
+    # "direction": d_i itself (-1 / 0 / +1 per axis outside the deadbands).
     action_encoding: str = "soft_direction"
     # Context block: share of the event covered by a detected contamination / visibility
     # event (widened by context_pad_s), times context_weight (0 = off; docs/mining.md).
