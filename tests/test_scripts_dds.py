@@ -57,6 +57,21 @@ def test_say_reaches_the_running_sim_stack(tmp_path):
         assert answer.stdout.startswith("ok"), answer.stdout
         assert f"ROS_DOMAIN_ID={domain}" in answer.stderr, answer.stderr
         assert not (run_dir / "stack-99").exists()            # cleaned up on the way
+        # record.sh from the "second terminal" records the stack's topics
+        bag = tmp_path / "bag"
+        rec = NodeProcess(["bash", "scripts/record.sh", str(bag), "/joint_states"], env, tmp_path, "record")
+        try:
+            while time.monotonic() < deadline and "recording /joint_states [" not in rec.log():
+                assert rec.alive(), rec.log()[-2000:]
+                time.sleep(0.2)
+            t_sub = time.monotonic()
+            while time.monotonic() < min(deadline, t_sub + 3.0):
+                time.sleep(0.2)
+        finally:
+            rec.stop(timeout=20)
+        assert f"ROS_DOMAIN_ID={domain}" in rec.log(), rec.log()[-2000:]
+        from lapcam_nodes.bag import BagReader
+        assert BagReader(bag).topic_info()["/joint_states"].count > 0
         # the user's own domain wins: nobody listens there
         res = _say({**env, "ROS_DOMAIN_ID": os.environ["ROS_DOMAIN_ID"]}, "stop")
         assert res.returncode == 1 and "no speech_override node is listening" in res.stderr, res.stderr
