@@ -78,8 +78,10 @@ class StrategyMiner:
                                        hard=g.action_encoding == "direction")
         elif g.action_encoding != "normalised":
             raise ValueError(f"unknown action_encoding {g.action_encoding!r}")
-        ctx = context_features(table, g.context_pad_s) if g.context_weight > 0 else None
-        return weighted_features(xn, table.mask, table.types, g.group_weights, g.type_weight, ctx, g.context_weight)
+        # miners pickled before the context block have none (the class default must not stand in for it)
+        cw = float(vars(g).get("context_weight", 0.0))
+        ctx = context_features(table, float(vars(g).get("context_pad_s", 1.0))) if cw > 0 else None
+        return weighted_features(xn, table.mask, table.types, g.group_weights, g.type_weight, ctx, cw)
 
     def fit(self, table: EventTable, progress: Callable[[str], None] | None = None) -> "StrategyMiner":
         say = progress or (lambda s: None)

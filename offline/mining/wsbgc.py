@@ -264,7 +264,7 @@ class WSBGC:
                 Cq = Cq * (self.S_.data.mean() / self.S_c_.data.mean())
             rows = (lam * Cq + (1.0 - lam) * Sq).tocsr()
         if self.use_embedding:
-            Zq = encode_new(self.model_, Xq, Xr, self.hidden_, cap_degree(rows, int(self.gaae_max_degree), False))
+            Zq = encode_new(self.model_, Xq, Xr, self.hidden_, cap_degree(rows, int(getattr(self, "gaae_max_degree", 0)), False))
             ones = np.ones_like(self.embedding_, bool)
             Zg = masked_cosine_to(Zq, np.ones_like(Zq, bool), self.embedding_, ones, self.embed_knn, 1)
             rows = (self.embed_mix * Zg + (1.0 - self.embed_mix) * rows).tocsr()
