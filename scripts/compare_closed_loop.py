@@ -126,6 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--arms", default=",".join(ARMS), help="NAME[@min_axis_prob],...")
     ap.add_argument("--merge", type=Path, action="append", default=[],
                     help="add the runs of an earlier .json of this script to the table (same scenarios)")
+    ap.add_argument("--drop", action="append", default=[], help="leave this arm of a merged file out")
     ap.add_argument("--seeds", default="100,101")
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--width", type=int, default=320)
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
     else:
         runs = [_job((s, arm, a)) for s, arm in jobs]
     for prev in a.merge:
-        old = json.loads(prev.read_text())["runs"]
+        old = [r for r in json.loads(prev.read_text())["runs"] if r["arm"] not in a.drop]
         runs = old + runs
         arms = [x for x in dict.fromkeys(r["arm"] for r in old) if x not in arms] + arms
     summary = summarise(runs, arms)
