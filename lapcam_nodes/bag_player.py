@@ -49,6 +49,7 @@ from rosgraph_msgs.msg import Clock
 
 from lapcam_nodes.common import OK, Health, declare, resolve_path, set_realtime_priority
 from lapcam_nodes.msgtypes import get_message
+from lapcam_nodes.topics import topic_pattern
 from lapcam_nodes.bag import BagError, BagReader, installed_type_hash, schema_text
 from lapcam_nodes.bag.schema import cdr_sizer, load_yaml, normalize_type_name
 
@@ -88,10 +89,6 @@ def playback_qos(offered_yaml: str) -> QoSProfile:
 
 def _time(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _pattern(x: str) -> re.Pattern:
-    return re.compile(x if any(c in x for c in "*[]()^$+?") else re.escape(x) + "$")
 
 
 def parse_remap(items: list[str]) -> dict[str, str]:
@@ -224,7 +221,7 @@ class BagPlayer(Node):
         self.p = p
         try:
             plan = load_bag(str(resolve_path(p["bag"])), {t for t in p["topics"] if t},
-                            [_pattern(x) for x in p["exclude"] if x], parse_remap(p["remap"]))
+                            [topic_pattern(x) for x in p["exclude"] if x], parse_remap(p["remap"]))
         except OSError as e:  # a bag folder that cannot be listed or read
             raise BagError(f"{p['bag']}: {e.strerror or e}") from None
         for w in plan.warnings:

@@ -35,7 +35,6 @@ rosbag2 does); publish_time is the sample's DDS source timestamp (wall clock).
 from __future__ import annotations
 
 import json
-import re
 import signal
 import sys
 import time
@@ -50,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from lapcam_nodes.common import OK, WARN, Health, declare
 from lapcam_nodes.msgtypes import get_message
+from lapcam_nodes.topics import topic_pattern
 from lapcam_nodes.bag import BagError, BagWriter
 from lapcam_nodes.bag.image_compress import COMPRESSED_TYPE, IMAGE_TYPE, compressor
 from lapcam_nodes.bag.write_queue import WriteQueue
@@ -100,11 +100,6 @@ class TopicStats:
         return d
 
 
-def _pattern(x: str) -> re.Pattern:
-    """Exclude entries are exact names unless they look like a regular expression."""
-    return re.compile(x if any(c in x for c in "*[]()^$+?") else re.escape(x) + "$")
-
-
 class BagRecorder(Node):
     def __init__(self):
         super().__init__("bag_recorder")
@@ -119,7 +114,7 @@ class BagRecorder(Node):
             raise ValueError("parameter 'topics' is empty (names, or ['all'])")
         self.want_all = "all" in topics
         self.want = {t if t.startswith("/") else "/" + t for t in topics} - {"/all"}
-        self.exclude = [_pattern(x) for x in p["exclude"] if x]
+        self.exclude = [topic_pattern(x) for x in p["exclude"] if x]
         self.depth = int(p["queue_depth"])
         self.output = p["output"]
         self.compress = {t if t.startswith("/") else "/" + t for t in p["compress"] if t}

@@ -29,3 +29,11 @@ SIM_IMAGE = "/sim/camera/image_raw"          # the simulator's camera; camera_st
 SIM_CAMERA_INFO = "/sim/camera/camera_info"
 JOINT_COMMANDS_UNGUARDED = "/lapcam/joint_commands"  # the controller's output when command_watchdog relays it
 CONTROLLER_HEARTBEAT = "/lapcam/controller/heartbeat"  # std_msgs/UInt64, one per control cycle
+
+
+def topic_pattern(name: str):
+    """A topic filter of the recorder and the player: an exact name unless it looks like a
+    regular expression (``/camera/.*``)."""
+    import re
+
+    return re.compile(name if any(c in name for c in "*[]()^$+?") else re.escape(name) + "$")

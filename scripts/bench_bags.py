@@ -778,7 +778,7 @@ def compare_rosbags(args) -> str:
         from mcap_ros2.decoder import DecoderFactory
         from rclpy.serialization import deserialize_message
 
-        from lapcam_nodes.bag.reader import get_message_class
+        from lapcam_nodes.msgtypes import get_message
         from lapcam_nodes.bag.schema import schema_text, schema_typestore
 
         lines += ["", "decode one message (us; rosbags from the embedded schema vs mcap-ros2-support vs rclpy):"]
@@ -788,7 +788,7 @@ def compare_rosbags(args) -> str:
             store = schema_typestore(typ, schema_text(typ))
             dec_mc = DecoderFactory().decoder_for("cdr", McSchema(id=1, name=typ, encoding="ros2msg",
                                                                   data=schema_text(typ).encode()))
-            cls = get_message_class(typ)
+            cls = get_message(typ)
             cells = []
             for fn in (lambda: store.deserialize_cdr(data, typ), lambda: dec_mc(data),
                        lambda: deserialize_message(data, cls)):

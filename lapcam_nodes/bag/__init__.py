@@ -3,7 +3,7 @@
 See writer.BagWriter, reader.BagReader, recover.recover and ``python -m lapcam_nodes.bag.cli``.
 """
 
-from .reader import BagReader, RawMessage, ReadReport, TopicInfo, get_message_class, to_plain
+from .reader import BagReader, RawMessage, ReadReport, TopicInfo, to_plain
 from .recover import RecoverReport, recover
 from .schema import (
     BagCorruptError,
@@ -19,7 +19,7 @@ from .schema import (
 from .writer import BagWriter, normalize_qos, qos_from_rclpy, qos_profile, qos_to_yaml
 
 __all__ = [
-    "BagWriter", "BagReader", "RawMessage", "ReadReport", "TopicInfo", "to_plain", "get_message_class",
+    "BagWriter", "BagReader", "RawMessage", "ReadReport", "TopicInfo", "to_plain",
     "recover", "RecoverReport",
     "BagError", "BagCorruptError", "BagEmptyError", "BagExistsError", "BagNotFoundError",
     "BagTruncatedError", "SchemaNotFoundError",

@@ -34,6 +34,8 @@ from mcap.records import (
     Statistics,
 )
 
+from lapcam_nodes.msgtypes import get_message
+
 from .schema import (
     BagCorruptError,
     BagEmptyError,
@@ -52,7 +54,6 @@ __all__ = [
     "TopicInfo",
     "ReadReport",
     "to_plain",
-    "get_message_class",
 ]
 
 log = logging.getLogger(__name__)
@@ -910,29 +911,9 @@ class BagReader:
         return dec
 
 
-def get_message_class(type_name: str) -> Any:
-    """'pkg/msg/Type' -> the installed rosidl Python class (rosidl_runtime_py's get_message,
-    which is not on the package index for these wheels). Raises LookupError."""
-    import importlib
-
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(p.isidentifier() for p in parts):
-        raise LookupError(f"bad type name {type_name!r} (want pkg/msg/Type)")
-    try:
-        module = importlib.import_module(f"{parts[0]}.{parts[1]}")
-        cls = getattr(module, parts[2])
-    except (ImportError, AttributeError):
-        raise LookupError(f"type {type_name} is not installed") from None
-    if not hasattr(cls, "_TYPE_SUPPORT") and not hasattr(cls, "__import_type_support__"):
-        raise LookupError(f"{type_name} is not a ROS message class")
-    return cls
-
-
 def _installed_class(type_name: str) -> Any | None:
     try:
-        return get_message_class(type_name)
+        return get_message(type_name)
     except Exception:  # not installed, bad name, rclpy missing
         return None
 
