@@ -40,7 +40,8 @@ from std_srvs.srv import Trigger
 from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
 from lapcam_nodes import topics
 from lapcam_nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health,
-                                 RateMeter, declare, declare_params, now_sec, run, set_realtime_priority)
+                                 RateMeter, declare, declare_params, now_sec, run, set_realtime_priority,
+                                 stamp_to_sec)
 from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.controller import (MODE_TRACKING, PREDICTOR, VOICE, controller_from_params,
                                           controller_param_defaults)
@@ -185,12 +186,14 @@ class IbvsRcmControllerNode(Node):
 
     @_locked
     def on_camera_info(self, msg: CameraInfo):
-        self.core.set_camera_info(now_sec(self), msg.k, msg.width, msg.height)
+        self.core.set_camera_info(now_sec(self), msg.k, msg.width, msg.height, stamp_to_sec(msg.header.stamp))
         self._log_rejections()
 
     @_locked
     def on_tool(self, msg: ToolObservation):
-        self.core.set_tool(now_sec(self), msg.visible, msg.u, msg.v, msg.confidence, msg.depth)
+        # the tracker stamps its observation with the image's stamp: freshness is the image's age
+        self.core.set_tool(now_sec(self), msg.visible, msg.u, msg.v, msg.confidence, msg.depth,
+                           stamp_to_sec(msg.header.stamp))
         self._log_rejections()
 
     @_locked

@@ -1,7 +1,9 @@
 """tool_tracker: instrument-tip pixel, confidence and visibility from each image.
 
 Wraps lapcam_nodes.core.tool_tracker.ToolTipTracker. The observation carries the
-image's header (stamp and frame). Frames that fail validation are logged and produce
+image's header (stamp and frame), and the controller judges its freshness by that stamp:
+a tip found in a frame that waited in a queue is as old as the frame. Frames that fail
+validation are logged and produce
 no observation (the controller then holds once its tool timeout passes). Health on
 /diagnostics: frame rate, tracking latency, share of frames with the tip visible.
 """

@@ -201,3 +201,32 @@ def test_after_a_joint_state_gap_the_ramp_starts_from_the_measured_velocity():
     c.set_joint_state(k * DT, ROBOT["joint_names"], plant.q, np.zeros(7))
     out = c.step(k * DT)
     assert np.abs(out.qdot).max() <= c._a_dt.max() + 1e-12, "a jump from rest to the old speed"
+
+
+def test_a_fresh_tip_from_a_stale_image_holds():
+    """The tracker stamps its observation with the image's capture time: a tip found in a frame
+    that waited in a queue is as old as that frame, however recently it arrived."""
+    c = make()
+    t = 5.0
+    c.set_joint_state(t, ROBOT["joint_names"], Q0)
+    c.set_image(t, CAM.width, CAM.height, stamp=t - 0.01)
+    c.set_tool(t, True, 420.0, 300.0, 0.9, stamp=t - 0.01)
+    assert c.step(t).mode == MODE_TRACKING
+    t += 0.01
+    c.set_joint_state(t, ROBOT["joint_names"], Q0)
+    c.set_image(t, CAM.width, CAM.height, stamp=t - 0.01)
+    c.set_tool(t, True, 420.0, 300.0, 0.9, stamp=t - 1.0)        # arrived now, seen a second ago
+    out = c.step(t)
+    assert out.mode == MODE_HOLD and "tool stale" in out.reason, out.reason
+    t += 0.01
+    c.set_joint_state(t, ROBOT["joint_names"], Q0)
+    c.set_image(t, CAM.width, CAM.height, stamp=t - 1.0)         # the frame itself is a second old
+    c.set_tool(t, True, 420.0, 300.0, 0.9, stamp=t - 0.01)
+    out = c.step(t)
+    assert out.mode == MODE_HOLD and "image stale" in out.reason, out.reason
+    # a stamp from the future (another clock) or none counts as the arrival time: never fresher
+    t += 0.01
+    c.set_joint_state(t, ROBOT["joint_names"], Q0)
+    c.set_image(t, CAM.width, CAM.height, stamp=t + 100.0)
+    c.set_tool(t, True, 420.0, 300.0, 0.9, stamp=0.0)
+    assert c.step(t).mode == MODE_TRACKING

@@ -247,6 +247,14 @@ def _valid_direction(*ds) -> bool:
     return all(isinstance(d, (int, np.integer)) and int(d) in (-1, 0, 1) for d in ds)
 
 
+def _taken(arrived: float, stamp: float | None) -> float:
+    """When an observation was made: its capture stamp, never later than its arrival (a stamp in
+    the future, or none (zero), counts as the arrival time)."""
+    if stamp is None or not (math.isfinite(stamp) and stamp > 0.0):
+        return arrived
+    return min(arrived, stamp)
+
+
 def _age_ok(t: float, received: float, timeout: float) -> bool:
     return 0.0 <= t - received <= timeout
 
@@ -418,20 +426,21 @@ class ControllerCore:
         self.q, self.q_received = q, t
         return True
 
-    def set_image(self, t: float, width: int, height: int) -> bool:
-        """A frame (or its CameraInfo) arrived: the image freshness."""
+    def set_image(self, t: float, width: int, height: int, stamp: float | None = None) -> bool:
+        """A frame (or its CameraInfo) arrived at ``t``: the image freshness, from its capture
+        ``stamp`` where one is given (a frame delayed in a queue is as old as its stamp)."""
         self._observe_clock(t)
         if (width, height) != (self.width, self.height):
             return self._reject(f"image rejected: {width}x{height}, expected {self.width}x{self.height}")
-        self.image_received = t
+        self.image_received = _taken(t, stamp)
         return True
 
-    def set_camera_info(self, t: float, k, width: int, height: int) -> bool:
+    def set_camera_info(self, t: float, k, width: int, height: int, stamp: float | None = None) -> bool:
         """A CameraInfo: its K (focal lengths, principal point) replaces the camera in force when
         it is valid and of the images' size. A size other than the images' is rejected (and
         does not count as a fresh frame); a K without focal lengths (an uncalibrated driver's
         zeros) is rejected, the frame still counts, and the camera in force stays."""
-        if not self.set_image(t, width, height):
+        if not self.set_image(t, width, height, stamp):
             self.rejections[-1] = (f"camera_info rejected: {width}x{height}, but the images are "
                                    f"{self.width}x{self.height} (config/camera.yaml width, height)")
             return False
@@ -451,7 +460,9 @@ class ControllerCore:
         return True
 
     def set_tool(self, t: float, visible: bool, u: float, v: float, confidence: float,
-                 depth: float = math.nan) -> bool:
+                 depth: float = math.nan, stamp: float | None = None) -> bool:
+        """A tool observation arrived at ``t``; ``stamp``, where given, is the capture time of the
+        image it was found in: a fresh tip from a stale image is stale."""
         self._observe_clock(t)
         if visible:
             if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(confidence)):
@@ -462,7 +473,8 @@ class ControllerCore:
                 return self._reject(f"tool observation rejected: confidence {confidence} outside [0, 1]")
             if math.isfinite(depth) and not 0.005 <= depth <= 0.5:
                 return self._reject(f"tool observation rejected: depth {depth} m out of range")
-        self.inp.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth), t)
+        self.inp.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth),
+                                   _taken(t, stamp))
         return True
 
     def set_direction(self, t: float, du, dv, dz, source: str, ttl: float = 0.0,
