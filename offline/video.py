@@ -1,4 +1,5 @@
-"""Read a video file into RGB frames (real recordings for tests, benchmarks, plots)."""
+"""Real recordings for tests, benchmarks and plots: a video file as RGB frames, and frames
+in the black bars of another aspect ratio."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,3 +24,15 @@ def read_rgb_frames(path: str | Path, limit: int | None = None) -> tuple[list[np
     finally:
         cap.release()
     return frames, fps
+
+
+def in_bars(img: np.ndarray, aspect: float, height: int) -> tuple[np.ndarray, float, int, int]:
+    """The picture scaled into a black frame of another aspect ratio, as a scope tower records a
+    5:4 picture in a 16:9 stream: (frame, scale, x offset, y offset of the picture)."""
+    h, w = img.shape[:2]
+    out = np.zeros((height, int(round(height * aspect)), 3), np.uint8)
+    s = min(out.shape[0] / h, out.shape[1] / w)
+    pic = cv2.resize(img, (int(w * s), int(h * s)), interpolation=cv2.INTER_AREA)
+    y, x = (out.shape[0] - pic.shape[0]) // 2, (out.shape[1] - pic.shape[1]) // 2
+    out[y:y + pic.shape[0], x:x + pic.shape[1]] = pic
+    return out, s, x, y

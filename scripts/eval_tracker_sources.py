@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from lapcam_nodes.core.tool_tracker import detect_tip
-from offline.video import read_rgb_frames
+from offline.video import in_bars, read_rgb_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 REALDATA = Path(os.environ.get("LAPCAM_REALDATA", ROOT.parent / "shared" / "realdata"))
@@ -48,16 +48,6 @@ def clip_labels() -> dict[int, list[tuple[float, float]] | None]:
             tips = [tuple(float(x) for x in t.split(":")) for t in row["tips"].split(";") if t]
             out[int(row["frame"])] = tips if present else []
     return out
-
-
-def in_bars(img: np.ndarray, aspect: float, height: int) -> tuple[np.ndarray, float, int, int]:
-    h, w = img.shape[:2]
-    out = np.zeros((height, int(round(height * aspect)), 3), np.uint8)
-    s = min(out.shape[0] / h, out.shape[1] / w)
-    pic = cv2.resize(img, (int(w * s), int(h * s)), interpolation=cv2.INTER_AREA)
-    y, x = (out.shape[0] - pic.shape[0]) // 2, (out.shape[1] - pic.shape[1]) // 2
-    out[y:y + pic.shape[0], x:x + pic.shape[1]] = pic
-    return out, s, x, y
 
 
 def mask_tips(tool: np.ndarray) -> list[tuple[float, float]]:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from offline.video import read_rgb_frames
+from offline.video import in_bars, read_rgb_frames
 
 from lapcam_nodes.core.tool_tracker import (
     TipDetection, ToolTipTracker, TrackerParams, detect_candidates, detect_tip)
@@ -366,17 +366,6 @@ def test_candidates_are_sorted_and_bounded(real_run):
 
 
 # ----------------------------------------------------------------------------- field of view
-def _in_bars(img: np.ndarray, aspect: float, height: int) -> tuple[np.ndarray, float, int, int]:
-    """The picture scaled into a black frame of another aspect ratio (a scope tower's recording)."""
-    h, w = img.shape[:2]
-    out = np.zeros((height, int(round(height * aspect)), 3), np.uint8)
-    s = min(out.shape[0] / h, out.shape[1] / w)
-    pic = cv2.resize(img, (int(w * s), int(h * s)), interpolation=cv2.INTER_AREA)
-    y, x = (out.shape[0] - pic.shape[0]) // 2, (out.shape[1] - pic.shape[1]) // 2
-    out[y:y + pic.shape[0], x:x + pic.shape[1]] = pic
-    return out, s, x, y
-
-
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("aspect, height", [(16 / 9, 480), (4 / 3, 480), (16 / 9, 1080), (1.0, 400)])
 def test_the_picture_inside_black_bars_is_the_field_of_view(real_run, aspect, height):
@@ -386,7 +375,7 @@ def test_the_picture_inside_black_bars_is_the_field_of_view(real_run, aspect, he
     found = agree = 0
     errors = []
     for i in range(0, len(frames), 20):
-        boxed, s, x, y = _in_bars(frames[i], aspect, height)
+        boxed, s, x, y = in_bars(frames[i], aspect, height)
         det = detect_tip(boxed)
         found += det.visible
         agree += det.visible == plain[i].visible
