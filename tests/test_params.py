@@ -17,6 +17,7 @@ import pytest
 from lapcam_nodes.core.asr import AsrParams, EndpointerParams
 from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.cleaning import CleaningParams
+from lapcam_nodes.core.controller import ControllerParams, controller_param_defaults
 from lapcam_nodes.core.params import flat_defaults, from_flat, ros_params
 from lapcam_nodes.core.tool_tracker import TrackerParams
 from lapcam_nodes.core.view_quality import ViewQualityParams
@@ -97,6 +98,8 @@ def _node(factory, argv: list[str]):
 def _close(node):
     import rclpy
 
+    if hasattr(node, "close"):
+        node.close()
     node.destroy_node()
     rclpy.shutdown()
 
@@ -118,6 +121,27 @@ def _camera(node):
     return {CameraModel: node.camera}
 
 
+def _plain(x):
+    """A settings tree as plain, comparable values (the controller's limits hold arrays)."""
+    import numpy as np
+
+    if dataclasses.is_dataclass(x):
+        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, (np.ndarray, tuple, list)):
+        return [_plain(v) for v in x]
+    if isinstance(x, float) and x != x:
+        return "nan"                     # NaN settings (unset targets) compare equal
+    return x
+
+
+def _controller(node):
+    return {ControllerParams: _plain(node.core.p)}
+
+
+#: the controller in this process: no memory locking (it would lock pytest's) and no cycle thread
+CONTROLLER_HERE = ["-p", "loop.lock_memory:=false", "-p", "loop.own_thread:=false"]
+
+
 NODES = {
     "tool_tracker": ("lapcam_nodes.tool_tracker_node:ToolTrackerNode", _tracker, ["tracker.yaml"],
                      ["-p", "tracker.open_px:=4", "-p", "tracker.rel_threshold:=0.3"]),
@@ -128,6 +152,9 @@ NODES = {
                         ["-p", "max_len:=40"]),
     "camera_stream": ("lapcam_nodes.camera_stream:CameraStream", _camera, ["camera.yaml"],
                       ["-p", "cx:=360.0", "-p", "fx:=500.0", "-p", "fy:=500.0"]),
+    "ibvs_rcm_controller": ("lapcam_nodes.ibvs_rcm_controller:IbvsRcmControllerNode", _controller,
+                            ["robot.yaml", "camera.yaml", "controller.yaml"],
+                            ["-p", "k_f:=[1.0, 1.2]", "-p", "limits.v_tip_max:=0.01", "-p", "tool_timeout:=0.2"]),
 }
 
 
@@ -140,7 +167,10 @@ def _factory(spec: str):
 
 def _expected(cores, flat: dict):
     prefixes = {cls: prefix for cls, prefix, _ in SETTINGS}
-    return {cls: from_flat(cls, flat, prefixes[cls], strict=False) for cls in cores}
+    return {cls: (_plain(ControllerParams.from_flat({k: v for k, v in flat.items() if k in controller_param_defaults()},
+                                                    joint_names=RobotConfig().joint_names))
+                  if cls is ControllerParams else from_flat(cls, flat, prefixes[cls], strict=False))
+            for cls in cores}
 
 
 def _overrides(argv: list[str]) -> dict:
@@ -148,7 +178,7 @@ def _overrides(argv: list[str]) -> dict:
 
     out = {}
     for a in argv:
-        if a != "-p":
+        if a != "-p" and not a.startswith("loop."):
             k, v = a.split(":=")
             out[k] = yaml.safe_load(v)
     return out
@@ -163,8 +193,9 @@ def test_nodes_run_their_cores_with_the_parameters_given(name):
     cases = [([], {}),
              ([a for p in paths for a in ("--params-file", str(p))], ros_params(*paths)),
              (overrides, _overrides(overrides))]
+    here = CONTROLLER_HERE if name == "ibvs_rcm_controller" else []
     for argv, flat in cases:
-        node = _node(factory, argv)
+        node = _node(factory, argv + here)
         try:
             got = settings(node)
             assert got == _expected(got, flat), f"{name} with {argv}"
