@@ -2,7 +2,10 @@
 # View-quality thresholds are documented in lapcam_nodes/core/view_quality.py (ViewQualityParams).
 /**:
   ros__parameters:
-    trigger_hold_s: 1.5        # SEVERE fog or contamination must last this long to start a cleaning
+    trigger_hold_s: 1.5        # SEVERE fog must last this long to start a cleaning
+    contamination_hold_s: 1.0  # CONTAMINATED must last this long: the level already needs the monitor's 0.8 s
+                               # (still view) / 1.2 s (moving) persistence window, so landing -> start is
+                               # 1.8-2.2 s (benchmarks/cleaning.txt; target 2.5 s)
     retract_lambda: 0.75       # penetration ratio to withdraw to: 76 mm back along the shaft from the
                                # home pose; joint 6 of the ER7 Pro stops a longer withdrawal there
     retract_tolerance: 0.01
@@ -28,6 +31,10 @@
                                # the benchmark), below what a 20 % splatter reads (section 1).
       tau_cont_exit: 0.09      # leave CONTAMINATED below this for T_min (hysteresis)
       persist_window_s: 0.8    # K_w: a cell must stay degraded over this window (paper)
+      motion_window_s: 1.2     # moving view: K_w of motion; smooth tissue drifting slowly through the view
+                               # stays smooth over 0.8 s (clean procedures read 0.13-0.18), not over 1.2 s
+      smooth_min_rel: 0.6      # smooth grey cells darker than 0.6 x the field's median are a shaft or shadow
+                               # (a black shaft veiled by smoke reads grey 55-75), not a smudge
       tau_persist: 0.9         # ... in this share of its frames (paper)
       change_bg_min_s: 1.5     # still view: a cell needs this much still history before a change counts
       change_bg_max: 0.2       # ... and must have been degraded in at most this share of it ("was clear")

@@ -127,7 +127,7 @@ def latency_table(rec, params, w, h, out):
     rows = []
     out.append("")
     out.append("## 1. detection latency (replay of the recorded clean closed loop with the splatter drawn on; "
-               f"tau_report {vq.tau_report}, tau_cont {vq.tau_cont}, trigger_hold {params.trigger_hold_s} s)")
+               f"tau_report {vq.tau_report}, tau_cont {vq.tau_cont}, contamination_hold {params.contamination_hold_s} s)")
     out.append("coverage = share of the image under the splatter (alpha >= 0.5); arg = the renderer's coverage argument")
     out.append(f"{'kind':6} {'view':7} {'cover':>6} {'arg':>5} | {'S_cont@+2s':>10} {'reported':>9} {'withdrawal':>11} | target")
     for kind in KINDS:
@@ -288,6 +288,8 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true", help="320x240 instead of 640x480")
     ap.add_argument("--full", default=DEFAULT_FULL, help="closed-loop runs: all, none or kind:coverage:view,...")
     ap.add_argument("--procedures", nargs="*", default=[], help="directories of simulated procedure bags")
+    ap.add_argument("--sections", default="1,2,3,4", help="which sections to run (1 latency, 2 closed loop, "
+                    "3 smoke, 4 false withdrawals), e.g. 1,2,4")
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args(argv)
     w, h = (320, 240) if a.small else (640, 480)
@@ -298,12 +300,15 @@ def main(argv=None) -> int:
     for line in [f"# lens cleaning ({datetime.date.today()}, {w}x{h}, nproc {os.cpu_count()})",
            "# command: python scripts/eval_cleaning.py" + " ".join([""] + (argv if argv is not None else sys.argv[1:])),
            f"# thresholds (config/supervisor.yaml, ViewQualityParams): tau_report {vq.tau_report}, tau_cont "
-           f"{vq.tau_cont} (exit {vq.tau_cont_exit}), trigger_hold_s {params.trigger_hold_s}, "
+           f"{vq.tau_cont} (exit {vq.tau_cont_exit}), persist_window_s {vq.persist_window_s} (still), motion_window_s "
+           f"{vq.motion_window_s} (moving), contamination_hold_s {params.contamination_hold_s}, trigger_hold_s (severe "
+           f"fog) {params.trigger_hold_s}, "
            f"wait_timeout_s {params.wait_timeout_s}"]:
         out.append(line)
 
-    rec = {view: record_clean(view, VIEWS[view][1] + 4.0, w, h) for view in VIEWS}
-    lat_rows = latency_table(rec, params, w, h, out)
+    sections = {int(x) for x in a.sections.split(",") if x.strip()}
+    rec = {view: record_clean(view, VIEWS[view][1] + 4.0, w, h) for view in VIEWS} if sections & {1, 4} else {}
+    lat_rows = latency_table(rec, params, w, h, out) if 1 in sections else []
 
     out.append("")
     out.append("## 2. closed-loop runs (whole sequence; the lens is wiped while the scope is out, 10 s wait, no "
@@ -311,12 +316,37 @@ def main(argv=None) -> int:
                "it started; target: latency <= 2.5 s, both poses within 2 mm and 1 deg, recovery <= 20 s)")
     if a.full == "all":
         cases = [(k, c, v) for k in KINDS for v in VIEWS for c in COVERAGES if c >= 0.2]
-    elif a.full == "none":
+    elif a.full == "none" or 2 not in sections:
         cases = []
     else:
         cases = [(k, float(c), v) for k, c, v in (x.split(":") for x in a.full.split(","))]
     full_rows = [closed_loop_run(k, c, v, params, w, h, out) for k, c, v in cases]
 
+    if 3 in sections:
+        smoke_section(w, h, params, out)
+    if 4 in sections:
+        tot_min, tot_n, real_n, proc_rows = clean_section(a, rec, params, out)
+    else:
+        tot_min, tot_n, real_n, proc_rows = 0.0, 0, None, []
+    out.append("")
+    ok_lat = all(r["ok"] for r in lat_rows)
+    out.append(f"summary: latency targets met in {sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases"
+               f"{'' if ok_lat else ' (NOT all)'}; closed-loop runs ok "
+               f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; false withdrawals {tot_n} in "
+               f"{tot_min:.1f} min of clean simulated views (target 0 over >= 30 min), {real_n} on the real clip; "
+               f"wall {time.time() - t_wall:.0f} s")
+    text = "\n".join(out) + "\n"
+    if not a.no_write:
+        (ROOT / "benchmarks").mkdir(exist_ok=True)
+        (ROOT / "benchmarks" / "cleaning.txt").write_text(text)
+        (ROOT / "benchmarks" / "cleaning.json").write_text(json.dumps(
+            {"latency": lat_rows, "closed_loop": full_rows, "procedures": proc_rows,
+             "false_withdrawals": {"sim_minutes": round(tot_min, 2), "sim": tot_n, "real_clip": real_n}},
+            indent=1) + "\n")
+    return 0
+
+
+def smoke_section(w, h, params, out):
     out.append("")
     out.append("## 3. mild smoke, still view")
     smoke = SmokeEffect([SmokePuff(t_on=3.0, rise_s=1.0, hold_s=12.0, decay_s=2.0, peak=0.3, subtype="mild",
@@ -327,6 +357,8 @@ def main(argv=None) -> int:
                f"withdrawal: {'YES (fail)' if withdrew else 'no'}; camera moved "
                f"{1000 * np.ptp(rf.camera_xyz, axis=0).max():.2f} mm")
 
+
+def clean_section(a, rec, params, out):
     out.append("")
     out.append("## 4. false withdrawals on clean views (replay: monitor + supervisor trigger; every withdrawal listed)")
     tot_min, tot_n = 0.0, 0
@@ -354,22 +386,7 @@ def main(argv=None) -> int:
     else:
         out.append(f"real clip not found at {REALCLIP}")
 
-    out.append("")
-    ok_lat = all(r["ok"] for r in lat_rows)
-    out.append(f"summary: latency targets met in {sum(r['ok'] for r in lat_rows)}/{len(lat_rows)} cases"
-               f"{'' if ok_lat else ' (NOT all)'}; closed-loop runs ok "
-               f"{sum(bool(r.get('ok')) for r in full_rows)}/{len(full_rows)}; false withdrawals {tot_n} in "
-               f"{tot_min:.1f} min of clean simulated views (target 0 over >= 30 min), {real_n} on the real clip; "
-               f"wall {time.time() - t_wall:.0f} s")
-    text = "\n".join(out) + "\n"
-    if not a.no_write:
-        (ROOT / "benchmarks").mkdir(exist_ok=True)
-        (ROOT / "benchmarks" / "cleaning.txt").write_text(text)
-        (ROOT / "benchmarks" / "cleaning.json").write_text(json.dumps(
-            {"latency": lat_rows, "closed_loop": full_rows, "procedures": proc_rows,
-             "false_withdrawals": {"sim_minutes": round(tot_min, 2), "sim": tot_n, "real_clip": real_n}},
-            indent=1) + "\n")
-    return 0
+    return tot_min, tot_n, real_n, proc_rows
 
 
 if __name__ == "__main__":

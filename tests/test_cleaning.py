@@ -98,8 +98,8 @@ def test_full_sequence_with_confirmation() -> None:
 
     out = run(sup, plant, level, 0.0, 40.0, confirm)
     assert states(out) == [IDLE, RETRACTING, WAITING, REINSERTING, RESTORING, VERIFYING, IDLE]
-    # trigger after 1.5 s of contamination (from t = 2.0)
-    assert first_time(out, RETRACTING) == pytest.approx(3.5, abs=DT + 1e-9)
+    # trigger after contamination_hold_s (1.0 s) of contamination (from t = 2.0)
+    assert first_time(out, RETRACTING) == pytest.approx(3.0, abs=DT + 1e-9)
     by_state = {}
     for t, c in out:
         by_state.setdefault(c.state, []).append(c)
@@ -118,7 +118,7 @@ def test_full_sequence_with_confirmation() -> None:
     # confirmation, not timeout, ended the wait
     reasons = [str(tr) for tr in sup.log]
     assert len(reasons) == 6
-    assert "contaminated for 1.5 s" in reasons[0]
+    assert "contaminated for 1.0 s" in reasons[0]
     assert "cleaning confirmed" in reasons[2]
     assert "recovered" in reasons[5]
     waited = first_time(out, REINSERTING) - first_time(out, WAITING)
@@ -183,7 +183,17 @@ def test_short_severe_blips_do_not_trigger(blip) -> None:
 def test_severe_then_contaminated_counts_as_sustained() -> None:
     sup, plant = CleaningSupervisor(), Plant()
     out = run(sup, plant, lambda t: CLEAR if t < 1 else (SEVERE if t < 1.8 else CONTAMINATED), 0.0, 3.0)
-    assert first_time(out, RETRACTING) == pytest.approx(2.5, abs=DT + 1e-9)
+    # degraded since t = 1; CONTAMINATED from 1.8 needs contamination_hold_s (1.0 s) from there on: 2.0
+    assert first_time(out, RETRACTING) == pytest.approx(2.0, abs=DT + 1e-9)
+
+
+def test_contamination_and_severe_fog_have_their_own_holds() -> None:
+    p = CleaningParams()
+    assert p.contamination_hold_s < p.trigger_hold_s
+    for level, hold in ((CONTAMINATED, p.contamination_hold_s), (SEVERE, p.trigger_hold_s)):
+        sup, plant = CleaningSupervisor(), Plant()
+        out = run(sup, plant, lambda t, lv=level: CLEAR if t < 1 else lv, 0.0, 4.0)
+        assert first_time(out, RETRACTING) == pytest.approx(1.0 + hold, abs=DT + 1e-9)
 
 
 def test_request_starts_on_demand_even_when_clear() -> None:

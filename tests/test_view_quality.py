@@ -163,8 +163,10 @@ def test_bad_params_raise() -> None:
 # ---------------------------------------------------------------- contamination
 
 @pytest.mark.timeout(120)
-def test_blob_contamination_flagged_within_1s_and_only_with_blob(video: np.ndarray) -> None:
-    """Whole real video; the blob is on for frames [150k, 150k+150) with k odd."""
+def test_blob_contamination_flagged_within_the_motion_window_and_only_with_blob(video: np.ndarray) -> None:
+    """Whole real video; the blob is on for frames [150k, 150k+150) with k odd.  The view moves: the
+    motion channel flags it once its K_w of motion (motion_window_s, 1.2 s) is full; with
+    contamination_hold_s that starts a cleaning within the 2.5 s target."""
     blob = Blob()
     m = ViewQualityMonitor()
     rows = []
@@ -177,7 +179,8 @@ def test_blob_contamination_flagged_within_1s_and_only_with_blob(video: np.ndarr
         seg = rows[start:start + 150]
         first = int(np.argmax(seg[:, 2] > 0))
         assert seg[first, 2] == 1.0, f"blob from frame {start} never flagged"
-        assert first / FPS <= 1.0, f"blob from frame {start} flagged after {first / FPS:.2f} s"
+        assert first / FPS <= ViewQualityParams().motion_window_s + 1e-9, \
+            f"blob from frame {start} flagged after {first / FPS:.2f} s"
         assert seg[first:, 2].all(), f"blob from frame {start}: flag dropped while the blob is on"
     for start in range(0, 1000, 300):
         seg = rows[start:start + 150]
@@ -197,15 +200,17 @@ def test_no_contamination_on_the_clean_video(video: np.ndarray) -> None:
 
 
 def test_contamination_needs_a_full_window(video: np.ndarray) -> None:
-    """A blob present from the first frame is flagged only once K_w of frames exist."""
+    """A blob present from the first frame is flagged only once the motion channel's K_w of
+    moving frames exist (motion_window_s: the real view moves)."""
     blob = Blob()
     m = ViewQualityMonitor()
+    kw = m.p.motion_window_s
     first = None
     for k, i in enumerate(range(600, 700)):
         s = m.update(blob(video[i]), k / FPS)
         if s.contaminated and first is None:
             first = s.t
-    assert first is not None and 0.75 <= first <= 1.0
+    assert first is not None and kw - 0.05 <= first <= kw + 0.2
 
 
 def test_moving_blob_is_not_contamination(video: np.ndarray) -> None:
@@ -306,10 +311,10 @@ def test_warm_up_then_levels(video: np.ndarray) -> None:
 def test_time_backwards_resets_and_gap_restarts_windows(video: np.ndarray) -> None:
     blob = Blob()
     m = ViewQualityMonitor()
-    for k in range(40):
+    for k in range(50):
         s = m.update(blob(video[600 + k]), k / FPS)
     assert s.contaminated
-    s = m.update(blob(video[640]), 5.0)  # 3.8 s gap: persistence window restarts
+    s = m.update(blob(video[650]), 5.0)  # 3.5 s gap: persistence window restarts
     assert "gap" in s.reason and not s.contaminated
     s = m.update(video[641], 1.0)        # time went backwards: full reset
     assert "backwards" in s.reason and s.level == CLEAR

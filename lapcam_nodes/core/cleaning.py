@@ -7,9 +7,11 @@ States (values match lapcam_msgs/msg/CleaningState.msg):
                                                       RETRACTING (attempt+1) <-+  (attempt < max)
                                                       FAILED=6               <-+  (attempt = max)
 
-- IDLE: watches the view-quality level.  SEVERE or CONTAMINATED held for
-  ``trigger_hold_s`` (1.5 s) starts a sequence; MILD never does (smoke usually
-  clears by itself, and withdrawing the scope costs the surgeon the view).
+- IDLE: watches the view-quality level.  SEVERE held for ``trigger_hold_s`` (1.5 s),
+  or CONTAMINATED held for ``contamination_hold_s`` (1.0 s; the level itself already
+  needs the monitor's persistence window of 0.8-1.2 s of evidence), starts a sequence
+  (the time counts from the first SEVERE or CONTAMINATED update); MILD never does
+  (smoke usually clears by itself, and withdrawing the scope costs the surgeon the view).
   ``request()`` (voice "clean the lens", a service) starts one at the next update.
   The scope pose and penetration lambda at the start are stored.
 - RETRACTING: lambda_target = ``retract_lambda`` (0.75 by default: 76 mm back along the shaft; lambda is the
@@ -73,7 +75,10 @@ Pose = tuple[Sequence[float], Sequence[float]]
 
 @dataclass
 class CleaningParams:
-    trigger_hold_s: float = 1.5        # SEVERE/CONTAMINATED must last this long to start
+    trigger_hold_s: float = 1.5        # SEVERE must last this long to start
+    contamination_hold_s: float = 1.0  # CONTAMINATED must last this long to start (the monitor's level already
+                                       # holds 0.8 s (still view) / 1.2 s (moving) of persistence evidence:
+                                       # landing -> start 1.8-2.2 s, within the 2.5 s target)
     retract_lambda: float = 0.75       # penetration ratio to retract to (larger = more out; 0.75 = 76 mm
                                        # back from the home pose, what the ER7 Pro wrist allows there)
     retract_tolerance: float = 0.01    # lambda units
@@ -97,7 +102,7 @@ class CleaningParams:
             raise ValueError("max_attempts must be >= 1")
         if self.verify_timeout_s < self.verify_s:
             raise ValueError("verify_timeout_s must be >= verify_s")
-        for name in ("trigger_hold_s", "retract_tolerance", "retract_timeout_s", "wait_timeout_s",
+        for name in ("trigger_hold_s", "contamination_hold_s", "retract_tolerance", "retract_timeout_s", "wait_timeout_s",
                      "scope_length_m", "reinsert_tolerance_m", "reinsert_timeout_s",
                      "restore_pos_tol_m", "restore_ang_tol_deg", "restore_timeout_s", "verify_s"):
             v = getattr(self, name)
@@ -248,12 +253,13 @@ class CleaningSupervisor:
             start = None
             if self._requested is not None:
                 start = self._requested
-            elif self._degraded_since is not None and t - self._degraded_since >= p.trigger_hold_s - 1e-9:
+            hold = p.contamination_hold_s if level == CONTAMINATED else p.trigger_hold_s
+            if start is None and self._degraded_since is not None and t - self._degraded_since >= hold - 1e-9:
                 start = (f"view {'contaminated' if level == CONTAMINATED else 'severely degraded'} "
-                         f"for {t - self._degraded_since:.1f} s (>= {p.trigger_hold_s} s)")
+                         f"for {t - self._degraded_since:.1f} s (>= {hold} s)")
             if start is None:
                 why = ("clear" if level == CLEAR else "mild degradation: no withdrawal" if level == MILD
-                       else f"degraded for {t - self._degraded_since:.1f} s (< {p.trigger_hold_s} s)")
+                       else f"degraded for {t - self._degraded_since:.1f} s (< {hold} s)")
                 return CleaningCommand(IDLE, f"idle: {why}")
             self._requested = None
             self._stored_lambda = lv

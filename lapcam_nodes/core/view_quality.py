@@ -159,6 +159,9 @@ class ViewQualityParams:
     smooth_min_level: float = 45.0    # grey level: a dark smooth cell is an instrument shaft or a shadow,
                                       # not a lens smudge (blood is caught by its colour); a still black
                                       # shaft otherwise reads as contamination (seen on the simulator)
+    smooth_min_rel: float = 0.6       # ... and so is one darker than 0.6 x the field's median grey level: smoke
+                                      # veils a black shaft to grey 55-75 (median 130), and the controller keeps
+                                      # the tool where it is in the image while the scene moves behind it
     colour_min_saturation: int = 150  # 0..255 (OpenCV HSV)
     red_hue_max: int = 8              # OpenCV hue 0..180: red is <= 8 or >= 180 - 8
     red_min_value: int = 80            # darker "red" is a shadowed or reflecting dark shaft (V 35-65)
@@ -182,6 +185,10 @@ class ViewQualityParams:
                                       # since the last frame (real video: >= 0.065 in 95 % of frames; the
                                       # simulator with a still camera and a moving tool: <= 0.011)
     persist_window_s: float = 0.8     # K_w (paper)
+    motion_window_s: float | None = 1.2  # the motion channel's K_w of motion (None: persist_window_s).  Smooth
+                                      # tissue (the simulator's blood-red and yellow organs) drifting slowly
+                                      # through the view stays smooth over 0.8 s of motion (0.13-0.18 on 3 clean
+                                      # procedures), not over 1.2 s (<= 0.11); a splatter is then seen at +1.1 s
     tau_persist: float = 0.9          # persistence threshold (paper)
     change_channel: bool = True       # still views: a cell that turned degraded and stayed so is contaminated
     change_bg_tau_s: float = 5.0      # time constant of a cell's degraded-history (frames older than K_w)
@@ -349,7 +356,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
 
     ref = float(np.percentile(E[roi], p.tex_ref_percentile))
     if ref > 1e-6:
-        bright = M >= p.smooth_min_level
+        bright = M >= max(p.smooth_min_level, p.smooth_min_rel * float(np.median(M[roi])))
         degraded = (E < p.tex_ratio * ref) & bright
         weak = (E < p.weak_tex_ratio * ref) & bright
         if colour:
@@ -568,18 +575,19 @@ class ViewQualityMonitor:
         if self._counts is None:
             self._counts = np.zeros(a.degraded.shape, np.int32)
             self._moving_time = 0.0
+        kw = p.motion_window_s if p.motion_window_s is not None else p.persist_window_s
         d = a.degraded.astype(np.int32)
         step = min(dt, p.max_gap_s) if dt > 0 else 0.0
         self._win.append((t, d, step))
         self._counts += d
         self._moving_time += step
         while self._win and (t - self._win[0][0] > p.motion_horizon_s - 1e-9
-                             or self._moving_time - self._win[0][2] >= p.persist_window_s - 1e-6):
+                             or self._moving_time - self._win[0][2] >= kw - 1e-6):
             _, d0, s0 = self._win.popleft()
             self._counts -= d0
             self._moving_time -= s0
         n = len(self._win)
-        if n == 0 or self._moving_time < p.persist_window_s - 1e-6:
+        if n == 0 or self._moving_time < kw - 1e-6:
             return None
         return (self._counts >= p.tau_persist * n - 1e-9) & a.roi
 
