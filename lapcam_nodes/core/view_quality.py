@@ -33,7 +33,8 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
   Per frame, on a coarse grid (one map cell per ``map_cell_px`` working pixels, 64x64
   at 256): B_t = "degraded" cells: local RMS gradient below ``tex_ratio`` x the frame's
   75th percentile inside R_surg (a lens blob is out of focus, so smooth) and not dark
-  (``smooth_min_level``: a smooth dark cell is an instrument shaft or a shadow), or
+  (``smooth_min_level``, and ``smooth_min_rel`` x the field's median grey level: a
+  smooth dark cell is an instrument shaft or a shadow, also when smoke veils it), or
   abnormal colour (saturated blood red, pale-to-saturated fat yellow) with local
   gradient below ``colour_tex_ratio`` (red) or ``yellow_tex_ratio`` (yellow: fat lets
   part of the scene through) x that percentile; and W_t = "weakly degraded"
@@ -43,7 +44,8 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
   problem, not contamination.  Two channels give contaminated cores:
 
   * motion channel: the most recent moving frames adding up to K_w =
-    ``persist_window_s`` (0.8 s) of motion, within ``motion_horizon_s``; a core cell
+    ``motion_window_s`` (1.2 s: smooth tissue drifting slowly through the view stays
+    smooth over 0.8 s) of motion, within ``motion_horizon_s``; a core cell
     is degraded in >= ``tau_persist`` (0.9) of them.  The scene moves over a cell and
     makes it textured in some frames, a blob fixed on the lens keeps it degraded in
     all of them.  A frame counts as moving when >= ``motion_min_fraction`` of the
@@ -96,8 +98,9 @@ references can be given instead (``reference_focus``, ``reference_contrast``).
 Hysteresis: MILD / SEVERE are entered when V stays below the enter threshold for
 ``t_min_s`` (T_min = 0.6 s) and left when V stays above the (higher) exit threshold
 for T_min, so a single bad frame never flips the level.  CONTAMINATED is entered as
-soon as S_cont >= tau_cont (the persistence window already demands ~0.72 s of
-evidence: 90 % of K_w; ``contamination_min_s`` adds more) and left when S_cont has
+soon as S_cont >= tau_cont (the persistence window already demands 0.72-1.1 s of
+evidence: 90 % of K_w; ``contamination_min_s`` adds more; the supervisor then holds
+it for ``contamination_hold_s``) and left when S_cont has
 stayed below ``tau_cont_exit`` for T_min.  CONTAMINATED wins over MILD/SEVERE.
 
 Input images: H x W (grey) or H x W x 3 (RGB, the ROS rgb8 order; set
