@@ -2,7 +2,12 @@
 """Event parser throughput: seconds of video per wall second per core, and CPU seconds.
 
     python scripts/bench_events.py [--src /tmp/lapcam_procedures/tune] [--bags 2] [--seconds 20]
-        [--before REV] [--work /tmp/lapcam_bench_events] [--out benchmarks/events_speed.txt]
+        [--before REV [--before-without COMMIT ...]] [--after REV] [--sizes 320,640]
+        [--modes w1,w2,address] [--work /tmp/lapcam_bench_events] [--out benchmarks/events_speed.txt]
+
+    e.g. before = HEAD without the speed-up commit, after = HEAD (both git worktrees, so
+    uncommitted edits of others in this checkout change neither):
+    python scripts/bench_events.py --before HEAD --before-without 6af303e --after HEAD --seconds 10
 
 What it does, all on this machine (127.0.0.1 only):
 
@@ -11,8 +16,9 @@ What it does, all on this machine (127.0.0.1 only):
    at 30 fps (each frame resized with INTER_LINEAR, a frame blended from its two
    neighbours inserted between them, the camera K scaled with the image), written with
    lapcam_nodes.bag.BagWriter under ``--work``;
-2. for the code before (``git worktree`` of ``--before`` under ``--work``, run with
-   PYTHONPATH pointing at it) and after (this checkout), and for each size:
+2. for the code before (``git worktree`` of ``--before`` under ``--work``, the
+   ``--before-without`` commits reversed in it, run with PYTHONPATH pointing at it) and
+   after (``--after``'s worktree, or this checkout), and for each size:
    ``python -m offline.events parse-dir DIR --workers 1``, ``--workers 2``, and
    ``--address tcp://127.0.0.1:PORT`` against a ``dask scheduler`` and a ``dask worker
    --nworkers 2 --nthreads 1`` that this script starts (127.0.0.1, no dashboard) and stops
@@ -20,7 +26,8 @@ What it does, all on this machine (127.0.0.1 only):
 3. writes ``--out``: per run the video seconds, the map's wall time, video s per wall s
    per core, the CPU seconds of the whole process tree (parse-dir, its Dask workers, or
    the separately started scheduler and workers: Dask start-up and imports included),
-   video s per CPU s, the parse-only CPU seconds the workers report (after only) and the
+   video s per CPU s, the parse-only CPU seconds the workers report (code that has
+   parse_one's ``cpu_s``) and the
    1-minute load average before and after the run (the cores are shared: wall figures
    are pessimistic when the load is above the core count).
 
@@ -202,14 +209,19 @@ def _events_of(out_dir: Path) -> dict[str, list]:
     return d
 
 
-def _before_tree(work: Path, rev: str, log) -> Path:
-    wt = work / f"before-{rev[:12]}"
-    if not (wt / "offline" / "events").is_dir():
+def _tree(work: Path, label: str, rev: str, without: list[str], log) -> Path:
+    """A git worktree of ``rev`` under ``work``, with the commits ``without`` reversed in it."""
+    wt = work / (f"{label}-{rev[:12]}" + "".join(f"-no{c[:8]}" for c in without))
+    if wt.exists():
+        subprocess.run(["git", "worktree", "remove", "--force", str(wt)], cwd=ROOT, capture_output=True)
         if wt.exists():
-            subprocess.run(["git", "worktree", "remove", "--force", str(wt)], cwd=ROOT)
-        subprocess.run(["git", "worktree", "add", "--detach", str(wt), rev], cwd=ROOT, check=True,
-                       capture_output=True)
-        log(f"git worktree {wt} at {rev}")
+            shutil.rmtree(wt)
+    subprocess.run(["git", "worktree", "add", "--detach", str(wt), rev], cwd=ROOT, check=True,
+                   capture_output=True)
+    for c in without:
+        diff = subprocess.run(["git", "diff", f"{c}^", c], cwd=ROOT, check=True, capture_output=True).stdout
+        subprocess.run(["git", "apply", "-R"], cwd=wt, input=diff, check=True, capture_output=True)
+    log(f"git worktree {wt} at {rev}" + (f" without {', '.join(without)}" if without else ""))
     return wt
 
 
@@ -219,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--bags", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--before", help="git revision of the 'before' code (default: none, after only)")
+    ap.add_argument("--before-without", action="append", default=[],
+                    help="commit to reverse in the 'before' worktree (repeatable): before = --before minus it")
+    ap.add_argument("--after", help="git revision of the 'after' code (default: this working tree)")
     ap.add_argument("--work", default="/tmp/lapcam_bench_events")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "events_speed.txt"))
     ap.add_argument("--sizes", default="320,640", help="320 (320x240 15 fps) and/or 640 (640x480 30 fps)")
@@ -239,12 +254,16 @@ def main(argv=None) -> int:
         d = work / f"bags_{s}_{int(a.seconds)}s"
         make_bags(Path(a.src), d, a.bags, a.seconds, hd=(s == "640"))
         bag_dirs[s] = d
-    codes = [("after", ROOT)]
-    rev = None
-    if a.before:
-        rev = subprocess.run(["git", "rev-parse", a.before], cwd=ROOT, check=True, capture_output=True,
-                             text=True).stdout.strip()
-        codes.insert(0, ("before", _before_tree(work, rev, log)))
+    def rp(r: str) -> str:
+        return subprocess.run(["git", "rev-parse", r], cwd=ROOT, check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    rev = rp(a.before) if a.before else None
+    arev = rp(a.after) if a.after else None
+    without = [rp(c) for c in a.before_without]
+    codes = [("after", _tree(work, "after", arev, [], log) if arev else ROOT)]
+    if rev:
+        codes.insert(0, ("before", _tree(work, "before", rev, without, log)))
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
     results = []
@@ -273,9 +292,14 @@ def main(argv=None) -> int:
         "lapcam event parser throughput (offline/events parse-dir)",
         f"date:     {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
         f"command:  python scripts/bench_events.py --bags {a.bags} --seconds {a.seconds:g}"
-        + (f" --before {a.before}" if a.before else "") + f" --sizes {a.sizes} --modes {a.modes}",
-        f"code:     after = this checkout (HEAD {head} + working tree)"
-        + (f"; before = git worktree at {rev[:12]} (PYTHONPATH)" if rev else ""),
+        + (f" --before {a.before}" if a.before else "")
+        + "".join(f" --before-without {c}" for c in a.before_without)
+        + (f" --after {a.after}" if a.after else "") + f" --sizes {a.sizes} --modes {a.modes}",
+        (f"code:     after = git worktree at {arev[:12]}" if arev else
+         f"code:     after = this checkout (HEAD {head} + working tree)")
+        + (f"; before = git worktree at {rev[:12]}" + (f" with {', '.join(c[:12] for c in without)} reversed"
+                                                       if without else "") + " (each run with PYTHONPATH at its tree)"
+           if rev else ""),
         f"data:     first {a.seconds:g} s of {a.bags} bags of {a.src} (320x240 at 15 fps, as recorded); "
         "640x480 at 30 fps: the same frames upscaled, a blended frame between each pair",
         f"machine:  nproc={os.cpu_count()}, {os.uname().machine}; cores shared with other jobs: "
@@ -284,7 +308,7 @@ def main(argv=None) -> int:
         "a 'dask worker --nworkers 2 --nthreads 1' started by the benchmark, stopped by pid)",
         "columns:  video s / wall s / core = the map's wall time (Dask start-up excluded) x workers;",
         "          tree CPU = CPU s of parse-dir and all its Dask processes (imports and start-up included);",
-        "          parse CPU = CPU s the workers spent in parse_bag (reported by 'after' only)",
+        "          parse CPU = CPU s the workers spent in parse_bag and writing (parse_one's cpu_s)",
         "",
         f"{'size':<16}{'run':<20}{'code':<8}{'video s':>8}{'wall s':>8}{'v/wall/core':>12}"
         f"{'tree CPU':>9}{'v/CPU':>7}{'parse CPU':>10}{'v/pCPU':>7}  load",
