@@ -2,7 +2,7 @@
 # The whole stack on the simulator, all on simulated time: sim -> camera_stream -> tool_tracker ->
 # ibvs_rcm_controller, with speech_override (scripts/say.sh) and lens_cleaning_supervisor.
 # Extra "-p name:=value" arguments (after --) go to the controller.
-#   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor]
+#   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor] [--predictor]
 #                        [--record BAG_DIR [--record-sim-camera] [--record-compressed]] [--small]
 #                        [-- extra controller ros-args]
 # --record leaves out the sim's raw camera topic (camera_stream republishes the same frames on
@@ -14,13 +14,15 @@ cd "$ROOT"
 . scripts/setup_env.sh
 . scripts/lib.sh
 DURATION=60; SCENARIO=sweep; SEED=0; MODE=baseline; RECORD=""; SIM_EXTRA=(); CAMERA=(--params-file config/camera.yaml)
-RECORD_SIM_CAMERA=false; RECORDER_EXTRA=()
+RECORD_SIM_CAMERA=false; RECORDER_EXTRA=(); PREDICTOR=false
+# --predictor: also run direction_predictor (the shipped model) and the controller in predictor mode
 while [ $# -gt 0 ]; do
   case "$1" in
     --duration) DURATION=$2; shift 2 ;;
     --scenario) SCENARIO=$2; shift 2 ;;
     --seed) SEED=$2; shift 2 ;;
     --mode) MODE=$2; shift 2 ;;
+    --predictor) PREDICTOR=true; MODE=predictor; shift ;;
     --record) RECORD=$2; shift 2 ;;
     --record-sim-camera) RECORD_SIM_CAMERA=true; shift ;;
     --record-compressed) RECORDER_EXTRA=(-p "compress:=['/camera/image_raw']"); shift ;;
@@ -36,12 +38,16 @@ SIMT=(-p use_sim_time:=true)
 ROBOT=(--params-file config/robot.yaml)
 start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
 start_node tool_tracker lapcam_nodes.tool_tracker_node --params-file config/tracker.yaml "${SIMT[@]}"
+if $PREDICTOR; then
+  start_node direction_predictor lapcam_nodes.direction_predictor --params-file config/predictor.yaml "${SIMT[@]}"
+fi
 start_node speech_override lapcam_nodes.speech_override --params-file config/speech.yaml
 start_node lens_cleaning_supervisor lapcam_nodes.lens_cleaning_supervisor "${ROBOT[@]}" \
   --params-file config/supervisor.yaml "${SIMT[@]}"
 start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller "${ROBOT[@]}" "${CAMERA[@]}" \
   --params-file config/controller.yaml "${SIMT[@]}" -p mode:="$MODE" "$@"
 WAIT="camera_stream,tool_tracker,ibvs_rcm_controller,lens_cleaning_supervisor"
+if $PREDICTOR; then WAIT="$WAIT,direction_predictor"; fi
 if [ -n "$RECORD" ]; then
   WAIT="$WAIT,bag_recorder"
   SIM_EXTRA=(-p "wait_for_subscribers:=['bag_recorder']")

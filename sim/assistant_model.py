@@ -136,18 +136,17 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
     (offline/metrics.py) and a short trace for the figure. Ground truth is read for the human /
     expert arms' perception (a person sees the scene) and for the metrics only."""
     import cv2
-    import yaml
 
     from lapcam_nodes.core.camera import CameraModel
-    from lapcam_nodes.core.controller import ControllerCore
     from lapcam_nodes.core.kinematics import ScopeKinematics
+    from lapcam_nodes.core.params import config, resolve_path
+    from lapcam_nodes.description import RobotConfig
     from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
-    from sim.expert import ExpertLaw, ExpertOperator, ExpertParams, Observation, controller_params_from_yaml, \
-        horizon_roll
+    from sim.expert import ExpertOperator, ExpertParams, Observation, expert_controller, horizon_roll
     from sim.effects import LensContamination, SmokeEffect
     from sim.procedures import ProcedureConfig, build_script
     from sim.procedures import ScriptGeometry as _Geom, apply_deformation as _apply_deformation
-    from sim.world import REPO_ROOT, SimWorld, WorldConfig
+    from sim.world import SimWorld, WorldConfig
 
     import torch
     torch.set_num_threads(1)
@@ -156,9 +155,8 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         arm, th = arm.split("@", 1)
         min_axis_prob = float(th)
     cfg = ProcedureConfig(duration=duration, width=width, height=height, fps=fps, tasks=TASKS, write_images=False)
-    robot = yaml.safe_load((REPO_ROOT / "config" / "robot.yaml").read_text())["/**"]["ros__parameters"]
-    cam = CameraModel.from_params(yaml.safe_load((REPO_ROOT / "config" / "camera.yaml").read_text())) \
-        .scaled(width, height)
+    robot = config(RobotConfig, "robot.yaml")
+    cam = config(CameraModel, "camera.yaml").scaled(width, height)
     world = SimWorld(WorldConfig.from_yaml(camera=cam, scenario="dwell", seed=int(seed),
                                            tissue_seed=1000 + int(seed) % 997, second_instrument=True,
                                            tissue_detail=cfg.tissue_detail, texture_size=int(cfg.texture_size)))
@@ -178,23 +176,20 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         # full+reactive: the controller's arbitration as designed (predictor direction > reactive
         # baseline): the predictor's non-zero directions drive, its holds leave the tracking to the baseline
         mode = "baseline" if arm in ("reactive", "full+reactive") else "predictor"
-        params = controller_params_from_yaml(mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u, s_z_mm=ep.s_z_mm)
-        kin = ScopeKinematics(str(REPO_ROOT / robot["urdf_path"]), robot["joint_names"])
-        ctl = ControllerCore(params, kin, cam.K, (width, height), np.array(robot["trocar_xyz"]),
-                             robot["scope_length"], robot["lambda_initial"])
-        hand_kin = ScopeKinematics(str(REPO_ROOT / robot["urdf_path"]), robot["joint_names"])
+        ctl = expert_controller(cam, asdict(robot), mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u,
+                                s_z_mm=ep.s_z_mm, **({"k_lambda": ep.k_lambda} if arm == "expert" else {}))
+        params = ctl.p
+        hand_kin = ScopeKinematics(str(resolve_path(robot.urdf_path)), robot.joint_names)
         tracker = ToolTipTracker(TrackerParams())
         operator, predictor, human = None, None, None
         lateral = float(params.gains.k_f[0]) * s_u
         if arm == "expert":
-            operator = ExpertOperator(ep, width, height, robot["scope_length"], lateral_speed_px=lateral,
+            operator = ExpertOperator(ep, width, height, robot.scope_length, lateral_speed_px=lateral,
                                       lambda_max=float(params.limits.lam_max))
-            law = ExpertLaw(params.gains, robot["lambda_initial"], k_lambda=ep.k_lambda)
-            ctl.law = law
         elif arm == "human":
             from sim.assistant_model import AssistantParams, HumanAssistant
 
-            human = HumanAssistant(ep, AssistantParams(seed=int(seed)), width, height, robot["scope_length"],
+            human = HumanAssistant(ep, AssistantParams(seed=int(seed)), width, height, robot.scope_length,
                                    lateral, float(params.limits.lam_max))
             operator = human
         elif arm in ("full", "full+reactive"):
@@ -206,7 +201,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
             predictor = Predictor(ps, root=root)
             if predictor.error:
                 raise RuntimeError(predictor.error)
-        names = list(robot["joint_names"])
+        names = list(robot.joint_names)
         roll0 = horizon_roll(T0[:3, :3])
         dt = 1.0 / control_hz
         decide_every = int(round(control_hz / 10.0))
@@ -272,8 +267,8 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
                     site_uv=cam.project(pc) if pc[2] > 1e-3 else None, two_tools=tk.two_tools)
                 cmd = operator.update(t, ob, tr.lambda_ratio)
                 if arm == "expert":
-                    law.droll = cmd.droll
-                    ctl.set_direction(t, cmd.du, cmd.dv, cmd.dz, "expert", ttl=0.25, strategy=cmd.strategy)
+                    ctl.set_direction(t, cmd.du, cmd.dv, cmd.dz, "expert", ttl=0.25, strategy=cmd.strategy,
+                                      droll=cmd.droll)
                 else:
                     ctl.set_direction(t, cmd.du, cmd.dv, cmd.dz, "teleop", ttl=0.25, strategy=cmd.strategy,
                                       droll=cmd.droll)
@@ -285,7 +280,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
     finally:
         world.close()
     res = {k: np.asarray(v) for k, v in rec.items()}
-    m = metrics(res, grays, cam, width, robot["scope_length"])
+    m = metrics(res, grays, cam, width, robot.scope_length)
     m.update(seed=seed, arm=name, min_axis_prob=min_axis_prob, wall_s=round(time.perf_counter() - wall0, 1), frames=len(grays))
     if lat:
         m["predictor_latency_ms_p50"] = float(np.percentile(lat, 50))

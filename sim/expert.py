@@ -14,9 +14,8 @@ step sizes and the depth gain). Its direction commands carry a roll axis
 (``set_direction(..., droll=)``, DirectionCommand ``has_roll``/``droll``), so the law has
 the depth row (held depth while directions drive) and the roll row (omega_z = droll x
 roll_rate; droll = 0 holds the roll rate at zero, the horizon still tilts as the scope
-pivots, which is what roll levelling, C8, corrects). Until sim/procedures passes ``droll``
-to ``set_direction``, ``ExpertLaw`` carries it there (a shim over the same law, no rows of
-its own).
+pivots, which is what roll levelling, C8, corrects). The procedure runner passes ``droll`` to
+``set_direction`` like any direction source.
 
 Strategies (names in the truth sidecar):
 
@@ -40,7 +39,6 @@ deadband, reaction latency, preferred working distances, occasional overshoot.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -51,7 +49,6 @@ import numpy as np
 
 from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.controller import ControllerCore, ControllerParams, controller_from_params
-from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, LawOutput
 from lapcam_nodes.core.params import resolve_path, ros_params
 
 STRATEGIES = (
@@ -87,21 +84,6 @@ def horizon_roll(R: np.ndarray) -> float:
         return 0.0
     h = h / n
     return math.atan2(float(np.dot(np.cross(h, x), z)), float(np.dot(h, x)))
-
-
-class ExpertLaw(IbvsRcmLaw):
-    """Transition shim, to be removed once sim/procedures passes the expert's ``droll`` to
-    ``ControllerCore.set_direction``: the product law itself (IbvsRcmLaw, depth row and roll
-    row) with the expert's depth gain, fed the roll command set on ``droll``."""
-
-    def __init__(self, gains: IbvsRcmGains, lambda_initial: float = 0.55, k_lambda: float = 2.0,
-                 roll_rate: float | None = None) -> None:
-        super().__init__(dataclasses.replace(gains, k_lambda=float(k_lambda),
-                                             roll_rate=gains.roll_rate if roll_rate is None else float(roll_rate)))
-        self.droll = 0
-
-    def compute(self, *args, hold_depth: bool = True, droll: int | None = None, **kw) -> LawOutput:
-        return super().compute(*args, hold_depth=True, droll=self.droll if droll is None else droll, **kw)
 
 
 # =========================================================================== expert style

@@ -23,7 +23,6 @@ A name used by several clusters gets a suffix (#2, #3) so every strategy id is u
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import subprocess
 from collections import Counter
@@ -32,6 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from lapcam_nodes.core.predictor.checkpoint import kb_hash
 from offline.events.representation import FEATURE_NAMES
 
 from .params import KnowledgeBaseParams
@@ -144,11 +144,6 @@ def git_commit(root: str | Path | None = None) -> str:
         return c + ("+dirty" if dirty else "") if c else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def kb_hash(kb: dict[str, Any]) -> str:
-    body = {k: v for k, v in kb.items() if k != "provenance"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def save_knowledge_base(kb: dict[str, Any], path: str | Path) -> None:

@@ -20,7 +20,8 @@ FORMAT = "lapcam-direction-model/1"
 
 
 def kb_hash(kb: dict[str, Any]) -> str:
-    """The strategy knowledge base's content hash (same definition as offline.mining.knowledge_base)."""
+    """The strategy knowledge base's content hash: what a model file records and the node checks
+    against the knowledge base it is given (the miner writes it with the base)."""
     body = {k: v for k, v in kb.items() if k != "provenance"}
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
 
