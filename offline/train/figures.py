@@ -43,6 +43,10 @@ def curves(history: Sequence[dict[str, Any]], path: str | Path, title: str = "")
     ax[2].set_xlabel("epoch")
     ax[2].set_ylabel("s")
     ax[2].set_title("wall time per epoch")
+    return _save(plt, fig, path, title)
+
+
+def _save(plt, fig, path: str | Path, title: str) -> Path:
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     path = Path(path)
@@ -76,10 +80,4 @@ def confusions(metrics: dict[str, Any], strategies: Sequence[str], path: str | P
                 f"d_{a}: acc {metrics[f'acc_{a}']:.3f}, macro-F1 {metrics[f'f1_{a}']:.3f}")
     if "confusion_strategy" in metrics:
         _matrix(ax[3], metrics["confusion_strategy"], list(strategies), f"strategy: acc {metrics['acc_strategy']:.3f}")
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
