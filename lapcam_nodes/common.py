@@ -19,7 +19,6 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from lapcam_nodes.core.params import REPO_ROOT, resolve_path  # noqa: F401 (re-exported)
-from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.params import coerce, flat_defaults, from_flat
 from lapcam_nodes.description import RobotConfig
 
@@ -36,10 +35,8 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-#: config/robot.yaml keys, shared by the simulator, the controller and the supervisor.
+#: config/robot.yaml keys, shared by the simulator and the controller (RobotConfig's defaults).
 ROBOT_PARAMS = flat_defaults(RobotConfig)
-#: config/camera.yaml keys (the renderer, camera_stream's CameraInfo and the controller's K).
-CAMERA_PARAMS = flat_defaults(CameraModel)
 
 
 def stamp_to_sec(stamp) -> float:
