@@ -80,7 +80,7 @@ class SpeechAudio(Node):
         self._worker = threading.Thread(target=self._work, name="asr", daemon=True)
         self._worker.start()
         self._last_audio = time.monotonic()
-        self._idle_flush_s = float(p["end_silence_s"]) + 0.3
+        self._idle_flush_s = endpointer.end_silence_s + 0.3
         self.create_timer(0.1, self._flush_if_idle)
         self.utterances, self.heard = RateMeter(60.0), 0
         Health(self, lambda: (OK, f"{self.heard} commands heard", dict(

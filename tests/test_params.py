@@ -117,6 +117,10 @@ def _voice(node):
     return {VoiceParams: node.params}
 
 
+def _audio(node):
+    return {AsrParams: node.recognizer.params, EndpointerParams: node.endpointer.p}
+
+
 def _camera(node):
     return {CameraModel: node.camera}
 
@@ -150,6 +154,9 @@ NODES = {
                                  ["-p", "view_quality.tau_cont:=0.2", "-p", "max_attempts:=3"]),
     "speech_override": ("lapcam_nodes.speech_override:SpeechOverride", _voice, ["speech.yaml"],
                         ["-p", "max_len:=40"]),
+    # speech.yaml is speech_override's file; the audio node's asr.* / endpointer.* live beside it
+    "speech_audio": ("lapcam_nodes.speech_audio:SpeechAudio", _audio, [],
+                     ["-p", "asr.min_confidence:=0.6", "-p", "endpointer.end_silence_s:=0.4"]),
     "camera_stream": ("lapcam_nodes.camera_stream:CameraStream", _camera, ["camera.yaml"],
                       ["-p", "cx:=360.0", "-p", "fx:=500.0", "-p", "fy:=500.0"]),
     "ibvs_rcm_controller": ("lapcam_nodes.ibvs_rcm_controller:IbvsRcmControllerNode", _controller,
