@@ -64,7 +64,11 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
     assert max(s.qp_max_violation for s in status) <= 1e-6
     # the stamps are simulated time: 100 Hz steps from 0
     stamps = np.array([t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec for t in truth])
-    assert stamps[0] == pytest.approx(0.0, abs=1e-9) and np.allclose(np.diff(stamps), 0.01, atol=1e-6)
+    # (a busy test process may miss a few of the 600 messages, as the wait above allows: every
+    # step between two received ones is a whole number of 10 ms steps, never repeated)
+    steps = np.diff(stamps) / 0.01
+    assert stamps[0] == pytest.approx(0.0, abs=1e-9)
+    assert (steps > 0.5).all() and np.allclose(steps, np.round(steps), atol=1e-4), steps[steps != 1.0]
 
 
 @pytest.mark.timeout(120)
