@@ -29,6 +29,9 @@ SENSOR_QOS = qos_profile_sensor_data
 #: Commands and states: every message matters.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE)
+#: Every message, and a reader that falls behind for a while loses none (records, evaluation).
+TRUTH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                       reliability=ReliabilityPolicy.RELIABLE)
 #: Latched: late joiners get the last value (e-stop, cleaning state).
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,

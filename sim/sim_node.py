@@ -34,7 +34,7 @@ from std_msgs.msg import Float64MultiArray
 
 from lapcam_msgs.msg import SimTruth
 from lapcam_nodes import topics
-from lapcam_nodes.common import (OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare, declare_params,
+from lapcam_nodes.common import (OK, RELIABLE_QOS, TRUTH_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health, declare, declare_params,
                                  resolve_path)
 from lapcam_nodes.core.braking import brake_step
 from lapcam_nodes.image_codec import camera_info, rgb_to_image
@@ -84,7 +84,9 @@ class SimNode(Node):
         self.js_pub = self.create_publisher(JointState, p["joint_states_topic"], SENSOR_QOS)
         self.image_pub = self.create_publisher(Image, p["image_topic"], SENSOR_QOS)
         self.info_pub = self.create_publisher(CameraInfo, p["camera_info_topic"], SENSOR_QOS)
-        self.truth_pub = self.create_publisher(SimTruth, p["truth_topic"], RELIABLE_QOS)
+        # evaluation reads every step: a deep history, so a slow metrics reader loses none when
+        # the lockstep sim runs many times faster than real time
+        self.truth_pub = self.create_publisher(SimTruth, p["truth_topic"], TRUTH_QOS)
         self.create_subscription(Float64MultiArray, p["command_topic"], self.on_command, RELIABLE_QOS)
         Health(self, lambda: ((WARN if self.watchdog_on else OK),
                               "command watchdog braking" if self.watchdog_on else f"t = {self.world.t:.2f} s",

@@ -37,13 +37,13 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
 
     from lapcam_msgs.msg import ControllerStatus, SimTruth
     from lapcam_nodes import topics
-    from lapcam_nodes.common import RELIABLE_QOS
+    from lapcam_nodes.common import RELIABLE_QOS, TRUTH_QOS
 
     ctx, ex = ros_context
     node = Node("observer", context=ctx)
     ex.add_node(node)
     truth, status = [], []
-    node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, RELIABLE_QOS)
+    node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, TRUTH_QOS)
     node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
 
     procs("lapcam_nodes.camera_stream", SMALL + SIMT + ["-p", "source:=topic"], "camera_stream")
