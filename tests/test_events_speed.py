@@ -104,3 +104,93 @@ def test_picture_box_matches_numpy():
         if k % 3 == 0:
             dark[:] = 1
         assert tool_tracker._picture_box(dark, p) == _picture_box_numpy(dark, p)
+
+
+def test_npstats_median_percentile_bit_identical_to_numpy():
+    from lapcam_nodes.core import npstats
+
+    rng = np.random.default_rng(11)
+    arrays = []
+    for n in list(range(1, 12)) + [99, 100, 4000, 4001]:
+        arrays += [rng.random(n).astype(np.float32), rng.normal(size=n), rng.integers(-50, 50, n),
+                   np.round(rng.random(n) * 4).astype(np.float32)]          # ties
+    nan = rng.random(30)
+    nan[[3, 17]] = np.nan
+    arrays += [nan, nan.astype(np.float32), np.full(5, np.nan)]
+    for a in arrays:
+        m = np.median(a)
+        got = npstats.median(a)
+        assert (np.isnan(m) and np.isnan(got)) or (got == m and np.asarray(got).dtype == np.asarray(m).dtype), a
+        for q in (0, 5, 25, 33.3, 50, 75, 90, 95, 99.9, 100):
+            ref = np.percentile(a, q)
+            got = npstats.percentile(a, q)
+            assert (np.isnan(ref) and np.isnan(got)) or (got == ref and np.asarray(got).dtype == ref.dtype), (a, q)
+
+
+def _image_msg(h: int, w: int, frame_id: str, seed: int):
+    from sensor_msgs.msg import Image
+
+    rng = np.random.default_rng(seed)
+    m = Image()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 345678901
+    m.header.frame_id = frame_id
+    m.height, m.width, m.encoding, m.step = h, w, "rgb8", 3 * w + 2     # padded rows
+    m.data = rng.integers(0, 256, h * (3 * w + 2), dtype=np.uint8).tobytes()
+    return m
+
+
+def test_fastcdr_reads_what_rclpy_reads():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Image, JointState
+
+    from lapcam_nodes.bag.cdr import cdr_image_rgb8, cdr_joint_state
+    from lapcam_nodes.image_codec import image_to_rgb
+    from offline.events.fastcdr import read_image, read_joint_state, same_fields
+
+    for fid in ("", "c", "cam", "camera_optical"):          # every string alignment
+        m = _image_msg(7, 5, fid, len(fid))
+        data = serialize_message(m)
+        fast = read_image(data)
+        assert same_fields(fast, deserialize_message(data, Image))
+        assert np.array_equal(image_to_rgb(fast), image_to_rgb(m))
+        rgb = np.random.default_rng(3).integers(0, 256, (4, 6, 3), dtype=np.uint8)
+        data = cdr_image_rgb8(1_500_000_000, fid, rgb)
+        assert np.array_equal(image_to_rgb(read_image(data)), rgb)
+        for names in ([], ["j1"], ["joint1", "j2", "joint_three"]):
+            js = JointState()
+            js.header.stamp.sec, js.header.stamp.nanosec = 3, 4
+            js.header.frame_id = fid
+            js.name = names
+            js.position = [0.1 * k - 1.0 for k in range(len(names))]
+            js.velocity = [1.0] * len(names)
+            for data in (serialize_message(js), cdr_joint_state(3_000_000_004, names, js.position, js.velocity)):
+                fast = read_joint_state(data)
+                ref = deserialize_message(data, JointState)
+                assert fast.name == list(ref.name) and fast.position == list(ref.position)
+                assert (fast.header.stamp.sec, fast.header.stamp.nanosec) == (3, 4)
+    with pytest.raises(ValueError):
+        read_image(serialize_message(_image_msg(7, 5, "x", 0))[:-10])       # cut short
+    with pytest.raises(ValueError):
+        read_image(b"\x00\x00\x00\x00" + bytes(40))                        # big-endian: not read here
+
+
+def test_tool_mask_dilated_in_its_box_equals_the_whole_image():
+    import cv2
+
+    from offline.events.signals import SignalExtractor
+
+    ex = SignalExtractor()
+    W, H = 341, 256
+    ex._setup_grid(W, H)
+    grey = np.full((H, W), 128, np.uint8)
+    mx = np.full((H, W), 200, np.uint8)
+    k = 2 * ex.p.tool_dilate_px + 1
+    kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    for poly in ([[0, 0], [30, 2], [5, 40]], [[300, 200], [340, 255], [320, 255]], [[100, 100], [140, 110], [120, 150]]):
+        c = np.asarray(poly, float)
+        maps = ex._frame_maps(mx, grey, [c])
+        full = np.zeros((H, W), np.uint8)
+        cv2.fillPoly(full, [np.round(c).astype(np.int32).reshape(-1, 1, 2)], 1)
+        full = cv2.dilate(full, kern)
+        G = ex._grid
+        assert np.array_equal(maps["tool"], full[G["iy"], G["ix"]].astype(bool))

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from lapcam_nodes.core import npstats
 from lapcam_nodes.core.images import as_rgb8
 
 __all__ = [
@@ -167,13 +168,11 @@ def _cc(mask: np.ndarray):
 
 def _features(rgb: np.ndarray, p: TrackerParams):
     """Redness map, usable-pixel mask, field mask and border band at working size."""
-    r = rgb[..., 0]
-    g = rgb[..., 1]
-    b = rgb[..., 2]
+    r, g, b = cv2.split(rgb)       # contiguous planes: OpenCV's per-pixel ops run several times faster
     mx = cv2.max(cv2.max(r, g), b)
     mn = cv2.min(cv2.min(r, g), b)
     diff = cv2.subtract(r, b, dtype=cv2.CV_32F)
-    den = cv2.add(mx, 0, dtype=cv2.CV_32F) + np.float32(p.redness_offset)
+    den = cv2.add(mx, float(np.float32(p.redness_offset)), dtype=cv2.CV_32F)   # float(mx) + offset, in float32
     rn = cv2.divide(diff, den)
     stop = _field_stop(mx, p)
     field_mask = stop == 0
@@ -239,7 +238,7 @@ def _stop_in_picture(dark: np.ndarray, p: TrackerParams) -> np.ndarray:
             xs = xs + x0
             ys = ys + y0
             d = np.minimum(np.minimum(xs, w - 1 - xs), np.minimum(ys, h - 1 - ys))
-            if np.percentile(d, 95) > depth:
+            if npstats.percentile(d, 95) > depth:
                 continue
         stop[y0:y0 + bh, x0:x0 + bw][sub] = 1
     return stop
@@ -339,7 +338,7 @@ def _analyse(fr: _Frame, comp: np.ndarray, X0: int, Y0: int, area: int,
     ring_vals = rn_roi[ring]
     if ring_vals.size < 10:
         return "no tissue around"
-    contrast = float(np.median(ring_vals)) - cv2.mean(rn_roi, mask=comp)[0]
+    contrast = float(npstats.median(ring_vals)) - cv2.mean(rn_roi, mask=comp)[0]
     if contrast < p.min_contrast:
         return f"contrast {contrast:.3f}"
     c_t = min(1.0, (contrast - p.min_contrast) / max(1e-6, p.full_contrast - p.min_contrast))
@@ -442,7 +441,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
     n_field = int(np.count_nonzero(field_mask))
     if n_field < 0.05 * field_mask.size:
         return []
-    tissue_med = float(np.median(rn[::2, ::2][field_mask[::2, ::2]]))
+    tissue_med = float(npstats.median(rn[::2, ::2][field_mask[::2, ::2]]))
     thr0 = float(np.clip(p.rel_threshold * tissue_med, p.thr_min, p.thr_max))
     thr = [thr0 + off for off in p.level_offsets]
 

@@ -35,6 +35,8 @@ from typing import Sequence
 
 import numpy as np
 
+from lapcam_nodes.core import npstats
+
 __all__ = ["PoseSource", "ParallaxFit", "plane_parallax", "parallax_rel_sd", "scale_K", "camera_track",
            "axial_travel", "surface_offset_smoother", "fused_log_depth"]
 
@@ -97,8 +99,10 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
     # residual flow after the rotation, in px
     rx = (x + flow[:, 0] / fx - xr) * fx
     ry = (y + flow[:, 1] / fy - yr) * fy
-    A = np.vstack([np.column_stack([bx * fx, bx * fx * x, bx * fx * y]),
-                   np.column_stack([by * fy, by * fy * x, by * fy * y])])
+    A = np.empty((2 * n, 3))          # the rows [b fx, b fx x, b fx y] of x, then of y (C order)
+    bfx, bfy = bx * fx, by * fy
+    A[:n, 0], A[:n, 1], A[:n, 2] = bfx, bfx * x, bfx * y
+    A[n:, 0], A[n:, 1], A[n:, 2] = bfy, bfy * x, bfy * y
     r = np.concatenate([rx, ry])
     w = np.ones(n) if weights is None else np.asarray(weights, float)
     keep = np.isfinite(r[:n]) & np.isfinite(r[n:]) & (w > 0)
@@ -106,7 +110,8 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
     for _ in range(iters):
         if keep.sum() < min_points:
             return ParallaxFit(n=int(keep.sum()))
-        ww = np.concatenate([w * keep, w * keep])
+        wk = w * keep
+        ww = np.concatenate([wk, wk])
         Aw = A * ww[:, None]
         N = A.T @ Aw
         try:
@@ -115,12 +120,12 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
             return ParallaxFit(n=int(keep.sum()))
         e = r - A @ coef
         em = np.hypot(e[:n], e[n:])
-        mad = float(np.median(em[keep]))
+        mad = float(npstats.median(em[keep]))
         keep = keep & (em <= max(trim_px, 3.0 * mad))
     if coef is None or keep.sum() < min_points:
         return ParallaxFit(n=int(keep.sum()))
     rho = float(coef[0])
-    par = float(np.median(np.hypot(bx[keep] * fx, by[keep] * fy))) * abs(rho)
+    par = float(npstats.median(np.hypot(bfx[keep], bfy[keep]))) * abs(rho)
     if (not np.isfinite(rho) or par < min_parallax_px
             or not 1.0 / z_range_m[1] <= rho <= 1.0 / z_range_m[0]):
         return ParallaxFit(n=int(keep.sum()), parallax_px=par)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,10 +24,11 @@ from typing import Any, Iterator
 import numpy as np
 
 from lapcam_nodes.bag import BagReader
-from lapcam_nodes.bag.schema import BagError
+from lapcam_nodes.bag.schema import BagCorruptError, BagError
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
 from .depth import depth_signal, detect_depth
+from .fastcdr import FAST_READERS, same_fields
 from .interaction import detect_interaction
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
@@ -109,13 +111,56 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
         topics.append(info_topic)
     have_info = False
     last_t = -math.inf
-    for topic, _ty, t_ns, msg in reader.decoded(topics, tolerate_truncation=allow_truncated):
+    fast: dict[int, Any] = {}     # channel id -> fastcdr reader, or None (generic decoder)
+
+    def generic(m):
+        try:
+            dec = reader.decoder_for(m.channel)
+        except BagError as exc:
+            raise BagError(f"{reader.path}: {exc}") from None
+        try:
+            return dec(m.data)
+        except Exception as exc:  # rclpy RMWError, the dynamic decoder's struct/Unicode errors
+            why = (str(exc).splitlines() or [""])[0][:200] or type(exc).__name__
+            raise BagCorruptError(
+                f"{reader.path}: message at log time {m.log_time_ns} on {m.topic} does not "
+                f"decode as {m.type or '?'} ({why})") from None
+
+    def decode(m):
+        # images and joint states: read directly (fastcdr), checked against the generic
+        # decoder on the channel's first message; anything else, or a payload the
+        # direct reader refuses, goes through the bag reader's decoder
+        cid = m.channel.id
+        rd = fast.get(cid, False)
+        if rd is False:
+            rd = FAST_READERS.get(m.type) if m.channel.message_encoding == "cdr" else None
+            msg = generic(m)
+            if rd is not None:
+                try:
+                    ok = same_fields(rd(m.data), msg)
+                except (ValueError, struct.error):
+                    ok = False
+                rd = rd if ok else None
+            fast[cid] = rd
+            return msg
+        if rd is not None:
+            try:
+                return rd(m.data)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                pass
+        return generic(m)
+
+    for m in reader.raw_messages(topics, tolerate_truncation=allow_truncated):
+        topic = m.topic
+        if topic == info_topic and (have_info or on_info is None):
+            continue                    # only the first camera info is used: not decoded
+        msg = decode(m)
         st = getattr(msg, "header", None)
         stamp = None
         if st is not None:
             ns = int(st.stamp.sec) * 1_000_000_000 + int(st.stamp.nanosec)
             stamp = ns * 1e-9 if ns > 0 else None
-        t = stamp if stamp is not None else t_ns * 1e-9
+        t = stamp if stamp is not None else m.log_time_ns * 1e-9
         if topic == img_topic:
             if t <= last_t:
                 continue   # duplicate or out-of-order frame: keep time strictly increasing
@@ -126,7 +171,7 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
                 raise EventParseError(f"{path}: bad image at t={t:.3f}: {exc}") from exc
             yield t, rgb
         elif topic == info_topic:
-            if not have_info and on_info is not None and len(msg.k) == 9 and float(msg.k[0]) > 0:
+            if len(msg.k) == 9 and float(msg.k[0]) > 0:
                 on_info(list(msg.k))
                 have_info = True
         else:

@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 from scipy.signal import butter, filtfilt, savgol_filter
 
+from lapcam_nodes.core import npstats
 from lapcam_nodes.core.tool_tracker import ToolTipTracker
 from lapcam_nodes.core.view_quality import ViewQualityMonitor
 
@@ -185,6 +186,16 @@ def _mean_u8(img: np.ndarray) -> float:
     return float(cv2.sumElems(img)[0]) / img.size
 
 
+_ELLIPSES: dict[int, np.ndarray] = {}
+
+
+def _ellipse(k: int) -> np.ndarray:
+    e = _ELLIPSES.get(k)
+    if e is None:
+        e = _ELLIPSES[k] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return e
+
+
 def _fill_nan(x: np.ndarray, fill: float = 0.0) -> np.ndarray:
     x = np.asarray(x, float).copy()
     good = np.isfinite(x)
@@ -270,11 +281,11 @@ class SignalExtractor:
                       "border": border.ravel(), "shape": gx.shape,
                       "pts": np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)}
 
-    def _frame_maps(self, work: np.ndarray, grey: np.ndarray, contours: list) -> dict[str, Any]:
-        """Grid masks of one frame: field of view (eroded), texture, tool."""
+    def _frame_maps(self, mx: np.ndarray, grey: np.ndarray, contours: list) -> dict[str, Any]:
+        """Grid masks of one frame (``mx``: brightest channel of the working image): field of
+        view (eroded), texture, tool."""
         p, G = self.p, self._grid
         H, W = grey.shape
-        mx = _max3(work)
         fov = (cv2.blur(mx, (9, 9)) > p.fov_dark_level).astype(np.uint8)
         if not fov.all():
             k = 2 * p.border_px + 1
@@ -285,15 +296,22 @@ class SignalExtractor:
         e = cv2.blur(gx * gx + gy * gy, (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
         e_g = e[G["iy"], G["ix"]]
         fov_g = fov[G["iy"], G["ix"]].astype(bool) & ~G["border"]
-        ref = float(np.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
+        ref = float(npstats.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
         tex_g = e_g > (p.texture_ratio ** 2) * ref if ref > 0 else np.zeros_like(fov_g)
         tool = np.zeros((H, W), np.uint8)
         polys = [np.round(c).astype(np.int32).reshape(-1, 1, 2) for c in contours if c is not None and len(c) >= 3]
         if polys:
             cv2.fillPoly(tool, polys, 1)
             if p.tool_dilate_px > 0:
+                # dilated inside the polygons' bounding box grown by the radius only (the same
+                # mask: nothing farther from a polygon can be reached)
                 k = 2 * p.tool_dilate_px + 1
-                tool = cv2.dilate(tool, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+                x0, y0, bw, bh = cv2.boundingRect(tool)
+                if bw > 0 and bh > 0:
+                    r = p.tool_dilate_px
+                    xa, ya = max(0, x0 - r), max(0, y0 - r)
+                    xb, yb = min(W, x0 + bw + r), min(H, y0 + bh + r)
+                    tool[ya:yb, xa:xb] = cv2.dilate(tool[ya:yb, xa:xb], _ellipse(k))
         tool_g = tool[G["iy"], G["ix"]].astype(bool)
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
 
@@ -341,9 +359,10 @@ class SignalExtractor:
             return ParallaxFit()
         (R1, p1), (R2, p2) = prev["pose"], pose
         G, p, K = self._grid, self.p, self._K_work
-        d2 = (G["gx"][bg] - K[0, 2]) ** 2 + (G["gy"][bg] - K[1, 2]) ** 2
-        w = np.exp(-0.5 * d2 / p.par_centre_sigma_px ** 2)
-        return plane_parallax(G["pts"][bg], fl[bg], K, R2.T @ R1, R2.T @ (p1 - p2), w,
+        if G.get("par_w") is None:     # the centre weights of the grid points (fixed per recording)
+            d2 = (G["gx"] - K[0, 2]) ** 2 + (G["gy"] - K[1, 2]) ** 2
+            G["par_w"] = np.exp(-0.5 * d2 / p.par_centre_sigma_px ** 2)
+        return plane_parallax(G["pts"][bg], fl[bg], K, R2.T @ R1, R2.T @ (p1 - p2), G["par_w"][bg],
                               p.par_min_points, p.par_min_px, p.par_trim_px)
 
     def update(self, t: float, rgb: np.ndarray) -> None:
@@ -367,6 +386,8 @@ class SignalExtractor:
             self.work_size = (W, H)
             self._setup_grid(W, H)
         grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
+        planes = cv2.split(work)       # contiguous planes: channel max / min several times faster
+        mx_work = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
         det = self.tracker.update(work, t)
         # the tracker's own candidates of this frame (one detection pass, not two)
         others = [c for c in self.tracker.last_candidates if c.visible] if p.max_tips > 1 else []
@@ -377,7 +398,7 @@ class SignalExtractor:
             if len(tips) < p.max_tips and all(math.hypot(c.u - u, c.v - v) > p.tip_merge_px for u, v in tips):
                 tips.append((c.u, c.v))
         vs = self.monitor.update(work, t)
-        maps = self._frame_maps(work, grey, contours)
+        maps = self._frame_maps(mx_work, grey, contours)
 
         du = dv = dlogs = 0.0
         ok = False
@@ -427,7 +448,7 @@ class SignalExtractor:
                             rm = bg & (d >= p.r_ref_min_px)
                             if nm.sum() < p.min_near_points or rm.sum() < p.min_near_points:
                                 continue
-                            nr, rf = float(np.median(mag[nm])), float(np.median(mag[rm]))
+                            nr, rf = float(npstats.median(mag[nm])), float(npstats.median(mag[rm]))
                             sr = nr / (rf + p.sdef_eps_px)
                             if not (sr <= s_raw):        # max over the tips (NaN-safe)
                                 s_raw, near, ref = sr, nr, rf
