@@ -7,10 +7,12 @@ an existing scheduler when ``address`` ("tcp://host:port") is given, maps
 ``parse_one`` over the bags and shows a tqdm progress bar as they complete.  Each
 bag gives ``<out_dir>/<name>.events.json`` and ``<name>.signals.npz``; a bag that
 fails (truncated, no images) is reported in the summary, the others go on.
-Every worker uses one OpenCV thread, so N workers use N cores.
+Every worker uses one OpenCV thread, so N workers use N cores.  Each worker imports the
+parser once before the map starts (``warm_worker``).
 """
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import time
@@ -18,7 +20,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["parse_one", "parse_dir", "default_out_dir"]
+__all__ = ["parse_one", "parse_dir", "default_out_dir", "warm_worker"]
 
 
 def default_out_dir(directory: str | Path) -> Path:
@@ -54,6 +56,28 @@ def parse_one(bag: str, out_dir: str, params: dict[str, Any] | None = None,
     except Exception as exc:  # a bug must not take the other bags down; report it
         return {"bag": bag, "name": name, "ok": False,
                 "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+
+
+def warm_worker() -> int:
+    """Import everything ``parse_one`` uses, once per worker process, before the bags are
+    handed out (part of the workers' start-up, like the cluster's own).  Why: SciPy's signal
+    package, OpenCV, rclpy's serialization and Pinocchio take about a second to import; the
+    first bag of every worker paid it inside its parse time.  Returns the worker's pid."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import cv2
+
+    cv2.setNumThreads(1)
+    for mod in ("rclpy.serialization",            # each bag's first messages are checked with it
+                "lapcam_nodes.core.kinematics",   # camera poses for the parallax depth
+                "lapcam_nodes.image_codec", "offline.events.parse", "offline.events.depth",
+                "offline.events.kinematic_depth"):
+        importlib.import_module(mod)
+    from rclpy.type_support import check_for_type_support
+    from sensor_msgs.msg import CameraInfo, Image, JointState
+
+    for cls in (Image, CameraInfo, JointState):     # loads the C type support once
+        check_for_type_support(cls)
+    return os.getpid()
 
 
 def parse_dir(directory: str | Path, out_dir: str | Path | None = None, workers: int = 1,
@@ -93,6 +117,7 @@ def parse_dir(directory: str | Path, out_dir: str | Path | None = None, workers:
         client = Client(cluster)
         n_cores = workers
     try:
+        client.run(warm_worker)        # imports on every worker first (start-up, not parse time)
         t_start = time.perf_counter()
         futs = [client.submit(parse_one, b, str(out), pd, allow_truncated, skip_existing,
                               key=f"parse-{i}-{Path(b).name}", pure=False)

@@ -38,6 +38,8 @@ class SignalParams:
 
     work_short_side: int = 256          # px; working resolution (short side)
     flow_preset: str = "fast"           # DIS optical flow preset: ultrafast | fast | medium
+    tracker_on_input: bool = True       # the tool tracker sees the recorded frame (resized once, to its own
+                                        # long side of 320 px); False: the working image (resized twice)
     grid_px: int = 4                    # flow sampled on a grid with this pitch
     border_px: int = 8                  # M_border: image border excluded from motion fitting
     fov_dark_level: float = 20.0        # max(R,G,B) below: outside the scope's field stop
@@ -65,6 +67,8 @@ class SignalParams:
     par_centre_sigma_px: float = 160.0  # the plane fit weights points by a Gaussian of this radius
                                         # (wide: the instrument the camera follows sits at the centre)
     par_min_points: int = 60            # fewer background points kept: no measurement
+    par_max_points: int = 1200          # the plane is fitted to an even subset of this many background
+                                        # points (0: all, about 4000 at 341x256)
     par_min_px: float = 0.3             # less translational parallax than this (px): no measurement
     par_trim_px: float = 0.6            # residuals beyond max(this, 3 MAD) are trimmed (px)
     depth_cutoff_hz: float = 2.5        # low-pass of log z (paper: 2-3 Hz)

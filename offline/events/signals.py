@@ -5,8 +5,9 @@ order; ``finish()`` returns a ``Signals`` object (NumPy arrays, one value per fr
 Every frame is resized to the working resolution (short side
 ``SignalParams.work_short_side`` = 256 px) and then gives:
 
-- tool tracking: ``ToolTipTracker`` (lapcam_nodes/core/tool_tracker.py) -> tip
-  (u, v) in working px, visibility, confidence, and its component (M_tool);
+- tool tracking: ``ToolTipTracker`` (lapcam_nodes/core/tool_tracker.py) on the recorded
+  frame (it resizes to its own long side, 320 px; ``tracker_on_input``) -> tip (u, v)
+  scaled to working px, visibility, confidence, and its component (M_tool);
 - kinematic intent: tip speed |p_dot| and acceleration (working px/s, px/s^2) from a
   Savitzky-Golay fit of the tip trajectory (dropouts up to ``tip_max_gap_s`` are
   interpolated; 0 where no tool is seen).  The grasper aperture theta of the paper
@@ -16,7 +17,9 @@ Every frame is resized to the working resolution (short side
   lens-cleaning supervisor runs; F/C/S_cont are not re-implemented here);
 - camera motion (camera_motion.py, Appendix A): DIS dense flow between consecutive
   frames, RANSAC similarity fit on the background -> (du, dv) per frame and the
-  scale change d log s;
+  scale change d log s; with camera poses from the joint states, the parallax inverse
+  depth at the centre (kinematic_depth.plane_parallax, on an even subset of at most
+  ``par_max_points`` background grid points);
 - working distance: log z~ = -(cumulative sum of d log s), i.e. the relative
   log-scale of the scene (image magnification by s means the camera came closer by
   the factor 1/s for a fronto-parallel surface), low-passed by a zero-phase
@@ -362,7 +365,10 @@ class SignalExtractor:
         if G.get("par_w") is None:     # the centre weights of the grid points (fixed per recording)
             d2 = (G["gx"] - K[0, 2]) ** 2 + (G["gy"] - K[1, 2]) ** 2
             G["par_w"] = np.exp(-0.5 * d2 / p.par_centre_sigma_px ** 2)
-        return plane_parallax(G["pts"][bg], fl[bg], K, R2.T @ R1, R2.T @ (p1 - p2), G["par_w"][bg],
+        sel = np.flatnonzero(bg)
+        if 0 < p.par_max_points < sel.size:   # an even subset of the background (3 parameters)
+            sel = sel[np.linspace(0, sel.size - 1, p.par_max_points).astype(int)]
+        return plane_parallax(G["pts"][sel], fl[sel], K, R2.T @ R1, R2.T @ (p1 - p2), G["par_w"][sel],
                               p.par_min_points, p.par_min_px, p.par_trim_px)
 
     def update(self, t: float, rgb: np.ndarray) -> None:
@@ -388,15 +394,23 @@ class SignalExtractor:
         grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
         planes = cv2.split(work)       # contiguous planes: channel max / min several times faster
         mx_work = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
-        det = self.tracker.update(work, t)
+        if p.tracker_on_input:
+            # the tracker resizes to its own working size (long side 320 px): from the recorded
+            # frame, not from the working image (one resampling, not two); its pixels -> working px
+            det = self.tracker.update(rgb, t)
+            sx, sy = W / rgb.shape[1], H / rgb.shape[0]
+        else:
+            det = self.tracker.update(work, t)
+            sx = sy = 1.0
         # the tracker's own candidates of this frame (one detection pass, not two)
         others = [c for c in self.tracker.last_candidates if c.visible] if p.max_tips > 1 else []
-        tips: list[tuple[float, float]] = [(det.u, det.v)] if det.visible else []
-        contours = [det.contour] if det.visible and det.contour is not None else []
+        tips: list[tuple[float, float]] = [(det.u * sx, det.v * sy)] if det.visible else []
+        contours = [det.contour * [sx, sy]] if det.visible and det.contour is not None else []
         for c in others:
-            contours.append(c.contour)
-            if len(tips) < p.max_tips and all(math.hypot(c.u - u, c.v - v) > p.tip_merge_px for u, v in tips):
-                tips.append((c.u, c.v))
+            contours.append(c.contour * [sx, sy])
+            cu, cv = c.u * sx, c.v * sy
+            if len(tips) < p.max_tips and all(math.hypot(cu - u, cv - v) > p.tip_merge_px for u, v in tips):
+                tips.append((cu, cv))
         vs = self.monitor.update(work, t)
         maps = self._frame_maps(mx_work, grey, contours)
 
@@ -456,8 +470,8 @@ class SignalExtractor:
             s_raw, near = 0.0, 0.0
         maps["pose"] = pose
         self._prev = maps
-        self._rows.append((t, det.visible, det.u if det.visible else np.nan,
-                           det.v if det.visible else np.nan, det.confidence,
+        self._rows.append((t, det.visible, det.u * sx if det.visible else np.nan,
+                           det.v * sy if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
                            bright, sat, dch, len(tips), par_rho, par_px))
