@@ -236,8 +236,6 @@ def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray)
     return float(np.dot(trocar - p_base, axis) / np.dot(axis, axis))
 
 
-_sum = np.add.reduce   # one C call (NaN or inf anywhere makes the sum non-finite)
-
 
 def _finite(*xs) -> bool:
     return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
@@ -368,6 +366,8 @@ class ControllerCore:
         self.notes: list[str] = [f"camera: {self.camera_source}"]   # drained by the node (info)
         self._rcm_J = np.empty((3, self.n + 1))
         self._q_min, self._q_max = kinematics.lower - 0.05, kinematics.upper + 0.05
+        self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()
+        self._trocar_l = self.trocar.tolist()
         self._x_ref = np.empty(self.n + 1)
 
     # ----- inputs (the names tests and the node read) --------------------------------------
@@ -381,6 +381,7 @@ class ControllerCore:
         self.camera, self.camera_source = camera, source
         self.K = camera.K
         self._K_flat = self.K.ravel()
+        self._K_list = self._K_flat.tolist()
         self.principal_point = camera.principal_point
 
     def _reject(self, why: str) -> bool:
@@ -413,9 +414,10 @@ class ControllerCore:
         the start of the next acceleration-limited ramp."""
         self._observe_clock(t)
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.n,) or not math.isfinite(_sum(q)):
-            return self._reject(f"joint_states rejected: need {self.n} finite positions, got {q.tolist()}")
-        if (q < self._q_min).any() or (q > self._q_max).any():
+        ql = q.tolist()
+        if q.shape != (self.n,) or not math.isfinite(sum(ql)):
+            return self._reject(f"joint_states rejected: need {self.n} finite positions, got {ql}")
+        if not all(lo <= x <= hi for lo, x, hi in zip(self._q_min_l, ql, self._q_max_l)):
             return self._reject("joint_states rejected: position outside the joint range")
         if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
             v = np.asarray(qdot, dtype=float) if qdot is not None else np.zeros(self.n)
@@ -446,7 +448,7 @@ class ControllerCore:
             return False
         try:
             kk = np.asarray(k, dtype=float).ravel()
-            if kk.shape == (9,) and (kk == self._K_flat).all():
+            if kk.tolist() == self._K_list:
                 return True                       # the camera in force (every frame re-sends it)
             if kk.shape != (9,) or not _finite(kk):
                 raise ValueError(f"K is not 9 finite numbers: {kk.tolist()}")
@@ -601,9 +603,9 @@ class ControllerCore:
         self.x_prev = res.x.copy()
         self.clock_note = ""
         qdot = self.x_prev[: self.n].copy()
-        v_tip = self.kin.J_tip @ qdot
+        v_tip = self.kin.J_tip.dot(qdot)
         return self._command(Output(qdot, target.mode, "", target.source,
-                                    tip_speed=math.sqrt(float(v_tip @ v_tip)), qp_ok=True,
+                                    tip_speed=math.sqrt(float(v_tip.dot(v_tip))), qp_ok=True,
                                     qp_max_violation=res.max_violation, **info))
 
     def check_latches(self) -> Hold | None:
@@ -627,21 +629,25 @@ class ControllerCore:
         fault past rcm_fault_mm."""
         kin = self.kin
         kin.update(self.q)
-        p_b, p_t = kin.p_base, kin.p_tip
-        axis = p_t - p_b
-        lam = float((self.trocar - p_b) @ axis / (axis @ axis))
+        # 3-vectors as floats (a numpy call on a 3-vector costs more than the arithmetic)
+        b0, b1, b2 = kin.p_base.tolist()
+        t0, t1, t2 = kin.p_tip.tolist()
+        c0, c1, c2 = self._trocar_l
+        a0, a1, a2 = t0 - b0, t1 - b1, t2 - b2                 # the shaft axis
+        lam = ((c0 - b0) * a0 + (c1 - b1) * a1 + (c2 - b2) * a2) / (a0 * a0 + a1 * a1 + a2 * a2)
         self._lam = lam
-        self._p_rcm = p_b + lam * axis
-        d = self._p_rcm - self.trocar
-        self._rcm_mm = rcm_mm = 1000.0 * math.sqrt(float(d @ d))
+        r0, r1, r2 = b0 + lam * a0, b1 + lam * a1, b2 + lam * a2  # the RCM point
+        self._p_rcm = np.array((r0, r1, r2))
+        d0, d1, d2 = r0 - c0, r1 - c1, r2 - c2
+        self._rcm_mm = rcm_mm = 1000.0 * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if not math.isfinite(rcm_mm) or rcm_mm > self.p.rcm_fault_mm:
             self.fault = f"RCM error {rcm_mm:.2f} mm > {self.p.rcm_fault_mm} mm"
             return Hold(MODE_FAULT, self.fault, emergency=True)
-        J = self._rcm_J
-        np.subtract(kin.J_tip, kin.J_base, out=J[:, : self.n])
-        J[:, : self.n] *= lam
-        J[:, : self.n] += kin.J_base
-        J[:, self.n] = axis
+        J = self._rcm_J                                        # [J_base + lam (J_tip - J_base), axis]
+        J_b = kin.J_base
+        J[:, : self.n] = J_b + lam * (kin.J_tip - J_b)          # on contiguous temporaries: in-place
+        n = self.n                                             # ufuncs on the strided view cost 3x
+        J[0, n], J[1, n], J[2, n] = a0, a1, a2
         return None
 
     def reference(self, target: Target):
@@ -667,13 +673,13 @@ class ControllerCore:
         e_u, e_v = target.f_d[0] - target.f[0], target.f_d[1] - target.f[1]
         if math.hypot(e_u, e_v) > self.p.feature_deadband_px:
             J_f = law.J[:2, : self.n]
-            fdot = J_f @ x[: self.n]
-            away = fdot[0] * e_u + fdot[1] * e_v
+            f0, f1 = J_f.dot(x[: self.n]).tolist()
+            away = f0 * e_u + f1 * e_v
             if away < 0:
                 # Holding would brake from the last command, which moves the view too (a switch of
                 # direction cannot turn within one cycle's acceleration): veto only a command
                 # worse than that braking.
-                fb = brake_scale(self.x_prev[: self.n], self._a_dt) * (J_f @ self.x_prev[: self.n])
+                fb = brake_scale(self.x_prev[: self.n], self._a_dt) * J_f.dot(self.x_prev[: self.n])
                 if away < fb[0] * e_u + fb[1] * e_v - 1e-9:
                     return Hold(MODE_HOLD, "safety filter: its command would move the view away from the target")
         ref = self._x_ref[self.n]

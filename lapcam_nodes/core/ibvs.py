@@ -23,8 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv, dpotrf as _dpotrf, dsyevd as _dsyevd
 
-_sum = np.add.reduce   # the ufunc's own reduce: one C call
-
 
 def interaction_matrix(x: float, y: float, z: float) -> np.ndarray:
     """J_int (2x6) of a point at normalised image coordinates (x, y) and depth z.
@@ -144,8 +142,8 @@ class IbvsRcmLaw:
         # per-cycle constants and buffers, built once: the law runs at 100 Hz and its arrays are
         # tiny, so numpy's per-call overhead and allocations, not arithmetic, are the cost
         self._gain_rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
+        self._gain_l = self._gain_rhs.tolist()
         self._bufs: dict = {}   # (n, rows, fx, fy) -> preallocated buffers of that problem size
-        self._J_int = np.zeros((2, 6))
 
     def _buffers(self, n: int, rows: int, fx: float, fy: float):
         key = (n, rows, fx, fy)
@@ -157,7 +155,8 @@ class IbvsRcmLaw:
             b = self._bufs[key] = dict(
                 w=w, c=c, wc=w[:, None] * c[None, :], J=np.zeros((rows, n + 1)), A=np.empty((rows, n + 1)),
                 G=np.empty((rows, rows)), Gs=np.empty((rows, rows)), eye=np.eye(rows),
-                rhs=np.empty(rows), r=np.empty(rows), x=np.empty(n + 1), omega=np.zeros(n + 1))
+                thr2_eye=(self.gains.singular_threshold ** 2) * np.eye(rows),
+                rhs=np.empty(rows), r=np.empty(rows), x=np.empty(n + 1), omega=np.zeros(n + 1), w_l=w.tolist())
             if len(self._bufs) > 16:           # a camera model that keeps changing: do not grow
                 self._bufs = {key: b}
         return b
@@ -170,12 +169,14 @@ class IbvsRcmLaw:
         eigenvalues computed for mu^2. Falls back to the SVD when a factorisation fails."""
         g = self.gains
         A, G = b["A"], b["G"]
-        np.matmul(A, A.T, out=G)
+        np.dot(A, A.T, out=G)
+        # G is symmetric: LAPACK gets G.T, the same matrix already in Fortran order (f2py would
+        # copy a C-ordered array first), and may factor it in place (G is rebuilt every call)
         thr = g.singular_threshold
         if thr > 0.0:
             Gs = b["Gs"]
-            np.subtract(G, (thr * thr) * b["eye"], out=Gs)
-            _, info = _dpotrf(Gs, lower=0, clean=0, overwrite_a=1)
+            np.subtract(G, b["thr2_eye"], out=Gs)
+            _, info = _dpotrf(Gs.T, lower=0, clean=0, overwrite_a=1)
             if info == 0:
                 mu2 = 0.0
             else:
@@ -189,10 +190,10 @@ class IbvsRcmLaw:
             np.add(G, mu2 * b["eye"], out=Gd)
         else:
             Gd = G
-        _, y, info = _dposv(Gd, r, lower=0, overwrite_a=1, overwrite_b=0)
+        _, y, info = _dposv(Gd.T, r, lower=0, overwrite_a=1, overwrite_b=0)
         if info != 0:   # singular without damping (damping 0 at a singularity): the SVD form
-            return damped_pinv(A, g.damping, thr) @ r
-        return A.T @ y
+            return damped_pinv(A, g.damping, thr).dot(r)
+        return A.T.dot(y)
 
     def compute(self, kin, K, f, f_d, z_d: float, lam: float, lam_d: float, p_trocar,
                 q=None, q_lower=None, q_upper=None, hold_depth: bool = False, droll: int | None = None,
@@ -205,8 +206,7 @@ class IbvsRcmLaw:
         g = self.gains
         J_cam = kin.J_cam
         n = J_cam.shape[1]
-        fx, s_k, cx = float(K[0, 0]), float(K[0, 1]), float(K[0, 2])
-        fy, cy = float(K[1, 1]), float(K[1, 2])
+        (fx, s_k, cx), (_, fy, cy) = np.asarray(K, dtype=float)[:2].tolist()
         fu, fv = float(f[0]), float(f[1])
         fdu, fdv = float(f_d[0]), float(f_d[1])
         rows = 5 + bool(hold_depth) + (droll is not None)
@@ -217,12 +217,10 @@ class IbvsRcmLaw:
         y_d = (fdv - cy) / fy
         x_d = (fdu - cx - s_k * y_d) / fx
         iz = 1.0 / z_d
-        Ji = self._J_int
         r0 = (-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d)
         r1 = (0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d)
-        Ji[0] = [fx * a + s_k * c for a, c in zip(r0, r1)]
-        Ji[1] = [fy * c for c in r1]
-        np.matmul(Ji, J_cam, out=J[:2, :n])                     # pixel velocity per qdot
+        Ji = np.array(([fx * a + s_k * c for a, c in zip(r0, r1)], [fy * c for c in r1]))
+        J[:2, :n] = Ji.dot(J_cam)                              # pixel velocity per qdot
         p_b = kin.p_base
         if J_rcm is None:
             p_t, J_b = kin.p_tip, kin.J_base
@@ -238,21 +236,23 @@ class IbvsRcmLaw:
         if droll is not None:
             J[rows - 1, :n] = J_cam[5]                          # rotation about the optical axis
 
-        e_t = np.empty(5)
-        e_t[0], e_t[1] = fdu - fu, fdv - fv
-        np.subtract(p_trocar, p_rcm, out=e_t[2:])              # p_trocar - rcm_point
+        c0, c1, c2 = np.asarray(p_trocar, dtype=float).tolist()
+        r0, r1, r2 = np.asarray(p_rcm, dtype=float).tolist()
+        e_t = np.array((fdu - fu, fdv - fv, c0 - r0, c1 - r1, c2 - r2))   # p_trocar - rcm_point
 
-        if not (math.isfinite(_sum(J, axis=None)) and math.isfinite(_sum(e_t)) and math.isfinite(lam_d - lam)):
+        # finiteness by Python sums (a numpy reduction costs more than the 40 additions)
+        if not (math.isfinite(sum(J.ravel().tolist()) + sum(e_t.tolist())) and math.isfinite(lam_d - lam)):
             # Garbage in (e.g. a NaN feature): NaN out, which the safety filter rejects
             # (hold), rather than an exception from the factorisation in the control loop.
             nan = np.full(n, np.nan)
             return LawOutput(qdot=nan, lam_dot=math.nan, J=J[:5], e_t=e_t)
-        rhs = b["rhs"]
-        np.multiply(self._gain_rhs, e_t, out=rhs[:5])
+        # the task's right-hand side as floats (K e_t, then the depth and roll rows)
+        k = self._gain_l
+        rhs = [k[0] * (fdu - fu), k[1] * (fdv - fv), k[2] * (c0 - r0), k[3] * (c1 - r1), k[4] * (c2 - r2)]
         if hold_depth:
-            rhs[5] = g.k_lambda * (lam_d - lam)
+            rhs.append(g.k_lambda * (lam_d - lam))
         if droll is not None:
-            rhs[rows - 1] = droll * g.roll_rate
+            rhs.append(droll * g.roll_rate)
         # Null-space term (I - J# J) omega: lambda toward lambda_d (the paper) and,
         # optionally, joints toward mid-range (also valid with the weighted J#, whose
         # projector is C (I - (WJC)# WJC) C^-1). x = J# rhs + (I - J# J) omega
@@ -264,15 +264,17 @@ class IbvsRcmLaw:
             # -grad of sum(((q - mid) / range)^2): toward mid-range, only where it costs no task.
             mid, rng = 0.5 * (q_upper + q_lower), (q_upper - q_lower)
             omega[:n] = -g.k_joint_limits * 2.0 * (np.asarray(q) - mid) / rng ** 2 * rng.mean()
-        r = b["r"]
         if joint_term:
-            np.subtract(rhs, J @ omega, out=r)
-        elif omega[-1] != 0.0:
-            np.multiply(J[:, n], -omega[-1], out=r)
-            r += rhs
-        else:
-            r[:] = rhs
-        r *= b["w"]
+            r = b["r"]
+            np.subtract(rhs, J.dot(omega), out=r)
+            r *= b["w"]
+        else:   # omega has only its lambda entry: J omega is J's last column times it
+            om = -omega[-1]
+            w = b["w_l"]
+            if om != 0.0:
+                r = np.array([(jn * om + h) * wi for jn, h, wi in zip(J[:, n].tolist(), rhs, w)])
+            else:
+                r = np.array([h * wi for h, wi in zip(rhs, w)])
         np.multiply(J, b["wc"], out=b["A"])                   # W J C
         x = self._solve(b, r)
         x *= b["c"]

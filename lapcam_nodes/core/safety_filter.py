@@ -328,6 +328,21 @@ class QpSafetyFilter:
         self._cd, self._ct = np.empty(2 * n), np.empty(2 * n)
         self._ws_cycle = None                 # this cycle's workspace bounds (the check reuses them)
         self._clo, self._chi = np.empty(n), np.empty(n)
+        # The cycle's per-joint arithmetic runs on Python floats: with 7 joints one numpy call
+        # (~0.5 us) costs as much as ten float operations, and a reduction (~1 us) more. These are
+        # the constants of `_bounds` and `check_max` as lists (the same formulas as `brake`).
+        self._qhm_l = (L.q_upper - L.q_margin).tolist()          # upper stop point, per joint
+        self._qlm_l = (L.q_lower + L.q_margin).tolist()          # lower stop point
+        self._vmax_l = L.qdot_max.tolist()
+        self._adt_l = self._adt.tolist()
+        self._a_l = self._a_max.tolist()
+        self._two_over_a_l = self._two_over_a[:n].tolist()
+        self._k_rcm_l = self._k_rcm.tolist()
+        self._ws_l = [(nrm.tolist(), float(b)) for nrm, b in L.planes]
+        # the box lives in the QP's own bound vectors (simple bounds are their first nx entries)
+        self._lo = self._l[:nx]
+        self._hi = self._u[:nx]
+        self._ws_u = self._u[self._r_ws:self._r_rcm]
 
     # ------------------------------------------------------------------ bounds
     def _box(self, q, qdot_prev, lam):
@@ -353,22 +368,53 @@ class QpSafetyFilter:
         return lo, hi, comp, lam_comp
 
     def _bounds(self, q, qdot_prev, lam):
-        """The combined (lo, hi) of `_box` into preallocated buffers, without naming the
-        components (that is only needed to explain an infeasible box or the active set)."""
-        L, n, d = self.limits, self.n, self._d
-        np.subtract(L.q_upper - L.q_margin, q, out=d[:n])
-        np.subtract(q, L.q_lower + L.q_margin, out=d[n:2 * n])
-        d[2 * n] = L.lam_max - lam
-        d[2 * n + 1] = lam - L.lam_min
-        stop = brake(d, self._a_stop, self.dt)
+        """(lo, hi, whether lo > hi anywhere): the combined bounds of `_box`, without naming the
+        components (that is only needed to explain an infeasible box or the active set). Python
+        floats over the joints (the operations of `brake`, in its order), written into the QP's
+        bound vectors: lo and hi are views of them."""
+        dt = self.dt
+        dt2 = dt * dt
+        sqrt = math.sqrt
+        lo_l, hi_l = [], []
+        for qj, vj, hm, lm, a, vmax, adt in zip(q.tolist() if isinstance(q, np.ndarray) else q,
+                                                 qdot_prev.tolist() if isinstance(qdot_prev, np.ndarray) else qdot_prev,
+                                                 self._qhm_l, self._qlm_l, self._a_l, self._vmax_l, self._adt_l):
+            # (conditional expressions: max/min as the builtins pick, at a fraction of a call)
+            d = hm - qj
+            d = d if d > 0.0 else 0.0
+            up = 2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a))
+            d = qj - lm
+            d = d if d > 0.0 else 0.0
+            down = -(2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a)))
+            lo = down if down > -vmax else -vmax
+            b = vj - adt
+            lo_l.append(b if b > lo else lo)
+            hi = up if up < vmax else vmax
+            b = vj + adt
+            hi_l.append(b if b < hi else hi)
+        L = self.limits
+        a = L.lam_ddot_max
+        d = L.lam_max - lam
+        d = d if d > 0.0 else 0.0
+        up = 2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a))
+        d = lam - L.lam_min
+        d = d if d > 0.0 else 0.0
+        down = 2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a))
+        lo_l.append(max(-L.lam_dot_max, -down))
+        hi_l.append(min(L.lam_dot_max, up))
         lo, hi = self._lo, self._hi
-        np.maximum(-L.qdot_max, -stop[n:2 * n], out=lo[:n])
-        np.maximum(lo[:n], qdot_prev - self._adt, out=lo[:n])
-        np.minimum(L.qdot_max, stop[:n], out=hi[:n])
-        np.minimum(hi[:n], qdot_prev + self._adt, out=hi[:n])
-        lo[n] = max(-L.lam_dot_max, -float(stop[-1]))
-        hi[n] = min(L.lam_dot_max, float(stop[-2]))
-        return lo, hi
+        lo[:] = lo_l
+        hi[:] = hi_l
+        return lo, hi, any(map(float.__gt__, lo_l, hi_l))
+
+    def _ws_upper_l(self, p_tip: list) -> list:
+        """`_ws_upper` on floats (the cycle's path)."""
+        dt, decel = self.dt, self.limits.workspace_decel
+        out = []
+        for (n0, n1, n2), b in self._ws_l:
+            d = b - (n0 * p_tip[0] + n1 * p_tip[1] + n2 * p_tip[2])
+            out.append(_brake1(d, decel, dt))
+        return out
 
     def _ws_upper(self, p_tip):
         """Upper bound of n . (J_tip qdot) per half-space (0 when already on the no-go side)."""
@@ -471,24 +517,28 @@ class QpSafetyFilter:
             if arr.shape != shape:
                 return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
         # Finiteness: one sum over the inputs (NaN or inf in any entry makes it non-finite; a
-        # finite overflow is refused too); only a failure names the culprit.
-        if not (math.isfinite(lam) and math.isfinite(_sum(x_ref) + _sum(q) + _sum(qdot_prev) + _sum(J_rcm, axis=None)
-                                                     + _sum(p_rcm) + _sum(p_trocar) + _sum(J_tip, axis=None)
-                                                     + _sum(p_tip) + _sum(w))):
+        # finite overflow is refused too); only a failure names the culprit. Python sums of the
+        # entries (a numpy reduction costs ~1 us each); the lists serve the bounds and the check.
+        ql, qpl = q.tolist(), qdot_prev.tolist()
+        prl, ptl, ptipl = p_rcm.tolist(), p_trocar.tolist(), p_tip.tolist()
+        if not (math.isfinite(lam) and math.isfinite(sum(x_ref.tolist()) + sum(ql) + sum(qpl)
+                                                     + sum(J_rcm.ravel().tolist()) + sum(prl) + sum(ptl)
+                                                     + sum(J_tip.ravel().tolist()) + sum(ptipl)
+                                                     + sum(w.tolist()))):
             bad = next((nm for nm, arr, _ in inputs if not _all_finite(arr)), "lam")
             return self._hold(f"invalid input: {bad} is not finite", q, qdot_prev)
         if w is not self.default_weights and (w <= 0).any():
             return self._hold("invalid input: weights must be > 0", q, qdot_prev)
         state = (q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip)
 
-        rcm_err = p_trocar - p_rcm
-        rcm_norm = math.sqrt(float(rcm_err @ rcm_err))
+        e0, e1, e2 = ptl[0] - prl[0], ptl[1] - prl[1], ptl[2] - prl[2]    # p_trocar - p_rcm
+        rcm_norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         if rcm_norm > self.limits.rcm_tolerance:
             return self._hold(f"RCM error {1e3 * rcm_norm:.2f} mm above tolerance "
                               f"{1e3 * self.limits.rcm_tolerance:.2f} mm", q, qdot_prev, state)
 
-        lo, hi = self._bounds(q, qdot_prev, lam)
-        if (lo > hi).any():
+        lo, hi, conflict = self._bounds(ql, qpl, lam)
+        if conflict:
             gap = lo - hi
             bad = np.nonzero(gap > 1e-12)[0]
             if bad.size:
@@ -507,18 +557,19 @@ class QpSafetyFilter:
             lo[tie] = mid[tie]
             hi[tie] = mid[tie]
 
-        # ---- fill the QP
+        # ---- fill the QP (the box is already in l[:nx], u[:nx]: lo and hi are views of them)
         A = self._A_dense
         A[self._r_tip:self._r_ws, :n] = J_tip
         if self.n_ws:
-            A[self._r_ws:self._r_rcm, :n] = self._ws_n @ J_tip
+            A[self._r_ws:self._r_rcm, :n] = self._ws_n.dot(J_tip)
         A[self._r_rcm:, :] = J_rcm
         l, u = self._l, self._u
-        l[:nx], u[:nx] = lo, hi
-        ws_upper = self._ws_cycle = self._ws_upper(p_tip) if self.n_ws else None
+        ws_upper = self._ws_cycle = self._ws_upper_l(ptipl) if self.n_ws else None
         if self.n_ws:
-            u[self._r_ws:self._r_rcm] = ws_upper
-        l[self._r_rcm:] = u[self._r_rcm:] = self._k_rcm * rcm_err
+            self._ws_u[:] = ws_upper
+        kr = self._k_rcm_l
+        l[self._r_rcm:] = u[self._r_rcm:] = rhs = [kr[0] * e0, kr[1] * e1, kr[2] * e2]
+        self._cycle = (ql, qpl, lam, J_rcm, prl, ptl, J_tip, rhs)
         if weights is None:
             weights_changed = not self._on_default
         else:
@@ -593,12 +644,15 @@ class QpSafetyFilter:
 
     def _checked(self, x, state) -> tuple[float, float, str]:
         """(largest violation per `check`, its tolerance, the worst group); inf for a non-finite x.
-        The cycle's path computes the largest violation only (`check_max`, the same formulas);
-        the groups are named (`check`) only when it is above the tolerance."""
-        if not _all_finite(x):
+        The cycle's path computes the largest violation only (`check_max`, the same formulas, on
+        the cycle's state as floats); the groups are named (`check`) only when it is above the
+        tolerance."""
+        xl = x.tolist()
+        if not math.isfinite(sum(xl)):
             return math.inf, 0.0, "non-finite solution"
-        tol = self.limits.check_tolerance * (1.0 + float(_max(np.abs(x))))
-        v = self.check_max(x, *state, ws_upper=self._ws_cycle)
+        tol = self.limits.check_tolerance * (1.0 + max(map(abs, xl)))
+        ql, qpl, lam, J_rcm, prl, ptl, J_tip, rhs = self._cycle
+        v = self._check_max(x, xl, ql, qpl, lam, J_rcm, rhs, J_tip, self._ws_cycle)
         if v <= tol:
             return v, tol, ""
         viol = self.check(x, *state)
@@ -606,40 +660,51 @@ class QpSafetyFilter:
         return viol[worst], tol, worst
 
     def check_max(self, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip, ws_upper=None) -> float:
-        """max(check(...).values()) in fewer numpy calls (preallocated, one box for the joint
-        groups): the same constraints, computed from the limits and the state, not the QP."""
+        """max(check(...).values()) with far fewer numpy calls (Python floats over the joints):
+        the same constraints, computed from the limits and the state, not the QP."""
+        x = np.asarray(x, dtype=float)
+        f = lambda a: np.asarray(a, dtype=float).tolist()   # noqa: E731
+        if ws_upper is None and self.n_ws:
+            ws_upper = self._ws_upper_l(f(p_tip))
+        kr, ptl, prl = self._k_rcm_l, f(p_trocar), f(p_rcm)
+        rhs = [kr[k] * (ptl[k] - prl[k]) for k in range(3)]
+        return self._check_max(x, x.tolist(), f(q), f(qdot_prev), float(lam), np.asarray(J_rcm, dtype=float), rhs,
+                               np.asarray(J_tip, dtype=float), ws_upper)
+
+    def _check_max(self, x, xl, ql, qpl, lam, J_rcm, rcm_rhs, J_tip, ws_upper) -> float:
         L, dt, n = self.limits, self.dt, self.n
-        qd, ld = x[:n], float(x[n])
-        d, t = self._cd, self._ct
-        np.subtract(self._q_hi_m, q, out=d[:n])
-        np.subtract(q, self._q_lo_m, out=d[n:])
-        np.maximum(d, 0.0, out=d)                         # brake(d, a, dt), in place
-        np.multiply(d, self._two_over_a, out=t)
-        t += dt * dt
-        np.sqrt(t, out=t)
-        t += dt
-        np.divide(d, t, out=t)
-        t *= 2.0                                          # [upper stop speeds; lower stop speeds]
-        lo, hi = self._clo, self._chi
-        np.minimum(t[n:], L.qdot_max, out=lo)
-        np.minimum(lo, self._adt - qdot_prev, out=lo)     # -(max of the lower bounds)
-        np.minimum(t[:n], L.qdot_max, out=hi)
-        np.minimum(hi, qdot_prev + self._adt, out=hi)
-        lo += qd                                          # qd - lower bound (>= 0 when inside)
-        np.subtract(hi, qd, out=hi)                       # upper bound - qd
-        m = -min(float(_min(lo)), float(_min(hi)))
+        dt2 = dt * dt
+        sqrt = math.sqrt
+        m = 0.0
+        for qd, qj, vj, hm, lm, two_a, vmax, adt in zip(xl, ql, qpl, self._qhm_l, self._qlm_l,
+                                                        self._two_over_a_l, self._vmax_l, self._adt_l):
+            d = hm - qj
+            d = d if d > 0.0 else 0.0
+            up = d / (sqrt(d * two_a + dt2) + dt) * 2.0          # brake(d, a, dt)
+            d = qj - lm
+            d = d if d > 0.0 else 0.0
+            down = d / (sqrt(d * two_a + dt2) + dt) * 2.0
+            b = down if down < vmax else vmax                    # -(the lower bound)
+            a = adt - vj
+            v = -(qd + (a if a < b else b))                      # below the lower bound
+            if v > m:
+                m = v
+            b = up if up < vmax else vmax                        # the upper bound
+            a = vj + adt
+            v = qd - (a if a < b else b)                         # above it
+            if v > m:
+                m = v
+        ld = xl[n]
         lam_hi = _brake1(L.lam_max - lam, L.lam_ddot_max, dt)
         lam_lo = _brake1(lam - L.lam_min, L.lam_ddot_max, dt)
         m = max(m, abs(ld) - L.lam_dot_max, ld - lam_hi, -lam_lo - ld)
-        v_tip = J_tip @ qd
-        m = max(m, float(_max(np.abs(v_tip))) - self._vb)
+        t0, t1, t2 = J_tip.dot(x[:n]).tolist()
+        m = max(m, max(abs(t0), abs(t1), abs(t2)) - self._vb)
         if self.n_ws:
-            if ws_upper is None:
-                ws_upper = self._ws_upper(p_tip)
-            m = max(m, float(_max(self._ws_n @ v_tip - ws_upper)))
-        r = J_rcm @ x
-        r -= self._k_rcm * (p_trocar - p_rcm)
-        return max(m, float(_max(np.abs(r))), 0.0)
+            for ((n0, n1, n2), _), wu in zip(self._ws_l, ws_upper):
+                m = max(m, n0 * t0 + n1 * t1 + n2 * t2 - wu)
+        r0, r1, r2 = J_rcm.dot(x).tolist()
+        return max(m, abs(r0 - rcm_rhs[0]), abs(r1 - rcm_rhs[1]), abs(r2 - rcm_rhs[2]))
 
     def _solve_osqp(self, x_ref):
         """(x, note, iterations, failure) from OSQP, with the KKT polish when ADMM stops short."""
