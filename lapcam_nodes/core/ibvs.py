@@ -217,9 +217,13 @@ class IbvsRcmLaw:
         y_d = (fdv - cy) / fy
         x_d = (fdu - cx - s_k * y_d) / fx
         iz = 1.0 / z_d
-        r0 = (-iz, 0.0, x_d * iz, x_d * y_d, -(1.0 + x_d * x_d), y_d)
-        r1 = (0.0, -iz, y_d * iz, 1.0 + y_d * y_d, -x_d * y_d, -x_d)
-        Ji = np.array(([fx * a + s_k * c for a, c in zip(r0, r1)], [fy * c for c in r1]))
+        # rows r0 = (-iz, 0, x iz, x y, -(1 + x^2), y), r1 = (0, -iz, y iz, 1 + y^2, -x y, -x) of J_int;
+        # K[:2, :2] J_int = [fx r0 + s r1; fy r1], written out
+        a2, a3, a4 = x_d * iz, x_d * y_d, -(1.0 + x_d * x_d)
+        c2, c3, c4 = y_d * iz, 1.0 + y_d * y_d, -x_d * y_d
+        Ji = np.array(((fx * -iz + s_k * 0.0, fx * 0.0 + s_k * -iz, fx * a2 + s_k * c2, fx * a3 + s_k * c3,
+                        fx * a4 + s_k * c4, fx * y_d + s_k * -x_d),
+                       (fy * 0.0, fy * -iz, fy * c2, fy * c3, fy * c4, fy * -x_d)))
         J[:2, :n] = Ji.dot(J_cam)                              # pixel velocity per qdot
         p_b = kin.p_base
         if J_rcm is None:
