@@ -455,7 +455,7 @@ def detect_candidates(image_rgb: np.ndarray, params: TrackerParams | None = None
         # thin strips along the field edge (vignetting, haze at the rim) are not
         # instruments; an instrument crosses the rim as a thick band and survives
         opened = cv2.morphologyEx(mask0, cv2.MORPH_OPEN, _kernel(p.rim_open_px))
-        mask0 = np.where(rim > 0, opened, mask0)
+        mask0 = cv2.bitwise_or(cv2.bitwise_and(opened, rim), cv2.bitwise_and(mask0, 1 - rim))  # 0/1 masks
     found: list[dict] = []
     _search(fr, mask0, 0, 0, 0, thr, found)
     found.sort(key=lambda d: -d["conf"])

@@ -283,6 +283,20 @@ class SignalExtractor:
         self._grid = {"gx": gx.ravel(), "gy": gy.ravel(), "ix": ix.ravel(), "iy": iy.ravel(),
                       "border": border.ravel(), "shape": gx.shape,
                       "pts": np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)}
+        # the grid is regular: sampling it is a strided view (same values as the index arrays)
+        sl = (slice(int(iy[0, 0]), None, g), slice(int(ix[0, 0]), None, g))
+        probe = np.arange(H * W).reshape(H, W)
+        self._grid["slices"] = sl if np.array_equal(probe[sl][:gx.shape[0], :gx.shape[1]], probe[iy, ix]) else None
+
+    def _at_grid(self, img: np.ndarray) -> np.ndarray:
+        """img (H x W or H x W x C) at the grid points: (n,) or (n, C)."""
+        G = self._grid
+        sl = G["slices"]
+        if sl is None:
+            return img[G["iy"], G["ix"]]
+        h, w = G["shape"]
+        v = img[sl][:h, :w]
+        return v.reshape(h * w, *img.shape[2:])
 
     def _frame_maps(self, mx: np.ndarray, grey: np.ndarray, contours: list) -> dict[str, Any]:
         """Grid masks of one frame (``mx``: brightest channel of the working image): field of
@@ -297,8 +311,8 @@ class SignalExtractor:
         gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
         gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
         e = cv2.blur(gx * gx + gy * gy, (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
-        e_g = e[G["iy"], G["ix"]]
-        fov_g = fov[G["iy"], G["ix"]].astype(bool) & ~G["border"]
+        e_g = self._at_grid(e)
+        fov_g = self._at_grid(fov).astype(bool) & ~G["border"]
         ref = float(npstats.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
         tex_g = e_g > (p.texture_ratio ** 2) * ref if ref > 0 else np.zeros_like(fov_g)
         tool = np.zeros((H, W), np.uint8)
@@ -315,7 +329,7 @@ class SignalExtractor:
                     xa, ya = max(0, x0 - r), max(0, y0 - r)
                     xb, yb = min(W, x0 + bw + r), min(H, y0 + bh + r)
                     tool[ya:yb, xa:xb] = cv2.dilate(tool[ya:yb, xa:xb], _ellipse(k))
-        tool_g = tool[G["iy"], G["ix"]].astype(bool)
+        tool_g = self._at_grid(tool).astype(bool)
         return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
 
     # ------------------------------------------------------------------ API
@@ -438,7 +452,7 @@ class SignalExtractor:
             if not cut:
                 flow = self._dis.calc(prev["grey"], grey, None)
                 G = self._grid
-                fl = flow[G["iy"], G["ix"]]
+                fl = self._at_grid(flow)
                 fov = prev["fov"] & maps["fov"]
                 tool = prev["tool"] | maps["tool"]
                 bg = fov & ~tool & prev["tex"]
