@@ -194,3 +194,23 @@ def test_tool_mask_dilated_in_its_box_equals_the_whole_image():
         full = cv2.dilate(full, kern)
         G = ex._grid
         assert np.array_equal(maps["tool"], full[G["iy"], G["ix"]].astype(bool))
+
+
+def test_tracker_on_recorded_frame_gives_working_pixels():
+    """tracker_on_input (the tracker resizes the recorded frame itself) and the older path
+    (the tracker on the 341x256 working image) see the same instrument at the same working
+    pixels, to a pixel or two (one resampling instead of two)."""
+    from offline.events.params import SignalParams
+    from offline.events.signals import extract_signals
+    from offline.events.synthetic import SynthEvent, SynthSpec, render
+
+    spec = SynthSpec(duration=2.0, fps=15.0, size=(320, 240), seed=5,
+                     events=[SynthEvent("interaction", 0.3, 1.7)])
+    frames = list(render(spec))
+    a = extract_signals(frames, SignalParams())
+    b = extract_signals(frames, SignalParams(tracker_on_input=False))
+    assert a.work_size == b.work_size == (341, 256)
+    both = a.tip_visible & b.tip_visible
+    assert both.sum() >= 0.8 * max(a.tip_visible.sum(), b.tip_visible.sum()) > 10
+    assert np.nanmax(np.abs(a.tip_u[both] - b.tip_u[both])) < 3.0
+    assert np.nanmax(np.abs(a.tip_v[both] - b.tip_v[both])) < 3.0
