@@ -4,6 +4,7 @@
     python scripts/bench_events.py [--src /tmp/lapcam_procedures/tune] [--bags 2] [--seconds 20]
         [--before REV [--before-without COMMIT ...]] [--after REV] [--sizes 320,640]
         [--modes w1,w2,address] [--work /tmp/lapcam_bench_events] [--out benchmarks/events_speed.txt]
+        [--f1 BEFORE.json AFTER.json]
 
     e.g. before = HEAD without the speed-up commit, after = HEAD (both git worktrees, so
     uncommitted edits of others in this checkout change neither):
@@ -45,7 +46,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -225,6 +225,23 @@ def _tree(work: Path, label: str, rev: str, without: list[str], log) -> Path:
     return wt
 
 
+def f1_table(before: Path, after: Path) -> list[str]:
+    """Per-class P / R / F1 of two ``evaluate --json`` summaries, side by side."""
+    b, a = json.loads(before.read_text()), json.loads(after.read_text())
+    out = [f"held-out accuracy (evaluate --json): before {before}, after {after} ({a['bags']} bags)",
+           f"{'class':<15}{'P before':>9}{'P after':>9}{'R before':>9}{'R after':>9}{'F1 before':>10}"
+           f"{'F1 after':>9}{'TP/pred/true before':>21}{'after':>14}"]
+    for c in a["classes"]:
+        x, y = b["classes"][c], a["classes"][c]
+        out.append(f"{c:<15}{x['precision']:9.3f}{y['precision']:9.3f}{x['recall']:9.3f}{y['recall']:9.3f}"
+                   f"{x['f1']:10.3f}{y['f1']:9.3f}{x['tp']:>9}/{x['n_pred']}/{x['n_true']:<6}"
+                   f"{y['tp']:>8}/{y['n_pred']}/{y['n_true']}")
+    out.append(f"{'mean F1':<15}{'':36}{b['mean_f1']:10.3f}{a['mean_f1']:9.3f}")
+    out.append(f"depth change MAE {b['depth_change_mae_mm']:.2f} -> {a['depth_change_mae_mm']:.2f} mm, "
+               f"frame MAE {b['depth_mae_mm']:.2f} -> {a['depth_mae_mm']:.2f} mm")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--src", default="/tmp/lapcam_procedures/tune")
@@ -238,6 +255,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "events_speed.txt"))
     ap.add_argument("--sizes", default="320,640", help="320 (320x240 15 fps) and/or 640 (640x480 30 fps)")
     ap.add_argument("--modes", default="w1,w2,address", help="w1, w2, address")
+    ap.add_argument("--f1", nargs=2, metavar=("BEFORE_JSON", "AFTER_JSON"),
+                    help="held-out accuracy of the code before and after: two 'python -m offline.events "
+                         "evaluate DIR --json F' summaries, shown per class in the report")
     a = ap.parse_args(argv)
 
     work = Path(a.work)
@@ -294,7 +314,8 @@ def main(argv=None) -> int:
         f"command:  python scripts/bench_events.py --bags {a.bags} --seconds {a.seconds:g}"
         + (f" --before {a.before}" if a.before else "")
         + "".join(f" --before-without {c}" for c in a.before_without)
-        + (f" --after {a.after}" if a.after else "") + f" --sizes {a.sizes} --modes {a.modes}",
+        + (f" --after {a.after}" if a.after else "") + f" --sizes {a.sizes} --modes {a.modes}"
+        + (f" --f1 {a.f1[0]} {a.f1[1]}" if a.f1 else ""),
         (f"code:     after = git worktree at {arev[:12]}" if arev else
          f"code:     after = this checkout (HEAD {head} + working tree)")
         + (f"; before = git worktree at {rev[:12]}" + (f" with {', '.join(c[:12] for c in without)} reversed"
@@ -323,6 +344,8 @@ def main(argv=None) -> int:
         for s, m, eq, nb, ne in same:
             lines.append(f"  {size_name[s]:<16}{mode_name[m]:<20}{'identical' if eq else 'DIFFERENT'} "
                          f"({nb} bags, {ne} events)")
+    if a.f1:
+        lines += [""] + f1_table(Path(a.f1[0]), Path(a.f1[1]))
     text = "\n".join(lines) + "\n"
     Path(a.out).write_text(text)
     print(text)
