@@ -312,22 +312,15 @@ class QpSafetyFilter:
         self._daqp_settings = {"primal_tol": 1e-10, "iter_limit": 200, **(daqp_settings or {})}
         self._H = np.diag(self.weights)
         self._f = np.zeros(nx)
-        # preallocated per-cycle buffers (no array churn in the loop)
-        self._d = np.empty(2 * n + 2)
-        self._lo = np.empty(nx)
-        self._hi = np.empty(nx)
+        # the inputs of `filter` and their shapes
+        self._input_names = ("x_ref", "q", "qdot_prev", "J_rcm", "p_rcm", "p_trocar", "J_tip", "p_tip", "weights")
+        self._shapes = ((nx,), (n,), (n,), (3, nx), (3,), (3,), (3, n), (3,), (nx,))
         self._adt = self._a_max * self.dt
         self._a_q2 = np.concatenate([self._a_max, self._a_max])
         self._vb = self.limits.v_tip_max / math.sqrt(3.0)
         self._l[self._r_tip:self._r_ws], self._u[self._r_tip:self._r_ws] = -self._vb, self._vb  # constant
         self._neg_w = -self.weights
-        # check_max's constants and buffers
-        self._q_hi_m = self.limits.q_upper - self.limits.q_margin
-        self._q_lo_m = self.limits.q_lower + self.limits.q_margin
-        self._two_over_a = 2.0 / self._a_q2
-        self._cd, self._ct = np.empty(2 * n), np.empty(2 * n)
         self._ws_cycle = None                 # this cycle's workspace bounds (the check reuses them)
-        self._clo, self._chi = np.empty(n), np.empty(n)
         # The cycle's per-joint arithmetic runs on Python floats: with 7 joints one numpy call
         # (~0.5 us) costs as much as ten float operations, and a reduction (~1 us) more. These are
         # the constants of `_bounds` and `check_max` as lists (the same formulas as `brake`).
@@ -336,7 +329,7 @@ class QpSafetyFilter:
         self._vmax_l = L.qdot_max.tolist()
         self._adt_l = self._adt.tolist()
         self._a_l = self._a_max.tolist()
-        self._two_over_a_l = self._two_over_a[:n].tolist()
+        self._two_over_a_l = (2.0 / self._a_max).tolist()
         self._k_rcm_l = self._k_rcm.tolist()
         self._ws_l = [(nrm.tolist(), float(b)) for nrm, b in L.planes]
         # the box lives in the QP's own bound vectors (simple bounds are their first nx entries)
@@ -496,7 +489,7 @@ class QpSafetyFilter:
     def filter(self, x_ref, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip,
                weights=None) -> FilterResult:
         """One cycle. All arrays in world/joint units; returns the filtered [qdot; lam_dot]."""
-        n, nx = self.n, self.nx
+        n = self.n
         try:
             x_ref = np.asarray(x_ref, dtype=float)
             q = np.asarray(q, dtype=float)
@@ -510,12 +503,11 @@ class QpSafetyFilter:
             w = self.default_weights if weights is None else np.asarray(weights, dtype=float)
         except (TypeError, ValueError) as e:
             return self._hold(f"invalid input: {e}", q, qdot_prev)
-        inputs = (("x_ref", x_ref, (nx,)), ("q", q, (n,)), ("qdot_prev", qdot_prev, (n,)),
-                  ("J_rcm", J_rcm, (3, nx)), ("p_rcm", p_rcm, (3,)), ("p_trocar", p_trocar, (3,)),
-                  ("J_tip", J_tip, (3, n)), ("p_tip", p_tip, (3,)), ("weights", w, (nx,)))
-        for name, arr, shape in inputs:
-            if arr.shape != shape:
-                return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
+        arrays = (x_ref, q, qdot_prev, J_rcm, p_rcm, p_trocar, J_tip, p_tip, w)
+        if tuple(a.shape for a in arrays) != self._shapes:   # one comparison; the loop names the culprit
+            for name, arr, shape in zip(self._input_names, arrays, self._shapes):
+                if arr.shape != shape:
+                    return self._hold(f"invalid input: {name} has shape {arr.shape}, need {shape}", q, qdot_prev)
         # Finiteness: one sum over the inputs (NaN or inf in any entry makes it non-finite; a
         # finite overflow is refused too); only a failure names the culprit. Python sums of the
         # entries (a numpy reduction costs ~1 us each); the lists serve the bounds and the check.
@@ -525,7 +517,7 @@ class QpSafetyFilter:
                                                      + sum(J_rcm.ravel().tolist()) + sum(prl) + sum(ptl)
                                                      + sum(J_tip.ravel().tolist()) + sum(ptipl)
                                                      + sum(w.tolist()))):
-            bad = next((nm for nm, arr, _ in inputs if not _all_finite(arr)), "lam")
+            bad = next((nm for nm, arr in zip(self._input_names, arrays) if not _all_finite(arr)), "lam")
             return self._hold(f"invalid input: {bad} is not finite", q, qdot_prev)
         if w is not self.default_weights and (w <= 0).any():
             return self._hold("invalid input: weights must be > 0", q, qdot_prev)
