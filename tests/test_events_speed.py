@@ -207,7 +207,7 @@ def test_tracker_on_recorded_frame_gives_working_pixels():
     spec = SynthSpec(duration=2.0, fps=15.0, size=(320, 240), seed=5,
                      events=[SynthEvent("interaction", 0.3, 1.7)])
     frames = list(render(spec))
-    a = extract_signals(frames, SignalParams())
+    a = extract_signals(frames, SignalParams(tracker_on_input=True))
     b = extract_signals(frames, SignalParams(tracker_on_input=False))
     assert a.work_size == b.work_size == (341, 256)
     both = a.tip_visible & b.tip_visible

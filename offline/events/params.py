@@ -38,8 +38,9 @@ class SignalParams:
 
     work_short_side: int = 256          # px; working resolution (short side)
     flow_preset: str = "fast"           # DIS optical flow preset: ultrafast | fast | medium
-    tracker_on_input: bool = True       # the tool tracker sees the recorded frame (resized once, to its own
-                                        # long side of 320 px); False: the working image (resized twice)
+    tracker_on_input: bool = False      # True: the tool tracker sees the recorded frame (resized once, to its
+                                        # own long side of 320 px) instead of the working image (resized twice):
+                                        # ~1 ms a frame faster, but held-out interaction F1 drops (issue 14)
     grid_px: int = 4                    # flow sampled on a grid with this pitch
     border_px: int = 8                  # M_border: image border excluded from motion fitting
     fov_dark_level: float = 20.0        # max(R,G,B) below: outside the scope's field stop

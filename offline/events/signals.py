@@ -5,9 +5,9 @@ order; ``finish()`` returns a ``Signals`` object (NumPy arrays, one value per fr
 Every frame is resized to the working resolution (short side
 ``SignalParams.work_short_side`` = 256 px) and then gives:
 
-- tool tracking: ``ToolTipTracker`` (lapcam_nodes/core/tool_tracker.py) on the recorded
-  frame (it resizes to its own long side, 320 px; ``tracker_on_input``) -> tip (u, v)
-  scaled to working px, visibility, confidence, and its component (M_tool);
+- tool tracking: ``ToolTipTracker`` (lapcam_nodes/core/tool_tracker.py) on the working
+  image (``tracker_on_input``: on the recorded frame, one resize less) -> tip (u, v) in
+  working px, visibility, confidence, and its component (M_tool);
 - kinematic intent: tip speed |p_dot| and acceleration (working px/s, px/s^2) from a
   Savitzky-Golay fit of the tip trajectory (dropouts up to ``tip_max_gap_s`` are
   interpolated; 0 where no tool is seen).  The grasper aperture theta of the paper
@@ -190,6 +190,18 @@ def _mean_u8(img: np.ndarray) -> float:
 
 
 _ELLIPSES: dict[int, np.ndarray] = {}
+_SUBSETS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _even_subset(n: int, m: int) -> np.ndarray:
+    """np.linspace(0, n - 1, m).astype(int): m evenly spread indices of n (cached: n repeats)."""
+    key = (n, m)
+    ix = _SUBSETS.get(key)
+    if ix is None:
+        if len(_SUBSETS) > 4096:
+            _SUBSETS.clear()
+        ix = _SUBSETS[key] = np.linspace(0, n - 1, m).astype(int)
+    return ix
 
 
 def _ellipse(k: int) -> np.ndarray:
@@ -310,7 +322,8 @@ class SignalExtractor:
         g = cv2.GaussianBlur(grey, (0, 0), 1.0)
         gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
         gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
-        e = cv2.blur(gx * gx + gy * gy, (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
+        e = cv2.blur(cv2.add(cv2.multiply(gx, gx), cv2.multiply(gy, gy)),   # gx*gx + gy*gy (same floats)
+                     (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
         e_g = self._at_grid(e)
         fov_g = self._at_grid(fov).astype(bool) & ~G["border"]
         ref = float(npstats.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
@@ -381,7 +394,7 @@ class SignalExtractor:
             G["par_w"] = np.exp(-0.5 * d2 / p.par_centre_sigma_px ** 2)
         sel = np.flatnonzero(bg)
         if 0 < p.par_max_points < sel.size:   # an even subset of the background (3 parameters)
-            sel = sel[np.linspace(0, sel.size - 1, p.par_max_points).astype(int)]
+            sel = sel[_even_subset(sel.size, p.par_max_points)]
         return plane_parallax(G["pts"][sel], fl[sel], K, R2.T @ R1, R2.T @ (p1 - p2), G["par_w"][sel],
                               p.par_min_points, p.par_min_px, p.par_trim_px)
 
@@ -458,7 +471,7 @@ class SignalExtractor:
                 bg = fov & ~tool & prev["tex"]
                 idx = np.flatnonzero(bg)
                 if idx.size > p.max_fit_points:      # an even subset is plenty for 4 parameters
-                    idx = idx[np.linspace(0, idx.size - 1, p.max_fit_points).astype(int)]
+                    idx = idx[_even_subset(idx.size, p.max_fit_points)]
                 pf = self._parallax(prev, pose, fl, bg)
                 par_rho, par_px = pf.rho, pf.parallax_px
                 fit = fit_similarity(G["pts"][idx], fl[idx], (W / 2.0, H / 2.0), p.ransac_thresh_px,
