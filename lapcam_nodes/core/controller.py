@@ -417,7 +417,7 @@ class ControllerCore:
         ql = q.tolist()
         if q.shape != (self.n,) or not math.isfinite(sum(ql)):
             return self._reject(f"joint_states rejected: need {self.n} finite positions, got {ql}")
-        if not all(lo <= x <= hi for lo, x, hi in zip(self._q_min_l, ql, self._q_max_l)):
+        if min(map(float.__sub__, ql, self._q_min_l)) < 0.0 or min(map(float.__sub__, self._q_max_l, ql)) < 0.0:
             return self._reject("joint_states rejected: position outside the joint range")
         if self.q is None or not _age_ok(t, self.q_received, self.p.joint_state_timeout):
             v = np.asarray(qdot, dtype=float) if qdot is not None else np.zeros(self.n)

@@ -329,6 +329,11 @@ class QpSafetyFilter:
         self._vmax_l = L.qdot_max.tolist()
         self._adt_l = self._adt.tolist()
         self._a_l = self._a_max.tolist()
+        # the distance from a stop point beyond which brake(d, a, dt) > qdot_max: the stopping
+        # distance from qdot_max (dt v + v^2 / 2a at v = qdot_max), with a relative margin far
+        # above rounding (1e-6), so that skipping brake() there gives the same bound
+        v = L.qdot_max
+        self._d_free_l = ((self.dt * v + v * v / (2.0 * self._a_max)) * (1.0 + 1e-6) + 1e-12).tolist()
         self._two_over_a_l = (2.0 / self._a_max).tolist()
         self._k_rcm_l = self._k_rcm.tolist()
         self._ws_l = [(nrm.tolist(), float(b)) for nrm, b in L.planes]
@@ -369,20 +374,28 @@ class QpSafetyFilter:
         dt2 = dt * dt
         sqrt = math.sqrt
         lo_l, hi_l = [], []
-        for qj, vj, hm, lm, a, vmax, adt in zip(q.tolist() if isinstance(q, np.ndarray) else q,
-                                                 qdot_prev.tolist() if isinstance(qdot_prev, np.ndarray) else qdot_prev,
-                                                 self._qhm_l, self._qlm_l, self._a_l, self._vmax_l, self._adt_l):
-            # (conditional expressions: max/min as the builtins pick, at a fraction of a call)
+        for qj, vj, hm, lm, a, vmax, adt, d_free in zip(
+                q.tolist() if isinstance(q, np.ndarray) else q,
+                qdot_prev.tolist() if isinstance(qdot_prev, np.ndarray) else qdot_prev,
+                self._qhm_l, self._qlm_l, self._a_l, self._vmax_l, self._adt_l, self._d_free_l):
+            # (conditional expressions: max/min as the builtins pick, at a fraction of a call.
+            # Farther than d_free from a stop point, brake() exceeds vmax: vmax is the bound)
             d = hm - qj
-            d = d if d > 0.0 else 0.0
-            up = 2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a))
+            if d > d_free:
+                hi = vmax
+            else:
+                d = d if d > 0.0 else 0.0
+                up = 2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a))
+                hi = up if up < vmax else vmax
             d = qj - lm
-            d = d if d > 0.0 else 0.0
-            down = -(2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a)))
-            lo = down if down > -vmax else -vmax
+            if d > d_free:
+                lo = -vmax
+            else:
+                d = d if d > 0.0 else 0.0
+                down = -(2.0 * d / (dt + sqrt(dt2 + 2.0 * d / a)))
+                lo = down if down > -vmax else -vmax
             b = vj - adt
             lo_l.append(b if b > lo else lo)
-            hi = up if up < vmax else vmax
             b = vj + adt
             hi_l.append(b if b < hi else hi)
         L = self.limits
@@ -398,6 +411,7 @@ class QpSafetyFilter:
         lo, hi = self._lo, self._hi
         lo[:] = lo_l
         hi[:] = hi_l
+        self._lo_l, self._hi_l = lo_l, hi_l
         return lo, hi, any(map(float.__gt__, lo_l, hi_l))
 
     def _ws_upper_l(self, p_tip: list) -> list:
@@ -548,6 +562,7 @@ class QpSafetyFilter:
             mid = 0.5 * (lo + hi)
             lo[tie] = mid[tie]
             hi[tie] = mid[tie]
+            self._lo_l, self._hi_l = lo.tolist(), hi.tolist()
 
         # ---- fill the QP (the box is already in l[:nx], u[:nx]: lo and hi are views of them)
         A = self._A_dense
@@ -603,12 +618,12 @@ class QpSafetyFilter:
             if max_v > tol:
                 return self._hold(f"check failed: {worst} violated by {max_v:.3g} (tol {tol:.3g})",
                                   q, qdot_prev, state)
-        lo_c, hi_c, J_tip_c = lo.copy(), hi.copy(), J_tip.copy()
-        q_c, qp_c = q.copy(), qdot_prev.copy()
+        # what `active` needs, as of this cycle (the lists are this cycle's own objects)
+        lo_c, hi_c, J_tip_c = self._lo_l, self._hi_l, J_tip.copy()
 
         def active():
-            _, _, comp, lam_comp = self._box(q_c, qp_c, lam)
-            return self._active(x, lo_c, hi_c, comp, lam_comp, J_tip_c, ws_upper)
+            _, _, comp, lam_comp = self._box(np.array(ql), np.array(qpl), lam)
+            return self._active(x, np.array(lo_c), np.array(hi_c), comp, lam_comp, J_tip_c, ws_upper)
 
         return FilterResult(x=x, ok=True, status="solved" + how, max_violation=max_v,
                             iterations=iters, solver=solver, _active_fn=active)
