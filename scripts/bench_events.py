@@ -60,6 +60,12 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _dask_cli() -> str:
+    """The ``dask`` command of this interpreter's environment (also when it is not on PATH)."""
+    exe = Path(sys.executable).parent / "dask"
+    return str(exe) if exe.is_file() else (shutil.which("dask") or "dask")
+
+
 def _load() -> float:
     return float(Path("/proc/loadavg").read_text().split()[0])
 
@@ -157,10 +163,10 @@ def run_parse_dir(code: Path, bag_dir: Path, out_dir: Path, mode: str, log) -> d
             port = _free_port()
             addr = f"tcp://127.0.0.1:{port}"
             procs.append(subprocess.Popen(
-                ["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                [_dask_cli(), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
                 cwd=code, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             procs.append(subprocess.Popen(
-                ["dask", "worker", addr, "--nworkers", "2", "--nthreads", "1", "--host", "127.0.0.1",
+                [_dask_cli(), "worker", addr, "--nworkers", "2", "--nthreads", "1", "--host", "127.0.0.1",
                  "--no-dashboard"],
                 cwd=code, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             _wait_workers(addr, 2, env, code)
