@@ -215,6 +215,23 @@ def _events_of(out_dir: Path) -> dict[str, list]:
     return d
 
 
+def _compare(eb: dict[str, list], ea: dict[str, list]) -> str:
+    """'identical'; or the same events (type, subtype, t_s, t_e per bag) whose x_k differ by
+    at most some amount; or 'DIFFERENT'."""
+    if eb == ea:
+        return "identical"
+    key = lambda e: (e.get("type"), e.get("subtype"), e.get("t_s"), e.get("t_e"))  # noqa: E731
+    if eb.keys() != ea.keys() or any([key(e) for e in eb[k]] != [key(e) for e in ea[k]] for k in eb):
+        return "DIFFERENT"
+    dx = 0.0
+    for k in eb:
+        for x, y in zip(eb[k], ea[k]):
+            for u, v in zip(x.get("x") or [], y.get("x") or []):
+                if isinstance(u, (int, float)) and isinstance(v, (int, float)):
+                    dx = max(dx, abs(u - v))
+    return f"same events (types, subtypes, times); x_k differ by <= {dx:.1e}"
+
+
 def _tree(work: Path, label: str, rev: str, without: list[str], log) -> Path:
     """A git worktree of ``rev`` under ``work``, with the commits ``without`` reversed in it."""
     wt = work / (f"{label}-{rev[:12]}" + "".join(f"-no{c[:8]}" for c in without))
@@ -310,7 +327,7 @@ def main(argv=None) -> int:
             for m in modes:
                 eb = _events_of(work / f"ev_before_{s}_{m}")
                 ea = _events_of(work / f"ev_after_{s}_{m}")
-                same.append((s, m, eb == ea, len(eb), sum(len(v) for v in ea.values())))
+                same.append((s, m, eb == ea, len(eb), sum(len(v) for v in ea.values()), _compare(eb, ea)))
 
     size_name = {"320": "320x240 15 fps", "640": "640x480 30 fps"}
     mode_name = {"w1": "1 worker", "w2": "2 workers", "address": "--address (2 ext.)"}
@@ -347,9 +364,8 @@ def main(argv=None) -> int:
     if same:
         lines.append("")
         lines.append("events before vs after (per bag: types, subtypes, times, x_k):")
-        for s, m, eq, nb, ne in same:
-            lines.append(f"  {size_name[s]:<16}{mode_name[m]:<20}{'identical' if eq else 'DIFFERENT'} "
-                         f"({nb} bags, {ne} events)")
+        for s, m, eq, nb, ne, how in same:
+            lines.append(f"  {size_name[s]:<16}{mode_name[m]:<20}{how} ({nb} bags, {ne} events)")
     if a.f1:
         lines += [""] + f1_table(Path(a.f1[0]), Path(a.f1[1]))
     text = "\n".join(lines) + "\n"
