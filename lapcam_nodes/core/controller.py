@@ -236,7 +236,6 @@ def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray)
     return float(np.dot(trocar - p_base, axis) / np.dot(axis, axis))
 
 
-
 def _finite(*xs) -> bool:
     return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
 
@@ -367,7 +366,6 @@ class ControllerCore:
         self._rcm_J = np.empty((3, self.n + 1))
         self._q_min, self._q_max = kinematics.lower - 0.05, kinematics.upper + 0.05
         self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()
-        self._trocar_l = self.trocar.tolist()
         self._x_ref = np.empty(self.n + 1)
 
     # ----- inputs (the names tests and the node read) --------------------------------------
@@ -632,7 +630,7 @@ class ControllerCore:
         # 3-vectors as floats (a numpy call on a 3-vector costs more than the arithmetic)
         b0, b1, b2 = kin.p_base.tolist()
         t0, t1, t2 = kin.p_tip.tolist()
-        c0, c1, c2 = self._trocar_l
+        c0, c1, c2 = self.trocar.tolist()
         a0, a1, a2 = t0 - b0, t1 - b1, t2 - b2                 # the shaft axis
         lam = ((c0 - b0) * a0 + (c1 - b1) * a1 + (c2 - b2) * a2) / (a0 * a0 + a1 * a1 + a2 * a2)
         self._lam = lam
