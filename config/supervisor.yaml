@@ -40,6 +40,13 @@
       change_bg_max: 0.2       # ... and must have been degraded in at most this share of it ("was clear")
       change_still_min: 0.8    # the change channel needs this share of still frames in K_w
       motion_horizon_s: 3.0    # moving view: K_w of moving frames must lie within this (still frames skipped)
+      lens_check: true         # moving view: a region counts only when its edges stay put in the image while
+                               # the scene moves behind it; a large smooth organ drifting with the scene read
+                               # as contamination without it (33 false withdrawals in 31.8 min of clean
+                               # simulated procedures, benchmarks/cleaning.txt section 4)
+      lens_min_travel_cells: 1.0  # ... once the scene moved 1 cell (4 px at 256) within the window
+      lens_edge_ratio: 0.8     # ... kept when its edge blur in image coordinates < 0.8 x in scene coordinates
+      lens_min_scene_blur: 0.08   # ... and >= 0.08 in scene coordinates (organs 0.03-0.06, splatters 0.10-0.38)
       grow_cells: 1            # soft, see-through rims: grow the cores 1 cell (4 px at 256) into weak cells
       min_region_frac: 0.01    # contaminated regions under 1 % of the view are dropped
       close_cells: 2           # close 2-cell gaps (a sharp edge behind a see-through splatter shows through)

@@ -230,6 +230,46 @@ def test_moving_blob_is_not_contamination(video: np.ndarray) -> None:
         assert any(flags) == expect, speed
 
 
+def _panned(frame: np.ndarray, organ: bool, n: int = 120, amp: float = 14.0, seed: int = 0):
+    """A scene larger than the view (a real frame scaled to 320 px), optionally with a smooth
+    blood-red organ in it (about a third of the view, soft edge, slow shading, fresh noise
+    each frame), seen through a 256 px view that pans back and forth (+-amp px, 1 s period at
+    30 fps): the organ moves with the scene."""
+    rng = np.random.default_rng(seed)
+    scene = cv2.resize(frame, (320, 320), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    if organ:
+        yy, xx = np.mgrid[:320, :320]
+        d = np.hypot((xx - 235) / 85.0, (yy - 160) / 110.0)
+        alpha = np.clip((1.0 - d) * 12 + 0.5, 0, 1)[..., None]
+        shade = cv2.GaussianBlur(rng.normal(0, 1, (320, 320)).astype(np.float32), (0, 0), 25)
+        colour = np.array([140, 35, 40], np.float32) * (1 + 0.1 * (shade / shade.std()))[..., None]
+        scene = scene * (1 - alpha) + colour * alpha
+    for k in range(n):
+        dx = int(round(amp * np.sin(2 * np.pi * k / 30)))
+        dy = int(round(0.5 * amp * np.cos(2 * np.pi * k / 30)))
+        view = scene[32 + dy:288 + dy, 32 + dx:288 + dx] + rng.normal(0, 1.5, (256, 256, 3))
+        yield k / 30.0, np.clip(view, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.timeout(120)
+def test_smooth_organ_moving_with_the_scene_is_not_contamination(video: np.ndarray) -> None:
+    """A large smooth red organ in a panning view stays smooth in its inner cells however the view
+    moves, so persistence alone reads it as a splatter (lens_check off: CONTAMINATED, the clean
+    procedures' false withdrawals); its edges move with the scene, so the lens test drops it.
+    The same pan with a blob fixed on the lens is contaminated."""
+    def run(params: ViewQualityParams, organ: bool, blob: Blob | None = None) -> tuple[float, bool]:
+        m = ViewQualityMonitor(params)
+        out = [m.update(blob(img) if blob else img, t) for t, img in _panned(video[650], organ)]
+        return max(s.contamination for s in out), any(s.level == CONTAMINATED for s in out)
+
+    s_off, cont_off = run(ViewQualityParams(lens_check=False), organ=True)
+    assert cont_off and s_off >= ViewQualityParams().tau_cont, s_off   # the failure the check is for
+    s_on, cont_on = run(ViewQualityParams(), organ=True)
+    assert not cont_on and s_on < ViewQualityParams().tau_report, s_on
+    s_blob, cont_blob = run(ViewQualityParams(), organ=False, blob=Blob())
+    assert cont_blob and s_blob >= 0.15, s_blob
+
+
 # ---------------------------------------------------------------- fog levels
 
 def _run_phases(video, seg, phases, haze=200.0, params=None):

@@ -50,7 +50,22 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
     makes it textured in some frames, a blob fixed on the lens keeps it degraded in
     all of them.  A frame counts as moving when >= ``motion_min_fraction`` of the
     live cells changed (``motion_gate``); still frames are skipped (not a restart),
-    and with no motion the channel holds its last cells.
+    and with no motion the channel holds its last cells.  Lens test (``lens_check``):
+    the inside of a large smooth organ drifting a few cells back and forth stays smooth
+    too (the clean simulated procedures' false withdrawals), so a region the channel finds
+    counts only when it is fixed in the image.  The scene's shift is tracked frame to
+    frame (median displacement of corners tracked by Lucas-Kanade on a half-resolution
+    grey image, picked off instruments, the field stop and weakly degraded cells: a
+    splatter's own edge would pull a whole-image estimate to zero); once it has moved
+    ``lens_min_travel_cells`` within the window, the weakly degraded share of each window
+    cell is computed twice, at fixed image positions and following the scene, over a band
+    of ``lens_band_cells`` round the region's edge (image border, field stop and
+    instruments left out).  A splatter's edge is sharp (0 or 1) in the first and blurred
+    in the second, where the scene swept under it; a tissue edge the other way round:
+    kept when blur(image) < ``lens_edge_ratio`` x blur(scene) and blur(scene) >=
+    ``lens_min_scene_blur`` (``lens_edge_stay`` while already kept).  With less travel
+    only regions kept before stay (while they persist); a region with no edge in sight
+    is not counted by this channel.
   * change channel (the view still in >= ``change_still_min`` of the last K_w): a
     core cell is weakly degraded in >= tau_persist of the last K_w and its history
     (frames older than K_w, from still frames only, decaying over
@@ -187,6 +202,21 @@ class ViewQualityParams:
     motion_min_fraction: float = 0.01 # the view moved when this fraction of the non-degraded cells changed
                                       # since the last frame (real video: >= 0.065 in 95 % of frames; the
                                       # simulator with a still camera and a moving tool: <= 0.011)
+    lens_check: bool = True           # motion channel: a region counts only when its edges stay put in the image
+                                      # while the scene moves behind it (smooth tissue moves with the scene)
+    shift_max_points: int = 80        # scene shift: corners tracked per frame (median displacement) ...
+    shift_min_points: int = 8         # ... fewer tracked: the frame's shift is unknown (adds nothing)
+    lens_min_travel_cells: float = 1.0  # the scene must have moved this far (cells) within the window to tell
+                                      # (less: only regions kept before stay); 2.0 delayed a blob on the real
+                                      # clip to 1.29 s (the motion window is 1.2 s)
+    lens_band_cells: int = 3          # the test looks at a band this many cells each side of a region's edge
+    lens_edge_ratio: float = 0.8      # on the lens: its edge blur in image coordinates < 0.8 x its blur in scene
+                                      # coordinates (a tissue region: the reverse) ...
+    lens_edge_stay: float = 0.95      # ... (a region already counted stays while below 0.95 x: hysteresis) ...
+    lens_min_scene_blur: float = 0.08 # ... and its edge swept across the scene: scene-coordinate blur >= 0.08
+                                      # (a large smooth organ that passed the ratio read 0.03-0.06 with 4-10 cells
+                                      # of travel on the clean procedures; 20-50 % splatters 0.10-0.38 when first
+                                      # kept, scripts/eval_cleaning.py)
     persist_window_s: float = 0.8     # K_w (paper)
     motion_window_s: float | None = 1.2  # the motion channel's K_w of motion (None: persist_window_s).  Smooth
                                       # tissue (the simulator's blood-red and yellow organs) drifting slowly
@@ -257,6 +287,8 @@ class FrameAnalysis:
     local_mean: np.ndarray    # float32 map, local mean grey level
     weak: np.ndarray | None = None  # bool map, weakly degraded (looser ratios; includes B_t)
     cell_rgb: np.ndarray | None = None  # float32 (mh, mw, 3) mean colour per cell, RGB order (grey: 3x grey)
+    shift_grey: np.ndarray | None = None  # uint8 (2 mh, 2 mw) grey for the scene shift
+    shift_mask: np.ndarray | None = None  # uint8, same size: 255 where scene features may be tracked (not dark)
 
 
 @dataclass
@@ -348,6 +380,14 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     cell_rgb = np.ascontiguousarray(cell_rgb, dtype=np.float32)
     if fov_fraction < p.min_fov_fraction:
         return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak, cell_rgb)
+    # grey at two pixels per cell for the scene's shift between frames; dark pixels (instruments, which
+    # the controller keeps still in the image while the scene moves, and the field stop) carry no scene
+    # features
+    ss = (2 * mw, 2 * mh)
+    shift_grey = np.clip(cv2.resize(grey, ss, interpolation=cv2.INTER_AREA), 0, 255).astype(np.uint8)
+    s_bright = cv2.resize(brightest, ss, interpolation=cv2.INTER_AREA)
+    lit = (s_bright >= p.smooth_min_rel * float(np.median(s_bright))).astype(np.uint8) * 255
+    shift_mask = cv2.erode(lit, np.ones((5, 5), np.uint8))
 
     pix = np.repeat(np.repeat(roi, cs, axis=0), cs, axis=1)
     gv = grey[pix]
@@ -375,7 +415,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
             weak |= odd & (E < p.weak_colour_tex_ratio * ref)
         degraded &= roi
         weak = (weak & roi) | degraded
-    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak, cell_rgb)
+    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak, cell_rgb, shift_grey, shift_mask)
 
 
 def focus(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
@@ -442,9 +482,11 @@ class ViewQualityMonitor:
         self._cont_since = self._clean_since = None
 
     def _reset_persistence(self) -> None:
-        self._win: deque[tuple[float, np.ndarray, float]] = deque()
+        # (t, degraded int32, moving seconds, scene transform (3x3, cells), weakly degraded bool)
+        self._win: deque[tuple[float, np.ndarray, float, np.ndarray, np.ndarray]] = deque()
         self._counts: np.ndarray | None = None
         self._moving_time = 0.0
+        self._lens_kept: np.ndarray | None = None   # motion-channel cells the lens test kept last time
 
     def _reset_change_window(self) -> None:
         self._awin: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray]] = deque()
@@ -478,6 +520,9 @@ class ViewQualityMonitor:
         self._reset_change_window()
         self._reset_history()
         self._m_mask: np.ndarray | None = None   # motion channel's last contaminated cells
+        self._scene_T = np.eye(3)                 # scene motion since the windows started: window-start cell
+                                                  # coordinates (x, y) -> this frame's (similarity transform)
+        self._prev_shift: tuple[np.ndarray, ...] | None = None   # previous frame's (grey, lit, weak, roi)
         self._mask: np.ndarray | None = None     # last contaminated cells (both channels, grown)
         self._shape: tuple[int, ...] | None = None
         self._s_cont = 0.0
@@ -516,6 +561,7 @@ class ViewQualityMonitor:
         if self._shape is not None and self._shape != a.roi.shape:
             self._reset_windows()       # the resolution changed: the maps no longer line up
         self._shape = a.roi.shape
+        self._update_scene_shift(a)
         # interval to the previous frame of each window (0 right after a restart)
         dt = 0.0 if (self._last_t is None or not self._awin) else t - self._last_t
         self._last_t = t
@@ -581,18 +627,121 @@ class ViewQualityMonitor:
         kw = p.motion_window_s if p.motion_window_s is not None else p.persist_window_s
         d = a.degraded.astype(np.int32)
         step = min(dt, p.max_gap_s) if dt > 0 else 0.0
-        self._win.append((t, d, step))
+        weak = a.weak if a.weak is not None else a.degraded
+        self._win.append((t, d, step, self._scene_T.copy(), weak))
         self._counts += d
         self._moving_time += step
         while self._win and (t - self._win[0][0] > p.motion_horizon_s - 1e-9
                              or self._moving_time - self._win[0][2] >= kw - 1e-6):
-            _, d0, s0 = self._win.popleft()
+            _, d0, s0, _, _ = self._win.popleft()
             self._counts -= d0
             self._moving_time -= s0
         n = len(self._win)
         if n == 0 or self._moving_time < kw - 1e-6:
             return None
-        return (self._counts >= p.tau_persist * n - 1e-9) & a.roi
+        m = (self._counts >= p.tau_persist * n - 1e-9) & a.roi
+        return self._on_lens(m, a) if p.lens_check else m
+
+    def _update_scene_shift(self, a: FrameAnalysis) -> None:
+        """Accumulate the scene's motion since the windows started: a similarity transform
+        (shift, zoom, roll: the scope pivots and slides in the trocar) fitted with RANSAC to
+        corners tracked from the previous frame (pyramidal Lucas-Kanade).  Corners are
+        picked only on lit, not weakly degraded cells, so neither a splatter's rim (fixed in
+        the image) nor an instrument (held still by the controller) pulls the estimate; with
+        fewer than ``shift_min_points`` consistent ones the frame adds nothing."""
+        p = self.p
+        g = a.shift_grey
+        prev = self._prev_shift
+        self._prev_shift = None if g is None else (g, a.shift_mask, a.weak if a.weak is not None else a.degraded, a.roi)
+        if g is None or prev is None or prev[0].shape != g.shape:
+            return
+        g0, lit0, weak0, roi0 = prev
+        cells = (roi0 & ~cv2.dilate(weak0.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool))
+        mask = cv2.bitwise_and(lit0, np.repeat(np.repeat(cells, 2, axis=0), 2, axis=1).astype(np.uint8) * 255)
+        pts = cv2.goodFeaturesToTrack(g0, maxCorners=p.shift_max_points, qualityLevel=0.01, minDistance=4,
+                                      mask=mask, blockSize=5)
+        if pts is None or len(pts) < p.shift_min_points:
+            return
+        nxt, ok, _ = cv2.calcOpticalFlowPyrLK(g0, g, pts, None, winSize=(11, 11), maxLevel=2)
+        ok = ok.ravel().astype(bool)
+        if int(ok.sum()) < p.shift_min_points:
+            return
+        M, inl = cv2.estimateAffinePartial2D(pts[ok], nxt[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0)
+        if M is None or inl is None or int(inl.sum()) < p.shift_min_points:
+            return
+        step = np.eye(3)
+        step[:2] = M
+        step[:2, 2] *= 0.5   # half-resolution pixels -> cells (two pixels per cell)
+        self._scene_T = step @ self._scene_T
+
+    def _on_lens(self, m: np.ndarray, a: FrameAnalysis) -> np.ndarray:
+        """Keep the motion channel's regions that are fixed in the image, drop those that move
+        with the scene.  Persistence alone cannot tell a splatter from a large smooth organ
+        drifting a few cells: the inside of both stays smooth.  Their edges differ: over the
+        window, the weakly degraded share of a band round a splatter's edge is sharp (0 or 1)
+        where the image is held still and blurred where the scene is (the edge swept across
+        it); a tissue edge the other way round.  Returns None (hold) until the scene has
+        moved ``lens_min_travel_cells`` within the window; with less, only cells kept before
+        that still persist are kept (too little motion to tell anything new)."""
+        p = self.p
+        if not m.any():
+            self._lens_kept = m
+            return m
+        prev = self._lens_kept if self._lens_kept is not None and self._lens_kept.shape == m.shape else None
+        H, W = m.shape
+        # where each cell of this frame was, scene-wise, in every window frame
+        back = [w[3] @ np.linalg.inv(self._scene_T) for w in self._win]
+        corners = np.array([[0, 0, 1], [W, 0, 1], [0, H, 1], [W, H, 1]], float).T
+        travel = max(float(np.abs((B @ corners)[:2] - corners[:2]).max()) for B in back)
+        if travel < p.lens_min_travel_cells:
+            # too little motion to tell: what was kept stays while it persists, nothing new is added
+            self._lens_kept = m & prev if prev is not None else np.zeros_like(m)
+            return self._lens_kept
+        n = len(self._win)
+        p_img = np.zeros((H, W), np.float32)
+        p_scn = np.zeros((H, W), np.float32)
+        cover = np.zeros((H, W), np.float32)
+        ones = np.ones((H, W), np.float32)
+        warp = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+        for (_, _, _, _, weak), B in zip(self._win, back):
+            w32 = weak.astype(np.float32)
+            p_img += w32
+            p_scn += cv2.warpAffine(w32, B[:2], (W, H), flags=warp, borderValue=0.0)
+            cover += cv2.warpAffine(ones, B[:2], (W, H), flags=warp, borderValue=0.0)
+        p_img /= n
+        p_scn /= np.maximum(cover, 1.0)
+        blur_img = 4.0 * p_img * (1.0 - p_img)
+        blur_scn = 4.0 * p_scn * (1.0 - p_scn)
+        # where an edge says nothing: the image border and field stop (a region cut by them is
+        # sharp there in image coordinates), instruments (held still in the image by the
+        # controller) and cells the scene shift moved out of view
+        b = p.lens_band_cells
+        kb = np.ones((2 * b + 1, 2 * b + 1), np.uint8)
+        usable = np.zeros((H, W), bool)
+        usable[b:H - b, b:W - b] = True
+        usable &= cv2.erode(a.roi.astype(np.uint8), kb, borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
+        usable &= cover >= 0.8 * n
+        if a.cell_rgb is not None and a.roi.any():
+            bright = a.cell_rgb.max(axis=2)
+            dark = (bright < p.smooth_min_rel * float(np.median(bright[a.roi]))).astype(np.uint8)
+            usable &= cv2.dilate(dark, np.ones((5, 5), np.uint8)) == 0
+        out = np.zeros_like(m)
+        ncomp, lab = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)
+        for c in range(1, ncomp):
+            comp = lab == c
+            c8 = comp.astype(np.uint8)
+            band = (cv2.dilate(c8, kb) > 0) & (cv2.erode(c8, kb) == 0) & usable
+            if not band.any():
+                continue   # no edge in sight: it cannot show that it is on the lens
+            bi, bs = float(blur_img[band].mean()), float(blur_scn[band].mean())
+            if prev is not None and prev[comp].mean() >= 0.5:
+                keep = bi < p.lens_edge_stay * bs
+            else:
+                keep = bi < p.lens_edge_ratio * bs and bs >= p.lens_min_scene_blur
+            if keep:
+                out |= comp
+        self._lens_kept = out
+        return out
 
     def _update_change(self, a: FrameAnalysis, t: float, dt: float, moved: bool) -> np.ndarray | None:
         """Change channel (every frame, moving or still): cells degraded in >= tau_persist
