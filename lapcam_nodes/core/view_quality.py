@@ -482,7 +482,7 @@ class ViewQualityMonitor:
         self._cont_since = self._clean_since = None
 
     def _reset_persistence(self) -> None:
-        # (t, degraded int32, moving seconds, scene transform (3x3, cells), weakly degraded bool)
+        # (t, degraded int32, moving seconds, scene transform (3x3, cells), weakly degraded float32 0/1)
         self._win: deque[tuple[float, np.ndarray, float, np.ndarray, np.ndarray]] = deque()
         self._counts: np.ndarray | None = None
         self._moving_time = 0.0
@@ -561,7 +561,8 @@ class ViewQualityMonitor:
         if self._shape is not None and self._shape != a.roi.shape:
             self._reset_windows()       # the resolution changed: the maps no longer line up
         self._shape = a.roi.shape
-        self._update_scene_shift(a)
+        if p.lens_check:
+            self._update_scene_shift(a)
         # interval to the previous frame of each window (0 right after a restart)
         dt = 0.0 if (self._last_t is None or not self._awin) else t - self._last_t
         self._last_t = t
@@ -627,7 +628,7 @@ class ViewQualityMonitor:
         kw = p.motion_window_s if p.motion_window_s is not None else p.persist_window_s
         d = a.degraded.astype(np.int32)
         step = min(dt, p.max_gap_s) if dt > 0 else 0.0
-        weak = a.weak if a.weak is not None else a.degraded
+        weak = (a.weak if a.weak is not None else a.degraded).astype(np.float32)
         self._win.append((t, d, step, self._scene_T.copy(), weak))
         self._counts += d
         self._moving_time += step
@@ -690,7 +691,8 @@ class ViewQualityMonitor:
         prev = self._lens_kept if self._lens_kept is not None and self._lens_kept.shape == m.shape else None
         H, W = m.shape
         # where each cell of this frame was, scene-wise, in every window frame
-        back = [w[3] @ np.linalg.inv(self._scene_T) for w in self._win]
+        now_inv = np.linalg.inv(self._scene_T)
+        back = [w[3] @ now_inv for w in self._win]
         corners = np.array([[0, 0, 1], [W, 0, 1], [0, H, 1], [W, H, 1]], float).T
         travel = max(float(np.abs((B @ corners)[:2] - corners[:2]).max()) for B in back)
         if travel < p.lens_min_travel_cells:
@@ -704,9 +706,8 @@ class ViewQualityMonitor:
         ones = np.ones((H, W), np.float32)
         warp = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
         for (_, _, _, _, weak), B in zip(self._win, back):
-            w32 = weak.astype(np.float32)
-            p_img += w32
-            p_scn += cv2.warpAffine(w32, B[:2], (W, H), flags=warp, borderValue=0.0)
+            p_img += weak
+            p_scn += cv2.warpAffine(weak, B[:2], (W, H), flags=warp, borderValue=0.0)
             cover += cv2.warpAffine(ones, B[:2], (W, H), flags=warp, borderValue=0.0)
         p_img /= n
         p_scn /= np.maximum(cover, 1.0)
@@ -726,20 +727,28 @@ class ViewQualityMonitor:
             dark = (bright < p.smooth_min_rel * float(np.median(bright[a.roi]))).astype(np.uint8)
             usable &= cv2.dilate(dark, np.ones((5, 5), np.uint8)) == 0
         out = np.zeros_like(m)
-        ncomp, lab = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)
+        ncomp, lab, stats, _ = cv2.connectedComponentsWithStats(m.astype(np.uint8), connectivity=8)
+        min_area = p.min_region_frac * max(int(a.roi.sum()), 1)   # smaller regions are dropped later anyway
         for c in range(1, ncomp):
-            comp = lab == c
+            x, y, w, h, area = stats[c]
+            if area < min_area:
+                continue
+            # the region's box grown by the band (morphology on the box only)
+            y0, y1, x0, x1 = max(0, y - b), min(H, y + h + b), max(0, x - b), min(W, x + w + b)
+            comp = lab[y0:y1, x0:x1] == c
             c8 = comp.astype(np.uint8)
-            band = (cv2.dilate(c8, kb) > 0) & (cv2.erode(c8, kb) == 0) & usable
+            band = ((cv2.dilate(c8, kb) > 0) & (cv2.erode(c8, kb) == 0)
+                    & usable[y0:y1, x0:x1])
             if not band.any():
                 continue   # no edge in sight: it cannot show that it is on the lens
-            bi, bs = float(blur_img[band].mean()), float(blur_scn[band].mean())
-            if prev is not None and prev[comp].mean() >= 0.5:
+            bi = float(blur_img[y0:y1, x0:x1][band].mean())
+            bs = float(blur_scn[y0:y1, x0:x1][band].mean())
+            if prev is not None and prev[y0:y1, x0:x1][comp].mean() >= 0.5:
                 keep = bi < p.lens_edge_stay * bs
             else:
                 keep = bi < p.lens_edge_ratio * bs and bs >= p.lens_min_scene_blur
             if keep:
-                out |= comp
+                out[y0:y1, x0:x1] |= comp
         self._lens_kept = out
         return out
 
