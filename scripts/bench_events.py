@@ -370,6 +370,9 @@ def main(argv=None) -> int:
         lines += [""] + f1_table(Path(a.f1[0]), Path(a.f1[1]))
     text = "\n".join(lines) + "\n"
     Path(a.out).write_text(text)
+    for name, code in codes:                 # the worktrees made for this run (not this checkout)
+        if code != ROOT:
+            subprocess.run(["git", "worktree", "remove", "--force", str(code)], cwd=ROOT, capture_output=True)
     print(text)
     return 0 if all(x[2] for x in same) else 1
 
