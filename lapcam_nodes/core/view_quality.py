@@ -674,6 +674,12 @@ class ViewQualityMonitor:
         step[:2] = M
         step[:2, 2] *= 0.5   # half-resolution pixels -> cells (two pixels per cell)
         self._scene_T = step @ self._scene_T
+        T = self._scene_T
+        if np.abs(T[:2, 2]).max() > 1e4 or not 1e-2 < abs(np.linalg.det(T[:2, :2])) < 1e2:
+            # only transforms relative to this frame are used: re-base a long run's product
+            inv = np.linalg.inv(T)
+            self._win = deque((t0, d0, s0, T0 @ inv, w0) for t0, d0, s0, T0, w0 in self._win)
+            self._scene_T = np.eye(3)
 
     def _on_lens(self, m: np.ndarray, a: FrameAnalysis) -> np.ndarray:
         """Keep the motion channel's regions that are fixed in the image, drop those that move
@@ -681,9 +687,9 @@ class ViewQualityMonitor:
         drifting a few cells: the inside of both stays smooth.  Their edges differ: over the
         window, the weakly degraded share of a band round a splatter's edge is sharp (0 or 1)
         where the image is held still and blurred where the scene is (the edge swept across
-        it); a tissue edge the other way round.  Returns None (hold) until the scene has
-        moved ``lens_min_travel_cells`` within the window; with less, only cells kept before
-        that still persist are kept (too little motion to tell anything new)."""
+        it); a tissue edge the other way round.  Until the scene has moved
+        ``lens_min_travel_cells`` within the window only cells kept before that still persist
+        are kept (too little motion to tell anything new)."""
         p = self.p
         if not m.any():
             self._lens_kept = m
