@@ -131,6 +131,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lapcam_nodes.core import npstats
 from lapcam_nodes.core.images import check_pixels
 
 __all__ = [
@@ -386,7 +387,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     ss = (2 * mw, 2 * mh)
     shift_grey = np.clip(cv2.resize(grey, ss, interpolation=cv2.INTER_AREA), 0, 255).astype(np.uint8)
     s_bright = cv2.resize(brightest, ss, interpolation=cv2.INTER_AREA)
-    lit = (s_bright >= p.smooth_min_rel * float(np.median(s_bright))).astype(np.uint8) * 255
+    lit = (s_bright >= p.smooth_min_rel * float(npstats.median(s_bright.ravel()))).astype(np.uint8) * 255
     shift_mask = cv2.erode(lit, np.ones((5, 5), np.uint8))
 
     pix = np.repeat(np.repeat(roi, cs, axis=0), cs, axis=1)
@@ -397,9 +398,9 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
     F = ten / mu if mu > 1e-6 else 0.0
     C = sd / mu if mu > 1e-6 else 0.0
 
-    ref = float(np.percentile(E[roi], p.tex_ref_percentile))
+    ref = float(npstats.percentile(E[roi], p.tex_ref_percentile))
     if ref > 1e-6:
-        bright = M >= max(p.smooth_min_level, p.smooth_min_rel * float(np.median(M[roi])))
+        bright = M >= max(p.smooth_min_level, p.smooth_min_rel * float(npstats.median(M[roi])))
         degraded = (E < p.tex_ratio * ref) & bright
         weak = (E < p.weak_tex_ratio * ref) & bright
         if colour:
@@ -730,7 +731,7 @@ class ViewQualityMonitor:
         usable &= cover >= 0.8 * n
         if a.cell_rgb is not None and a.roi.any():
             bright = a.cell_rgb.max(axis=2)
-            dark = (bright < p.smooth_min_rel * float(np.median(bright[a.roi]))).astype(np.uint8)
+            dark = (bright < p.smooth_min_rel * float(npstats.median(bright[a.roi]))).astype(np.uint8)
             usable &= cv2.dilate(dark, np.ones((5, 5), np.uint8)) == 0
         out = np.zeros_like(m)
         ncomp, lab, stats, _ = cv2.connectedComponentsWithStats(m.astype(np.uint8), connectivity=8)
@@ -927,8 +928,8 @@ class ViewQualityMonitor:
             if refs is None or refs[0] != p.baseline_percentile:
                 fs = np.fromiter((b[1] for b in self._baseline), float)
                 cs = np.fromiter((b[2] for b in self._baseline), float)
-                refs = self._baseline_refs = (p.baseline_percentile, float(np.percentile(fs, p.baseline_percentile)),
-                                              float(np.percentile(cs, p.baseline_percentile)))
+                refs = self._baseline_refs = (p.baseline_percentile, float(npstats.percentile(fs, p.baseline_percentile)),
+                                              float(npstats.percentile(cs, p.baseline_percentile)))
             f_ref, c_ref = refs[1], refs[2]
             span = t - self._baseline[0][0]
         else:
