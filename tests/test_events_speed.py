@@ -145,7 +145,7 @@ def test_fastcdr_reads_what_rclpy_reads():
 
     from lapcam_nodes.bag.cdr import cdr_image_rgb8, cdr_joint_state
     from lapcam_nodes.image_codec import image_to_rgb
-    from offline.events.fastcdr import read_image, read_joint_state, same_fields
+    from lapcam_nodes.bag.cdr_read import read_image, read_joint_state, same_fields
 
     for fid in ("", "c", "cam", "camera_optical"):          # every string alignment
         m = _image_msg(7, 5, fid, len(fid))

@@ -141,8 +141,7 @@ class IbvsRcmLaw:
         g = self.gains
         # per-cycle constants and buffers, built once: the law runs at 100 Hz and its arrays are
         # tiny, so numpy's per-call overhead and allocations, not arithmetic, are the cost
-        self._gain_rhs = np.array([g.k_f[0], g.k_f[1], g.k_rcm[0], g.k_rcm[1], g.k_rcm[2]])
-        self._gain_l = self._gain_rhs.tolist()
+        self._gain_l = [float(g.k_f[0]), float(g.k_f[1]), float(g.k_rcm[0]), float(g.k_rcm[1]), float(g.k_rcm[2])]
         self._bufs: dict = {}   # (n, rows, fx, fy) -> preallocated buffers of that problem size
 
     def _buffers(self, n: int, rows: int, fx: float, fy: float):
@@ -156,7 +155,7 @@ class IbvsRcmLaw:
                 w=w, c=c, wc=w[:, None] * c[None, :], J=np.zeros((rows, n + 1)), A=np.empty((rows, n + 1)),
                 G=np.empty((rows, rows)), Gs=np.empty((rows, rows)), eye=np.eye(rows),
                 thr2_eye=(self.gains.singular_threshold ** 2) * np.eye(rows),
-                rhs=np.empty(rows), r=np.empty(rows), x=np.empty(n + 1), omega=np.zeros(n + 1), w_l=w.tolist())
+                r=np.empty(rows), omega=np.zeros(n + 1), w_l=w.tolist())
             if len(self._bufs) > 16:           # a camera model that keeps changing: do not grow
                 self._bufs = {key: b}
         return b

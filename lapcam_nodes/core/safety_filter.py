@@ -221,7 +221,6 @@ def _brake1(d: float, a: float, dt: float) -> float:
     return 2.0 * d / (dt + math.sqrt(dt * dt + 2.0 * d / a))
 
 
-_min = np.minimum.reduce
 _max = np.maximum.reduce   # the ufunc's own reduce: one C call (ndarray.max goes through Python)
 _sum = np.add.reduce
 
@@ -415,17 +414,13 @@ class QpSafetyFilter:
         return lo, hi, any(map(float.__gt__, lo_l, hi_l))
 
     def _ws_upper_l(self, p_tip: list) -> list:
-        """`_ws_upper` on floats (the cycle's path)."""
+        """Upper bound of n . (J_tip qdot) per half-space (0 when already on the no-go side)."""
         dt, decel = self.dt, self.limits.workspace_decel
         out = []
         for (n0, n1, n2), b in self._ws_l:
             d = b - (n0 * p_tip[0] + n1 * p_tip[1] + n2 * p_tip[2])
             out.append(_brake1(d, decel, dt))
         return out
-
-    def _ws_upper(self, p_tip):
-        """Upper bound of n . (J_tip qdot) per half-space (0 when already on the no-go side)."""
-        return brake(self._ws_b - self._ws_n @ p_tip, self.limits.workspace_decel, self.dt)
 
     # ------------------------------------------------------------------ check
     def check(self, x, q, qdot_prev, lam, J_rcm, p_rcm, p_trocar, J_tip, p_tip) -> dict:

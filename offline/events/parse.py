@@ -28,7 +28,7 @@ from lapcam_nodes.bag.schema import BagCorruptError, BagError
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
 from .depth import depth_signal, detect_depth
-from .fastcdr import FAST_READERS, same_fields
+from lapcam_nodes.bag.cdr_read import FAST_READERS, same_fields
 from .interaction import detect_interaction
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
@@ -111,7 +111,7 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
         topics.append(info_topic)
     have_info = False
     last_t = -math.inf
-    fast: dict[int, Any] = {}     # channel id -> fastcdr reader, or None (generic decoder)
+    fast: dict[int, Any] = {}     # channel id -> cdr_read reader, or None (generic decoder)
 
     def generic(m):
         try:
@@ -127,7 +127,7 @@ def iter_bag_frames(path: str | Path, params: EventParams | None = None, allow_t
                 f"decode as {m.type or '?'} ({why})") from None
 
     def decode(m):
-        # images and joint states: read directly (fastcdr), checked against the generic
+        # images and joint states: read directly (lapcam_nodes.bag.cdr_read), checked against the generic
         # decoder on the channel's first message; anything else, or a payload the
         # direct reader refuses, goes through the bag reader's decoder
         cid = m.channel.id

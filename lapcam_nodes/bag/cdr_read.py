@@ -1,4 +1,5 @@
-"""Direct CDR reading of the two message types the parser reads per frame.
+"""Direct CDR reading of the two message types the event parser reads per frame (the
+writing side, for the bags the simulator records, is ``cdr.py``).
 
 Why: rclpy's deserialize builds a full message object for every image (its pixel
 array copied into an ``array.array``, then copied again into NumPy) and for every
