@@ -128,7 +128,13 @@ def test_restarted_speech_override_keeps_the_standing_stop(tmp_path, procs, rig)
     wait_until(rig.node, rig.ex, lambda: reported(seen, "/speech_override", "hold", "stop"), 30,
                f"the new speech_override to recover the stop (log: {speech2.log()[-1000:]})")
     wait_until(rig.node, rig.ex, lambda: len(rig.status) > k + 100, 10, "100 more cycles")
-    assert all(s.reason.startswith("voice stop") for s in rig.status[k:]), {s.reason for s in rig.status[k:]}
+    # The rig's image timer runs only while this process spins, so a cycle may hold for a stale
+    # image first (a hold too); what must never appear is motion, or any other reason.
+    window = rig.status[k:]
+    assert all(s.reason.startswith("voice stop") or s.reason in ("image stale", "joint_states stale")
+               for s in window), {s.reason for s in window}
+    assert all(s.mode != 1 for s in window), "the arm tracked while the stop stood"
+    rig.wait_status(lambda s: s.reason.startswith("voice stop"), 5, "the stop still standing")
     for _ in range(20):
         say.publish(String(data="resume"))
         try:
