@@ -63,9 +63,10 @@ def _pct(a, ps=(50, 99)):
 
 
 def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend: str | None = None,
-        realtime: int = 0) -> dict:
+        realtime: int = 0, spin: bool = False) -> dict:
     """The loop in this process (the child); imports whatever lapcam_nodes PYTHONPATH finds first.
-    paced=False runs the same cycles back to back (no sleep) and times the stages."""
+    paced=False runs the same cycles back to back (no sleep) and times the stages; spin=True
+    waits for each deadline by polling the clock instead of sleeping (the core never idles)."""
     from lapcam_nodes.core.camera import CameraModel
     from lapcam_nodes.core.controller import MODE_TRACKING, controller_from_params
     from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -118,6 +119,11 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
     px_err, rcm_err = np.zeros(steps), np.zeros(steps)
     qp_ok, tracking, qp_viol = np.zeros(steps, dtype=bool), np.zeros(steps, dtype=bool), np.zeros(steps)
     sleep_until, sleep_how = make_sleep_until()
+    if spin:
+        def sleep_until(t_ns: int, _now=time.monotonic_ns) -> None:
+            while _now() < t_ns:
+                pass
+        sleep_how = "busy-wait on CLOCK_MONOTONIC"
     period_ns = int(round(1e9 / rate))
     overruns = 0
     if realtime:
@@ -368,6 +374,17 @@ def report(res: dict, dds: dict, meta: dict) -> str:
             f"{res[names[0]][cond]['cpu']['total'][1] / max(res[n][cond]['cpu']['total'][1], 1e-9):.1f}x ({n})"
             for n in names[1:]))
         L.append("")
+    sp = {n: res[n]["spin"] for n in names if "spin" in res[n]}
+    if sp:
+        L += ["== paced 100 Hz loop, idle, each deadline awaited by polling the clock instead of sleeping "
+              "(normal scheduling: a FIFO poller would be throttled)",
+              "   the same cycles; what differs is only that the core never idles between them (a halted vCPU",
+              "   wakes with cold caches); an isolated real-time core booted with idle=poll behaves like this",
+              f"  {'(ms; p50 p99 max)':<44s} " + "   ".join(f"{n:>29s}" for n in sp)]
+        L.append(f"  {'CPU ' + STAGE_NAMES['total']:<44s} " + _cells(v["cpu"]["total"] for v in sp.values()))
+        L.append(f"  {'period error |period - 10 ms|':<44s} " + _cells(v["period_err"] for v in sp.values()))
+        L.append("  " + "; ".join(f"{n}: overruns {v['overruns']}, QP ok {v['qp_ok']}/{v['steps']}" for n, v in sp.items()))
+        L.append("")
     L += ["== back to back, no sleep (warm caches; CPU time; stages timed by wrappers round the core's "
           "kin.update, law.compute, filter.filter)", head]
     for st in HOT:
@@ -406,6 +423,10 @@ def report(res: dict, dds: dict, meta: dict) -> str:
     L.append(f"targets ({names[1]}):")
     for label, v, lim in tgt:
         L.append(f"  {label:<40s} {'met' if v < lim else 'NOT met'} ({v:.3f} ms)")
+    if names[1] in sp:
+        v = sp[names[1]]["cpu"]["total"][1]
+        L.append(f"  (reference, not the target: CPU p99 {v:.3f} ms idle with the deadline polled, "
+                 f"{v / max(ai['cpu']['total'][1], 1e-9):.2f}x the slept loop's)")
     return "\n".join(L) + "\n"
 
 
@@ -426,10 +447,11 @@ def main(argv=None) -> int:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--backend", default="", help=argparse.SUPPRESS)
     ap.add_argument("--hot", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--spin", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         r = run(args.seconds, args.rate, args.seed, paced=not args.hot, backend=args.backend or None,
-                realtime=args.realtime)
+                realtime=args.realtime, spin=args.spin)
         print(json.dumps(r))
         return 0
 
@@ -444,6 +466,10 @@ def main(argv=None) -> int:
     for n, (code, extra) in configs.items():
         print(f"[bench] {n}: idle", flush=True)
         res[n]["idle"] = _child(code, common + extra)
+    for n in ("after:daqp",):
+        print(f"[bench] {n}: idle, polled deadlines", flush=True)
+        code, extra = configs[n]
+        res[n]["spin"] = _child(code, common[:-1] + ["0", "--spin"] + extra)
     with Hogs(args.hogs):
         for n, (code, extra) in configs.items():
             print(f"[bench] {n}: {args.hogs} hogs", flush=True)
