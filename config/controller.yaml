@@ -60,6 +60,16 @@
     command_interface: velocity  # velocity: joint velocities; position: positions integrated from them
     command_topic: ""            # "": /velocity_controller/commands (velocity) or
                                  # /joint_group_position_controller/commands (position); or any topic
+    instruments_topic: /lapcam/instruments  # both tools with identities (tool_tracker), for framing
+    # What the baseline centres (lapcam_nodes/core/instruments.py, FramingParams); with fewer than two
+    # usable instruments every mode follows the primary tool.
+    framing:
+      mode: primary              # primary: the tracked tool; midpoint: both tips' midpoint; fit: the
+                                 # midpoint, and the depth moved so that both stay in view
+      fit_spread: 0.55           # fit: the tips' spread to aim for (larger of |du|/width, |dv|/height) ...
+      fit_band: 0.1              # ... within +- this the depth holds
+      fit_gain_mm: 40.0          # mm of withdrawal (advance) per unit of spread above (below) the band
+      fit_max_mm: 30.0           # the fit moves the depth at most this far from the baseline's
     # Safety limits: all enforced by the QP filter (lapcam_nodes/core/safety_filter.py).
     limits:
       velocity_scale: 0.5        # of the URDF joint velocity limits

@@ -50,3 +50,13 @@
       acquire_count: 2              # consecutive detections before a new track is reported
       hold_s: 0.15                  # keep reporting the last tip through dropouts this long
       hold_confidence_decay: 0.5    # confidence multiplier reached at the end of a hold
+    # Both instruments with identities (lapcam_nodes/core/instruments.py, InstrumentParams), published
+    # on instruments_topic (/lapcam/instruments) from the tracker's candidates of each frame.
+    instruments:
+      gate_px: 80.0                 # a candidate costing more than this from a track is not it
+      entry_weight: 1.0             # cost = |tip - predicted tip| + entry_weight x |entry - track entry|
+      acquire_count: 2              # consecutive matched frames before a track is reported
+      lost_s: 0.5                   # an unseen track keeps its identity this long (occlusions, crossings)
+      velocity_tau_s: 0.2           # s, smoothing of the tip velocity used for the prediction
+      max_predict_s: 0.2            # the prediction extrapolates at most this far
+      min_confidence: 0.3           # candidates below this are ignored

@@ -37,7 +37,7 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Bool, Float64MultiArray, UInt64
 from std_srvs.srv import Trigger
 
-from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, ToolObservation
+from lapcam_msgs.msg import CleaningState, ControllerStatus, DirectionCommand, InstrumentArray, ToolObservation
 from lapcam_nodes import topics
 from lapcam_nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, ROBOT_PARAMS, SENSOR_QOS, WARN, Health,
                                  RateMeter, declare, declare_params, now_sec, run, set_realtime_priority,
@@ -52,7 +52,7 @@ from lapcam_nodes.core.realtime import DeadlineLoop, GcGuard, LoopSettings, lock
 NODE_PARAMS = dict(
     realtime_priority=0, command_topic="", shutdown_brake_s=1.0,
     joint_states_topic=topics.JOINT_STATES, camera_info_topic=topics.CAMERA_INFO,
-    tool_topic=topics.TOOL_TIP, direction_topic=topics.DIRECTION,
+    tool_topic=topics.TOOL_TIP, instruments_topic=topics.INSTRUMENTS, direction_topic=topics.DIRECTION,
     voice_topic=topics.VOICE_OVERRIDE, voice_hold_topic=topics.VOICE_HOLD, estop_topic=topics.ESTOP,
     cleaning_topic=topics.CLEANING_STATE, status_topic=topics.CONTROLLER_STATUS,
     heartbeat_topic=topics.CONTROLLER_HEARTBEAT)
@@ -104,6 +104,7 @@ class IbvsRcmControllerNode(Node):
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state, SENSOR_QOS)
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_camera_info, SENSOR_QOS)
         self.create_subscription(ToolObservation, p["tool_topic"], self.on_tool, SENSOR_QOS)
+        self.create_subscription(InstrumentArray, p["instruments_topic"], self.on_instruments, SENSOR_QOS)
         # The channel (and so the priority) is the topic; the message's own `source` is not trusted.
         self.create_subscription(DirectionCommand, p["direction_topic"],
                                  lambda m: self.on_direction(m, PREDICTOR), RELIABLE_QOS)
@@ -194,6 +195,12 @@ class IbvsRcmControllerNode(Node):
         # the tracker stamps its observation with the image's stamp: freshness is the image's age
         self.core.set_tool(now_sec(self), msg.visible, msg.u, msg.v, msg.confidence, msg.depth,
                            stamp_to_sec(msg.header.stamp))
+        self._log_rejections()
+
+    @_locked
+    def on_instruments(self, msg: InstrumentArray):
+        self.core.set_instruments(now_sec(self), [(i.visible, i.u, i.v, i.confidence) for i in msg.instruments],
+                                  stamp_to_sec(msg.header.stamp))
         self._log_rejections()
 
     @_locked

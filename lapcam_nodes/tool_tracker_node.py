@@ -15,9 +15,10 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from lapcam_msgs.msg import ToolObservation
+from lapcam_msgs.msg import Instrument, InstrumentArray, ToolObservation
 from lapcam_nodes import topics
 from lapcam_nodes.common import OK, SENSOR_QOS, WARN, Health, RateMeter, declare, declare_params, run, stamp_to_sec
+from lapcam_nodes.core.instruments import InstrumentParams, InstrumentTracker
 from lapcam_nodes.core.tool_tracker import ToolTipTracker, TrackerParams
 from lapcam_nodes.image_codec import image_to_rgb
 
@@ -25,9 +26,11 @@ from lapcam_nodes.image_codec import image_to_rgb
 class ToolTrackerNode(Node):
     def __init__(self):
         super().__init__("tool_tracker")
-        p = declare(self, image_topic=topics.IMAGE, tool_topic=topics.TOOL_TIP)
+        p = declare(self, image_topic=topics.IMAGE, tool_topic=topics.TOOL_TIP, instruments_topic=topics.INSTRUMENTS)
         self.tracker = ToolTipTracker(declare_params(self, TrackerParams, "tracker."))
+        self.instruments = InstrumentTracker(declare_params(self, InstrumentParams, "instruments."))
         self.pub = self.create_publisher(ToolObservation, p["tool_topic"], SENSOR_QOS)
+        self.inst_pub = self.create_publisher(InstrumentArray, p["instruments_topic"], SENSOR_QOS)
         self.create_subscription(Image, p["image_topic"], self.on_image, SENSOR_QOS)
         self.frames, self.visible, self.rejected = RateMeter(), RateMeter(), 0
         Health(self, self.report)
@@ -44,7 +47,9 @@ class ToolTrackerNode(Node):
         t0 = time.perf_counter()
         try:
             rgb = image_to_rgb(msg)
-            det = self.tracker.update(rgb, stamp_to_sec(msg.header.stamp))
+            t = stamp_to_sec(msg.header.stamp)
+            det = self.tracker.update(rgb, t)
+            tools = self.instruments.update(t, self.tracker.last_candidates, rgb.shape[1])
         except ValueError as e:
             self.rejected += 1
             self.get_logger().warning(f"frame rejected: {e}", throttle_duration_sec=1.0)
@@ -61,6 +66,11 @@ class ToolTrackerNode(Node):
         out.depth = math.nan
         out.method = "classical"
         self.pub.publish(out)
+        arr = InstrumentArray(header=msg.header)
+        arr.instruments = [Instrument(id=i.id, visible=i.visible, u=i.u, v=i.v, confidence=i.confidence,
+                                      entry_u=i.entry_uv[0] if i.entry_uv else math.nan,
+                                      entry_v=i.entry_uv[1] if i.entry_uv else math.nan) for i in tools]
+        self.inst_pub.publish(arr)
 
 
 def main(args=None):

@@ -6,6 +6,7 @@ arm driver's names (ros2_control forward-command controllers, CRTK, ...).
 IMAGE = "/camera/image_raw"
 CAMERA_INFO = "/camera/camera_info"
 TOOL_TIP = "/lapcam/tool_tip"
+INSTRUMENTS = "/lapcam/instruments"         # lapcam_msgs/InstrumentArray: both tools, with identities
 JOINT_STATES = "/joint_states"
 VELOCITY_COMMAND = "/velocity_controller/commands"            # std_msgs/Float64MultiArray
 POSITION_COMMAND = "/joint_group_position_controller/commands"  # std_msgs/Float64MultiArray

@@ -13,6 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/CleaningState.msg"
   "msg/SimTruth.msg"
+  "msg/Instrument.msg"
+  "msg/InstrumentArray.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -219,3 +219,40 @@ def test_position_interface_publishes_positions_on_the_position_topic(tmp_path, 
     finally:
         rc = proc.stop()
     assert rc in (0, -2, 130), proc.log()[-3000:]
+
+
+def test_midpoint_framing_follows_both_instruments_from_the_tracker_topic(tmp_path, rig):
+    """framing.mode: midpoint takes both tools from /lapcam/instruments: the status reports their
+    midpoint as the feature; when the instruments stop, it follows the primary tool again."""
+    import os
+
+    from lapcam_msgs.msg import Instrument, InstrumentArray
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import SENSOR_QOS
+
+    proc = NodeProcess.module(
+        "lapcam_nodes.ibvs_rcm_controller",
+        ["--params-file", "config/robot.yaml", "--params-file", "config/camera.yaml",
+         "--params-file", "config/controller.yaml", "-p", "mode:=baseline", "-p", "framing.mode:=midpoint",
+         "-p", "joint_state_timeout:=0.5"], dict(os.environ), tmp_path, "controller_midpoint")
+    pub = rig.node.create_publisher(InstrumentArray, topics.INSTRUMENTS, SENSOR_QOS)
+    send = {"on": True}
+
+    def tick():
+        if send["on"]:
+            msg = InstrumentArray(instruments=[Instrument(id="left", visible=True, u=200.0, v=260.0, confidence=0.9),
+                                               Instrument(id="right", visible=True, u=420.0, v=300.0, confidence=0.9)])
+            msg.header.stamp = rig.node.get_clock().now().to_msg()
+            pub.publish(msg)
+
+    rig.node.create_timer(0.02, tick)
+    try:
+        rig.wait_connected(proc)
+        rig.wait_status(lambda s: tracking(s) and abs(s.feature[0] - 310.0) < 1e-6 and abs(s.feature[1] - 280.0) < 1e-6,
+                        30, "the midpoint of both instruments as the feature")
+        send["on"] = False
+        rig.wait_status(lambda s: tracking(s) and abs(s.feature[0] - 420.0) < 1e-6, 10,
+                        "the primary tool again once the instruments are stale")
+    finally:
+        rc = proc.stop()
+    assert rc in (0, -2, 130), proc.log()[-3000:]

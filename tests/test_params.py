@@ -18,6 +18,7 @@ from lapcam_nodes.core.asr import AsrParams, EndpointerParams
 from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.cleaning import CleaningParams
 from lapcam_nodes.core.controller import ControllerParams, controller_param_defaults
+from lapcam_nodes.core.instruments import InstrumentParams
 from lapcam_nodes.core.params import flat_defaults, from_flat, ros_params
 from lapcam_nodes.core.tool_tracker import TrackerParams
 from lapcam_nodes.core.view_quality import ViewQualityParams
@@ -31,6 +32,7 @@ SETTINGS = [
     (RobotConfig, "", "robot.yaml"),
     (CameraModel, "", "camera.yaml"),
     (TrackerParams, "tracker.", "tracker.yaml"),
+    (InstrumentParams, "instruments.", "tracker.yaml"),
     (CleaningParams, "", "supervisor.yaml"),
     (ViewQualityParams, "view_quality.", "supervisor.yaml"),
     (VoiceParams, "", "speech.yaml"),

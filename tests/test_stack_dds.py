@@ -35,14 +35,15 @@ def procs(tmp_path):
 def test_sim_stack_tracks_on_sim_time(procs, ros_context):
     from rclpy.node import Node
 
-    from lapcam_msgs.msg import ControllerStatus, SimTruth
+    from lapcam_msgs.msg import ControllerStatus, InstrumentArray, SimTruth
     from lapcam_nodes import topics
-    from lapcam_nodes.common import RELIABLE_QOS, TRUTH_QOS
+    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS, TRUTH_QOS
 
     ctx, ex = ros_context
     node = Node("observer", context=ctx)
     ex.add_node(node)
-    truth, status = [], []
+    truth, status, instruments = [], [], []
+    node.create_subscription(InstrumentArray, topics.INSTRUMENTS, instruments.append, SENSOR_QOS)
     node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, TRUTH_QOS)
     node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
 
@@ -62,6 +63,10 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
     assert max(t.rcm_error_mm for t in truth) < 1.0
     assert np.mean([t.tip_in_view for t in truth]) > 0.95
     assert max(s.qp_max_violation for s in status) <= 1e-6
+    # the one instrument of this scene, identified on the instruments topic
+    ids = [[i.id for i in m.instruments if i.visible] for m in instruments]
+    assert sum(len(x) == 1 for x in ids) > 0.8 * len(ids), ids[-20:]
+    assert len({x[0] for x in ids if x}) == 1, "the instrument kept one identity"
     # the stamps are simulated time: 100 Hz steps from 0
     stamps = np.array([t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec for t in truth])
     # (a busy test process may miss a few of the 600 messages, as the wait above allows: every

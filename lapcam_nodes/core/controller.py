@@ -45,6 +45,7 @@ import numpy as np
 from lapcam_nodes.core.braking import brake_scale
 from lapcam_nodes.core.camera import CameraModel
 from lapcam_nodes.core.ibvs import IbvsRcmGains, IbvsRcmLaw, rcm_point  # noqa: F401 (rcm_point re-exported)
+from lapcam_nodes.core.instruments import FramingParams, framing_target
 from lapcam_nodes.core.kinematics import ScopeKinematics
 from lapcam_nodes.core.params import flat_defaults, from_flat, resolve_path
 from lapcam_nodes.core.safety_filter import QpSafetyFilter, SafetyLimits
@@ -56,6 +57,7 @@ _NOT_A_PARAMETER = {"ros": False}
 #: Flat ROS names: ControllerParams' own fields as named, the gains at the top level (k_f, ...),
 #: the limits under this prefix (limits.v_tip_max, ...), as config/controller.yaml has them.
 LIMITS_PREFIX = "limits."
+FRAMING_PREFIX = "framing."
 
 
 @dataclass
@@ -85,6 +87,7 @@ class ControllerParams:
     k_joint: float = 1.0               # 1/s, joint-space servo when restoring a stored pose
     gains: IbvsRcmGains = field(default_factory=IbvsRcmGains, metadata=_NOT_A_PARAMETER)
     limits: SafetyLimits = field(default_factory=SafetyLimits, metadata=_NOT_A_PARAMETER)
+    framing: FramingParams = field(default_factory=FramingParams, metadata=_NOT_A_PARAMETER)
 
     def __post_init__(self):
         if self.mode not in ("baseline", "predictor"):
@@ -112,13 +115,14 @@ class ControllerParams:
         limits = dataclasses.replace(section(SafetyLimits, LIMITS_PREFIX), urdf_path=str(resolve_path(urdf_path)),
                                      joint_names=tuple(joint_names) if joint_names is not None else None,
                                      q_lower=None, q_upper=None, qdot_max=None)
-        return dataclasses.replace(section(cls), gains=section(IbvsRcmGains), limits=limits)
+        return dataclasses.replace(section(cls), gains=section(IbvsRcmGains), limits=limits,
+                                   framing=section(FramingParams, FRAMING_PREFIX))
 
 
 def controller_param_defaults() -> dict[str, Any]:
     """``{ROS name: default}`` of every controller core parameter (the one source of defaults)."""
     return {**flat_defaults(ControllerParams), **flat_defaults(IbvsRcmGains),
-            **flat_defaults(SafetyLimits, LIMITS_PREFIX)}
+            **flat_defaults(SafetyLimits, LIMITS_PREFIX), **flat_defaults(FramingParams, FRAMING_PREFIX)}
 
 
 def controller_from_params(params: ControllerParams | Mapping[str, Any], robot: Mapping[str, Any],
@@ -172,6 +176,7 @@ class Inputs:
     operator's holds. The core's setters write it; `arbitrate` only reads it."""
 
     tool: ToolSample | None = None
+    instruments: tuple[ToolSample, ...] = ()   # both tools (tool_tracker's InstrumentArray), for framing
     predictor: Direction | None = None
     voice: Direction | None = None
     voice_stop: bool = False
@@ -262,7 +267,8 @@ def tool_usable(tool: ToolSample | None, t: float, p: ControllerParams) -> bool:
 
 
 def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerParams,
-              principal_point: np.ndarray, scope_length: float, lambda_baseline: float) -> Target | Hold:
+              principal_point: np.ndarray, scope_length: float, lambda_baseline: float,
+              image_size: tuple[int, int] = (640, 480)) -> Target | Hold:
     """The target of this cycle, or why to hold, from the inputs alone (a pure function).
 
     Order, highest first (the latches, e-stop and RCM fault, come before): voice stop >
@@ -270,7 +276,9 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     "baseline") > hold. A direction is camera motion (+du: the view moves right), so the
     feature's setpoint moves the other way; its depth is held where the last dz != 0 command
     left it (``lam_hold``; lambda_d = lambda would let it drift). The baseline centres the
-    tool on the principal point and holds the depth at ``lambda_baseline``."""
+    tool on the principal point and holds the depth at ``lambda_baseline``; with framing
+    "midpoint" or "fit" and both instruments usable it centres their midpoint instead, and
+    "fit" sets the depth so that both stay in view (`instruments.framing_target`)."""
     tool_ok = tool_usable(inp.tool, t, p)
     tool = inp.tool
     f = np.array([tool.u, tool.v]) if tool_ok else principal_point
@@ -304,9 +312,15 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     if p.mode == "baseline":
         if not tool_ok:
             return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
+        lam_d = lambda_baseline
+        if p.framing.mode != "primary":
+            both = [(s.u, s.v) for s in inp.instruments if tool_usable(s, t, p)]
+            if len(both) == 2:
+                f, lam_d = framing_target(both, image_size, lam,
+                                          lambda_baseline, scope_length, p.framing)
         dev = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1])
         f_d = f if dev < p.feature_deadband_px else principal_point
-        return Target("baseline", MODE_TRACKING, f, f_d, z_d, lambda_baseline)
+        return Target("baseline", MODE_TRACKING, f, f_d, z_d, lam_d)
     return Hold(MODE_HOLD, "no fresh direction command")
 
 
@@ -477,6 +491,23 @@ class ControllerCore:
                                    _taken(t, stamp))
         return True
 
+    def set_instruments(self, t: float, tools, stamp: float | None = None) -> bool:
+        """Both instruments (``tools``: (visible, u, v, confidence) each, at most two) for the
+        framing modes; the primary tool stays `set_tool`'s. The whole message is rejected when
+        one entry is invalid (a half-valid pair would frame on one tool as if on two)."""
+        self._observe_clock(t)
+        tools = list(tools)
+        if len(tools) > 2:
+            return self._reject(f"instruments rejected: {len(tools)} tools (at most 2)")
+        for visible, u, v, c in tools:
+            if visible and not (math.isfinite(u) and math.isfinite(v) and math.isfinite(c)
+                                and 0.0 <= u <= self.width and 0.0 <= v <= self.height and 0.0 <= c <= 1.0):
+                return self._reject(f"instruments rejected: tip ({u}, {v}) or confidence {c} invalid")
+        received = _taken(t, stamp)
+        self.inp.instruments = tuple(ToolSample(bool(vis), float(u), float(v), float(c), math.nan, received)
+                                     for vis, u, v, c in tools)
+        return True
+
     def set_direction(self, t: float, du, dv, dz, source: str, ttl: float = 0.0,
                       strategy: str = "", droll=None) -> bool:
         """``source`` is the channel the command came on (the node passes "voice" for the voice
@@ -576,7 +607,7 @@ class ControllerCore:
         if hold is not None:
             return self._held(hold, False, lam=self._lam, rcm_error_mm=self._rcm_mm)
         target = arbitrate(t, self._lam, self.q, self.inp, self.p, self.principal_point, self.L,
-                           self.lam_d_baseline)
+                           self.lam_d_baseline, (self.width, self.height))
         if isinstance(target, Hold):
             self.inp.lam_hold = None
             return self._held(target, True, feature=self._feature_of(t), lam=self._lam,
