@@ -227,10 +227,11 @@ def _stop_in_picture(dark: np.ndarray, p: TrackerParams) -> np.ndarray:
     depth = p.stop_depth_fraction * min(h, w)
     n, labels, stats, _ = _cc(dark)
     stop = np.zeros_like(dark)
-    for lab in range(1, n):
+    # only components touching the image edge can be the stop (the others are shadows or tools)
+    x, y, bw_, bh_ = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+    edge = (x == 0) | (y == 0) | (x + bw_ >= w) | (y + bh_ >= h)
+    for lab in np.flatnonzero(edge[1:]) + 1:
         x0, y0, bw, bh, area = (int(v) for v in stats[lab])
-        if x0 > 0 and y0 > 0 and x0 + bw < w and y0 + bh < h:
-            continue                      # not touching the image edge: a shadow or a tool
         sub = labels[y0:y0 + bh, x0:x0 + bw] == lab
         if not (x0 + bw <= depth or y0 + bh <= depth or x0 >= w - depth or y0 >= h - depth):
             # not inside one edge strip: look at how far its pixels reach inward

@@ -290,6 +290,7 @@ class FrameAnalysis:
     cell_rgb: np.ndarray | None = None  # float32 (mh, mw, 3) mean colour per cell, RGB order (grey: 3x grey)
     shift_grey: np.ndarray | None = None  # uint8 (2 mh, 2 mw) grey for the scene shift
     shift_mask: np.ndarray | None = None  # uint8, same size: 255 where scene features may be tracked (not dark)
+    texture: np.ndarray | None = None     # float32 map, local RMS gradient E (the offline parser's texture mask)
 
 
 @dataclass
@@ -308,6 +309,8 @@ class ViewQualitySample:
 
 
 _DEFAULT = ViewQualityParams()
+#: float32 w * v for v = 0..255 and the grey weights w of R, G, B
+_GREY_LUT = [np.float32(w) * np.arange(256, dtype=np.float32) for w in (0.299, 0.587, 0.114)]
 #: px; shorter frames carry too few cells for the contamination map
 MIN_SIDE = 32
 
@@ -333,8 +336,8 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
         # same values as the float path below, from contiguous planes (about twice as fast)
         c8 = cv2.split(im8)
         r8, g8, b8 = (c8[0], c8[1], c8[2]) if p.channel_order == "rgb" else (c8[2], c8[1], c8[0])
-        grey = (0.299 * r8.astype(np.float32) + 0.587 * g8.astype(np.float32)
-                + 0.114 * b8.astype(np.float32))
+        # 0.299 r + 0.587 g + 0.114 b: each product looked up (the float32 products NumPy forms)
+        grey = cv2.LUT(r8, _GREY_LUT[0]) + cv2.LUT(g8, _GREY_LUT[1]) + cv2.LUT(b8, _GREY_LUT[2])
         brightest = cv2.max(cv2.max(r8, g8), b8).astype(np.float32)
     elif colour:
         r, g_, b = (im[..., 0], im[..., 1], im[..., 2]) if p.channel_order == "rgb" else (
@@ -380,7 +383,8 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
         cell_rgb = np.repeat(cv2.resize(grey, (mw, mh), interpolation=cv2.INTER_AREA)[..., None], 3, axis=2)
     cell_rgb = np.ascontiguousarray(cell_rgb, dtype=np.float32)
     if fov_fraction < p.min_fov_fraction:
-        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak, cell_rgb)
+        return FrameAnalysis(0.0, 0.0, float(grey.mean()), fov_fraction, roi, degraded, M, weak, cell_rgb,
+                             texture=E)
     # grey at two pixels per cell for the scene's shift between frames; dark pixels (instruments, which
     # the controller keeps still in the image while the scene moves, and the field stop) carry no scene
     # features
@@ -416,7 +420,7 @@ def analyse(img: np.ndarray, params: ViewQualityParams | None = None) -> FrameAn
             weak |= odd & (E < p.weak_colour_tex_ratio * ref)
         degraded &= roi
         weak = (weak & roi) | degraded
-    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak, cell_rgb, shift_grey, shift_mask)
+    return FrameAnalysis(F, C, mu, fov_fraction, roi, degraded, M, weak, cell_rgb, shift_grey, shift_mask, E)
 
 
 def focus(img: np.ndarray, params: ViewQualityParams | None = None) -> float:
@@ -458,6 +462,7 @@ class ViewQualityMonitor:
 
     def __init__(self, params: ViewQualityParams | None = None) -> None:
         self.p = params or ViewQualityParams()
+        self.last_analysis: FrameAnalysis | None = None   # of the last frame (the offline parser reuses its maps)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -551,6 +556,7 @@ class ViewQualityMonitor:
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t}")
         a = analyse(img, p)  # raises ValueError on bad images before any state changes
+        self.last_analysis = a
         note = ""
         if self._last_t is not None:
             if t < self._last_t:
@@ -730,7 +736,8 @@ class ViewQualityMonitor:
         usable &= cv2.erode(a.roi.astype(np.uint8), kb, borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
         usable &= cover >= 0.8 * n
         if a.cell_rgb is not None and a.roi.any():
-            bright = a.cell_rgb.max(axis=2)
+            c = a.cell_rgb
+            bright = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])   # max(axis=2), ~20x faster
             dark = (bright < p.smooth_min_rel * float(npstats.median(bright[a.roi]))).astype(np.uint8)
             usable &= cv2.dilate(dark, np.ones((5, 5), np.uint8)) == 0
         out = np.zeros_like(m)
@@ -796,7 +803,7 @@ class ViewQualityMonitor:
             else:
                 self._bg_w[~keep] = 0.0
                 self._bg_s[~keep] = 0.0
-                self._bg_c[~keep] = 0.0
+                np.copyto(self._bg_c, 0.0, where=~keep[..., None])   # = [~keep] = 0, faster on 3 channels
         landed = self._update_landing(a, t, n, still)
         covered = (t - self._awin_start) + (dt if dt > 0 else 0.0)
         if n == 0 or covered < p.persist_window_s - 1e-6:
@@ -820,7 +827,12 @@ class ViewQualityMonitor:
         # cells whose colour moved away from their still history: a splatter over tissue that was
         # already smooth (a clear-history core next to it extends over them, see _regions)
         ref = self._bg_c / np.maximum(self._bg_w, 1e-9)[..., None]
-        shift = np.linalg.norm(a.cell_rgb - ref, axis=2) if a.cell_rgb is not None else np.zeros(a.roi.shape)
+        if a.cell_rgb is not None:
+            # np.linalg.norm(axis=2) written out: the same sum in the same order, ~5x faster
+            d2 = np.square(a.cell_rgb - ref)
+            shift = np.sqrt(d2[..., 0] + d2[..., 1] + d2[..., 2])
+        else:
+            shift = np.zeros(a.roi.shape)
         self._recoloured = known & self._weak_persist & (shift >= p.change_colour_levels)
         out = core & was_clear & a.roi
         return out | landed if landed is not None else out
@@ -859,10 +871,11 @@ class ViewQualityMonitor:
             return
         upd = roi if self._mask is None or self._mask.shape != roi.shape else roi & ~self._mask
         k = math.exp(-step / p.change_bg_tau_s)
-        self._bg_w[upd] = self._bg_w[upd] * k + step
-        self._bg_s[upd] = self._bg_s[upd] * k + step * d[upd]
+        # every cell computed, the updated ones written (the same floats as indexing with upd: faster)
+        np.copyto(self._bg_w, self._bg_w * k + step, where=upd)
+        np.copyto(self._bg_s, self._bg_s * k + step * d, where=upd)
         if rgb is not None and rgb.shape[:2] == d.shape:
-            self._bg_c[upd] = self._bg_c[upd] * k + step * rgb[upd]
+            np.copyto(self._bg_c, self._bg_c * k + step * rgb, where=upd[..., None])
 
     def _regions(self, seeds: np.ndarray, a: FrameAnalysis) -> np.ndarray:
         """Contaminated cells from the persistent cores: regions smaller than
