@@ -4,7 +4,7 @@
     python scripts/bench_events.py [--src /tmp/lapcam_procedures/tune] [--bags 2] [--seconds 20]
         [--before REV [--before-without COMMIT ...]] [--after REV] [--sizes 320,640]
         [--modes w1,w2,address] [--work /tmp/lapcam_bench_events] [--out benchmarks/events_speed.txt]
-        [--f1 BEFORE.json AFTER.json]
+        [--f1 BEFORE.json AFTER.json] [--note TEXT ...]
 
     e.g. before = HEAD without the speed-up commit, after = HEAD (both git worktrees, so
     uncommitted edits of others in this checkout change neither):
@@ -281,6 +281,8 @@ def main(argv=None) -> int:
     ap.add_argument("--f1", nargs=2, metavar=("BEFORE_JSON", "AFTER_JSON"),
                     help="held-out accuracy of the code before and after: two 'python -m offline.events "
                          "evaluate DIR --json F' summaries, shown per class in the report")
+    ap.add_argument("--note", action="append", default=[],
+                    help="a line for the report's notes: what the figures cannot say (repeatable)")
     a = ap.parse_args(argv)
 
     work = Path(a.work)
@@ -338,7 +340,7 @@ def main(argv=None) -> int:
         + (f" --before {a.before}" if a.before else "")
         + "".join(f" --before-without {c}" for c in a.before_without)
         + (f" --after {a.after}" if a.after else "") + f" --sizes {a.sizes} --modes {a.modes}"
-        + (f" --f1 {a.f1[0]} {a.f1[1]}" if a.f1 else ""),
+        + (f" --f1 {a.f1[0]} {a.f1[1]}" if a.f1 else "") + (" --note ..." * len(a.note)),
         (f"code:     after = git worktree at {arev[:12]}" if arev else
          f"code:     after = this checkout (HEAD {head} + working tree)")
         + (f"; before = git worktree at {rev[:12]}" + (f" with {', '.join(c[:12] for c in without)} reversed"
@@ -368,6 +370,8 @@ def main(argv=None) -> int:
             lines.append(f"  {size_name[s]:<16}{mode_name[m]:<20}{how} ({nb} bags, {ne} events)")
     if a.f1:
         lines += [""] + f1_table(Path(a.f1[0]), Path(a.f1[1]))
+    for k, note in enumerate(a.note):
+        lines.append(("notes:    " if k == 0 else "          ") + note)
     text = "\n".join(lines) + "\n"
     Path(a.out).write_text(text)
     for name, code in codes:                 # the worktrees made for this run (not this checkout)

@@ -7,7 +7,7 @@ import pytest
 from lapcam_nodes.core import tool_tracker
 from lapcam_nodes.core.tool_tracker import TrackerParams
 from lapcam_nodes.core.view_quality import ViewQualityMonitor, ViewQualityParams, analyse
-from offline.events.signals import _max3, _mean_u8, _min3
+from offline.events.signals import _mean_u8
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -26,12 +26,10 @@ def _frames(n: int, h: int = 256, w: int = 341, seed: int = 0) -> list[np.ndarra
     return out
 
 
-def test_channel_max_min_and_mean_match_numpy():
+def test_mean_u8_matches_numpy():
     rng = np.random.default_rng(1)
     for shape in [(256, 341, 3), (64, 85, 3), (5, 7, 3)]:
         a = rng.integers(0, 256, shape, dtype=np.uint8)
-        assert np.array_equal(_max3(a), a.max(axis=2))
-        assert np.array_equal(_min3(a), a.min(axis=2))
         g = np.ascontiguousarray(a[..., 1])
         assert _mean_u8(g) == float(g.mean())           # bit-identical, not approximately
 
@@ -181,19 +179,34 @@ def test_tool_mask_dilated_in_its_box_equals_the_whole_image():
 
     ex = SignalExtractor()
     W, H = 341, 256
+    ex.work_size = (W, H)
     ex._setup_grid(W, H)
-    grey = np.full((H, W), 128, np.uint8)
-    mx = np.full((H, W), 200, np.uint8)
+    a = analyse(np.full((H, W, 3), 200, np.uint8))
     k = 2 * ex.p.tool_dilate_px + 1
     kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     for poly in ([[0, 0], [30, 2], [5, 40]], [[300, 200], [340, 255], [320, 255]], [[100, 100], [140, 110], [120, 150]]):
         c = np.asarray(poly, float)
-        maps = ex._frame_maps(mx, grey, [c])
+        maps = ex._frame_maps(a, [c])
         full = np.zeros((H, W), np.uint8)
         cv2.fillPoly(full, [np.round(c).astype(np.int32).reshape(-1, 1, 2)], 1)
         full = cv2.dilate(full, kern)
         G = ex._grid
         assert np.array_equal(maps["tool"], full[G["iy"], G["ix"]].astype(bool))
+
+
+def test_flow_grid_is_the_view_quality_map():
+    """The flow grid points are the map cells' centres (the monitor's maps are its masks),
+    and the strided sampling reads the pixels under them."""
+    from offline.events.signals import SignalExtractor
+
+    ex = SignalExtractor()
+    for W, H in ((341, 256), (256, 256), (343, 257)):
+        ex._setup_grid(W, H)
+        G = ex._grid
+        a = analyse(np.full((H, W, 3), 200, np.uint8))
+        assert G["shape"] == a.roi.shape == a.texture.shape
+        img = np.arange(H * W).reshape(H, W)
+        assert np.array_equal(ex._at_grid(img), img[G["iy"], G["ix"]])
 
 
 def test_tracker_on_recorded_frame_gives_working_pixels():
@@ -214,3 +227,23 @@ def test_tracker_on_recorded_frame_gives_working_pixels():
     assert both.sum() >= 0.8 * max(a.tip_visible.sum(), b.tip_visible.sum()) > 10
     assert np.nanmax(np.abs(a.tip_u[both] - b.tip_u[both])) < 3.0
     assert np.nanmax(np.abs(a.tip_v[both] - b.tip_v[both])) < 3.0
+
+
+def test_pose_source_is_the_kinematics_camera_pose():
+    """The parser's forward kinematics of the camera frame alone (no Jacobians) gives
+    ScopeKinematics' camera pose; one model per (URDF, joints) in a process."""
+    from lapcam_nodes.core.kinematics import ScopeKinematics
+    from offline.events.kinematic_depth import pose_source
+
+    kin = ScopeKinematics()
+    names = list(reversed(kin.joint_names))           # a permuted joint order too
+    ps = pose_source(None, names)
+    assert pose_source(None, names) is ps
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        q = rng.uniform(np.maximum(kin.lower, -2.0), np.minimum(kin.upper, 2.0))
+        kin.update(q)
+        R, p = ps.pose(q[::-1])
+        assert np.allclose(R, kin.R_cam, atol=1e-12) and np.allclose(p, kin.p_cam, atol=1e-12)
+    with pytest.raises(ValueError):
+        ps.pose(np.zeros(len(names) + 1))

@@ -37,8 +37,8 @@ import numpy as np
 
 from lapcam_nodes.core import npstats
 
-__all__ = ["PoseSource", "ParallaxFit", "plane_parallax", "parallax_rel_sd", "scale_K", "camera_track",
-           "axial_travel", "surface_offset_smoother", "fused_log_depth"]
+__all__ = ["PoseSource", "pose_source", "ParallaxFit", "plane_parallax", "parallax_rel_sd", "scale_K",
+           "camera_track", "axial_travel", "surface_offset_smoother", "fused_log_depth"]
 
 
 class PoseSource:
@@ -48,10 +48,37 @@ class PoseSource:
         from lapcam_nodes.core.kinematics import DEFAULT_URDF, ScopeKinematics
 
         self.kin = ScopeKinematics(urdf_path or DEFAULT_URDF, list(joint_names))
+        m = self.kin.model
+        # the model's q index of each given joint, and the camera frame (ScopeKinematics' default)
+        self._perm = np.array([m.idx_qs[m.getJointId(j)] for j in self.kin.joint_names])
+        self._q = np.zeros(m.nq)
+        self._fid_cam = m.getFrameId("camera_optical")
 
     def pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.kin.update(np.asarray(q, float))
-        return self.kin.R_cam.copy(), self.kin.p_cam.copy()
+        """Forward kinematics of the camera frame only (no Jacobians: the parser needs none)."""
+        import pinocchio as pin
+
+        q = np.asarray(q, float)
+        if q.shape != self._perm.shape:
+            raise ValueError(f"q must have shape {self._perm.shape}, got {q.shape}")
+        self._q[self._perm] = q
+        m, d = self.kin.model, self.kin.data
+        pin.forwardKinematics(m, d, self._q)
+        M = pin.updateFramePlacement(m, d, self._fid_cam)
+        return M.rotation.copy(), M.translation.copy()
+
+
+_POSE_SOURCES: dict[tuple, PoseSource] = {}
+
+
+def pose_source(urdf_path: str | Path | None, joint_names: Sequence[str]) -> PoseSource:
+    """A PoseSource, built once per (URDF, joints) in a process: building the model takes
+    about 0.1 s, a few per cent of a short bag's parse."""
+    key = (str(urdf_path or ""), tuple(joint_names))
+    ps = _POSE_SOURCES.get(key)
+    if ps is None:
+        ps = _POSE_SOURCES[key] = PoseSource(urdf_path, joint_names)
+    return ps
 
 
 def scale_K(K: np.ndarray, in_size: tuple[int, int], work_size: tuple[int, int]) -> np.ndarray:

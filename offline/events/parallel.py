@@ -61,8 +61,9 @@ def parse_one(bag: str, out_dir: str, params: dict[str, Any] | None = None,
 def warm_worker() -> int:
     """Import everything ``parse_one`` uses, once per worker process, before the bags are
     handed out (part of the workers' start-up, like the cluster's own).  Why: SciPy's signal
-    package, OpenCV, rclpy's serialization and Pinocchio take about a second to import; the
-    first bag of every worker paid it inside its parse time.  Returns the worker's pid."""
+    package, OpenCV, rclpy's serialization and Pinocchio take about a second to import, and
+    the arm's kinematic model 0.1 s to build; the first bag of every worker paid it inside
+    its parse time.  Returns the worker's pid."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
 
@@ -77,6 +78,10 @@ def warm_worker() -> int:
 
     for cls in (Image, CameraInfo, JointState):     # loads the C type support once
         check_for_type_support(cls)
+    from lapcam_nodes.core.kinematics import ScopeKinematics
+    from offline.events.kinematic_depth import pose_source
+
+    pose_source(None, ScopeKinematics().joint_names)   # the default arm's model (bags name its joints)
     return os.getpid()
 
 

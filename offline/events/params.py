@@ -41,9 +41,10 @@ class SignalParams:
     tracker_on_input: bool = False      # True: the tool tracker sees the recorded frame (resized once, to its
                                         # own long side of 320 px) instead of the working image (resized twice):
                                         # ~1 ms a frame faster, but held-out interaction F1 drops (issue 14)
-    grid_px: int = 4                    # flow sampled on a grid with this pitch
+    grid_px: int = 4                    # flow sampled on a grid with this pitch (= view_quality.map_cell_px)
     border_px: int = 8                  # M_border: image border excluded from motion fitting
-    fov_dark_level: float = 20.0        # max(R,G,B) below: outside the scope's field stop
+    fov_dark_level: float = 20.0        # max(R,G,B) of a map cell's mean colour below: outside the field stop
+                                        # (brightness context; the flow uses the monitor's field of view)
     tool_dilate_px: int = 7             # M_tool = tracker contour dilated by this
     texture_ratio: float = 0.15         # grid cells with local gradient < ratio x p75: no flow used
     cut_grey_diff: float = 25.0         # mean |grey difference| above: hard cut (flow not used)

@@ -16,9 +16,10 @@ Every frame is resized to the working resolution (short side
   ``ViewQualityMonitor`` (lapcam_nodes/core/view_quality.py: the same code the
   lens-cleaning supervisor runs; F/C/S_cont are not re-implemented here);
 - camera motion (camera_motion.py, Appendix A): DIS dense flow between consecutive
-  frames, RANSAC similarity fit on the background -> (du, dv) per frame and the
-  scale change d log s; with camera poses from the joint states, the parallax inverse
-  depth at the centre (kinematic_depth.plane_parallax, on an even subset of at most
+  frames, RANSAC similarity fit on the background (grid points in the monitor's field
+  of view, textured by its local RMS gradient, off the tools) -> (du, dv) per frame
+  and the scale change d log s; with camera poses from the joint states, the parallax
+  inverse depth at the centre (kinematic_depth.plane_parallax, on an even subset of at most
   ``par_max_points`` background grid points);
 - working distance: log z~ = -(cumulative sum of d log s), i.e. the relative
   log-scale of the scene (image magnification by s means the camera came closer by
@@ -55,7 +56,7 @@ from scipy.signal import butter, filtfilt, savgol_filter
 
 from lapcam_nodes.core import npstats
 from lapcam_nodes.core.tool_tracker import ToolTipTracker
-from lapcam_nodes.core.view_quality import ViewQualityMonitor
+from lapcam_nodes.core.view_quality import FrameAnalysis, ViewQualityMonitor
 
 from .camera_motion import fit_similarity, model_flow
 from .params import SignalParams
@@ -173,16 +174,6 @@ def lowpass(x: np.ndarray, fs: float, fc: float, order: int) -> np.ndarray:
     return filtfilt(b, a, x, padlen=pad)
 
 
-def _max3(img: np.ndarray) -> np.ndarray:
-    """img.max(axis=2) of an H x W x 3 uint8 image (OpenCV: several times faster, same values)."""
-    return cv2.max(cv2.max(img[..., 0], img[..., 1]), img[..., 2])
-
-
-def _min3(img: np.ndarray) -> np.ndarray:
-    """img.min(axis=2) of an H x W x 3 uint8 image."""
-    return cv2.min(cv2.min(img[..., 0], img[..., 1]), img[..., 2])
-
-
 def _mean_u8(img: np.ndarray) -> float:
     """float(img.mean()) of a 2-D uint8 image: the sum is an exact integer either way, and
     sum / size is the division NumPy's mean does, so the value is bit-identical."""
@@ -257,6 +248,10 @@ class SignalExtractor:
         self.p = params or SignalParams()
         if self.p.flow_preset not in _PRESETS:
             raise ValueError(f"flow_preset must be one of {sorted(_PRESETS)}")
+        vq = self.p.view_quality
+        if (self.p.grid_px, self.p.work_short_side) != (vq.map_cell_px, vq.work_short_side):
+            raise ValueError("grid_px and work_short_side must equal view_quality's map_cell_px and "
+                             "work_short_side (the flow grid uses the monitor's maps)")
         self.tracker = ToolTipTracker(self.p.tracker)
         self.monitor = ViewQualityMonitor(self.p.view_quality)
         self._dis = cv2.DISOpticalFlow_create(_PRESETS[self.p.flow_preset])
@@ -284,50 +279,35 @@ class SignalExtractor:
         return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
 
     def _setup_grid(self, W: int, H: int) -> None:
+        """The flow grid: the centres of the view-quality map cells (``grid_px`` =
+        ``map_cell_px``), so the monitor's field-of-view and texture maps are its masks."""
         g = self.p.grid_px
-        xs = np.arange(g / 2.0, W, g, dtype=np.float32)
-        ys = np.arange(g / 2.0, H, g, dtype=np.float32)
+        xs = g / 2.0 + g * np.arange(W // g, dtype=np.float32)
+        ys = g / 2.0 + g * np.arange(H // g, dtype=np.float32)
         gx, gy = np.meshgrid(xs, ys)
-        ix = np.clip(gx.astype(int), 0, W - 1)
-        iy = np.clip(gy.astype(int), 0, H - 1)
         b = self.p.border_px
         border = (gx < b) | (gy < b) | (gx > W - 1 - b) | (gy > H - 1 - b)
-        self._grid = {"gx": gx.ravel(), "gy": gy.ravel(), "ix": ix.ravel(), "iy": iy.ravel(),
-                      "border": border.ravel(), "shape": gx.shape,
+        self._grid = {"gx": gx.ravel(), "gy": gy.ravel(), "ix": gx.astype(int).ravel(),
+                      "iy": gy.astype(int).ravel(), "border": border.ravel(), "shape": gx.shape,
                       "pts": np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)}
-        # the grid is regular: sampling it is a strided view (same values as the index arrays)
-        sl = (slice(int(iy[0, 0]), None, g), slice(int(ix[0, 0]), None, g))
-        probe = np.arange(H * W).reshape(H, W)
-        self._grid["slices"] = sl if np.array_equal(probe[sl][:gx.shape[0], :gx.shape[1]], probe[iy, ix]) else None
 
     def _at_grid(self, img: np.ndarray) -> np.ndarray:
-        """img (H x W or H x W x C) at the grid points: (n,) or (n, C)."""
-        G = self._grid
-        sl = G["slices"]
-        if sl is None:
-            return img[G["iy"], G["ix"]]
-        h, w = G["shape"]
-        v = img[sl][:h, :w]
+        """img (H x W or H x W x C) at the grid points: (n,) or (n, C).  The grid is
+        regular: a strided view."""
+        g, (h, w) = self.p.grid_px, self._grid["shape"]
+        v = img[g // 2::g, g // 2::g][:h, :w]
         return v.reshape(h * w, *img.shape[2:])
 
-    def _frame_maps(self, mx: np.ndarray, grey: np.ndarray, contours: list) -> dict[str, Any]:
-        """Grid masks of one frame (``mx``: brightest channel of the working image): field of
-        view (eroded), texture, tool."""
+    def _frame_maps(self, a: FrameAnalysis, contours: list) -> dict[str, Any]:
+        """Grid masks of one frame from the view-quality analysis ``a`` of the working image
+        (its maps are on this grid: computed once for both): field of view (eroded),
+        texture, tool."""
         p, G = self.p, self._grid
-        H, W = grey.shape
-        fov = (cv2.blur(mx, (9, 9)) > p.fov_dark_level).astype(np.uint8)
-        if not fov.all():
-            k = 2 * p.border_px + 1
-            fov = cv2.erode(fov, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
-        g = cv2.GaussianBlur(grey, (0, 0), 1.0)
-        gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
-        e = cv2.blur(cv2.add(cv2.multiply(gx, gx), cv2.multiply(gy, gy)),   # gx*gx + gy*gy (same floats)
-                     (p.grid_px * 2 + 1, p.grid_px * 2 + 1))
-        e_g = self._at_grid(e)
-        fov_g = self._at_grid(fov).astype(bool) & ~G["border"]
+        H, W = self.work_size[1], self.work_size[0]
+        fov_g = a.roi.ravel() & ~G["border"]
+        e_g = a.texture.ravel()
         ref = float(npstats.percentile(e_g[fov_g], 75)) if fov_g.any() else 0.0
-        tex_g = e_g > (p.texture_ratio ** 2) * ref if ref > 0 else np.zeros_like(fov_g)
+        tex_g = e_g > p.texture_ratio * ref if ref > 0 else np.zeros_like(fov_g)
         tool = np.zeros((H, W), np.uint8)
         polys = [np.round(c).astype(np.int32).reshape(-1, 1, 2) for c in contours if c is not None and len(c) >= 3]
         if polys:
@@ -343,7 +323,7 @@ class SignalExtractor:
                     xb, yb = min(W, x0 + bw + r), min(H, y0 + bh + r)
                     tool[ya:yb, xa:xb] = cv2.dilate(tool[ya:yb, xa:xb], _ellipse(k))
         tool_g = self._at_grid(tool).astype(bool)
-        return {"grey": grey, "fov": fov_g, "tex": tex_g, "tool": tool_g}
+        return {"fov": fov_g, "tex": tex_g, "tool": tool_g}
 
     # ------------------------------------------------------------------ API
     def add_joint_state(self, t: float, q: Iterable[float], names: Sequence[str] | None = None) -> None:
@@ -366,10 +346,10 @@ class SignalExtractor:
             return None
         if self._poses is None:
             try:
-                from .kinematic_depth import PoseSource, scale_K
+                from .kinematic_depth import pose_source, scale_K
 
                 names = self._joint_names or [f"joint{k}" for k in range(1, self._joint_q[-1].size + 1)]
-                self._poses = PoseSource(p.urdf_path or None, names)
+                self._poses = pose_source(p.urdf_path or None, names)
                 self._K_work = scale_K(self._K_in, self.input_size, self.work_size)
             except (ValueError, OSError, RuntimeError, ImportError) as exc:
                 self.parallax_off = f"parallax depth off: {exc}"
@@ -419,8 +399,6 @@ class SignalExtractor:
             self.work_size = (W, H)
             self._setup_grid(W, H)
         grey = cv2.cvtColor(work, cv2.COLOR_RGB2GRAY)
-        planes = cv2.split(work)       # contiguous planes: channel max / min several times faster
-        mx_work = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
         if p.tracker_on_input:
             # the tracker resizes to its own working size (long side 320 px): from the recorded
             # frame, not from the working image (one resampling, not two); its pixels -> working px
@@ -439,16 +417,20 @@ class SignalExtractor:
             if len(tips) < p.max_tips and all(math.hypot(cu - u, cv - v) > p.tip_merge_px for u, v in tips):
                 tips.append((cu, cv))
         vs = self.monitor.update(work, t)
-        maps = self._frame_maps(mx_work, grey, contours)
+        a = self.monitor.last_analysis
+        maps = self._frame_maps(a, contours)
+        maps["grey"] = grey
 
         du = dv = dlogs = 0.0
         ok = False
         inl = 0.0
         cut = False
         s_raw = near = ref = float("nan")
-        small = cv2.resize(work, (max(8, W // 4), max(8, H // 4)), interpolation=cv2.INTER_AREA)
-        smx = _max3(small).astype(np.float32)
-        smn = _min3(small)
+        # the monitor's mean colour per map cell (max / min of the planes: a reduction over
+        # the 3-long last axis is about 20 times slower)
+        c = a.cell_rgb
+        smx = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])
+        smn = np.minimum(np.minimum(c[..., 0], c[..., 1]), c[..., 2])
         lit = smx > p.fov_dark_level
         bright = _mean_u8(grey)
         if lit.any():
