@@ -66,10 +66,11 @@
     framing:
       mode: primary              # primary: the tracked tool; midpoint: both tips' midpoint; fit: the
                                  # midpoint, and the depth moved so that both stay in view
-      fit_spread: 0.55           # fit: the tips' spread to aim for (larger of |du|/width, |dv|/height) ...
-      fit_band: 0.1              # ... within +- this the depth holds
-      fit_gain_mm: 40.0          # mm of withdrawal (advance) per unit of spread above (below) the band
-      fit_max_mm: 30.0           # the fit moves the depth at most this far from the baseline's
+      fit_spread: 0.4            # fit: the tips' spread to aim for (larger of |du|/width, |dv|/height) ...
+      fit_band: 0.08             # ... within +- this the depth holds; with one tool the fit holds its depth
+      fit_gain_mm: 150.0         # mm of withdrawal (advance) per unit of spread above (below) the band
+      fit_max_out_mm: 100.0      # the fit withdraws at most this far behind the baseline depth ...
+      fit_max_in_mm: 0.0         # ... and advances at most this far, and only once the view is centred
     # Safety limits: all enforced by the QP filter (lapcam_nodes/core/safety_filter.py).
     limits:
       velocity_scale: 0.5        # of the URDF joint velocity limits

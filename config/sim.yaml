@@ -1,7 +1,7 @@
 # Simulator node (sim/sim_node.py). Robot and camera come from robot.yaml and camera.yaml.
 /**:
   ros__parameters:
-    scenario: sweep            # sweep | dwell | jumps (sim/scenario.py)
+    scenario: sweep            # sweep | dwell | jumps | dissect | spread (two instruments) (sim/scenario.py)
     seed: 0
     view_angle_deg: 0.0        # 0 or 30 degree optics (use the matching URDF)
     duration: 0.0              # s of simulated time; 0 = run until stopped

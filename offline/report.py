@@ -59,6 +59,10 @@ def compute(run: RunData, label: str, target_px: float = 30.0, hold_s: float = 0
         t = tr.t - tr.t[0]
         inview = tr["in_view"].astype(bool)
         rm.add("tip in view", 100.0 * M.fraction_in_view(inview), "%")
+        two = tr["second_present"].astype(bool)
+        if two.any():
+            rm.add("both tips in view", 100.0 * M.fraction_in_view((inview & tr["second_in_view"].astype(bool))[two]),
+                   "%", "samples with the second instrument in the scene")
         err = np.hypot(tr["tip_u"] - _centre(run)[0], tr["tip_v"] - _centre(run)[1])
         err = np.where(inview, err, np.nan)
         rm.series["t_truth"], rm.series["e_cen_t"] = t, err

@@ -81,7 +81,10 @@ def load_run(path: str | Path, image_topic: str = topics.IMAGE) -> RunData:
                 p = m.camera_pose.position
                 truth.append(dict(tip_u=m.tip_u, tip_v=m.tip_v, in_view=m.tip_in_view,
                                   rcm_error_mm=m.rcm_error_mm, lam=m.lambda_ratio, tip_depth=m.tip_depth,
-                                  cam_x=p.x, cam_y=p.y, cam_z=p.z))
+                                  cam_x=p.x, cam_y=p.y, cam_z=p.z,
+                                  # bags recorded before SimTruth had a second instrument: none
+                                  second_present=getattr(m, "second_present", False),
+                                  second_in_view=getattr(m, "second_tip_in_view", False)))
             elif topic == topics.CLEANING_STATE:
                 clean_t.append(log_ns * 1e-9)
                 clean.append(dict(state=m.state, elapsed=m.elapsed))

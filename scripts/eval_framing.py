@@ -2,7 +2,7 @@
 """Framing two instruments in closed loop: the share of time both tips are in view when the
 baseline follows one tool ("primary"), their midpoint, or fits both ("fit").
 
-    python scripts/eval_framing.py [--seconds 60] [--out benchmarks/framing.txt] [--no-write]
+    python scripts/eval_framing.py [--seconds 60] [--sim-seconds 42] [--out benchmarks/framing.txt] [--no-write]
 
 The loop: the real controller core (controller_from_params from config/, IBVS-RCM law and QP
 filter) at 100 Hz drives a kinematic arm (the URDF's kinematics; each cycle q += dt qdot),
@@ -13,6 +13,12 @@ Each cycle the core gets the primary tip (set_tool) and both tips (set_instrumen
 only while it is inside the image, as a tracker would report them. What is counted is the
 true projection of both tips (inside the image, in front of the lens). No renderer and no
 tracker: this measures the framing law and the controller, not detection.
+
+Then the same three modes on the simulator (--sim-seconds > 0): the whole DDS stack
+(scripts/sim_stack.sh --scenario spread --small --record, the pybullet renderer at 320x240,
+camera_stream, tool_tracker with its two-instrument tracks, the controller with
+-p framing.mode:=MODE), two instruments moving 20 -> 110 mm apart and back every 20 s
+(sim/scenario.py "spread"); the shares come from the recorded /sim/truth (evaluation only).
 """
 from __future__ import annotations
 
@@ -23,6 +29,7 @@ import os
 import shlex
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -89,15 +96,41 @@ def run(mode: str, seconds: float, rate: float = 100.0) -> dict:
                 advance_mm=float((lam[0] - np.nanmin(lam)) * L * 1e3))
 
 
+def run_sim(mode: str, seconds: float, work: Path) -> dict:
+    """One recorded sim-stack run in this mode; shares from its /sim/truth and status."""
+    from lapcam_nodes.core.params import ros_params
+    from offline.run_data import load_run
+
+    bag = work / f"bag_{mode}"
+    env = dict(os.environ, LAPCAM_LOGDIR=str(work / f"logs_{mode}"))
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "sim_stack.sh"), "--scenario", "spread", "--small",
+                          "--duration", f"{seconds:g}", "--record", str(bag), "--", "-p", f"framing.mode:={mode}"],
+                         cwd=ROOT, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"sim_stack.sh ({mode}) failed:\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}")
+    run = load_run(bag)
+    tr, st = run.truth, run.status
+    two = tr["second_present"].astype(bool)
+    inview, second = tr["in_view"].astype(bool), tr["second_in_view"].astype(bool)
+    lam = st["lam"][np.isfinite(st["lam"])]
+    L = float(ros_params(ROOT / "config" / "robot.yaml")["scope_length"])
+    return dict(both=float((inview & second)[two].mean()), primary=float(inview.mean()),
+                tracking=float((st["mode"] == 1).mean()), withdraw_mm=float((lam.max() - lam[0]) * L * 1e3),
+                advance_mm=float((lam[0] - lam.min()) * L * 1e3))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--sim-seconds", type=float, default=42.0, help="per mode on the simulator (0: skip)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "framing.txt")
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args(argv)
     res = {m: run(m, a.seconds) for m in ("primary", "midpoint", "fit")}
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                           text=True).stdout.strip()
+    header = (f"{'framing':<10s} {'both tips in view':>18s} {'primary in view':>16s} {'tracking cycles':>16s} "
+              f"{'max withdrawal':>15s} {'max advance':>12s}")
     lines = [
         "lapcam framing of two instruments, closed loop (scripts/eval_framing.py)",
         f"date:     {_dt.datetime.now().astimezone().isoformat(timespec='seconds')}, git {head}, nproc {os.cpu_count()}",
@@ -105,8 +138,7 @@ def main(argv=None) -> int:
         f"loop:     {a.seconds:g} s at 100 Hz per mode: controller core + kinematic arm + camera model; tips 20-140 mm",
         "          apart (20 s period) 80 mm in front of the home lens; no renderer, no tracker",
         "",
-        f"{'framing':<10s} {'both tips in view':>18s} {'primary in view':>16s} {'tracking cycles':>16s} "
-        f"{'max withdrawal':>15s} {'max advance':>12s}",
+        header,
     ]
     for m, r in res.items():
         lines.append(f"{m:<10s} {100 * r['both']:17.1f}% {100 * r['primary']:15.1f}% {100 * r['tracking']:15.1f}% "
@@ -114,6 +146,18 @@ def main(argv=None) -> int:
     base = max(res["primary"]["both"], 1e-9)
     lines += ["", "both tips in view, against following one tool: "
               + ", ".join(f"{m} {res[m]['both'] / base:.2f}x" for m in ("midpoint", "fit"))]
+    if a.sim_seconds > 0:
+        with tempfile.TemporaryDirectory(prefix="lapcam_framing_") as work:
+            sim = {m: run_sim(m, a.sim_seconds, Path(work)) for m in ("primary", "midpoint", "fit")}
+        lines += ["", f"simulator: {a.sim_seconds:g} s per mode, scripts/sim_stack.sh --scenario spread --small "
+                  "(DDS stack, renderer, tracker; shares from /sim/truth)",
+                  header]
+        for m, r in sim.items():
+            lines.append(f"{m:<10s} {100 * r['both']:17.1f}% {100 * r['primary']:15.1f}% {100 * r['tracking']:15.1f}% "
+                         f"{r['withdraw_mm']:12.1f} mm {r['advance_mm']:9.1f} mm")
+        base = max(sim["primary"]["both"], 1e-9)
+        lines += ["", "simulator, both tips in view against following one tool: "
+                  + ", ".join(f"{m} {sim[m]['both'] / base:.2f}x" for m in ("midpoint", "fit"))]
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if not a.no_write:

@@ -24,7 +24,8 @@ import numpy as np
 
 SurfaceFn = Callable[[float, float], float]
 
-SCENARIOS = ("sweep", "dwell", "jumps", "dissect")
+SCENARIOS = ("sweep", "dwell", "jumps", "dissect", "spread")
+TWO_INSTRUMENT_SCENARIOS = ("spread",)     # these also script the second instrument
 
 # Home view geometry (0-degree scope, config/robot.yaml): the view on tissue reaches
 # about 47 mm along world +-y (image top/bottom) and 52 mm along world -x (image
@@ -256,6 +257,31 @@ def make_scenario(name: str, seed: int, anchor_xyz: Sequence[float], surface_hei
         segs = _jumps(rng, 60.0 if duration is None else duration)
     elif name == "dissect":
         segs = _dissect(rng, 60.0 if duration is None else duration)
+    elif name == "spread":
+        segs = _spread(+1.0, 60.0 if duration is None else duration)
     else:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
     return Scenario(name, int(seed), np.asarray(anchor_xyz, dtype=float), segs, surface_height)
+
+
+def _spread(side: float, min_duration: float) -> list[Segment]:
+    """One of two instruments that move apart and together along world y (each toward its own
+    port: the primary's is at +y, the second's at -y), 20 mm to 110 mm apart: wider than the
+    home view's ~94 mm, so neither following one tool nor centring their midpoint keeps both
+    in view at the widest; a working-distance change does. 8 s each way, 2 s pauses."""
+    b = _Builder((0.0, side * 0.010, 0.005))
+    b.add("dwell", 2.0)
+    while b.t < min_duration:
+        for half in (0.055, 0.010):
+            b.add("sweep", 8.0, (0.0, side * half, 0.005))
+            b.add("dwell", 2.0)
+    return b.segments
+
+
+def second_tool_scenario(name: str, seed: int, anchor_xyz: Sequence[float], surface_height: SurfaceFn | None = None,
+                         duration: float | None = None) -> Scenario | None:
+    """The second instrument's path of a two-instrument scenario ("spread"), else None."""
+    if name not in TWO_INSTRUMENT_SCENARIOS:
+        return None
+    return Scenario(name, int(seed), np.asarray(anchor_xyz, dtype=float),
+                    _spread(-1.0, 60.0 if duration is None else duration), surface_height)

@@ -148,6 +148,11 @@ class SimNode(Node):
         m.trocar.x, m.trocar.y, m.trocar.z = (float(x) for x in tr.trocar)
         m.rcm_error_mm = float(tr.rcm_error_mm)
         m.lambda_ratio = float(tr.lambda_ratio)
+        if tr.second_tip_uv is not None:
+            m.second_present, m.second_tip_in_view = bool(tr.second_present), bool(tr.second_tip_in_view)
+            m.second_tip_u, m.second_tip_v = float(tr.second_tip_uv[0]), float(tr.second_tip_uv[1])
+        else:
+            m.second_tip_u = m.second_tip_v = math.nan
         pos, quat = tr.camera_pose
         m.camera_pose.position.x, m.camera_pose.position.y, m.camera_pose.position.z = (float(x) for x in pos)
         o = m.camera_pose.orientation

@@ -89,19 +89,28 @@ def test_framing_modes():
     assert tuple(f) == tips[0] and lam_d == base
     f, lam_d = framing_target(tips, (W, H), lam, base, L, FramingParams(mode="midpoint"))
     assert tuple(f) == (300.0, 240.0) and lam_d == base
-    fit = FramingParams(mode="fit", fit_spread=0.5, fit_band=0.1, fit_gain_mm=40.0, fit_max_mm=30.0)
+    fit = FramingParams(mode="fit", fit_spread=0.5, fit_band=0.1, fit_gain_mm=40.0, fit_max_out_mm=30.0,
+                        fit_max_in_mm=10.0)
     _, lam_d = framing_target([(150.0, 240.0), (450.0, 240.0)], (W, H), lam, base, L, fit)   # 0.47: in band
     assert lam_d == lam
     wide = [(10.0, 240.0), (630.0, 240.0)]                                  # spread 0.97: withdraw
     _, lam_d = framing_target(wide, (W, H), lam, base, L, fit)
     assert lam_d == pytest.approx(lam + 40e-3 * (620 / 640 - 0.6) / L)
-    close = [(300.0, 240.0), (340.0, 250.0)]                                # spread 0.06: advance
+    _, lam_d = framing_target(wide, (W, H), lam, base, L, fit, centred=False)   # withdrawing never waits
+    assert lam_d > lam
+    close = [(300.0, 240.0), (340.0, 250.0)]                                # spread 0.06: advance ...
     _, lam_d = framing_target(close, (W, H), lam, base, L, fit)
     assert lam_d < lam
-    _, lam_d = framing_target(wide, (W, H), base + 0.2, base, L, fit)       # never past fit_max_mm
+    _, lam_d = framing_target(close, (W, H), lam, base, L, fit, centred=False)  # ... once centred
+    assert lam_d == lam
+    _, lam_d = framing_target(close, (W, H), base - 0.2, base, L, fit)      # never past fit_max_in_mm
+    assert lam_d == pytest.approx(base - 10e-3 / L)
+    _, lam_d = framing_target(wide, (W, H), base + 0.2, base, L, fit)       # never past fit_max_out_mm
     assert lam_d == pytest.approx(base + 30e-3 / L)
-    f, lam_d = framing_target(tips[:1], (W, H), lam, base, L, fit)          # one tool: follow it
-    assert tuple(f) == tips[0] and lam_d == base
+    f, lam_d = framing_target(tips[:1], (W, H), base + 0.1, base, L, fit)   # one tool: follow it ...
+    assert tuple(f) == tips[0] and lam_d == base + 0.1                      # ... at the depth it has
+    mid = FramingParams(mode="midpoint")
+    assert framing_target(tips[:1], (W, H), base + 0.1, base, L, mid)[1] == base
     with pytest.raises(ValueError):
         FramingParams(mode="both")
 
@@ -153,3 +162,21 @@ def test_an_invalid_instrument_rejects_the_whole_message():
     assert not core.set_instruments(0.0, [(True, 1.0, 1.0, 0.9)] * 3)
     out = core.step(0.01)
     assert out.feature == pytest.approx((420.0, 200.0))      # nothing of the rejected pairs was used
+
+
+def test_framing_uses_both_instruments_without_the_primary_and_bridges_one_just_lost():
+    from lapcam_nodes.core.controller import MODE_TRACKING
+
+    core = _core("fit")
+    core.set_tool(0.0, False, math.nan, math.nan, 0.0)           # the primary tracker lost its tool
+    assert core.set_instruments(0.0, [(True, 300.0, 20.0, 0.9), (True, 320.0, 460.0, 0.8)])
+    out = core.step(0.01)
+    assert out.mode == MODE_TRACKING and out.feature == pytest.approx((310.0, 240.0))
+    assert out.lam_d > out.lam                                     # spread 0.92 of the height: withdraw
+    # the second one just left the view: the tracker reports its last position, unseen
+    assert core.set_instruments(0.02, [(True, 300.0, 20.0, 0.9), (False, 320.0, 470.0, 0.8)])
+    out = core.step(0.03)
+    assert out.mode == MODE_TRACKING and out.lam_d > out.lam and out.feature == pytest.approx((310.0, 245.0))
+    # only unseen ones: nothing to frame, and the primary is lost: hold
+    assert core.set_instruments(0.04, [(False, 300.0, 20.0, 0.9), (False, 320.0, 470.0, 0.8)])
+    assert core.step(0.05).mode != MODE_TRACKING

@@ -327,3 +327,20 @@ def test_bench_prints_speeds(world, capsys):
             print(f"\n[sim bench] render {size[0]}x{size[1]}: {fps:.1f} fps wall ({cpu_fps:.1f} fps of CPU time)", end="")
         print(f"\n[sim bench] step {step_us:.0f} us, truth {truth_us:.0f} us")
     assert all(fps > 0 for fps, _ in res.values())
+
+
+def test_spread_scripts_both_instruments_apart_and_together():
+    from sim.scenario import second_tool_scenario
+
+    w = _fresh(scenario="spread", seed=0)
+    try:
+        assert w.second_bodies and isinstance(w.second_path, type(w.scenario))
+        assert second_tool_scenario("sweep", 0, w.anchor) is None
+        gaps = []
+        for t in (0.0, 10.0, 20.0):
+            gaps.append(float(np.linalg.norm(w.scenario.tip_position(t) - w.second_path.tip_position(t))))
+        assert gaps[0] < 0.03 and gaps[1] > 0.1 and gaps[2] < 0.03      # together, 110 mm apart, together
+        tr = w.truth()
+        assert tr.second_present and tr.second_tip_uv is not None
+    finally:
+        w.close()

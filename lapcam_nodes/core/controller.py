@@ -266,6 +266,16 @@ def tool_usable(tool: ToolSample | None, t: float, p: ControllerParams) -> bool:
             and tool.confidence >= p.min_tool_confidence)
 
 
+def framing_tips(instruments: tuple[ToolSample, ...], t: float, p: ControllerParams) -> list[tuple[float, float]]:
+    """The instruments' tips to frame: the usable ones, and beside at least one of those an
+    instrument the tracker still reports at its last position (unseen for less than its
+    lost_s: it may have just left the view, which is when the fit must keep withdrawing)."""
+    seen = [(s.u, s.v) for s in instruments if tool_usable(s, t, p)]
+    if not seen:
+        return []
+    return seen + [(s.u, s.v) for s in instruments if not s.visible and _age_ok(t, s.received, p.tool_timeout)]
+
+
 def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerParams,
               principal_point: np.ndarray, scope_length: float, lambda_baseline: float,
               image_size: tuple[int, int] = (640, 480)) -> Target | Hold:
@@ -310,16 +320,15 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
         return Target(cmd.source, MODE_TRACKING, f, f_d, z_d, lam_d, lam_hold=lam_hold, hold_depth=True,
                       droll=cmd.droll)
     if p.mode == "baseline":
-        if not tool_ok:
-            return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
-        lam_d = lambda_baseline
-        if p.framing.mode != "primary":
-            both = [(s.u, s.v) for s in inp.instruments if tool_usable(s, t, p)]
-            if len(both) == 2:
-                f, lam_d = framing_target(both, image_size, lam,
-                                          lambda_baseline, scope_length, p.framing)
-        dev = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1])
-        f_d = f if dev < p.feature_deadband_px else principal_point
+        tips = framing_tips(inp.instruments, t, p) if p.framing.mode != "primary" else []
+        if not tips:
+            if not tool_ok:
+                return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
+            tips = [(f[0], f[1])]
+        cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
+        centred = math.hypot(cu - principal_point[0], cv - principal_point[1]) < p.feature_deadband_px
+        f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred)
+        f_d = f if centred else principal_point
         return Target("baseline", MODE_TRACKING, f, f_d, z_d, lam_d)
     return Hold(MODE_HOLD, "no fresh direction command")
 
@@ -499,9 +508,11 @@ class ControllerCore:
         tools = list(tools)
         if len(tools) > 2:
             return self._reject(f"instruments rejected: {len(tools)} tools (at most 2)")
+        # an unseen instrument without a last position carries nothing (its track just began)
+        tools = [x for x in tools if x[0] or (math.isfinite(x[1]) and math.isfinite(x[2]))]
         for visible, u, v, c in tools:
-            if visible and not (math.isfinite(u) and math.isfinite(v) and math.isfinite(c)
-                                and 0.0 <= u <= self.width and 0.0 <= v <= self.height and 0.0 <= c <= 1.0):
+            if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(c)
+                    and 0.0 <= u <= self.width and 0.0 <= v <= self.height and 0.0 <= c <= 1.0):
                 return self._reject(f"instruments rejected: tip ({u}, {v}) or confidence {c} invalid")
         received = _taken(t, stamp)
         self.inp.instruments = tuple(ToolSample(bool(vis), float(u), float(v), float(c), math.nan, received)

@@ -152,39 +152,46 @@ def _pair(x) -> tuple[float, float] | None:
 class FramingParams:
     mode: str = "primary"          # "primary": the tracked tool; "midpoint": both tips' midpoint;
                                    # "fit": the midpoint, and the depth set so that both fit the view
-    fit_spread: float = 0.55       # fit: the tips' spread (fraction of the view) to aim for ...
-    fit_band: float = 0.1          # ... within +- this nothing changes the depth
-    fit_gain_mm: float = 40.0      # mm of withdrawal per unit of spread error
-    fit_max_mm: float = 30.0       # the fit moves the depth at most this far from the baseline's
+    fit_spread: float = 0.4        # fit: the tips' spread (fraction of the view) to aim for ...
+    fit_band: float = 0.08         # ... within +- this nothing changes the depth
+    fit_gain_mm: float = 150.0     # mm of withdrawal per unit of spread error
+    fit_max_out_mm: float = 100.0  # the fit withdraws at most this far behind the baseline depth ...
+    fit_max_in_mm: float = 0.0     # ... and advances at most this far, only once the view is centred
 
     def __post_init__(self):
         if self.mode not in FRAMING_MODES:
             raise ValueError(f"framing mode must be one of {FRAMING_MODES}, not {self.mode!r}")
-        if not (0 < self.fit_spread < 1 and 0 <= self.fit_band < self.fit_spread and self.fit_max_mm >= 0):
-            raise ValueError("0 < fit_spread < 1, 0 <= fit_band < fit_spread and fit_max_mm >= 0 required")
+        if not (0 < self.fit_spread < 1 and 0 <= self.fit_band < self.fit_spread
+                and self.fit_max_out_mm >= 0 and self.fit_max_in_mm >= 0):
+            raise ValueError("0 < fit_spread < 1, 0 <= fit_band < fit_spread and fit_max_*_mm >= 0 required")
 
 
 def framing_target(tips: Sequence[tuple[float, float]], size: tuple[int, int], lam: float, lam_baseline: float,
-                   scope_length: float, p: FramingParams) -> tuple[np.ndarray, float]:
+                   scope_length: float, p: FramingParams, centred: bool = True) -> tuple[np.ndarray, float]:
     """(feature, desired penetration ratio) for the baseline from the usable tips (the primary
-    first). Fewer than two tips, or mode "primary": the first tip at the baseline depth.
+    first). Mode "primary", or "midpoint" with fewer than two tips: the first tip at the
+    baseline depth; "fit" with one tip follows it at the depth it has (returning to the
+    baseline depth there would lose the other instrument for good once it leaves the view).
 
     The fit's spread is the larger of the tips' horizontal and vertical distance, each as a
     fraction of the view's width or height; a spread above the band withdraws the scope
-    (lambda grows: less of the shaft inside), one below advances it, both in proportion and
-    never more than ``fit_max_mm`` from the baseline depth; inside the band the depth holds."""
+    (lambda grows: less of the shaft inside) in proportion, at once; one below advances it,
+    but only while the view is ``centred`` (advancing pushes an off-centre feature outward,
+    against the centring, which the controller's veto would hold on), both within
+    ``fit_max_out_mm`` / ``fit_max_in_mm`` of the baseline depth; inside the band it holds."""
     f = np.array(tips[0], dtype=float)
     if p.mode == "primary" or len(tips) < 2:
-        return f, lam_baseline
+        return f, (lam if p.mode == "fit" and len(tips) == 1 else lam_baseline)
     (u1, v1), (u2, v2) = tips[0], tips[1]
     f = np.array([(u1 + u2) / 2.0, (v1 + v2) / 2.0])
     if p.mode == "midpoint":
         return f, lam_baseline
     spread = max(abs(u1 - u2) / size[0], abs(v1 - v2) / size[1])
     err = spread - p.fit_spread
-    if abs(err) <= p.fit_band:
+    if abs(err) <= p.fit_band or (err < 0 and not centred):
         lam_d = lam
     else:
         lam_d = lam + p.fit_gain_mm * 1e-3 * (err - math.copysign(p.fit_band, err)) / scope_length
-    lim = p.fit_max_mm * 1e-3 / scope_length
-    return f, min(max(lam_d, lam_baseline - lim), lam_baseline + lim)
+    lo = lam_baseline - p.fit_max_in_mm * 1e-3 / scope_length
+    hi = lam_baseline + p.fit_max_out_mm * 1e-3 / scope_length
+    return f, min(max(lam_d, lo), hi)

@@ -10,3 +10,7 @@ geometry_msgs/Point trocar
 float64 rcm_error_mm
 float64 lambda_ratio
 geometry_msgs/Pose camera_pose      # camera_optical in world
+bool second_present                 # a second instrument is in the scene (and inside the body)
+bool second_tip_in_view
+float64 second_tip_u
+float64 second_tip_v

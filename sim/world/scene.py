@@ -15,6 +15,7 @@ import numpy as np
 import pybullet as pb
 
 from sim import textures
+from sim.scenario import TWO_INSTRUMENT_SCENARIOS
 from sim.world.config import WorldConfig
 from sim.world.meshes import cached_obj, frame_obj, tube_obj, wall_obj
 from sim.world.tissue import TissueSurface, add_tissue_grain
@@ -91,7 +92,7 @@ def build_scene(cid: int, cfg: WorldConfig, ts: TissueSurface, trocar: np.ndarra
     background_body = mesh_body(cid, bg, (1, 1, 1, 1), bg_tex)
 
     holes = [(float(trocar[0]), float(trocar[1])), (float(port[0]), float(port[1]))]
-    if cfg.second_instrument:
+    if cfg.second_instrument or cfg.scenario in TWO_INSTRUMENT_SCENARIOS:
         holes.append((float(port2[0]), float(port2[1])))
     wc = 0.5 * (trocar[:2] + port[:2])
     wall = cached_obj("wall", textures.cache_key(c=list(wc.round(6)), z=float(trocar[2]), t=cfg.wall_thickness,

@@ -12,7 +12,7 @@ import numpy as np
 import pybullet as pb
 
 from lapcam_nodes.core.camera import CameraModel
-from sim.scenario import Scenario, make_scenario
+from sim.scenario import Scenario, make_scenario, second_tool_scenario
 from sim.world import instrument
 from sim.world.arm import Arm
 from sim.world.config import WorldConfig
@@ -79,7 +79,9 @@ class SimWorld:
         self.instrument_bodies: tuple[int, ...] = self.first_bodies
         self.scenario: Scenario = make_scenario(cfg.scenario, cfg.seed, self.anchor, self.tissue.height,
                                                 cfg.scenario_duration)
-        if cfg.second_instrument:
+        self.second_path = second_tool_scenario(cfg.scenario, cfg.seed, self.anchor, self.tissue.height,
+                                                cfg.scenario_duration)
+        if cfg.second_instrument or self.second_path is not None:
             self._build_second_instrument()
         self._update_instrument()
 
