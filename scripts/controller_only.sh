@@ -11,5 +11,7 @@ cd "$ROOT"
 . scripts/lib.sh
 use_stack
 echo "[lapcam] discovery ${ROS_AUTOMATIC_DISCOVERY_RANGE}"
+# The cycle thread under SCHED_FIFO 50 where granted (root, CAP_SYS_NICE or an rtprio limit; the
+# log and /diagnostics 'scheduling' say when not); -p realtime_priority:=0 after this overrides it.
 exec python -m lapcam_nodes.ibvs_rcm_controller --ros-args --params-file config/robot.yaml \
-  --params-file config/camera.yaml --params-file config/controller.yaml "$@"
+  --params-file config/camera.yaml --params-file config/controller.yaml -p realtime_priority:=50 "$@"
