@@ -119,6 +119,13 @@ def run_sim(mode: str, seconds: float, work: Path) -> dict:
                 advance_mm=float((lam[0] - lam.min()) * L * 1e3))
 
 
+def _table(res: dict, ratio_label: str) -> list[str]:
+    rows = [f"{m:<10s} {100 * r['both']:17.1f}% {100 * r['primary']:15.1f}% {100 * r['tracking']:15.1f}% "
+            f"{r['withdraw_mm']:12.1f} mm {r['advance_mm']:9.1f} mm" for m, r in res.items()]
+    base = max(res["primary"]["both"], 1e-9)
+    return rows + ["", ratio_label + ", ".join(f"{m} {res[m]['both'] / base:.2f}x" for m in ("midpoint", "fit"))]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -140,24 +147,14 @@ def main(argv=None) -> int:
         "",
         header,
     ]
-    for m, r in res.items():
-        lines.append(f"{m:<10s} {100 * r['both']:17.1f}% {100 * r['primary']:15.1f}% {100 * r['tracking']:15.1f}% "
-                     f"{r['withdraw_mm']:12.1f} mm {r['advance_mm']:9.1f} mm")
-    base = max(res["primary"]["both"], 1e-9)
-    lines += ["", "both tips in view, against following one tool: "
-              + ", ".join(f"{m} {res[m]['both'] / base:.2f}x" for m in ("midpoint", "fit"))]
+    lines += _table(res, "both tips in view, against following one tool: ")
     if a.sim_seconds > 0:
         with tempfile.TemporaryDirectory(prefix="lapcam_framing_") as work:
             sim = {m: run_sim(m, a.sim_seconds, Path(work)) for m in ("primary", "midpoint", "fit")}
         lines += ["", f"simulator: {a.sim_seconds:g} s per mode, scripts/sim_stack.sh --scenario spread --small "
                   "(DDS stack, renderer, tracker; shares from /sim/truth)",
                   header]
-        for m, r in sim.items():
-            lines.append(f"{m:<10s} {100 * r['both']:17.1f}% {100 * r['primary']:15.1f}% {100 * r['tracking']:15.1f}% "
-                         f"{r['withdraw_mm']:12.1f} mm {r['advance_mm']:9.1f} mm")
-        base = max(sim["primary"]["both"], 1e-9)
-        lines += ["", "simulator, both tips in view against following one tool: "
-                  + ", ".join(f"{m} {sim[m]['both'] / base:.2f}x" for m in ("midpoint", "fit"))]
+        lines += _table(sim, "simulator, both tips in view against following one tool: ")
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if not a.no_write:
