@@ -76,6 +76,44 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
     assert (steps > 0.5).all() and np.allclose(steps, np.round(steps), atol=1e-4), steps[steps != 1.0]
 
 
+@pytest.mark.timeout(240)
+def test_sim_stack_keeps_two_instruments_in_view_with_the_fit(procs, ros_context):
+    """Scenario 'spread' (the tools move 20 -> 110 mm apart over 8 s): the tracker reports both
+    with their identities and the fit withdraws so that both stay in view."""
+    from rclpy.node import Node
+
+    from lapcam_msgs.msg import ControllerStatus, InstrumentArray, SimTruth
+    from lapcam_nodes import topics
+    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS, TRUTH_QOS
+
+    ctx, ex = ros_context
+    node = Node("observer", context=ctx)
+    ex.add_node(node)
+    truth, status, instruments = [], [], []
+    node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, TRUTH_QOS)
+    node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
+    node.create_subscription(InstrumentArray, topics.INSTRUMENTS, instruments.append, SENSOR_QOS)
+    procs("lapcam_nodes.camera_stream", SMALL + SIMT + ["-p", "source:=topic"], "camera_stream")
+    procs("lapcam_nodes.tool_tracker_node", SIMT, "tool_tracker")
+    ctl = procs("lapcam_nodes.ibvs_rcm_controller",
+                ROBOT + SMALL + ["--params-file", "config/controller.yaml", "-p", "framing.mode:=fit"] + SIMT,
+                "controller")
+    sim = procs("sim.sim_node", ROBOT + SMALL + ["--params-file", "config/sim.yaml", "-p", "scenario:=spread",
+                "-p", "duration:=10.0",
+                "-p", "wait_for_nodes:=['camera_stream', 'tool_tracker', 'ibvs_rcm_controller', 'observer']"],
+                "sim")
+    wait_until(node, ex, lambda: not sim.alive(), 220, f"the sim to finish (log: {sim.log()[-1500:]})")
+    assert sim.proc.returncode == 0, sim.log()[-2000:]
+    wait_until(node, ex, lambda: len(truth) >= 990, 10, "all truth messages")
+    assert ctl.alive(), ctl.log()[-2000:]
+    both = [t.tip_in_view and t.second_tip_in_view for t in truth if t.second_present]
+    assert len(both) > 900 and np.mean(both) > 0.95, np.mean(both)
+    lam = [s.lambda_ratio for s in status if s.mode == ControllerStatus.MODE_TRACKING]
+    assert max(lam) - lam[0] > 0.1, "the fit withdrew the scope as the tools spread"
+    pairs = [{i.id for i in m.instruments if i.visible} for m in instruments]
+    assert sum(p == {"left", "right"} for p in pairs) > 0.5 * len(pairs), pairs[-10:]
+
+
 @pytest.mark.timeout(120)
 def test_camera_stream_video_and_rejection(procs, ros_context, realdata):
     from rclpy.node import Node
