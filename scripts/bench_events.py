@@ -90,6 +90,9 @@ def make_bags(src: Path, out: Path, n_bags: int, seconds: float, hd: bool) -> li
     if not bags:
         raise SystemExit(f"no bags under {src}")
     out.mkdir(parents=True, exist_ok=True)
+    for old in out.iterdir():          # bags of an earlier run with another --src / --bags: not these
+        if old.is_dir() and old.name not in {b.name for b in bags}:
+            shutil.rmtree(old)
     made = []
     for b in bags:
         dst = out / b.name

@@ -247,3 +247,13 @@ def test_pose_source_is_the_kinematics_camera_pose():
         assert np.allclose(R, kin.R_cam, atol=1e-12) and np.allclose(p, kin.p_cam, atol=1e-12)
     with pytest.raises(ValueError):
         ps.pose(np.zeros(len(names) + 1))
+
+
+def test_heap_allocations_on_glibc():
+    """The workers' malloc reset (Dask's nanny sets MALLOC_TRIM_THRESHOLD_) applies on glibc."""
+    import platform
+
+    from offline.events.parallel import _heap_allocations
+
+    ok = _heap_allocations()
+    assert ok == (platform.system() == "Linux" and platform.libc_ver()[0] == "glibc")

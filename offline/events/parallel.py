@@ -8,7 +8,8 @@ an existing scheduler when ``address`` ("tcp://host:port") is given, maps
 bag gives ``<out_dir>/<name>.events.json`` and ``<name>.signals.npz``; a bag that
 fails (truncated, no images) is reported in the summary, the others go on.
 Every worker uses one OpenCV thread, so N workers use N cores.  Each worker imports the
-parser once before the map starts (``warm_worker``).
+parser once before the map starts (``warm_worker``), which also undoes the nanny's
+malloc setting that made every frame-sized array a fresh mmap (``_heap_allocations``).
 """
 from __future__ import annotations
 
@@ -58,6 +59,22 @@ def parse_one(bag: str, out_dir: str, params: dict[str, Any] | None = None,
                 "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
 
 
+def _heap_allocations() -> bool:
+    """Let glibc serve the parser's frame-sized arrays from the heap again (Linux/glibc;
+    False elsewhere).  Why: Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536,
+    which fixes the mmap threshold at 128 KiB, so every array of a frame (350 KiB to 3.7 MB)
+    is mmap'ed and its pages faulted in afresh: 13 -> 22 ms a frame.  Arrays up to 32 MiB
+    come from the heap, which keeps up to 64 MiB free at its top."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3          # malloc.h
+    return bool(libc.mallopt(m_mmap_threshold, 32 << 20)) and bool(libc.mallopt(m_trim_threshold, 64 << 20))
+
+
 def warm_worker() -> int:
     """Import everything ``parse_one`` uses, once per worker process, before the bags are
     handed out (part of the workers' start-up, like the cluster's own).  Why: SciPy's signal
@@ -68,6 +85,7 @@ def warm_worker() -> int:
     import cv2
 
     cv2.setNumThreads(1)
+    _heap_allocations()
     for mod in ("rclpy.serialization",            # each bag's first messages are checked with it
                 "lapcam_nodes.core.kinematics",   # camera poses for the parallax depth
                 "lapcam_nodes.image_codec", "offline.events.parse", "offline.events.depth",
