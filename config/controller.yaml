@@ -6,7 +6,7 @@
     rate_hz: 100.0
     realtime_priority: 0         # > 0: the cycle thread (wall time) or the node (sim time) under SCHED_FIFO
                                  # at this priority (real arm; needs root/CAP_SYS_NICE; the log and
-                                 # /diagnostics 'scheduling' say when it is not granted). scripts/sim_stack.sh: 50.
+                                 # /diagnostics 'scheduling' say when it is not granted). demo.sh, controller_only.sh: 50.
     # The cycle's timing (lapcam_nodes/core/realtime.py, LoopSettings).
     loop:
       own_thread: true           # wall time: the cycle on its own thread woken at absolute deadlines

@@ -12,7 +12,8 @@ OUT="${LAPCAM_OUT:-$ROOT/out}/demo-$(date +%Y%m%d-%H%M%S)"
 mkdir -p "$OUT"
 echo "[lapcam] demo output in $OUT"
 LAPCAM_LOGDIR="$OUT/logs" && mkdir -p "$LAPCAM_LOGDIR" && export LAPCAM_LOGDIR
-scripts/sim_stack.sh --record "$OUT/bag" "$@"
+# the controller's cycle under SCHED_FIFO 50 where granted (LAPCAM_CONTROLLER_PRIORITY=0: normal)
+LAPCAM_CONTROLLER_PRIORITY="${LAPCAM_CONTROLLER_PRIORITY:-50}" scripts/sim_stack.sh --record "$OUT/bag" "$@"
 python -m offline.report "$OUT/bag" --label baseline --out "$OUT/report"
 if [[ -n "${LAPCAM_DEMO_BENCHMARK:-}" ]]; then
   {

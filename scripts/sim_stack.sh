@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole stack on the simulator, all on simulated time: sim -> camera_stream -> tool_tracker ->
 # ibvs_rcm_controller, with speech_override (scripts/say.sh) and lens_cleaning_supervisor.
-# Extra "-p name:=value" arguments (after --) go to the controller (e.g. -p realtime_priority:=0).
+# Extra "-p name:=value" arguments (after --) go to the controller.
 #   scripts/sim_stack.sh [--duration S] [--scenario NAME] [--seed N] [--mode baseline|predictor] [--predictor]
 #                        [--record BAG_DIR [--record-sim-camera] [--record-compressed]] [--small]
 #                        [-- extra controller ros-args]
@@ -44,10 +44,11 @@ fi
 start_node speech_override lapcam_nodes.speech_override --params-file config/speech.yaml
 start_node lens_cleaning_supervisor lapcam_nodes.lens_cleaning_supervisor "${ROBOT[@]}" \
   --params-file config/supervisor.yaml "${SIMT[@]}"
-# The controller under SCHED_FIFO 50 where the system grants it (root or CAP_SYS_NICE; its log
-# says when not): on two cores the renderer and the tracker would otherwise preempt its cycle.
+# LAPCAM_CONTROLLER_PRIORITY=50 (demo.sh sets it): the controller under SCHED_FIFO where the system
+# grants it (its log says when not); on two cores the renderer and tracker otherwise preempt its cycle.
 start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller "${ROBOT[@]}" "${CAMERA[@]}" \
-  --params-file config/controller.yaml "${SIMT[@]}" -p mode:="$MODE" -p realtime_priority:=50 "$@"
+  --params-file config/controller.yaml "${SIMT[@]}" -p mode:="$MODE" \
+  -p realtime_priority:="${LAPCAM_CONTROLLER_PRIORITY:-0}" "$@"
 WAIT="camera_stream,tool_tracker,ibvs_rcm_controller,lens_cleaning_supervisor"
 if $PREDICTOR; then WAIT="$WAIT,direction_predictor"; fi
 if [ -n "$RECORD" ]; then
