@@ -378,8 +378,8 @@ def report(res: dict, dds: dict, meta: dict) -> str:
     if sp:
         L += ["== paced 100 Hz loop, idle, each deadline awaited by polling the clock instead of sleeping "
               "(normal scheduling: a FIFO poller would be throttled)",
-              "   the same cycles; what differs is only that the core never idles between them (a halted vCPU",
-              "   wakes with cold caches); an isolated real-time core booted with idle=poll behaves like this",
+              "   the same cycles; the core never idles between them: whether a halted vCPU's wake-up is what",
+              "   separates the slept loop from back to back (a ratio near 1 below says it is not)",
               f"  {'(ms; p50 p99 max)':<44s} " + "   ".join(f"{n:>29s}" for n in sp)]
         L.append(f"  {'CPU ' + STAGE_NAMES['total']:<44s} " + _cells(v["cpu"]["total"] for v in sp.values()))
         L.append(f"  {'period error |period - 10 ms|':<44s} " + _cells(v["period_err"] for v in sp.values()))
