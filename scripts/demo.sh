@@ -16,9 +16,11 @@ LAPCAM_LOGDIR="$OUT/logs" && mkdir -p "$LAPCAM_LOGDIR" && export LAPCAM_LOGDIR
 LAPCAM_CONTROLLER_PRIORITY="${LAPCAM_CONTROLLER_PRIORITY:-50}" scripts/sim_stack.sh --record "$OUT/bag" "$@"
 python -m offline.report "$OUT/bag" --label baseline --out "$OUT/report"
 if [[ -n "${LAPCAM_DEMO_BENCHMARK:-}" ]]; then
+  # uncommitted changes other than the file about to be written
+  DIRTY=$(git status --porcelain --untracked-files=no 2>/dev/null | grep -v " ${LAPCAM_DEMO_BENCHMARK#"$ROOT"/}\$" || true)
   {
     echo "# scripts/demo.sh $* (default: 60 s sweep, 640x480; DDS stack on simulated time); $(date -u +%Y-%m-%dT%H:%M:%SZ)"
-    echo "# git $(git rev-parse --short HEAD 2>/dev/null || echo unknown)$(git diff --quiet 2>/dev/null || echo ' + uncommitted changes'), nproc $(nproc), load average $(cut -d' ' -f1-3 /proc/loadavg) at the end"
+    echo "# git $(git rev-parse --short HEAD 2>/dev/null || echo unknown)$([ -n "$DIRTY" ] && echo ' + uncommitted changes'), nproc $(nproc), load average $(cut -d' ' -f1-3 /proc/loadavg) at the end"
     cat "$OUT/report/metrics.txt"
   } > "$LAPCAM_DEMO_BENCHMARK"
   echo "[lapcam] metrics written to $LAPCAM_DEMO_BENCHMARK"
