@@ -21,7 +21,7 @@ L = 0.38
 
 
 def arb(inp, t=1.0, lam=0.55, p=P):
-    return arbitrate(t, lam, Q0, inp, p, PP, L, 0.5)
+    return arbitrate(t, lam, Q0, inp, p, PP, L, 0.5, (640, 480))
 
 
 def tool(t=1.0, visible=True, u=420.0, v=300.0):
@@ -106,7 +106,7 @@ def test_steps_alone_fresh_latches_pivot_veto():
     c.set_estop(False)
     c.reset()
     assert c.pivot_state() is None and c._rcm_mm < 0.1 and 0.5 < c._lam < 0.6
-    target = arbitrate(0.0, c._lam, c.q, c.inp, c.p, c.principal_point, c.L, c.lam_d_baseline)
+    target = arbitrate(0.0, c._lam, c.q, c.inp, c.p, c.principal_point, c.L, c.lam_d_baseline, (c.width, c.height))
     law = c.reference(target)
     assert law is not None and np.isfinite(c._x_ref).all()
     # a command that moves the view away from the target, worse than braking, is vetoed

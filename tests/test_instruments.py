@@ -180,3 +180,10 @@ def test_framing_uses_both_instruments_without_the_primary_and_bridges_one_just_
     # only unseen ones: nothing to frame, and the primary is lost: hold
     assert core.set_instruments(0.04, [(False, 300.0, 20.0, 0.9), (False, 320.0, 470.0, 0.8)])
     assert core.step(0.05).mode != MODE_TRACKING
+
+
+def test_a_clock_going_back_forgets_the_instruments():
+    core = _core("fit")
+    assert core.set_instruments(10.0, [(True, 300.0, 20.0, 0.9), (True, 320.0, 460.0, 0.8)])
+    core.step(5.0)                                   # a looping bag's /clock
+    assert core.inp.instruments == ()

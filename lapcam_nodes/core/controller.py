@@ -278,7 +278,7 @@ def framing_tips(instruments: tuple[ToolSample, ...], t: float, p: ControllerPar
 
 def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerParams,
               principal_point: np.ndarray, scope_length: float, lambda_baseline: float,
-              image_size: tuple[int, int] = (640, 480)) -> Target | Hold:
+              image_size: tuple[int, int]) -> Target | Hold:
     """The target of this cycle, or why to hold, from the inputs alone (a pure function).
 
     Order, highest first (the latches, e-stop and RCM fault, come before): voice stop >
@@ -420,6 +420,7 @@ class ControllerCore:
             self.q_received = self.image_received = -math.inf
             inp = self.inp
             inp.tool = inp.predictor = inp.voice = None
+            inp.instruments = ()
             if inp.cleaning_received is not None:
                 inp.cleaning_received = -math.inf
             inp.lam_hold = None
