@@ -73,7 +73,8 @@ def score(proc: Path, match_px: float) -> dict:
     from offline.events.parse import iter_bag_frames
 
     cv2.setNumThreads(1)
-    truth = json.loads((proc / "truth.json").read_text())["frames"]
+    doc = json.loads((proc / "truth.json").read_text())
+    truth = doc["frames"]
     tt = np.asarray(truth["t"], float)
     tips = [np.asarray(truth["primary_uv"], float), np.asarray(truth["secondary_uv"], float)]
     inview = [np.asarray(truth["primary_in_view"], bool), np.asarray(truth["secondary_in_view"], bool)]
@@ -93,7 +94,7 @@ def score(proc: Path, match_px: float) -> dict:
         at = [tips[0][k], tips[1][k]]
         after.add(out, truths, at)
         before.add([det] if det.visible else [], truths, at)
-    minutes = n / float(json.loads((proc / "truth.json").read_text())["fps"]) / 60.0
+    minutes = n / float(doc["fps"]) / 60.0
     return {name: dict(minutes=minutes, seen=s.seen, found=s.found, errs=s.errs, switches=s.switches,
                        false=s.false) for name, s in (("before", before), ("after", after))}
 

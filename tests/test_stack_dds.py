@@ -31,8 +31,9 @@ def procs(tmp_path):
         p.stop()
 
 
-@pytest.mark.timeout(240)
-def test_sim_stack_tracks_on_sim_time(procs, ros_context):
+def run_sim_stack(procs, ros_context, seconds: float, controller_args=(), sim_args=()):
+    """camera_stream, tool_tracker and the controller on sim time, then the sim for ``seconds``
+    to its end; returns (node, executor, controller, truth, status, instruments) as received."""
     from rclpy.node import Node
 
     from lapcam_msgs.msg import ControllerStatus, InstrumentArray, SimTruth
@@ -43,19 +44,27 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
     node = Node("observer", context=ctx)
     ex.add_node(node)
     truth, status, instruments = [], [], []
-    node.create_subscription(InstrumentArray, topics.INSTRUMENTS, instruments.append, SENSOR_QOS)
     node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, TRUTH_QOS)
     node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
-
+    node.create_subscription(InstrumentArray, topics.INSTRUMENTS, instruments.append, SENSOR_QOS)
     procs("lapcam_nodes.camera_stream", SMALL + SIMT + ["-p", "source:=topic"], "camera_stream")
     procs("lapcam_nodes.tool_tracker_node", SIMT, "tool_tracker")
     ctl = procs("lapcam_nodes.ibvs_rcm_controller",
-                ROBOT + SMALL + ["--params-file", "config/controller.yaml"] + SIMT, "controller")
-    sim = procs("sim.sim_node", ROBOT + SMALL + ["--params-file", "config/sim.yaml", "-p", "duration:=6.0",
+                ROBOT + SMALL + ["--params-file", "config/controller.yaml", *controller_args] + SIMT, "controller")
+    sim = procs("sim.sim_node", ROBOT + SMALL + ["--params-file", "config/sim.yaml", "-p", f"duration:={seconds}",
+                *sim_args,
                 "-p", "wait_for_nodes:=['camera_stream', 'tool_tracker', 'ibvs_rcm_controller', 'observer']"],
                 "sim")
-    wait_until(node, ex, lambda: not sim.alive(), 200, f"the sim to finish (log: {sim.log()[-1500:]})")
+    wait_until(node, ex, lambda: not sim.alive(), 200 + 2 * seconds, f"the sim to finish (log: {sim.log()[-1500:]})")
     assert sim.proc.returncode == 0, sim.log()[-2000:]
+    return node, ex, ctl, truth, status, instruments
+
+
+@pytest.mark.timeout(240)
+def test_sim_stack_tracks_on_sim_time(procs, ros_context):
+    from lapcam_msgs.msg import ControllerStatus
+
+    node, ex, ctl, truth, status, instruments = run_sim_stack(procs, ros_context, 6.0)
     wait_until(node, ex, lambda: len(truth) >= 590, 10, "all truth messages")
     assert ctl.alive(), ctl.log()[-2000:]
     tracking = [s for s in status if s.mode == ControllerStatus.MODE_TRACKING]
@@ -80,30 +89,10 @@ def test_sim_stack_tracks_on_sim_time(procs, ros_context):
 def test_sim_stack_keeps_two_instruments_in_view_with_the_fit(procs, ros_context):
     """Scenario 'spread' (the tools move 20 -> 110 mm apart over 8 s): the tracker reports both
     with their identities and the fit withdraws so that both stay in view."""
-    from rclpy.node import Node
+    from lapcam_msgs.msg import ControllerStatus
 
-    from lapcam_msgs.msg import ControllerStatus, InstrumentArray, SimTruth
-    from lapcam_nodes import topics
-    from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS, TRUTH_QOS
-
-    ctx, ex = ros_context
-    node = Node("observer", context=ctx)
-    ex.add_node(node)
-    truth, status, instruments = [], [], []
-    node.create_subscription(SimTruth, topics.SIM_TRUTH, truth.append, TRUTH_QOS)
-    node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, status.append, RELIABLE_QOS)
-    node.create_subscription(InstrumentArray, topics.INSTRUMENTS, instruments.append, SENSOR_QOS)
-    procs("lapcam_nodes.camera_stream", SMALL + SIMT + ["-p", "source:=topic"], "camera_stream")
-    procs("lapcam_nodes.tool_tracker_node", SIMT, "tool_tracker")
-    ctl = procs("lapcam_nodes.ibvs_rcm_controller",
-                ROBOT + SMALL + ["--params-file", "config/controller.yaml", "-p", "framing.mode:=fit"] + SIMT,
-                "controller")
-    sim = procs("sim.sim_node", ROBOT + SMALL + ["--params-file", "config/sim.yaml", "-p", "scenario:=spread",
-                "-p", "duration:=10.0",
-                "-p", "wait_for_nodes:=['camera_stream', 'tool_tracker', 'ibvs_rcm_controller', 'observer']"],
-                "sim")
-    wait_until(node, ex, lambda: not sim.alive(), 220, f"the sim to finish (log: {sim.log()[-1500:]})")
-    assert sim.proc.returncode == 0, sim.log()[-2000:]
+    node, ex, ctl, truth, status, instruments = run_sim_stack(
+        procs, ros_context, 10.0, ["-p", "framing.mode:=fit"], ["-p", "scenario:=spread"])
     wait_until(node, ex, lambda: len(truth) >= 990, 10, "all truth messages")
     assert ctl.alive(), ctl.log()[-2000:]
     both = [t.tip_in_view and t.second_tip_in_view for t in truth if t.second_present]

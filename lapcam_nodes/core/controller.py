@@ -321,13 +321,15 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
                       droll=cmd.droll)
     if p.mode == "baseline":
         tips = framing_tips(inp.instruments, t, p) if p.framing.mode != "primary" else []
-        if not tips:
-            if not tool_ok:
-                return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
-            tips = [(f[0], f[1])]
-        cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
-        centred = math.hypot(cu - principal_point[0], cv - principal_point[1]) < p.feature_deadband_px
-        f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred)
+        lam_d = lambda_baseline
+        if tips:
+            cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
+            centred = math.hypot(cu - principal_point[0], cv - principal_point[1]) < p.feature_deadband_px
+            f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred)
+        elif not tool_ok:
+            return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
+        else:                                           # the primary tool (every mode without instruments)
+            centred = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1]) < p.feature_deadband_px
         f_d = f if centred else principal_point
         return Target("baseline", MODE_TRACKING, f, f_d, z_d, lam_d)
     return Hold(MODE_HOLD, "no fresh direction command")

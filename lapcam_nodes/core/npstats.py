@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["median", "percentile"]
+__all__ = ["median", "percentile", "channel_max", "channel_min"]
 
 
 def median(a: np.ndarray):
@@ -62,3 +62,14 @@ def percentile(a: np.ndarray, q: float):
     if gamma >= 0.5:
         return hi - diff * (1 - gamma)
     return lo + diff * gamma
+
+
+def channel_max(a: np.ndarray) -> np.ndarray:
+    """a.max(axis=-1) of an ... x 3 array, as two elementwise maxima (the same values; a
+    reduction over a 3-long last axis is about 20 times slower)."""
+    return np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])
+
+
+def channel_min(a: np.ndarray) -> np.ndarray:
+    """a.min(axis=-1) of an ... x 3 array (see channel_max)."""
+    return np.minimum(np.minimum(a[..., 0], a[..., 1]), a[..., 2])

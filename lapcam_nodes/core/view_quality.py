@@ -53,10 +53,10 @@ comparable between the 256x256 real footage and the 640x480 rendered frames):
     and with no motion the channel holds its last cells.  Lens test (``lens_check``):
     the inside of a large smooth organ drifting a few cells back and forth stays smooth
     too (the clean simulated procedures' false withdrawals), so a region the channel finds
-    counts only when it is fixed in the image.  The scene's shift is tracked frame to
-    frame (median displacement of corners tracked by Lucas-Kanade on a half-resolution
-    grey image, picked off instruments, the field stop and weakly degraded cells: a
-    splatter's own edge would pull a whole-image estimate to zero); once it has moved
+    counts only when it is fixed in the image.  The scene's motion is tracked frame to
+    frame (a similarity fitted by RANSAC to corners tracked by Lucas-Kanade on a
+    half-resolution grey image, picked off instruments, the field stop and weakly degraded
+    cells: a splatter's own edge would pull a whole-image estimate to zero); once it has moved
     ``lens_min_travel_cells`` within the window, the weakly degraded share of each window
     cell is computed twice, at fixed image positions and following the scene, over a band
     of ``lens_band_cells`` round the region's edge (image border, field stop and
@@ -205,7 +205,7 @@ class ViewQualityParams:
                                       # simulator with a still camera and a moving tool: <= 0.011)
     lens_check: bool = True           # motion channel: a region counts only when its edges stay put in the image
                                       # while the scene moves behind it (smooth tissue moves with the scene)
-    shift_max_points: int = 80        # scene shift: corners tracked per frame (median displacement) ...
+    shift_max_points: int = 80        # scene motion: corners tracked per frame (RANSAC similarity) ...
     shift_min_points: int = 8         # ... fewer tracked: the frame's shift is unknown (adds nothing)
     lens_min_travel_cells: float = 1.0  # the scene must have moved this far (cells) within the window to tell
                                       # (less: only regions kept before stay); 2.0 delayed a blob on the real
@@ -737,7 +737,7 @@ class ViewQualityMonitor:
         usable &= cover >= 0.8 * n
         if a.cell_rgb is not None and a.roi.any():
             c = a.cell_rgb
-            bright = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])   # max(axis=2), ~20x faster
+            bright = npstats.channel_max(c)
             dark = (bright < p.smooth_min_rel * float(npstats.median(bright[a.roi]))).astype(np.uint8)
             usable &= cv2.dilate(dark, np.ones((5, 5), np.uint8)) == 0
         out = np.zeros_like(m)

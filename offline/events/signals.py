@@ -426,11 +426,8 @@ class SignalExtractor:
         inl = 0.0
         cut = False
         s_raw = near = ref = float("nan")
-        # the monitor's mean colour per map cell (max / min of the planes: a reduction over
-        # the 3-long last axis is about 20 times slower)
-        c = a.cell_rgb
-        smx = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])
-        smn = np.minimum(np.minimum(c[..., 0], c[..., 1]), c[..., 2])
+        # the monitor's mean colour per map cell
+        smx, smn = npstats.channel_max(a.cell_rgb), npstats.channel_min(a.cell_rgb)
         lit = smx > p.fov_dark_level
         bright = _mean_u8(grey)
         if lit.any():
