@@ -213,6 +213,8 @@ class BagRecorder(Node):
             self.first_msg = (time.monotonic(), time.process_time())
         self.queue.put(st.recorded_as, data, self.get_clock().now().nanoseconds,
                        info.get("source_timestamp") or None, transform)
+        if st.received == 0:   # the subscription matched and data flows (discovery can take seconds)
+            self.get_logger().info(f"first message on {st.recorded_as}")
         st.received += 1
         st.on_seq(info.get("publication_sequence_number"))
 

@@ -64,8 +64,9 @@ def test_say_reaches_the_running_sim_stack(tmp_path):
             while time.monotonic() < deadline and "recording /joint_states [" not in rec.log():
                 assert rec.alive(), rec.log()[-2000:]
                 time.sleep(0.2)
-            t_sub = time.monotonic()
-            while time.monotonic() < min(deadline, t_sub + 3.0):
+            # the subscription matching the stack's publisher can take seconds on a busy machine
+            while time.monotonic() < deadline and "first message on /joint_states" not in rec.log():
+                assert rec.alive(), rec.log()[-2000:]
                 time.sleep(0.2)
         finally:
             rec.stop(timeout=20)
