@@ -263,9 +263,24 @@ def f1_table(before: Path, after: Path) -> list[str]:
                    f"{x['f1']:10.3f}{y['f1']:9.3f}{x['tp']:>9}/{x['n_pred']}/{x['n_true']:<6}"
                    f"{y['tp']:>8}/{y['n_pred']}/{y['n_true']}")
     out.append(f"{'mean F1':<15}{'':36}{b['mean_f1']:10.3f}{a['mean_f1']:9.3f}")
-    out.append(f"depth change MAE {b['depth_change_mae_mm']:.2f} -> {a['depth_change_mae_mm']:.2f} mm, "
-               f"frame MAE {b['depth_mae_mm']:.2f} -> {a['depth_mae_mm']:.2f} mm")
+    mb, ma, sb, sa = _depth_figs(b), _depth_figs(a), _depth_figs(b, True), _depth_figs(a, True)
+    out.append(f"depth change MAE, metric (no scale fitted) {mb[0]:.2f} -> {ma[0]:.2f} mm, "
+               f"frame MAE {mb[1]:.2f} -> {ma[1]:.2f} mm")
+    out.append(f"depth change MAE, scaled to the truth per bag (median ratio) {sb[0]:.2f} -> {sa[0]:.2f} mm, "
+               f"frame MAE {sb[1]:.2f} -> {sa[1]:.2f} mm")
     return out
+
+
+def _depth_figs(s: dict, scaled: bool = False) -> tuple[float, float]:
+    """(change MAE, frame MAE) in mm of an ``evaluate --json`` summary.  A summary written
+    before the metric figures (no ``*_scaled`` keys) held only the scaled ones, under the
+    names the metric ones have now: its metric figures are unknown (NaN)."""
+    nan = float("nan")
+    if "depth_change_mae_mm_scaled" not in s:
+        return (s.get("depth_change_mae_mm", nan), s.get("depth_mae_mm", nan)) if scaled else (nan, nan)
+    sfx = "_scaled" if scaled else ""
+    v = [s.get(f"depth_change_mae_mm{sfx}"), s.get(f"depth_mae_mm{sfx}")]
+    return tuple(nan if x is None else float(x) for x in v)
 
 
 def main(argv=None) -> int:

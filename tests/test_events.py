@@ -250,19 +250,74 @@ def test_matching_and_prf1_by_hand():
     assert e2.classes["depth"].tp == 1
 
 
+@pytest.mark.timeout(30)
 def test_depth_mae_median_ratio():
     t = np.linspace(0, 10, 301)
     z_true = 0.08 + 0.02 * np.sin(t / 2)
     z_rel = z_true / 0.08 * 1.0                     # exact up to scale
-    errs, mae, k = ev.depth_errors(t, z_rel, t, z_true, [(0, 3), (3, 8)])
-    assert k == pytest.approx(np.median(z_true) / np.median(z_rel))
-    assert mae == pytest.approx(0.0, abs=1e-9) and max(errs) == pytest.approx(0.0, abs=1e-9)
+    d = ev.depth_errors(t, z_rel, t, z_true, [(0, 3), (3, 8)], metric=False)
+    assert d.scale == pytest.approx(np.median(z_true) / np.median(z_rel))
+    assert d.mae_mm_scaled == pytest.approx(0.0, abs=1e-9) and max(d.change_abs_err_mm_scaled) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(d.mae_mm) and d.change_abs_err_mm == []          # relative: no metric figure
     # a 10 % error on the relative changes: |k 1.1 dz_rel - dz_true| = |dz_true| |1.1 k / 0.08 - 1|
     z_bad = 1.0 + 1.1 * (z_rel - 1.0)
-    errs, _, k = ev.depth_errors(t, z_bad, t, z_true, [(0, 3)])
+    d = ev.depth_errors(t, z_bad, t, z_true, [(0, 3)], metric=False)
     true_change_mm = (np.interp(3, t, z_true) - z_true[0]) * 1000
-    assert errs[0] == pytest.approx(abs(true_change_mm) * abs(1.1 * k / 0.08 - 1.0))
-    assert errs[0] > 0
+    assert d.change_abs_err_mm_scaled[0] == pytest.approx(abs(true_change_mm) * abs(1.1 * d.scale / 0.08 - 1.0))
+    assert d.change_abs_err_mm_scaled[0] > 0
+
+
+@pytest.mark.timeout(30)
+def test_depth_errors_metric_without_scaling():
+    t = np.linspace(0, 10, 301)
+    z_true = 0.08 + 0.02 * np.sin(t / 2)
+    ivs = [(0, 3), (3, 8)]
+    dz_true = [np.interp(b, t, z_true) - np.interp(a, t, z_true) for a, b in ivs]
+    # 3 mm too far everywhere: frame error 3 mm, the changes exact; no scale applied
+    d = ev.depth_errors(t, z_true + 0.003, t, z_true, ivs)
+    assert d.metric and d.mae_mm == pytest.approx(3.0)
+    assert d.change_abs_err_mm == pytest.approx([0.0, 0.0], abs=1e-9)
+    k = np.median(z_true) / np.median(z_true + 0.003)                 # the scaled figure does fit a scale
+    assert d.scale == pytest.approx(k)
+    assert d.change_abs_err_mm_scaled == pytest.approx([abs((k - 1) * x) * 1000 for x in dz_true])
+    # 10 % too far: metric change errors 0.1 |dz_true|; the median ratio (1 / 1.1) hides it entirely
+    d = ev.depth_errors(t, 1.1 * z_true, t, z_true, ivs)
+    assert d.change_abs_err_mm == pytest.approx([0.1 * abs(x) * 1000 for x in dz_true])
+    assert d.mae_mm == pytest.approx(0.1 * np.mean(z_true) * 1000)
+    assert d.scale == pytest.approx(1 / 1.1) and d.mae_mm_scaled == pytest.approx(0.0, abs=1e-9)
+    assert max(d.change_abs_err_mm_scaled) == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.timeout(30)
+def test_evaluate_bag_metric_and_relative_depth_sources():
+    t = np.linspace(0, 10, 301)
+    z_true = 0.08 + 0.02 * np.sin(t / 2)
+    truth = {"events": [{"type": "depth", "t_s": 0.0, "t_e": 3.0, "subtype": "retreat"}],
+             "depth": {"t": t.tolist(), "z": z_true.tolist()}}
+    dz_true_mm = (np.interp(3, t, z_true) - z_true[0]) * 1000
+    met = ev.evaluate_bag([], truth, "metric_bag", z_t=t, z=1.1 * z_true, z_source="parallax")
+    assert met.depth_metric and met.depth_source == "parallax"
+    assert met.depth_change_abs_err_mm == pytest.approx([0.1 * abs(dz_true_mm)])
+    assert met.depth_change_abs_err_mm_scaled == pytest.approx([0.0], abs=1e-9)
+    rel = ev.evaluate_bag([], truth, "relative_bag", z_t=t, z=z_true / 0.08 * 1.1, z_source="image")
+    assert not rel.depth_metric and math.isnan(rel.depth_mae_mm) and rel.depth_change_abs_err_mm == []
+    assert np.isfinite(rel.depth_mae_mm_scaled) and len(rel.depth_change_abs_err_mm_scaled) == 1
+    # the default source is relative: a depth of unstated source is never taken as metric
+    assert not ev.evaluate_bag([], truth, z_t=t, z=z_true).depth_metric
+    s = ev.summarize([met, rel])
+    assert s["depth_bags"] == 2 and s["depth_bags_metric"] == 1 and s["depth_bags_relative"] == ["relative_bag"]
+    assert s["depth_sources"] == {"image": 1, "parallax": 1}
+    assert s["depth_change_n"] == 1 and s["depth_change_mae_mm"] == pytest.approx(0.1 * abs(dz_true_mm))
+    assert s["depth_mae_mm"] == pytest.approx(met.depth_mae_mm)          # the relative bag left out
+    assert s["depth_change_n_scaled"] == 2 and np.isfinite(s["depth_mae_mm_scaled"])
+    assert s["depth_scale_metric"]["median"] == pytest.approx(1 / 1.1)
+    table = ev.format_table(s)
+    assert "metric, no scale fitted; 1 of 2 bags" in table and "relative_bag" in table
+    assert "scaled to the truth per bag (median ratio" in table
+    assert table.index("metric, no scale fitted") < table.index("scaled to the truth per bag")
+    s = ev.summarize([rel])
+    assert math.isnan(s["depth_change_mae_mm"]) and math.isnan(s["depth_mae_mm"]) and s["depth_change_n"] == 0
+    assert np.isfinite(s["depth_change_mae_mm_scaled"]) and "no bag has a metric depth" in ev.format_table(s)
 
 
 # ------------------------------------------------------------------ representation
@@ -340,14 +395,15 @@ def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
     sig = Signals.load(tmp_path / "s.npz")
     assert sig.n == 140 and sig.joint_q.shape == (140, 7)
     truth = json.loads((tiny_bag / "truth.json").read_text())
-    e = ev.evaluate_bag(events, truth, z_t=sig.t, z_rel=sig.z)
+    e = ev.evaluate_bag(events, truth, z_t=sig.t, z=sig.z)              # the image cue: relative
     for c in ("interaction", "depth", "contamination"):
         assert e.classes[c].tp == 1, (c, [(x.type, x.t_s, x.t_e) for x in events])
     assert e.classes["visibility"].n_pred == 0
     assert [x.subtype for x in events if x.type == "depth"] == ["advance"]
     dep = [x for x in events if x.type == "depth"][0]
     assert dep.attrs()["delta_z"] < -0.15                            # zoomed in by 30 %
-    assert np.mean(e.depth_change_abs_err_mm) < 3.0                   # 24 mm true change
+    assert np.mean(e.depth_change_abs_err_mm_scaled) < 3.0            # 24 mm true change
+    assert e.depth_change_abs_err_mm == [] and math.isnan(e.depth_mae_mm)
     for x in events:
         assert len(x.x) == len(FEATURE_NAMES) and np.all(x.x[~x.mask] == 0)
 
@@ -370,9 +426,66 @@ def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate", str(d), "--no-parse", "--json", str(tmp_path / "ev.json")]) == 0
     table = capsys.readouterr().out
-    assert "interaction" in table and "depth: change MAE" in table
+    assert "interaction" in table and "change MAE" in table and "scaled to the truth per bag" in table
     s = json.loads((tmp_path / "ev.json").read_text())
     assert s["classes"]["contamination"]["f1"] == 1.0
+
+
+@pytest.mark.timeout(150)
+def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsys):
+    """scripts/eval_events.py on one parsed tiny bag (as both sets): figures.json (strict JSON,
+    other keys kept, --drop honoured) and results.md with the command in its header."""
+    import importlib.util
+
+    from offline.events.__main__ import main as events_main
+
+    d = tmp_path / "procs"
+    (d / "events").mkdir(parents=True)
+    shutil.copytree(tiny_bag, d / tiny_bag.name)
+    pj = tmp_path / "params.json"
+    pj.write_text(json.dumps({"contamination": {"require_withdrawal": False}}))
+    assert events_main(["parse", str(d / tiny_bag.name), "--out", str(d / "events" / f"{tiny_bag.name}.events.json"),
+                        "--signals", str(d / "events" / f"{tiny_bag.name}.signals.npz"), "--params", str(pj)]) == 0
+    path = Path(__file__).resolve().parents[1] / "scripts" / "eval_events.py"
+    spec = importlib.util.spec_from_file_location("eval_events", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "figures.json").write_text(json.dumps({"throughput": {"1_worker": 1.78}, "stale": 1}))
+    assert mod.main(["--tune", str(d), "--heldout", str(d), "--params", str(pj), "--out", str(out),
+                     "--drop", "stale", "--variant", 'image depth={"depth": {"source": "image"}}']) == 0
+
+    def no_nan(x):
+        raise AssertionError(f"non-JSON constant {x}")
+
+    fig = json.loads((out / "figures.json").read_text(), parse_constant=no_nan)
+    assert fig["throughput"] == {"1_worker": 1.78} and "stale" not in fig       # merged, not clobbered
+    assert fig["eval_events"]["kept_keys"] == ["throughput"]
+    h = fig["heldout"]
+    assert h["bags"] == 1 and h["bag_names"] == [tiny_bag.name] and h["seeds"] == [3]
+    assert h["classes"]["contamination"]["f1"] == 1.0 and fig["heldout_per_bag_f1"][tiny_bag.name]["depth"] == 1.0
+    for k in ("depth_change_mae_mm", "depth_mae_mm", "depth_change_mae_mm_scaled", "depth_mae_mm_scaled",
+              "depth_bags", "depth_bags_metric", "depth_bags_relative", "depth_sources"):
+        assert k in h, k
+    assert h["depth_bags"] == 1 and np.isfinite(h["depth_change_mae_mm_scaled"])
+    if h["depth_bags_metric"]:
+        assert np.isfinite(h["depth_change_mae_mm"])
+    else:                                   # a relative depth: no metric figure, and it says why
+        assert h["depth_change_mae_mm"] is None and h["depth_bags_relative"] == [tiny_bag.name]
+    v = fig["heldout_variants"]["image depth"]
+    assert v["depth_bags_relative"] == [tiny_bag.name] and v["depth_change_mae_mm"] is None
+    assert v["depth_change_mae_mm_scaled"] is not None
+    meta = fig["eval_events"]
+    assert meta["command"].startswith("python scripts/eval_events.py --tune") and meta["code_version"] and meta["date"]
+    md = (out / "results.md").read_text()
+    assert "scripts/eval_events.py --tune" in md and meta["code_version"] in md and "| contamination |" in md
+    assert "scaled to the truth per bag" in md and "| image depth |" in md
+    # a bag without results is an error, and nothing is written
+    shutil.copytree(tiny_bag, d / "proc_001")
+    (out / "results.md").unlink()
+    assert mod.main(["--tune", str(d), "--heldout", str(d), "--out", str(out)]) == 2
+    assert "proc_001" in capsys.readouterr().err and not (out / "results.md").exists()
 
 
 @pytest.mark.timeout(60)

@@ -117,19 +117,24 @@ def evaluate_dir(directory: str | Path, events_dir: str | Path | None = None, pa
         t0 = float(doc["info"].get("t0", 0.0))
         dur = float(truth.get("duration", np.inf))
         offset = t0 if t0 <= dur + 1.0 else 0.0   # sim clock from ~0: truth is on the bag clock
-        z_used = None
+        z_used, z_source = None, "image"
         if sig is not None:
             from .depth import depth_signal
             from .params import EventParams as _EP
 
             pp = params or _EP()
-            z_used = np.exp(depth_signal(sig, pp.depth, pp.signals.urdf_path, pp.signals.depth_cutoff_hz,
-                                         pp.signals.depth_filter_order)[0])
-        e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None, z_used, t_offset=offset)
+            lz, z_source, _ = depth_signal(sig, pp.depth, pp.signals.urdf_path, pp.signals.depth_cutoff_hz,
+                                           pp.signals.depth_filter_order)
+            z_used = np.exp(lz)      # metres for "parallax" / "fused", relative for "image"
+        e = evaluate_bag(events, truth, b.name, sig.t if sig is not None else None, z_used, t_offset=offset,
+                         z_source=z_source)
         evals.append(e)
-        per_bag.append({"bag": b.name, "classes": {c: v.as_dict() for c, v in e.classes.items()},
-                        "depth_mae_mm": e.depth_mae_mm, "depth_scale": e.depth_scale,
-                        "depth_change_abs_err_mm": e.depth_change_abs_err_mm})
+        per_bag.append({"bag": b.name, "seed": truth.get("seed"),
+                        "classes": {c: v.as_dict() for c, v in e.classes.items()},
+                        "depth_source": e.depth_source, "depth_metric": e.depth_metric,
+                        "depth_mae_mm": e.depth_mae_mm, "depth_change_abs_err_mm": e.depth_change_abs_err_mm,
+                        "depth_scale": e.depth_scale, "depth_mae_mm_scaled": e.depth_mae_mm_scaled,
+                        "depth_change_abs_err_mm_scaled": e.depth_change_abs_err_mm_scaled})
     s = summarize(evals)
     s["per_bag"] = per_bag
     s["events_dir"] = str(ev_dir)
@@ -188,7 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--params")
     p.set_defaults(func=cmd_parse_dir)
 
-    p = sub.add_parser("evaluate", help="P/R/F1 at tIoU >= 0.5, mean tIoU, depth MAE against truth.json")
+    p = sub.add_parser("evaluate", help="P/R/F1 at tIoU >= 0.5, mean tIoU, depth errors (metric, and scaled "
+                       "to the truth per bag) against truth.json")
     p.add_argument("dir")
     p.add_argument("--events-dir", help="default: DIR/events (missing bags are parsed first)")
     p.add_argument("--redetect", action="store_true", help="re-run the detectors on the saved signals")

@@ -7,13 +7,21 @@ counts are summed over bags before the ratios (micro average); mean tIoU is over
 the matched pairs.  Subtypes (advance / retreat, ...) do not take part in the
 matching; the agreement of the depth direction is reported separately.
 
-Depth MAE.  z~ is relative (flow scale), so it is scaled to the truth per bag by the
-median ratio k = median(z_true) / median(z~) over the frames (the stated choice: one
-scale factor per bag, no offset, no drift correction).  Two figures:
-- ``depth_change_mae_mm``: over the *annotated* depth intervals, |k Delta z~ -
-  Delta z_true| with Delta = value at t_e minus value at t_s (the paper's "error of
-  the estimated distance change over the annotated interval");
-- ``depth_mae_mm``: mean |k z~(t) - z_true(t)| over all frames.
+Depth errors.  The parser's depth (``depth.depth_signal``) is metric, in metres, when its
+source is "parallax" or "fused" (the joint states' camera travel and motion parallax);
+with the "image" source (no joint states) it is only relative (flow scale).  Primary
+figures, metric, with no scale fitted to the truth (bags with a metric depth only):
+- ``depth_change_mae_mm``: over the *annotated* depth intervals, |Delta z - Delta z_true|
+  with Delta = value at t_e minus value at t_s (the paper's "error of the estimated
+  distance change over the annotated interval");
+- ``depth_mae_mm``: mean over bags of the frame MAE |z(t) - z_true(t)|.
+Beside them, named as such, the same with z scaled to the truth per bag by the median
+ratio k = median(z_true) / median(z) over the frames (one factor per bag, fitted to the
+truth, no offset or drift correction): ``depth_change_mae_mm_scaled``,
+``depth_mae_mm_scaled`` (every bag with a depth series, relative ones included) and the
+per-bag ``depth_scale`` k (about 1 where the metric depth is right).  A bag whose depth
+is only relative has NaN metric figures: it is left out of the metric means and counted
+(``depth_bags_relative``), never scaled into them.
 Truth depth is taken to be in metres (the sidecar's convention); reported in mm.
 
 The truth sidecar ``<bag>/truth.json`` is read here only, never by the parser.
@@ -31,7 +39,10 @@ from .intervals import tiou
 from .representation import EVENT_TYPES, Event
 
 __all__ = ["Interval", "match_intervals", "ClassCounts", "BagEvaluation", "evaluate_bag",
-           "summarize", "depth_errors", "load_truth", "format_table"]
+           "summarize", "DepthErrors", "depth_errors", "METRIC_DEPTH_SOURCES", "load_truth", "format_table"]
+
+# depth_signal's sources whose z is in metres; any other ("image") is relative
+METRIC_DEPTH_SOURCES = ("parallax", "fused")
 
 
 @dataclass
@@ -121,11 +132,20 @@ class ClassCounts:
 
 @dataclass
 class BagEvaluation:
+    """One bag's figures.  Depth: metric (NaN / empty when the depth is only relative)
+    and, beside them, scaled to the truth by the per-bag median ratio ``depth_scale``."""
     name: str
     classes: dict[str, ClassCounts]
     depth_change_abs_err_mm: list[float] = field(default_factory=list)
     depth_mae_mm: float = float("nan")
+    depth_change_abs_err_mm_scaled: list[float] = field(default_factory=list)
+    depth_mae_mm_scaled: float = float("nan")
     depth_scale: float = float("nan")
+    depth_source: str = ""          # depth_signal's source; "" when no depth was evaluated
+
+    @property
+    def depth_metric(self) -> bool:
+        return self.depth_source in METRIC_DEPTH_SOURCES
 
 
 def _norm_subtype(s: str) -> str:
@@ -137,33 +157,57 @@ def _norm_subtype(s: str) -> str:
     return s
 
 
-def depth_errors(t: np.ndarray, z_rel: np.ndarray, truth_t: Sequence[float], truth_z: Sequence[float],
-                 intervals: Sequence[tuple[float, float]]) -> tuple[list[float], float, float]:
-    """(|k dz~ - dz_true| per interval in mm, frame MAE in mm, k) with k the median ratio."""
+@dataclass
+class DepthErrors:
+    """``change_abs_err_mm`` / ``mae_mm``: metric, no scale fitted (empty / NaN unless
+    ``metric``); ``*_scaled``: z scaled to the truth by ``scale`` (the median ratio)."""
+    change_abs_err_mm: list[float] = field(default_factory=list)
+    mae_mm: float = float("nan")
+    change_abs_err_mm_scaled: list[float] = field(default_factory=list)
+    mae_mm_scaled: float = float("nan")
+    scale: float = float("nan")
+    metric: bool = False
+
+
+def depth_errors(t: np.ndarray, z: np.ndarray, truth_t: Sequence[float], truth_z: Sequence[float],
+                 intervals: Sequence[tuple[float, float]], metric: bool = True) -> DepthErrors:
+    """Errors of the depth ``z`` (metres when ``metric``, else relative) against the truth.
+
+    Metric: |dz - dz_true| per interval and the frame MAE |z - z_true|, in mm, as measured
+    (only when ``metric``).  Scaled (always): the same with k z, k = median(z_true) /
+    median(z) over the frames inside the truth's time span.
+    """
     t = np.asarray(t, float)
-    z = np.asarray(z_rel, float)
+    z = np.asarray(z, float)
     tt = np.asarray(truth_t, float)
     zt = np.asarray(truth_z, float)
+    out = DepthErrors(metric=bool(metric))
     if tt.size < 2 or t.size < 2:
-        return [], float("nan"), float("nan")
+        return out
     sel = (t >= tt[0]) & (t <= tt[-1])
     if not sel.any():
-        return [], float("nan"), float("nan")
+        return out
     zt_at = np.interp(t[sel], tt, zt)
     k = float(np.median(zt_at) / np.median(z[sel]))
-    mae = float(np.mean(np.abs(k * z[sel] - zt_at))) * 1000.0
-    errs = []
+    out.scale = k
+    out.mae_mm_scaled = float(np.mean(np.abs(k * z[sel] - zt_at))) * 1000.0
+    if metric:
+        out.mae_mm = float(np.mean(np.abs(z[sel] - zt_at))) * 1000.0
     for a, b in intervals:
-        de = k * (np.interp(b, t, z) - np.interp(a, t, z))
+        de = np.interp(b, t, z) - np.interp(a, t, z)
         dt_ = np.interp(b, tt, zt) - np.interp(a, tt, zt)
-        errs.append(float(abs(de - dt_)) * 1000.0)
-    return errs, mae, k
+        out.change_abs_err_mm_scaled.append(float(abs(k * de - dt_)) * 1000.0)
+        if metric:
+            out.change_abs_err_mm.append(float(abs(de - dt_)) * 1000.0)
+    return out
 
 
 def evaluate_bag(pred: Iterable[Any], truth: dict[str, Any], name: str = "",
-                 z_t: np.ndarray | None = None, z_rel: np.ndarray | None = None,
-                 thr: float = 0.5, t_offset: float = 0.0) -> BagEvaluation:
-    """Evaluate one bag. ``truth``: the sidecar dict; ``z_t``, ``z_rel``: the parser's z~.
+                 z_t: np.ndarray | None = None, z: np.ndarray | None = None,
+                 thr: float = 0.5, t_offset: float = 0.0, z_source: str = "image") -> BagEvaluation:
+    """Evaluate one bag. ``truth``: the sidecar dict; ``z_t``, ``z``: the parser's depth,
+    ``z_source`` depth_signal's source for it: metric (metres) for "parallax" / "fused",
+    relative otherwise (the default "image": a depth of unstated source is not taken as metric).
 
     ``t_offset`` is added to predicted times to bring them onto the truth's clock.
     """
@@ -179,34 +223,77 @@ def evaluate_bag(pred: Iterable[Any], truth: dict[str, Any], name: str = "",
         classes[c] = cc
     ev = BagEvaluation(name, classes)
     d = truth.get("depth") or {}
-    if z_t is not None and z_rel is not None and d.get("t") and d.get("z"):
+    if z_t is not None and z is not None and d.get("t") and d.get("z"):
         ivs = [(e.t_s, e.t_e) for e in T if e.type == "depth"]
-        errs, mae, k = depth_errors(np.asarray(z_t) + t_offset, z_rel, d["t"], d["z"], ivs)
-        ev.depth_change_abs_err_mm, ev.depth_mae_mm, ev.depth_scale = errs, mae, k
+        de = depth_errors(np.asarray(z_t) + t_offset, z, d["t"], d["z"], ivs,
+                          metric=z_source in METRIC_DEPTH_SOURCES)
+        ev.depth_change_abs_err_mm, ev.depth_mae_mm = de.change_abs_err_mm, de.mae_mm
+        ev.depth_change_abs_err_mm_scaled, ev.depth_mae_mm_scaled = de.change_abs_err_mm_scaled, de.mae_mm_scaled
+        ev.depth_scale, ev.depth_source = de.scale, str(z_source)
     return ev
 
 
+def _mean(v: Sequence[float]) -> float:
+    return float(np.mean(v)) if len(v) else float("nan")
+
+
 def summarize(evals: Sequence[BagEvaluation]) -> dict[str, Any]:
+    """Micro-averaged P / R / F1 / tIoU per class and the depth errors over ``evals``.
+
+    Depth keys: ``depth_change_mae_mm`` / ``depth_change_n`` / ``depth_mae_mm``: metric,
+    over the ``depth_bags_metric`` bags whose depth is metric; ``*_scaled``: scaled per bag
+    by the median ratio, over all ``depth_bags`` bags with a depth series;
+    ``depth_bags_relative``: the names of the bags left out of the metric figures.
+    """
     tot = {c: ClassCounts() for c in EVENT_TYPES}
     errs: list[float] = []
-    maes = []
+    maes: list[float] = []
+    errs_s: list[float] = []
+    maes_s: list[float] = []
+    sources: dict[str, int] = {}
+    relative: list[str] = []
+    scales: list[float] = []
     for e in evals:
         for c in EVENT_TYPES:
             tot[c].add(e.classes[c])
-        errs += e.depth_change_abs_err_mm
-        if np.isfinite(e.depth_mae_mm):
-            maes.append(e.depth_mae_mm)
+        if not e.depth_source:
+            continue
+        sources[e.depth_source] = sources.get(e.depth_source, 0) + 1
+        errs_s += e.depth_change_abs_err_mm_scaled
+        if np.isfinite(e.depth_mae_mm_scaled):
+            maes_s.append(e.depth_mae_mm_scaled)
+        if e.depth_metric:
+            errs += e.depth_change_abs_err_mm
+            if np.isfinite(e.depth_mae_mm):
+                maes.append(e.depth_mae_mm)
+            if np.isfinite(e.depth_scale):
+                scales.append(e.depth_scale)
+        else:
+            relative.append(e.name)
     per = {c: tot[c].as_dict() for c in EVENT_TYPES}
     f1s = [per[c]["f1"] for c in EVENT_TYPES if np.isfinite(per[c]["f1"])]
     all_t = [v for c in EVENT_TYPES for v in tot[c].tious]
+    n_depth = sum(sources.values())
     return {
         "bags": len(evals),
         "classes": per,
-        "mean_f1": float(np.mean(f1s)) if f1s else float("nan"),
-        "mean_tiou": float(np.mean(all_t)) if all_t else float("nan"),
-        "depth_change_mae_mm": float(np.mean(errs)) if errs else float("nan"),
+        "mean_f1": _mean(f1s),
+        "mean_tiou": _mean(all_t),
+        # metric, no scale fitted to the truth (bags with a metric depth only)
+        "depth_change_mae_mm": _mean(errs),
         "depth_change_n": len(errs),
-        "depth_mae_mm": float(np.mean(maes)) if maes else float("nan"),
+        "depth_mae_mm": _mean(maes),
+        "depth_bags": n_depth,
+        "depth_bags_metric": n_depth - len(relative),
+        "depth_bags_relative": relative,
+        "depth_sources": dict(sorted(sources.items())),
+        # the metric bags' median ratio k: how far their scale is from the truth's
+        "depth_scale_metric": ({"min": min(scales), "median": float(np.median(scales)), "max": max(scales)}
+                               if scales else None),
+        # scaled to the truth per bag by the median ratio (a scale fitted to the truth), all depth bags
+        "depth_change_mae_mm_scaled": _mean(errs_s),
+        "depth_change_n_scaled": len(errs_s),
+        "depth_mae_mm_scaled": _mean(maes_s),
     }
 
 
@@ -224,6 +311,23 @@ def format_table(s: dict[str, Any]) -> str:
         lines.append(f"{c:<14}{d['precision']:7.3f}{d['recall']:7.3f}{d['f1']:7.3f}{d['mean_tiou']:7.3f}"
                      f"{d['tp']:6d}{d['n_pred']:6d}{d['n_true']:6d}")
     lines.append(f"mean F1 {s['mean_f1']:.3f}, mean tIoU {s['mean_tiou']:.3f}, bags {s['bags']}")
-    lines.append(f"depth: change MAE {s['depth_change_mae_mm']:.2f} mm over {s['depth_change_n']} annotated "
-                 f"intervals; frame MAE {s['depth_mae_mm']:.2f} mm (z~ scaled per bag by the median ratio)")
+    nb, nm = s.get("depth_bags", 0), s.get("depth_bags_metric", 0)
+    if not nb:
+        lines.append("depth: no bag with a depth series and a truth depth")
+        return "\n".join(lines)
+    src = ", ".join(f"{k} {v}" for k, v in s.get("depth_sources", {}).items())
+    if nm:
+        k = s.get("depth_scale_metric") or {}
+        lines.append(f"depth (metric, no scale fitted; {nm} of {nb} bags): change MAE {s['depth_change_mae_mm']:.2f} mm "
+                     f"over {s['depth_change_n']} annotated intervals; frame MAE {s['depth_mae_mm']:.2f} mm"
+                     + (f"; median ratio truth/parser {k['median']:.3f} [{k['min']:.3f}, {k['max']:.3f}]" if k else ""))
+    else:
+        lines.append(f"depth (metric): none, no bag has a metric depth ({nb} bags, relative only)")
+    rel = s.get("depth_bags_relative") or []
+    if rel:
+        lines.append(f"depth: {len(rel)} bag(s) with a relative depth only (image cue), left out of the metric "
+                     f"figures: {', '.join(rel)}")
+    lines.append(f"depth scaled to the truth per bag (median ratio; {nb} bags: {src}): change MAE "
+                 f"{s['depth_change_mae_mm_scaled']:.2f} mm over {s['depth_change_n_scaled']} annotated intervals; "
+                 f"frame MAE {s['depth_mae_mm_scaled']:.2f} mm")
     return "\n".join(lines)
