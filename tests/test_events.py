@@ -14,6 +14,7 @@ from offline.events import evaluate as ev
 from offline.events.contamination import detect_contamination
 from offline.events.depth import detect_depth
 from offline.events.interaction import detect_interaction
+from offline.events.parse import detect_events
 from offline.events.intervals import bridge, hysteresis, runs, tiou
 from offline.events.params import (ContaminationParams, DepthParams, EventParams, InteractionParams,
                                    VisibilityParams)
@@ -406,6 +407,26 @@ def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
     assert e.depth_change_abs_err_mm == [] and math.isnan(e.depth_mae_mm)
     for x in events:
         assert len(x.x) == len(FEATURE_NAMES) and np.all(x.x[~x.mask] == 0)
+    # the instruments with identities (the synthetic tool's shaft enters from the lower left)
+    assert sig.has_instruments and sig.inst_sdef.shape == (140, 2)
+    inter = [x for x in events if x.type == "interaction"]
+    assert [x.instrument for x in inter] == ["left"]
+    assert not sig.inst_visible[:, 1].any() and sig.inst_visible[:, 0].mean() > 0.5
+    assert json.loads(out.read_text())["events"][[x.type for x in events].index("interaction")]["instrument"] == "left"
+    params = EventParams.from_dict({"contamination": {"require_withdrawal": False}})
+    per = [x for x in detect_events(sig, params.replace(interaction={"per_instrument": True}))
+           if x.type == "interaction"]
+    assert [x.instrument for x in per] == ["left"] and tiou((per[0].t_s, per[0].t_e), (inter[0].t_s, inter[0].t_e)) > 0.8
+    # signals written before the instruments existed: the tracked tool alone, no identity
+    with np.load(tmp_path / "s.npz") as z:
+        old = {k: z[k] for k in z.files if not k.startswith("inst_")}
+    np.savez(tmp_path / "old.npz", **old)
+    old_sig = Signals.load(tmp_path / "old.npz")
+    assert not old_sig.has_instruments
+    again = [x for x in detect_events(old_sig, params.replace(interaction={"per_instrument": True}))
+             if x.type == "interaction"]
+    assert [x.instrument for x in again] == [""]
+    assert (again[0].t_s, again[0].t_e) == pytest.approx((inter[0].t_s, inter[0].t_e), abs=1e-3)
 
 
 @pytest.mark.timeout(150)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from lapcam_nodes.core.params import from_nested
+from lapcam_nodes.core.instruments import InstrumentParams
 from lapcam_nodes.core.tool_tracker import TrackerParams
 from lapcam_nodes.core.view_quality import ViewQualityParams
 
@@ -80,6 +81,7 @@ class SignalParams:
     joint_topic: str = "/joint_states"
     view_quality: ViewQualityParams = field(default_factory=ViewQualityParams)
     tracker: TrackerParams = field(default_factory=TrackerParams)
+    instruments: InstrumentParams = field(default_factory=InstrumentParams)
 
 
 @dataclass
@@ -98,6 +100,11 @@ class InteractionParams:
     nonrigid_weight: float = 2.0        # score = max(S_def, w x (1 - RANSAC inlier fraction)) while
                                         # a tip is seen: a press dimple close to the scope deforms
                                         # much of the view, which the ratio's reference also sees
+    per_instrument: bool = False        # True: detect per identified instrument (signals inst_*: S_def
+                                        # and speed at each tool's own tip; two tools' overlapping actions
+                                        # are two events). False: the tracked tool, S_def = max over tips,
+                                        # each event named by the instrument the tracked tool was
+                                        # (tuned: per instrument F1 0.75 vs 0.79 on the tuning set)
 
 
 @dataclass

@@ -25,6 +25,7 @@ import numpy as np
 
 from lapcam_nodes.bag import BagReader
 from lapcam_nodes.bag.schema import BagCorruptError, BagError
+from lapcam_nodes.core.instruments import IDS
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
 from .depth import depth_signal, detect_depth
@@ -220,7 +221,20 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
                       max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)
-    inter = detect_interaction(t, sig.sdef, sig.tip_speed, seen, p.interaction, nonrigid)
+    # which identified instrument the tracked tool is, per frame
+    tracked = (sig.tip_visible[:, None] & sig.inst_visible
+               & (np.hypot(sig.inst_u - sig.tip_u[:, None], sig.inst_v - sig.tip_v[:, None])
+                  <= p.signals.tip_merge_px)) if sig.has_instruments else None
+    if p.interaction.per_instrument and tracked is not None:
+        # the view-wide non-rigidity belongs to the tool the camera follows (a press close to the
+        # scope), so it enters the score of the instrument that is the tracked tool on that frame
+        inter = [(a, b, sub, k) for k in range(len(IDS))
+                 for a, b, sub in detect_interaction(t, sig.inst_sdef[:, k], sig.inst_speed[:, k],
+                                                     sig.inst_visible[:, k], p.interaction,
+                                                     nonrigid * tracked[:, k])]
+    else:
+        inter = [(a, b, sub, None) for a, b, sub in detect_interaction(t, sig.sdef, sig.tip_speed, seen,
+                                                                        p.interaction, nonrigid)]
     logz, _src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
                                    p.signals.depth_filter_order)
     dep = detect_depth(t, logz, p.depth)
@@ -228,22 +242,33 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
              "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}
     events: list[Event] = []
-    for etype, found in (("interaction", inter), ("depth", dep), ("visibility", vis),
-                         ("contamination", cont)):
-        for a, b, sub in _split_at_cuts(found, t, cut_t, t_min[etype]):
-            x, m = event_features(sig, etype, a, b, f_rel, c_rel, v, logz)
-            events.append(Event(etype, sub, float(a), float(b), x, m))
-    events.sort(key=lambda e: (e.t_s, e.type))
+    for etype, found in (("interaction", inter), ("depth", [(*e, None) for e in dep]),
+                         ("visibility", [(*e, None) for e in vis]), ("contamination", [(*e, None) for e in cont])):
+        for a, b, sub, k in _split_at_cuts(found, t, cut_t, t_min[etype]):
+            x, m = event_features(sig, etype, a, b, f_rel, c_rel, v, logz, instrument=k)
+            ident = IDS[k] if k is not None else ""
+            if etype == "interaction" and k is None and tracked is not None:
+                ident = _identity(t, tracked, a, b)
+            events.append(Event(etype, sub, float(a), float(b), x, m, ident))
+    events.sort(key=lambda e: (e.t_s, e.type, e.instrument))
     return events
 
 
-def _split_at_cuts(found: list[tuple[float, float, str]], t: np.ndarray, cut_t: np.ndarray,
-                   t_min: float) -> list[tuple[float, float, str]]:
+def _identity(t: np.ndarray, tracked: np.ndarray, a: float, b: float) -> str:
+    """The identity of the instrument that was the tracked tool over most of [a, b] ("" if none)."""
+    sel = (t >= a - 1e-9) & (t <= b + 1e-9)
+    share = tracked[sel].mean(axis=0) if sel.any() else np.zeros(len(IDS))
+    k = int(np.argmax(share))
+    return IDS[k] if share[k] >= 0.5 else ""
+
+
+def _split_at_cuts(found: list[tuple[float, float, str, Any]], t: np.ndarray, cut_t: np.ndarray,
+                   t_min: float) -> list[tuple[float, float, str, Any]]:
     """An event never spans a hard cut (a new scene): split there, drop pieces < T_min."""
     if cut_t.size == 0:
         return found
     out = []
-    for a, b, sub in found:
+    for a, b, sub, k in found:
         inside = cut_t[(cut_t > a + 1e-9) & (cut_t <= b + 1e-9)]
         edges = [a]
         for c in inside:
@@ -252,7 +277,7 @@ def _split_at_cuts(found: list[tuple[float, float, str]], t: np.ndarray, cut_t: 
         edges.append(b)
         for s_, e_ in zip(edges[0::2], edges[1::2]):
             if e_ - s_ >= t_min - 1e-9:
-                out.append((s_, e_, sub))
+                out.append((s_, e_, sub, k))
     return out
 
 

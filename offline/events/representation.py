@@ -69,6 +69,7 @@ class Event:
     t_e: float
     x: np.ndarray = field(default_factory=lambda: np.zeros(len(FEATURE_NAMES)))
     mask: np.ndarray = field(default_factory=lambda: np.zeros(len(FEATURE_NAMES), bool))
+    instrument: str = ""            # interaction: the instrument's identity ("left" / "right"; "" unknown)
 
     @property
     def duration(self) -> float:
@@ -86,15 +87,19 @@ class Event:
         return {n: float(v) for n, v, m in zip(FEATURE_NAMES, self.x, self.mask) if m}
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.type, "subtype": self.subtype, "t_s": round(self.t_s, 4),
-                "t_e": round(self.t_e, 4), "x": [float(v) for v in self.x],
-                "mask": [int(m) for m in self.mask], "attrs": self.attrs()}
+        d = {"type": self.type, "subtype": self.subtype, "t_s": round(self.t_s, 4),
+             "t_e": round(self.t_e, 4), "x": [float(v) for v in self.x],
+             "mask": [int(m) for m in self.mask], "attrs": self.attrs()}
+        if self.instrument:
+            d["instrument"] = self.instrument
+        return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "Event":
         x = np.asarray(d.get("x", np.zeros(len(FEATURE_NAMES))), float)
         m = np.asarray(d.get("mask", np.zeros(len(FEATURE_NAMES))), bool)
-        return cls(d["type"], d.get("subtype", ""), float(d["t_s"]), float(d["t_e"]), x, m)
+        return cls(d["type"], d.get("subtype", ""), float(d["t_s"]), float(d["t_e"]), x, m,
+                   str(d.get("instrument", "")))
 
 
 def type_mask(etype: str) -> np.ndarray:
@@ -111,11 +116,14 @@ def _q(x: np.ndarray, q: float) -> float:
 
 def event_features(sig: Any, etype: str, t_s: float, t_e: float,
                    f_rel: np.ndarray, c_rel: np.ndarray, v: np.ndarray,
-                   logz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   logz: np.ndarray | None = None, instrument: int | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """x_k (masked) and its mask for one interval; ``sig`` is a signals.Signals.
 
     f_rel, c_rel, v: F / F_ref, C / C_ref and V per frame (visibility.py references);
-    logz: the depth signal used (default the image cue sig.logz).
+    logz: the depth signal used (default the image cue sig.logz); instrument: the column of
+    the identified instrument whose tip the kinematic and deformation descriptors follow
+    (None: the tracked tool).
     """
     logz = sig.logz if logz is None else logz
     t = sig.t
@@ -123,7 +131,12 @@ def event_features(sig: Any, etype: str, t_s: float, t_e: float,
     if not sel.any():
         sel = np.zeros(t.size, bool)
         sel[int(np.argmin(np.abs(t - t_s)))] = True
-    sp, ac, sd = sig.tip_speed[sel], sig.tip_acc[sel], sig.sdef[sel]
+    if instrument is None:
+        sp, ac, sd, seen = sig.tip_speed[sel], sig.tip_acc[sel], sig.sdef[sel], sig.tip_visible[sel]
+    else:
+        k = instrument
+        sp, ac = sig.inst_speed[sel, k], sig.inst_acc[sel, k]
+        sd, seen = sig.inst_sdef[sel, k], sig.inst_visible[sel, k]
     dt = np.gradient(t)[sel] if t.size > 1 else np.ones(1)
     du, dv, dz = aggregate_motion(t, sig.du, sig.dv, np.exp(logz), t_s, t_e)
     lzs, lze = float(np.interp(t_s, t, logz)), float(np.interp(t_e, t, logz))
@@ -131,7 +144,7 @@ def event_features(sig: Any, etype: str, t_s: float, t_e: float,
     vals = {
         "speed_mean": float(sp.mean()), "speed_peak": float(sp.max()), "speed_var": float(sp.var()),
         "acc_mean": float(ac.mean()), "acc_peak": float(ac.max()),
-        "tip_visible_frac": float(sig.tip_visible[sel].mean()),
+        "tip_visible_frac": float(seen.mean()),
         "sdef_mean": float(sd.mean()), "sdef_peak": float(sd.max()), "sdef_var": float(sd.var()),
         "sdef_energy": float(np.sum(sd * dt)),
         "depth_dir": float(np.sign(lze - lzs)), "depth_abs_dlogz": abs(lze - lzs),

@@ -37,6 +37,11 @@ Every frame is resized to the working resolution (short side
   and up to ``max_tips`` - 1 other instruments among the tracker's candidates
   (``detect_candidates``: the tracker follows one instrument, but the second
   instrument's counter-traction is an interaction too); S_def is the maximum over them.
+- per instrument: ``InstrumentTracker`` (lapcam_nodes/core/instruments.py, the class the
+  tracker node publishes from) gives up to two instruments with identities (left / right,
+  by the side their shaft enters from) from the same candidates; each gets its own tip
+  track, speed and S_def (``inst_*``, n x 2, column 0 left, 1 right), so that two tools'
+  overlapping actions can be two interaction events.
 
 Hard cuts (mean |grey difference| above ``cut_grey_diff``) and frames whose
 background is too small or too incoherent for the fit give no motion (0 increments,
@@ -55,6 +60,7 @@ import numpy as np
 from scipy.signal import butter, filtfilt, savgol_filter
 
 from lapcam_nodes.core import npstats
+from lapcam_nodes.core.instruments import IDS, InstrumentTracker
 from lapcam_nodes.core.tool_tracker import ToolTipTracker
 from lapcam_nodes.core.view_quality import FrameAnalysis, ViewQualityMonitor
 
@@ -118,6 +124,18 @@ class Signals:
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    # per identified instrument (n x 2: column k is instruments.IDS[k]; 0 rows in older files)
+    inst_visible: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), bool))
+    inst_u: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))      # working px (NaN: unseen)
+    inst_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    inst_speed: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # working px / s
+    inst_acc: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))    # working px / s^2
+    inst_sdef_raw: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    inst_sdef: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # filtered, >= 0
+
+    @property
+    def has_instruments(self) -> bool:
+        return self.inst_sdef.shape == (self.n, len(IDS))
 
     @property
     def n(self) -> int:
@@ -253,9 +271,11 @@ class SignalExtractor:
             raise ValueError("grid_px and work_short_side must equal view_quality's map_cell_px and "
                              "work_short_side (the flow grid uses the monitor's maps)")
         self.tracker = ToolTipTracker(self.p.tracker)
+        self.instruments = InstrumentTracker(self.p.instruments)
         self.monitor = ViewQualityMonitor(self.p.view_quality)
         self._dis = cv2.DISOpticalFlow_create(_PRESETS[self.p.flow_preset])
         self._rows: list[tuple] = []
+        self._inst_rows: list[tuple] = []
         self._prev: dict[str, Any] | None = None
         self._grid: dict[str, Any] | None = None
         self._t_last: float | None = None
@@ -404,9 +424,11 @@ class SignalExtractor:
             # frame, not from the working image (one resampling, not two); its pixels -> working px
             det = self.tracker.update(rgb, t)
             sx, sy = W / rgb.shape[1], H / rgb.shape[0]
+            track_w = rgb.shape[1]
         else:
             det = self.tracker.update(work, t)
             sx = sy = 1.0
+            track_w = W
         # the tracker's own candidates of this frame (one detection pass, not two)
         others = [c for c in self.tracker.last_candidates if c.visible] if p.max_tips > 1 else []
         tips: list[tuple[float, float]] = [(det.u * sx, det.v * sy)] if det.visible else []
@@ -416,6 +438,11 @@ class SignalExtractor:
             cu, cv = c.u * sx, c.v * sy
             if len(tips) < p.max_tips and all(math.hypot(cu - u, cv - v) > p.tip_merge_px for u, v in tips):
                 tips.append((cu, cv))
+        inst_tips: list[tuple[float, float] | None] = [None] * len(IDS)
+        for inst in self.instruments.update(t, self.tracker.last_candidates, track_w):
+            if inst.visible:
+                inst_tips[IDS.index(inst.id)] = (inst.u * sx, inst.v * sy)
+        inst_sdef = [float("nan")] * len(IDS)
         vs = self.monitor.update(work, t)
         a = self.monitor.last_analysis
         maps = self._frame_maps(a, contours)
@@ -459,19 +486,31 @@ class SignalExtractor:
                     ok = True
                     du, dv, dlogs, inl = fit.du, fit.dv, fit.dlogs, fit.inlier_frac
                     res = fl - model_flow(fit, G["pts"])
-                    if tips:
+                    if tips or any(inst_tips):
                         mag = np.hypot(res[:, 0], res[:, 1])
                         tissue = fov & ~tool & prev["tex"]
-                        for tu, tv in tips:
+
+                        def sdef_at(tu: float, tv: float) -> tuple[float, float, float] | None:
                             d = np.hypot(G["gx"] - tu, G["gy"] - tv)
                             nm = tissue & (d <= p.r_act_px)
                             rm = bg & (d >= p.r_ref_min_px)
                             if nm.sum() < p.min_near_points or rm.sum() < p.min_near_points:
-                                continue
+                                return None
                             nr, rf = float(npstats.median(mag[nm])), float(npstats.median(mag[rm]))
-                            sr = nr / (rf + p.sdef_eps_px)
-                            if not (sr <= s_raw):        # max over the tips (NaN-safe)
-                                s_raw, near, ref = sr, nr, rf
+                            return nr / (rf + p.sdef_eps_px), nr, rf
+
+                        at_tips = [sdef_at(tu, tv) for tu, tv in tips]
+                        for r in at_tips:
+                            if r is not None and not (r[0] <= s_raw):   # max over the tips (NaN-safe)
+                                s_raw, near, ref = r
+                        for k, tip in enumerate(inst_tips):
+                            if tip is None:
+                                continue
+                            # an instrument's tip is almost always one of the tips above: reuse
+                            same = [r for (tu, tv), r in zip(tips, at_tips)
+                                    if math.hypot(tip[0] - tu, tip[1] - tv) <= p.tip_merge_px]
+                            r = same[0] if same else sdef_at(*tip)
+                            inst_sdef[k] = r[0] if r is not None else float("nan")
         if not tips:
             s_raw, near = 0.0, 0.0
         maps["pose"] = pose
@@ -481,6 +520,9 @@ class SignalExtractor:
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
                            bright, sat, dch, len(tips), par_rho, par_px))
+        self._inst_rows.append(tuple(x for k, tip in enumerate(inst_tips) for x in (
+            tip is not None, tip[0] if tip else np.nan, tip[1] if tip else np.nan,
+            inst_sdef[k] if tip else 0.0)))
 
     def finish(self) -> Signals:
         if not self._rows:
@@ -517,6 +559,14 @@ class SignalExtractor:
             else np.zeros((0, 0))
         if jq.size == 0:
             jt = np.zeros(0)
+        ir = np.asarray(self._inst_rows, float).reshape(n, len(IDS), 4)
+        i_vis = ir[:, :, 0] > 0.5
+        i_u, i_v, i_sraw = ir[:, :, 1], ir[:, :, 2], ir[:, :, 3]
+        i_speed, i_acc, i_sdef = np.zeros((n, len(IDS))), np.zeros((n, len(IDS))), np.zeros((n, len(IDS)))
+        for k in range(len(IDS)):
+            vf, i_speed[:, k], i_acc[:, k] = _tip_kinematics(t, i_u[:, k], i_v[:, k], i_vis[:, k], sgw,
+                                                             p.sg_order, p.tip_max_gap_s)
+            i_sdef[:, k] = np.clip(savgol(_fill_nan(np.where(vf, i_sraw[:, k], 0.0)), sgw, p.sg_order), 0.0, None)
         return Signals(
             t=t, t0=t0, input_size=self.input_size or (0, 0), work_size=self.work_size or (0, 0),
             tip_visible=vis, tip_u=u, tip_v=v, tip_conf=a(4), tip_speed=speed, tip_acc=acc,
@@ -527,7 +577,9 @@ class SignalExtractor:
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
             par_rho=par_rho, par_px=par_px,
             joint_names=tuple(self._joint_names or ()),
-            joint_t=jt, joint_q=jq)
+            joint_t=jt, joint_q=jq,
+            inst_visible=i_vis, inst_u=i_u, inst_v=i_v, inst_speed=i_speed, inst_acc=i_acc,
+            inst_sdef_raw=i_sraw, inst_sdef=i_sdef)
 
 
 def extract_signals(frames: Iterable[tuple[float, np.ndarray]], params: SignalParams | None = None) -> Signals:
