@@ -15,7 +15,9 @@ robust to the other jobs on a shared machine) and wall time; the loop period err
 CPU-bound processes beside it (--hogs 2). A back-to-back run times the stages (kinematics,
 law, filter) with wrappers around the core's own objects. A DDS part (--dds S) runs the
 controller node itself (wall time) against a 100 Hz fake rig and reads the figures the node
-reports on /diagnostics.
+reports on /diagnostics. A reference run paces a fixed synthetic workload (no controller) the same
+three ways (slept, polled, back to back): the factor by which the same work slows down after a
+sleep on this machine, beside the controller's own.
 
     python scripts/bench_controller.py                    # writes benchmarks/controller.txt
     python scripts/bench_controller.py --seconds 5 --no-write --no-dds
@@ -182,6 +184,54 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
         qp_viol_max=float(qp_viol.max()), rcm_max_mm=float(np.nanmax(rcm_err)),
         px_p50=float(np.percentile(px_err, 50)), q_final=q.tolist(),
     )
+
+
+def run_fixed(seconds: float, rate: float, pacing: str, realtime: int = 0) -> dict:
+    """A fixed synthetic workload (small numpy products and Python scalar arithmetic, no
+    controller) paced like the cycle: "slept" (clock_nanosleep to each deadline), "polled"
+    (the clock polled) or "b2b" (back to back). The same work under each pacing: how much of
+    the slept loop's cost is the machine's (a halted vCPU resumes slower) rather than the code's."""
+    from lapcam_nodes.core.realtime import GcGuard, lock_memory, make_sleep_until
+
+    rng = np.random.default_rng(0)
+    A, b = rng.random((8, 8)), rng.random(8)
+
+    def work() -> float:
+        acc = 0.0
+        for i in range(120):
+            x = A.dot(b)
+            acc += float(x[0]) + math.sqrt(abs(acc) + 1.0)
+            d = {"k": i, "v": acc}
+            acc += d["k"] * 1e-9
+        return acc
+
+    sleep_until, _ = make_sleep_until()
+    if pacing == "polled":
+        def sleep_until(t_ns: int, _now=time.monotonic_ns) -> None:
+            while _now() < t_ns:
+                pass
+    if realtime and pacing != "polled":
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
+        except OSError:
+            pass
+    lock_memory()
+    guard = GcGuard(1.0 / rate, 1.0, 60.0)
+    guard.start()
+    period_ns = int(round(1e9 / rate))
+    steps = int(round(seconds * rate))
+    cpu = np.zeros(steps)
+    deadline = time.monotonic_ns() + period_ns
+    for k in range(steps):
+        if pacing != "b2b":
+            sleep_until(deadline)
+        c0 = time.thread_time_ns()
+        work()
+        cpu[k] = (time.thread_time_ns() - c0) * 1e-6
+        guard.after_cycle()
+        deadline += period_ns
+    guard.stop()
+    return {"cpu": _pct(cpu[min(20, steps - 1):])}
 
 
 # ------------------------------------------------------------------ parent
@@ -359,7 +409,7 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         "          the cycle = the inputs (joint state, CameraInfo, tool tip) + ControllerCore.step",
         "",
     ]
-    names = list(res)
+    names = [n for n in res if not n.startswith("_")]
     head = f"  {'(ms; p50 p99 max)':<44s} " + "   ".join(f"{n:>29s}" for n in names)
     for cond in ("idle", "hogs"):
         title = "idle (no load of ours)" if cond == "idle" else f"with {meta['hogs']} CPU-bound processes beside it"
@@ -373,6 +423,17 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         L.append("  before/after, CPU p99 of the cycle: " + ", ".join(
             f"{res[names[0]][cond]['cpu']['total'][1] / max(res[n][cond]['cpu']['total'][1], 1e-9):.1f}x ({n})"
             for n in names[1:]))
+        L.append("")
+    fx = res.get("_fixed")
+    if fx:
+        L += ["== reference: a fixed synthetic workload (small numpy products + Python scalar code, no controller),",
+              "   in its own process, paced three ways: how much slower the same work runs after a sleep on this machine",
+              f"  {'(ms; p50 p99 max)':<44s} " + "   ".join(f"{k:>29s}" for k in fx)]
+        L.append(f"  {'CPU of the fixed work':<44s} " + _cells(v["cpu"] for v in fx.values()))
+        bb = fx["back to back"]["cpu"]
+        L.append("  slept / back to back: p50 " + f"{fx['slept (SCHED_FIFO)']['cpu'][0] / max(bb[0], 1e-9):.2f}x, p99 "
+                 f"{fx['slept (SCHED_FIFO)']['cpu'][1] / max(bb[1], 1e-9):.2f}x; the controller's (after:daqp, idle vs "
+                 "back to back) below in 'targets'")
         L.append("")
     sp = {n: res[n]["spin"] for n in names if "spin" in res[n]}
     if sp:
@@ -427,6 +488,9 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         v = sp[names[1]]["cpu"]["total"][1]
         L.append(f"  (reference, not the target: CPU p99 {v:.3f} ms idle with the deadline polled, "
                  f"{v / max(ai['cpu']['total'][1], 1e-9):.2f}x the slept loop's)")
+    hot = res[names[1]]["hot"]["cpu"]["total"]
+    L.append(f"  (controller slept idle / back to back: p50 {ai['cpu']['total'][0] / max(hot[0], 1e-9):.2f}x, "
+             f"p99 {ai['cpu']['total'][1] / max(hot[1], 1e-9):.2f}x)")
     return "\n".join(L) + "\n"
 
 
@@ -448,7 +512,11 @@ def main(argv=None) -> int:
     ap.add_argument("--backend", default="", help=argparse.SUPPRESS)
     ap.add_argument("--hot", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--spin", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--fixed", default="", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child and args.fixed:
+        print(json.dumps(run_fixed(args.seconds, args.rate, args.fixed, args.realtime)))
+        return 0
     if args.child:
         r = run(args.seconds, args.rate, args.seed, paced=not args.hot, backend=args.backend or None,
                 realtime=args.realtime, spin=args.spin)
@@ -470,6 +538,11 @@ def main(argv=None) -> int:
         print(f"[bench] {n}: idle, polled deadlines", flush=True)
         code, extra = configs[n]
         res[n]["spin"] = _child(code, common[:-1] + ["0", "--spin"] + extra)
+    res["_fixed"] = {}
+    for label, pacing in (("slept (SCHED_FIFO)", "slept"), ("polled", "polled"), ("back to back", "b2b")):
+        print(f"[bench] fixed workload: {pacing}", flush=True)
+        res["_fixed"][label] = _child(ROOT, ["--seconds", str(min(args.seconds, 10.0)), "--rate", str(args.rate),
+                                             "--realtime", str(args.realtime), "--fixed", pacing])
     with Hogs(args.hogs):
         for n, (code, extra) in configs.items():
             print(f"[bench] {n}: {args.hogs} hogs", flush=True)
