@@ -472,7 +472,13 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         L.append("  (not the demo stack: the node alone with its inputs at 100 Hz)")
         L.append("")
     ai, ah = res[names[1]]["idle"], res[names[1]]["hogs"]
-    tgt = [("whole-cycle CPU p99 < 0.5 ms (idle)", ai["cpu"]["total"][1], 0.5),
+    reps = res[names[1]].get("idle_repeats") or [ai["cpu"]["total"][1]]
+    rep_med = float(np.median(reps))
+    L.append(f"== {names[1]}, paced idle loop run {len(reps)} times (each its own process, {meta['seconds']:g} s): "
+             "CPU p99 of the whole cycle per run (ms)")
+    L.append("  " + ", ".join(f"{v:.3f}" for v in reps) + f"; median {rep_med:.3f}, min {min(reps):.3f}, max {max(reps):.3f}")
+    L.append("")
+    tgt = [(f"whole-cycle CPU p99 < 0.5 ms (idle, median of {len(reps)} runs)", rep_med, 0.5),
            ("period error p99 < 1 ms (idle)", ai["period_err"][1], 1.0),
            ("period error p99 < 2 ms (two hogs)", ah["period_err"][1], 2.0)]
     if "after" in dds:
@@ -505,6 +511,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-dds", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "controller.txt")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="runs of the idle paced loop of after:daqp (the target is judged on their median p99: "
+                         "on a shared VM one run's p99 varies by 0.2 ms)")
     ap.add_argument("--realtime", type=int, default=50, metavar="PRIO",
                     help="SCHED_FIFO priority of every loop when granted (0: normal scheduling)")
     # child mode (internal)
@@ -534,6 +543,11 @@ def main(argv=None) -> int:
     for n, (code, extra) in configs.items():
         print(f"[bench] {n}: idle", flush=True)
         res[n]["idle"] = _child(code, common + extra)
+    res["after:daqp"]["idle_repeats"] = [res["after:daqp"]["idle"]["cpu"]["total"][1]]
+    for k in range(1, max(1, args.repeats)):
+        print(f"[bench] after:daqp: idle, repeat {k + 1}/{args.repeats}", flush=True)
+        code, extra = configs["after:daqp"]
+        res["after:daqp"]["idle_repeats"].append(_child(code, common + extra)["cpu"]["total"][1])
     for n in ("after:daqp",):
         print(f"[bench] {n}: idle, polled deadlines", flush=True)
         code, extra = configs[n]
