@@ -80,6 +80,21 @@ def test_depth_exact_advance_retreat_and_delta_min():
     assert detect_depth(t, small) == []
 
 
+def test_depth_relief_rule_needs_duration_without_axial_travel():
+    t = _t(12)
+    z = np.interp(t, [0, 3, 3.8, 6, 8.5, 12], [0.08, 0.08, 0.068, 0.068, 0.08, 0.08])   # -15 % in 0.8 s, back in 2.5 s
+    lz = np.log(z)
+    p = DepthParams()
+    assert p.relief_t_min_s == pytest.approx(1.0) and p.relief_axial_frac == pytest.approx(0.3)
+    assert [g[2] for g in detect_depth(t, lz, p)] == ["advance", "retreat"]       # no joint states: both
+    still = np.zeros_like(t)                         # the scope did not travel along its axis
+    got = detect_depth(t, lz, p, axial=still)
+    assert [g[2] for g in got] == ["retreat"] and got[0][:2] == pytest.approx((6.0, 8.5))
+    travel = 0.08 - z                                 # the scope's own advance explains the change
+    assert [g[2] for g in detect_depth(t, lz, p, axial=travel)] == ["advance", "retreat"]
+    assert [g[2] for g in detect_depth(t, lz, DepthParams(relief_t_min_s=0.0), axial=still)] == ["advance", "retreat"]
+
+
 def test_visibility_exact_and_t_min():
     t = _t(12)
     v = _box(t, 5.0, 7.0, 0.4, 1.0)

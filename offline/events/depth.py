@@ -17,7 +17,7 @@ import numpy as np
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import DepthParams
 
-__all__ = ["detect_depth", "depth_signal"]
+__all__ = ["detect_depth", "depth_signal", "axial_travel_of"]
 
 
 def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_hz: float = 2.5,
@@ -66,9 +66,30 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
     return out
 
 
-def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None
-                 ) -> list[tuple[float, float, str]]:
-    """[(t_s, t_e, "advance" | "retreat")], in time order."""
+def axial_travel_of(sig, urdf_path: str = "") -> np.ndarray | None:
+    """s(t): the camera's travel along its own axis (m) per frame from the joint states, or None
+    (no joint states, or joints that do not fit the URDF). Cached on ``sig``."""
+    cache = getattr(sig, "_axial_cache", None)
+    if cache is not None and cache[0] == urdf_path:
+        return cache[1]
+    s = None
+    if sig.joint_q.size and sig.joint_t.size >= 2:
+        from .kinematic_depth import axial_travel, camera_track
+        try:
+            s = axial_travel(*camera_track(sig.t, sig.joint_t, sig.joint_q, urdf_path or None,
+                                           sig.joint_names or None))
+        except (ValueError, OSError, RuntimeError):
+            s = None
+    sig._axial_cache = (urdf_path, s)
+    return s
+
+
+def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None,
+                 axial: np.ndarray | None = None) -> list[tuple[float, float, str]]:
+    """[(t_s, t_e, "advance" | "retreat")], in time order. ``axial``: the camera's axial travel
+    s(t) (m, `axial_travel_of`); with it, a change the scope's own travel explains less than
+    ``relief_axial_frac`` of (the view panned over a fold, or parallax noise while panning)
+    must last ``relief_t_min_s``."""
     p = p or DepthParams()
     t = np.asarray(t, float)
     lz = np.asarray(logz, float)
@@ -84,7 +105,12 @@ def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None
         for r in rs:
             a, b = run_times(r, t)
             dz = float(np.interp(b, t, z) - np.interp(a, t, z))
-            if abs(dz) > delta_min and np.sign(dz) == sign:
-                out.append((a, b, name))
+            if not (abs(dz) > delta_min and np.sign(dz) == sign):
+                continue
+            if axial is not None and p.relief_t_min_s > 0 and b - a < p.relief_t_min_s - 1e-9:
+                ds = float(np.interp(b, t, axial) - np.interp(a, t, axial))
+                if abs(ds) < p.relief_axial_frac * abs(dz):
+                    continue
+            out.append((a, b, name))
     out.sort()
     return out
