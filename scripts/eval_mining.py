@@ -72,6 +72,30 @@ def attempts_text(rows: list) -> str:
     return "\n".join(out)
 
 
+def labels_and_kb_md(res: dict) -> str:
+    """Markdown: the expert-response label counts of the detected events per set, and the
+    knowledge base mined from the tuning procedures beside its clusters' majority response."""
+    names = sorted({k for sp in ("tune", "heldout") for k in res[sp]["label_counts"]},
+                   key=lambda k: -sum(res[sp]["label_counts"].get(k, 0) for sp in ("tune", "heldout")))
+    L = ["### Expert-response labels of the detected events", "",
+         "| set | events | matched to a truth event | " + " | ".join(names) + " |",
+         "|---|---|---|" + "---|" * len(names)]
+    for sp, title in (("tune", "tuning"), ("heldout", "held-out")):
+        r = res[sp]
+        L.append(f"| {title} ({', '.join(r['procedures'])}) | {r['events']} | {r['matched']} | "
+                 + " | ".join(str(r["label_counts"].get(k, 0)) for k in names) + " |")
+    L += ["", "### Knowledge base mined from the tuning procedures (`knowledge_base_sim.yaml`) against the "
+          "majority expert response of each cluster", "",
+          "| cluster | size | name (rules) | dominant type | direction (du, dv, dz) | majority expert response (share) |",
+          "|---|---|---|---|---|---|"]
+    for c in res.get("knowledge_base", []):
+        d = ", ".join(f"{v:+d}" if v else "0" for v in c["direction"])
+        m = c.get("majority_label") or {}
+        L.append(f"| {c['cluster']} | {c['size']} | {c['name']} | {c['dominant_type']} | ({d}) | "
+                 f"{m.get('label', '-')} ({m.get('share', float('nan')):.2f}) |")
+    return "\n".join(L)
+
+
 def table_text(res: dict) -> str:
     lines = []
     cols = ("in_sample_tune", "in_sample_heldout", "out_of_sample_heldout")
@@ -202,7 +226,8 @@ def main() -> int:
     old = bench.read_text() if bench.is_file() else ""
     keep = old[old.index("# Scaling"):] if "# Scaling" in old else ""
     bench.write_text(head + text + "\n\n" + keep)
-    (docs / "results.md").write_text(f"<!-- written by scripts/eval_mining.py -->\n```\n{head}{text}\n```\n")
+    (docs / "results.md").write_text(f"<!-- written by scripts/eval_mining.py -->\n```\n{head}{text}\n```\n\n"
+                                     + labels_and_kb_md(res) + "\n")
     print(text)
     return 0
 

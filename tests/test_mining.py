@@ -334,6 +334,15 @@ def test_cli_writes_knowledge_base_miner_and_dataset(tiny_run):
         assert sum(r["zero"] for r in kept) <= max(len(kept) - sum(r["zero"] for r in kept), 0) or \
             all(r["zero"] for r in rs)
     assert meta["counts"]["train"]["samples_before"] == len(by_split["train"])
+    # the counts as markdown (python -m offline.mining counts): every split and strategy, numbers as built
+    from offline.mining.__main__ import main as mining_main
+
+    md = out / "counts.md"
+    assert mining_main(["counts", str(out / "dataset"), "--out", str(md)]) == 0
+    text = md.read_text()
+    c = meta["counts"]["train"]
+    assert f"| train | {', '.join(c['procedures'])} | {c['samples_before']} / {c['samples_after']} |" in text
+    assert all(f"| {name} |" in text for name in c["strategy_before"]) and "| val |" in text
 
 
 @pytest.mark.timeout(120)

@@ -3,6 +3,7 @@
   run INPUT [INPUT ...] --out DIR [--params config/mining.json] [--workers N]
       [--address tcp://host:port] [--no-dataset] [--split NAME=train|val|test ...] [--no-progress]
   predict MINER.pkl EVENTS [EVENTS ...]     cluster ids and strategy names of new events
+  counts DATASET [--out FILE.md]            a built dataset's counts (dataset.json) as markdown
 
 INPUT: a folder of bags (parsed into INPUT/events first where needed, with the same
 Dask map as ``python -m offline.events parse-dir``) or a folder of *.events.json.
@@ -50,6 +51,19 @@ def _cmd_predict(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_counts(a: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .dataset import counts_markdown
+
+    p = Path(a.dataset)
+    text = counts_markdown(json.loads((p / "dataset.json" if p.is_dir() else p).read_text()))
+    if a.out:
+        Path(a.out).write_text(f"<!-- written by python -m offline.mining counts {a.dataset} -->\n" + text)
+    print(text, end="")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m offline.mining", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -68,6 +82,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     q.add_argument("miner")
     q.add_argument("events", nargs="+")
     q.set_defaults(fn=_cmd_predict)
+    c = sub.add_parser("counts", help="a built dataset's sample counts as markdown tables")
+    c.add_argument("dataset", help="DIR/dataset (or its dataset.json)")
+    c.add_argument("--out", help="also write them to this file")
+    c.set_defaults(fn=_cmd_counts)
     a = ap.parse_args(argv)
     try:
         return a.fn(a)

@@ -179,6 +179,30 @@ def write_dataset(out_dir: str | Path, procedures: Sequence[dict[str, Any]], kb:
     return meta
 
 
+def counts_markdown(doc: dict[str, Any]) -> str:
+    """The counts of a ``dataset.json`` as markdown tables (per split, before / after the
+    zero-direction downsampling): what docs/mining.md shows for a built dataset."""
+    c, order = doc["counts"], [s for s in ("train", "val", "test") if s in doc["counts"]]
+    L = [f"Dataset `{doc.get('index', 'index.csv')}`: {doc.get('rate_hz', '?')} Hz inside the events, "
+         f"kb_hash {doc.get('kb_hash', '?')}, code {doc.get('code_version', '?')}", "",
+         "| split | procedures | samples before / after | zero-direction before / after | du -1 / 0 / +1 | "
+         "dv -1 / 0 / +1 | dz -1 / 0 / +1 |", "|---|---|---|---|---|---|---|"]
+    for sp in order:
+        r = c[sp]
+        ax = [" / ".join(str(r["axis_after"][a].get(k, 0)) for k in ("-1", "0", "1")) for a in ("du", "dv", "dz")]
+        L.append(f"| {sp} | {', '.join(r['procedures'])} | {r['samples_before']} / {r['samples_after']} | "
+                 f"{r['zero_before']} / {r['zero_after']} | " + " | ".join(ax) + " |")
+    L += ["", "(axis classes after the downsampling)", "",
+          "| strategy | " + " | ".join(f"{sp} before / after" for sp in order) + " |",
+          "|---|" + "---|" * len(order)]
+    names = sorted({k for sp in order for k in c[sp]["strategy_before"]},
+                   key=lambda k: -sum(c[sp]["strategy_before"].get(k, 0) for sp in order))
+    for nm in names:
+        L.append(f"| {nm} | " + " | ".join(f"{c[sp]['strategy_before'].get(nm, 0)} / {c[sp]['strategy_after'].get(nm, 0)}"
+                                           for sp in order) + " |")
+    return "\n".join(L) + "\n"
+
+
 def read_index(path: str | Path) -> list[dict[str, Any]]:
     """index.csv rows with numeric columns as numbers (pandas.read_csv reads the same file)."""
     ints = ("sample", "frame_index", "event_id", "strategy_id", "du", "dv", "dz", "zero", "kept")
