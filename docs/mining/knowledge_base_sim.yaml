@@ -3,90 +3,101 @@ n_clusters: 12
 strategies:
 - id: 0
   cluster: C1
-  size: 10
-  name: visibility_mild_retreat
-  base_name: visibility_mild_retreat
-  dominant_type: visibility
-  type_share:
-    visibility: 0.9
-    interaction: 0.1
-  direction:
-  - 0
-  - 0
-  - -1
-  direction_share:
-    0,0,-1: 0.8
-    -1,0,0: 0.1
-    -1,0,-1: 0.1
-  action_median:
-    delta_u_px: 1.51
-    delta_v_px: 0.74
-    delta_z: 0.0109
-    lateral_px: 4.2
-  duration_median_s: 4.07
-  prototype:
-    speed_mean: 0.5417
-    speed_peak: 0.3882
-    speed_var: 0.3441
-    acc_mean: 0.1281
-    acc_peak: 0.0357
-    tip_visible_frac: 0.0045
-    sdef_mean: 0.2112
-    sdef_peak: 0.4035
-    sdef_var: 0.3002
-    sdef_energy: 0.1141
-    f_q10: 0.297
-    f_q50: 0.2593
-    f_q90: -0.1508
-    c_q10: 0.0474
-    c_q50: 0.0703
-    c_q90: -0.0578
-    v_min: 0.1733
-    scont_q50: 0.1098
-    scont_q90: -0.0191
-    scont_max: -0.0277
-    duration: 0.3258
-    delta_u: 0.0215
-    delta_v: 0.0101
-    delta_z: 0.1127
-- id: 1
-  cluster: C2
-  size: 8
-  name: depth_withdrawal
-  base_name: depth_withdrawal
+  size: 7
+  name: local_workspace_shift
+  base_name: local_workspace_shift
   dominant_type: depth
   type_share:
-    depth: 1.0
+    depth: 0.571
+    interaction: 0.429
+  direction:
+  - -1
+  - 0
+  - 1
+  direction_share:
+    0,0,1: 0.286
+    -1,1,1: 0.286
+    -1,0,1: 0.286
+    0,1,1: 0.143
+  action_median:
+    delta_u_px: 27.19
+    delta_v_px: -9.69
+    delta_z: -0.02872
+    lateral_px: 32.91
+  duration_median_s: 2.46
+  prototype:
+    speed_mean: -0.0061
+    speed_peak: 0.1527
+    speed_var: 0.0331
+    acc_mean: -0.0619
+    acc_peak: -0.0421
+    tip_visible_frac: -0.013
+    sdef_mean: 0.0202
+    sdef_peak: -0.0027
+    sdef_var: -0.0349
+    sdef_energy: 0.0518
+    depth_dir: -0.2624
+    depth_abs_dlogz: 0.3434
+    depth_rate_mean: -0.244
+    duration: 0.084
+    delta_u: 0.2191
+    delta_v: -0.1747
+    delta_z: -0.3851
+- id: 1
+  cluster: C2
+  size: 13
+  name: local_workspace_shift#2
+  base_name: local_workspace_shift
+  dominant_type: depth
+  type_share:
+    depth: 0.846
+    contamination: 0.077
+    interaction: 0.077
   direction:
   - 0
-  - 0
+  - 1
   - -1
   direction_share:
-    0,0,-1: 0.875
-    -1,0,-1: 0.125
+    0,0,-1: 0.385
+    0,1,-1: 0.308
+    1,1,-1: 0.308
   action_median:
-    delta_u_px: 0.08
-    delta_v_px: -1.5
-    delta_z: 0.015
-    lateral_px: 5.37
-  duration_median_s: 1.27
+    delta_u_px: -7.16
+    delta_v_px: -17.39
+    delta_z: 0.02458
+    lateral_px: 19.04
+  duration_median_s: 2.27
   prototype:
-    speed_mean: -0.0533
-    speed_peak: -0.0047
-    speed_var: 0.0132
-    acc_mean: 0.0592
-    acc_peak: 0.1482
-    tip_visible_frac: -0.4513
-    depth_dir: 0.0315
-    depth_abs_dlogz: -0.0255
-    depth_rate_mean: 0.1704
-    duration: -0.0516
-    delta_u: 0.0059
-    delta_v: 0.0115
-    delta_z: 0.2049
+    speed_mean: -0.0555
+    speed_peak: 0.0871
+    speed_var: 0.0202
+    acc_mean: -0.0829
+    acc_peak: -0.0794
+    tip_visible_frac: -0.0107
+    sdef_mean: -0.0696
+    sdef_peak: -0.0796
+    sdef_var: 0.0044
+    sdef_energy: -0.0771
+    depth_dir: 0.3269
+    depth_abs_dlogz: -0.0436
+    depth_rate_mean: 0.258
+    f_q10: -0.167
+    f_q50: -0.2022
+    f_q90: 0.3017
+    c_q10: -0.2944
+    c_q50: -0.286
+    c_q90: 0.3265
+    v_min: -0.2066
+    scont_q50: 0.0
+    scont_q90: 0.1232
+    scont_max: 0.425
+    duration: 0.0079
+    delta_u: -0.0991
+    delta_v: -0.2005
+    delta_z: 0.2667
 - id: 2
   cluster: C3
-  size: 9
+  size: 21
   name: stable_hold
   base_name: stable_hold
   dominant_type: interaction
@@ -97,113 +108,80 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,-1,0: 0.444
-    0,0,0: 0.444
-    1,0,0: 0.111
+    0,0,0: 0.905
+    0,0,1: 0.095
   action_median:
-    delta_u_px: -1.82
-    delta_v_px: 11.46
-    delta_z: -0.00019
-    lateral_px: 23.89
-  duration_median_s: 2.07
+    delta_u_px: 0.16
+    delta_v_px: 0.08
+    delta_z: 5.0e-05
+    lateral_px: 0.42
+  duration_median_s: 1.33
   prototype:
-    speed_mean: 0.0924
-    speed_peak: -0.0404
-    speed_var: 0.0041
-    acc_mean: 0.1343
-    acc_peak: 0.1778
-    tip_visible_frac: 0.0101
-    sdef_mean: -0.1156
-    sdef_peak: -0.0848
-    sdef_var: -0.0172
-    sdef_energy: 0.1533
-    duration: 0.1963
-    delta_u: -0.0392
-    delta_v: 0.4982
-    delta_z: -0.0162
+    speed_mean: -0.4422
+    speed_peak: -0.3699
+    speed_var: -0.0639
+    acc_mean: -0.1689
+    acc_peak: -0.2159
+    tip_visible_frac: 0.0134
+    sdef_mean: -0.272
+    sdef_peak: -0.181
+    sdef_var: -0.0726
+    sdef_energy: -0.4554
+    duration: -0.2022
+    delta_u: -0.0063
+    delta_v: -0.0674
+    delta_z: -0.0055
 - id: 3
   cluster: C4
-  size: 8
-  name: depth_approach
-  base_name: depth_approach
-  dominant_type: interaction
+  size: 10
+  name: local_workspace_shift#3
+  base_name: local_workspace_shift
+  dominant_type: depth
   type_share:
-    interaction: 1.0
+    depth: 0.8
+    contamination: 0.2
   direction:
-  - 0
+  - 1
   - 0
   - 1
   direction_share:
-    0,0,1: 0.75
-    0,0,0: 0.125
-    -1,0,1: 0.125
+    1,0,1: 0.7
+    1,-1,-1: 0.2
+    0,0,1: 0.1
   action_median:
-    delta_u_px: 1.7
-    delta_v_px: 0.45
-    delta_z: -0.0115
-    lateral_px: 3.97
-  duration_median_s: 1.765
+    delta_u_px: -52.61
+    delta_v_px: -1.7
+    delta_z: -0.01774
+    lateral_px: 53.64
+  duration_median_s: 1.965
   prototype:
-    speed_mean: 0.0009
-    speed_peak: -0.1765
-    speed_var: -0.094
-    acc_mean: 0.0823
-    acc_peak: 0.0297
-    tip_visible_frac: 0.0
-    sdef_mean: -0.1713
-    sdef_peak: -0.003
-    sdef_var: 0.0083
-    sdef_energy: -0.1134
-    duration: -0.0102
-    delta_u: -0.0025
-    delta_v: -0.0026
-    delta_z: -0.1831
+    speed_mean: 0.3147
+    speed_peak: 0.1078
+    speed_var: 0.0016
+    acc_mean: -0.0385
+    acc_peak: -0.0045
+    tip_visible_frac: -0.0026
+    depth_dir: -0.3211
+    depth_abs_dlogz: -0.0181
+    depth_rate_mean: -0.1864
+    f_q10: -0.108
+    f_q50: -0.1233
+    f_q90: 0.1944
+    c_q10: -0.2009
+    c_q50: -0.1899
+    c_q90: 0.1073
+    v_min: -0.1438
+    scont_q50: 0.0
+    scont_q90: 0.3419
+    scont_max: 0.3419
+    duration: 0.0122
+    delta_u: -0.3878
+    delta_v: -0.0042
+    delta_z: -0.1636
 - id: 4
   cluster: C5
-  size: 27
-  name: stable_hold#2
-  base_name: stable_hold
-  dominant_type: interaction
-  type_share:
-    interaction: 0.926
-    depth: 0.074
-  direction:
-  - 0
-  - 0
-  - 0
-  direction_share:
-    0,0,0: 0.815
-    -1,1,1: 0.074
-    0,1,0: 0.074
-    0,1,1: 0.037
-  action_median:
-    delta_u_px: 0.02
-    delta_v_px: -0.07
-    delta_z: 0.00013
-    lateral_px: 0.42
-  duration_median_s: 1.47
-  prototype:
-    speed_mean: 0.1993
-    speed_peak: 0.117
-    speed_var: 0.0182
-    acc_mean: 0.0964
-    acc_peak: 0.057
-    tip_visible_frac: 0.0048
-    sdef_mean: 0.418
-    sdef_peak: 0.4213
-    sdef_var: 0.2164
-    sdef_energy: 0.1929
-    depth_dir: -0.3858
-    depth_abs_dlogz: 0.3471
-    depth_rate_mean: -0.2743
-    duration: -0.0018
-    delta_u: -0.0011
-    delta_v: -0.0229
-    delta_z: -0.0025
-- id: 5
-  cluster: C6
-  size: 23
-  name: depth_approach#2
+  size: 22
+  name: depth_approach
   base_name: depth_approach
   dominant_type: depth
   type_share:
@@ -213,179 +191,34 @@ strategies:
   - 0
   - 1
   direction_share:
-    0,0,1: 0.739
-    -1,0,1: 0.13
-    -1,-1,1: 0.087
-    0,-1,1: 0.043
+    0,0,1: 0.773
+    -1,-1,1: 0.091
+    -1,0,1: 0.091
+    0,-1,1: 0.045
   action_median:
-    delta_u_px: 6.82
-    delta_v_px: 2.79
-    delta_z: -0.02008
-    lateral_px: 7.97
-  duration_median_s: 2.0
+    delta_u_px: 6.26
+    delta_v_px: 3.01
+    delta_z: -0.01936
+    lateral_px: 7.68
+  duration_median_s: 1.8
   prototype:
-    speed_mean: -0.0823
-    speed_peak: -0.0021
-    speed_var: -0.0045
-    acc_mean: -0.0593
-    acc_peak: -0.0324
-    tip_visible_frac: 0.0
-    depth_dir: -0.7885
-    depth_abs_dlogz: 0.0331
-    depth_rate_mean: -0.3109
-    duration: 0.0091
-    delta_u: 0.0687
-    delta_v: 0.0383
-    delta_z: -0.257
-- id: 6
-  cluster: C7
+    speed_mean: -0.1118
+    speed_peak: -0.0159
+    speed_var: -0.009
+    acc_mean: -0.0731
+    acc_peak: -0.0691
+    tip_visible_frac: 0.0047
+    depth_dir: -0.612
+    depth_abs_dlogz: -0.0083
+    depth_rate_mean: -0.3102
+    duration: 0.0057
+    delta_u: 0.076
+    delta_v: 0.0683
+    delta_z: -0.3671
+- id: 5
+  cluster: C6
   size: 14
-  name: global_workspace_transition
-  base_name: global_workspace_transition
-  dominant_type: depth
-  type_share:
-    depth: 0.643
-    interaction: 0.286
-    contamination: 0.071
-  direction:
-  - 0
-  - 1
-  - -1
-  direction_share:
-    0,1,-1: 0.286
-    0,0,-1: 0.214
-    1,1,-1: 0.214
-    0,1,0: 0.143
-    1,0,0: 0.071
-  action_median:
-    delta_u_px: -7.03
-    delta_v_px: -16.47
-    delta_z: 0.02186
-    lateral_px: 29.72
-  duration_median_s: 1.935
-  prototype:
-    speed_mean: 0.099
-    speed_peak: 0.166
-    speed_var: 0.0301
-    acc_mean: -0.0358
-    acc_peak: -0.0378
-    tip_visible_frac: -0.0119
-    sdef_mean: 0.0615
-    sdef_peak: 0.1689
-    sdef_var: 0.1601
-    sdef_energy: -0.0214
-    depth_dir: 0.0188
-    depth_abs_dlogz: 0.0749
-    depth_rate_mean: 0.1829
-    f_q10: -0.1737
-    f_q50: -0.1895
-    f_q90: 0.3155
-    c_q10: -0.2999
-    c_q50: -0.2844
-    c_q90: 0.3413
-    v_min: -0.2157
-    scont_q50: 0.1055
-    scont_q90: 0.1454
-    scont_max: 0.1389
-    duration: -0.0155
-    delta_u: -0.1103
-    delta_v: -0.2966
-    delta_z: 0.2919
-- id: 7
-  cluster: C8
-  size: 11
-  name: local_workspace_shift
-  base_name: local_workspace_shift
-  dominant_type: depth
-  type_share:
-    depth: 0.727
-    contamination: 0.273
-  direction:
-  - 1
-  - 0
-  - -1
-  direction_share:
-    1,-1,-1: 0.364
-    0,0,-1: 0.364
-    1,0,-1: 0.182
-    0,-1,-1: 0.091
-  action_median:
-    delta_u_px: -16.45
-    delta_v_px: 12.29
-    delta_z: 0.04919
-    lateral_px: 20.54
-  duration_median_s: 3.6
-  prototype:
-    speed_mean: -0.0294
-    speed_peak: 0.0933
-    speed_var: 0.0241
-    acc_mean: -0.0708
-    acc_peak: -0.0352
-    tip_visible_frac: -0.0143
-    depth_dir: 0.0361
-    depth_abs_dlogz: 0.225
-    depth_rate_mean: 0.175
-    f_q10: -0.0908
-    f_q50: -0.0918
-    f_q90: 0.2056
-    c_q10: -0.2113
-    c_q50: -0.1918
-    c_q90: 0.2042
-    v_min: -0.1405
-    scont_q50: -0.0327
-    scont_q90: 0.2076
-    scont_max: 0.2067
-    duration: 0.2849
-    delta_u: -0.1343
-    delta_v: 0.2463
-    delta_z: 0.2814
-- id: 8
-  cluster: C9
-  size: 15
-  name: local_workspace_shift#2
-  base_name: local_workspace_shift
-  dominant_type: depth
-  type_share:
-    depth: 0.8
-    interaction: 0.2
-  direction:
-  - -1
-  - 0
-  - -1
-  direction_share:
-    -1,0,-1: 0.4
-    0,0,-1: 0.267
-    -1,-1,-1: 0.133
-    -1,0,0: 0.067
-    0,-1,-1: 0.067
-  action_median:
-    delta_u_px: 20.1
-    delta_v_px: 1.82
-    delta_z: 0.00802
-    lateral_px: 20.41
-  duration_median_s: 1.0
-  prototype:
-    speed_mean: 0.3065
-    speed_peak: 0.0478
-    speed_var: 0.0031
-    acc_mean: -0.0317
-    acc_peak: -0.0885
-    tip_visible_frac: 0.0
-    sdef_mean: -0.0249
-    sdef_peak: -0.0484
-    sdef_var: 0.0035
-    sdef_energy: -0.005
-    depth_dir: 0.0393
-    depth_abs_dlogz: -0.1647
-    depth_rate_mean: 0.1415
-    duration: -0.1509
-    delta_u: 0.3156
-    delta_v: 0.0772
-    delta_z: 0.1393
-- id: 9
-  cluster: C10
-  size: 14
-  name: stable_hold#3
+  name: stable_hold#2
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -396,76 +229,113 @@ strategies:
   - 0
   direction_share:
     0,0,0: 0.5
-    0,0,-1: 0.214
-    0,0,1: 0.214
+    0,0,1: 0.286
+    0,0,-1: 0.143
     -1,0,1: 0.071
   action_median:
-    delta_u_px: 1.28
-    delta_v_px: 0.49
-    delta_z: -0.00108
-    lateral_px: 2.15
-  duration_median_s: 1.8
+    delta_u_px: 0.9
+    delta_v_px: 0.29
+    delta_z: -0.00156
+    lateral_px: 1.83
+  duration_median_s: 1.835
   prototype:
-    speed_mean: 0.0637
-    speed_peak: 0.0285
-    speed_var: 0.0147
-    acc_mean: 0.691
-    acc_peak: 0.3938
+    speed_mean: 0.0065
+    speed_peak: -0.0512
+    speed_var: -0.0106
+    acc_mean: 0.7218
+    acc_peak: 0.3349
     tip_visible_frac: 0.0
-    sdef_mean: -0.0038
-    sdef_peak: -0.0789
-    sdef_var: -0.027
-    sdef_energy: -0.0018
-    duration: 0.0754
-    delta_u: 0.0101
-    delta_v: 0.0258
-    delta_z: -0.0324
-- id: 10
-  cluster: C11
+    sdef_mean: -0.0072
+    sdef_peak: -0.0835
+    sdef_var: -0.0314
+    sdef_energy: 0.0001
+    duration: 0.0611
+    delta_u: 0.0031
+    delta_v: 0.0031
+    delta_z: -0.0402
+- id: 6
+  cluster: C7
+  size: 9
+  name: visibility_mild_retreat
+  base_name: visibility_mild_retreat
+  dominant_type: visibility
+  type_share:
+    visibility: 1.0
+  direction:
+  - 0
+  - 0
+  - -1
+  direction_share:
+    0,0,-1: 0.889
+    -1,0,-1: 0.111
+  action_median:
+    delta_u_px: 2.05
+    delta_v_px: -0.14
+    delta_z: 0.01208
+    lateral_px: 3.89
+  duration_median_s: 4.14
+  prototype:
+    f_q10: 0.337
+    f_q50: 0.2774
+    f_q90: -0.1481
+    c_q10: 0.0504
+    c_q50: 0.0865
+    c_q90: -0.0715
+    v_min: 0.2942
+    scont_q50: 0.0
+    scont_q90: 0.0
+    scont_max: -0.0438
+    duration: 0.4353
+    delta_u: 0.0184
+    delta_v: 0.0178
+    delta_z: 0.1334
+- id: 7
+  cluster: C8
   size: 12
-  name: local_workspace_shift#3
-  base_name: local_workspace_shift
+  name: global_workspace_transition
+  base_name: global_workspace_transition
   dominant_type: depth
   type_share:
-    depth: 0.833
-    interaction: 0.167
+    depth: 0.75
+    interaction: 0.25
   direction:
-  - 1
+  - -1
   - 0
-  - 1
+  - -1
   direction_share:
-    1,0,1: 0.75
-    1,1,1: 0.083
-    0,0,1: 0.083
-    0,1,1: 0.083
+    -1,0,-1: 0.417
+    0,0,-1: 0.167
+    -1,-1,-1: 0.167
+    0,-1,-1: 0.083
+    -1,0,0: 0.083
   action_median:
-    delta_u_px: -38.89
-    delta_v_px: -3.0
-    delta_z: -0.01775
-    lateral_px: 46.28
-  duration_median_s: 1.83
+    delta_u_px: 39.73
+    delta_v_px: 2.14
+    delta_z: 0.0113
+    lateral_px: 51.79
+  duration_median_s: 1.53
   prototype:
-    speed_mean: 0.2135
-    speed_peak: 0.0828
-    speed_var: -0.0051
-    acc_mean: -0.0311
-    acc_peak: 0.0045
-    tip_visible_frac: -0.0032
-    sdef_mean: 0.0108
-    sdef_peak: 0.0218
-    sdef_var: 0.0374
-    sdef_energy: 0.2516
-    depth_dir: -0.5491
-    depth_abs_dlogz: 0.0188
-    depth_rate_mean: -0.214
-    duration: -0.0139
-    delta_u: -0.2802
-    delta_v: -0.0616
-    delta_z: -0.1556
-- id: 11
-  cluster: C12
-  size: 18
-  name: stable_hold#4
+    speed_mean: 0.2955
+    speed_peak: 0.0921
+    speed_var: 0.0051
+    acc_mean: -0.0369
+    acc_peak: -0.081
+    tip_visible_frac: 0.0
+    sdef_mean: 0.1836
+    sdef_peak: 0.2541
+    sdef_var: 0.1306
+    sdef_energy: 0.1083
+    depth_dir: 0.4311
+    depth_abs_dlogz: -0.1214
+    depth_rate_mean: 0.2354
+    duration: -0.0163
+    delta_u: 0.3281
+    delta_v: 0.0904
+    delta_z: 0.1346
+- id: 8
+  cluster: C9
+  size: 23
+  name: stable_hold#3
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -475,28 +345,161 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 1.0
+    0,0,0: 0.957
+    0,0,-1: 0.043
   action_median:
-    delta_u_px: 0.05
-    delta_v_px: 0.09
-    delta_z: 0.00033
-    lateral_px: 0.34
-  duration_median_s: 1.365
+    delta_u_px: 0.03
+    delta_v_px: -0.01
+    delta_z: 0.00025
+    lateral_px: 0.29
+  duration_median_s: 1.53
   prototype:
-    speed_mean: -0.4864
-    speed_peak: -0.4045
-    speed_var: -0.0785
-    acc_mean: -0.1711
-    acc_peak: -0.1888
-    tip_visible_frac: 0.0141
-    sdef_mean: -0.163
-    sdef_peak: -0.1645
-    sdef_var: -0.0681
-    sdef_energy: -0.3545
-    duration: -0.2125
-    delta_u: -0.0023
-    delta_v: -0.05
-    delta_z: 0.0091
+    speed_mean: 0.1563
+    speed_peak: 0.1054
+    speed_var: 0.0226
+    acc_mean: 0.0918
+    acc_peak: 0.0555
+    tip_visible_frac: 0.0063
+    sdef_mean: 0.4287
+    sdef_peak: 0.4289
+    sdef_var: 0.2654
+    sdef_energy: 0.2755
+    duration: -0.0122
+    delta_u: -0.006
+    delta_v: -0.0198
+    delta_z: -0.0013
+- id: 9
+  cluster: C10
+  size: 8
+  name: vertical_tracking
+  base_name: vertical_tracking
+  dominant_type: interaction
+  type_share:
+    interaction: 1.0
+  direction:
+  - 0
+  - 1
+  - 0
+  direction_share:
+    0,1,0: 0.5
+    1,0,1: 0.25
+    0,1,1: 0.125
+    0,0,1: 0.125
+  action_median:
+    delta_u_px: 0.54
+    delta_v_px: -33.61
+    delta_z: -0.00383
+    lateral_px: 34.07
+  duration_median_s: 1.53
+  prototype:
+    speed_mean: 0.2731
+    speed_peak: 0.1916
+    speed_var: 0.1128
+    acc_mean: 0.1725
+    acc_peak: 0.1141
+    tip_visible_frac: 0.0
+    sdef_mean: 0.0376
+    sdef_peak: 0.1452
+    sdef_var: 0.0529
+    sdef_energy: 0.0269
+    duration: -0.026
+    delta_u: -0.0097
+    delta_v: -0.4338
+    delta_z: -0.0475
+- id: 10
+  cluster: C11
+  size: 12
+  name: global_workspace_transition#2
+  base_name: global_workspace_transition
+  dominant_type: depth
+  type_share:
+    depth: 0.583
+    interaction: 0.333
+    contamination: 0.083
+  direction:
+  - 0
+  - -1
+  - -1
+  direction_share:
+    0,-1,0: 0.333
+    0,0,-1: 0.25
+    1,-1,-1: 0.167
+    1,0,-1: 0.167
+    0,-1,-1: 0.083
+  action_median:
+    delta_u_px: -11.62
+    delta_v_px: 30.36
+    delta_z: 0.02861
+    lateral_px: 32.21
+  duration_median_s: 3.0
+  prototype:
+    speed_mean: 0.0073
+    speed_peak: 0.0514
+    speed_var: 0.0191
+    acc_mean: -0.0263
+    acc_peak: 0.1176
+    tip_visible_frac: -0.0077
+    sdef_mean: -0.0677
+    sdef_peak: -0.0626
+    sdef_var: -0.0206
+    sdef_energy: 0.1819
+    depth_dir: 0.2713
+    depth_abs_dlogz: 0.3152
+    depth_rate_mean: 0.2231
+    f_q10: -0.0936
+    f_q50: -0.1101
+    f_q90: 0.2469
+    c_q10: -0.2315
+    c_q50: -0.2232
+    c_q90: 0.269
+    v_min: -0.1441
+    scont_q50: 0.0
+    scont_q90: 0.3427
+    scont_max: 0.3427
+    duration: 0.1936
+    delta_u: -0.0896
+    delta_v: 0.5111
+    delta_z: 0.1848
+- id: 11
+  cluster: C12
+  size: 10
+  name: depth_withdrawal
+  base_name: depth_withdrawal
+  dominant_type: depth
+  type_share:
+    depth: 0.7
+    interaction: 0.3
+  direction:
+  - 0
+  - 0
+  - -1
+  direction_share:
+    0,0,-1: 0.8
+    0,0,0: 0.2
+  action_median:
+    delta_u_px: -0.14
+    delta_v_px: -1.33
+    delta_z: 0.01393
+    lateral_px: 4.73
+  duration_median_s: 1.5
+  prototype:
+    speed_mean: -0.0297
+    speed_peak: -0.0
+    speed_var: 0.025
+    acc_mean: 0.1975
+    acc_peak: 0.303
+    tip_visible_frac: -0.0053
+    sdef_mean: -0.136
+    sdef_peak: -0.0811
+    sdef_var: -0.0012
+    sdef_energy: 0.326
+    depth_dir: 0.3996
+    depth_abs_dlogz: -0.0412
+    depth_rate_mean: 0.2728
+    duration: -0.0345
+    delta_u: -0.0003
+    delta_v: -0.0139
+    delta_z: 0.1241
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -504,7 +507,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: a0f96e36d8aace03975ed6d4faec154ddd2f6f26+dirty
+  code_version: e37d4f36c94cae7d47da95f975910551848f0396
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -575,5 +578,5 @@ provenance:
       frame_size:
       - 0
       - 0
-  events: 169
-  kb_hash: a23dc7cdbb04a0e7
+  events: 161
+  kb_hash: 5265bdccd963a8cd
