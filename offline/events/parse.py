@@ -235,10 +235,10 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     else:
         inter = [(a, b, sub, None) for a, b, sub in detect_interaction(t, sig.sdef, sig.tip_speed, seen,
                                                                         p.interaction, nonrigid)]
-    logz, _src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
-                                   p.signals.depth_filter_order)
+    logz, depth_src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
+                                        p.signals.depth_filter_order)
     dep = detect_depth(t, logz, p.depth, axial_travel_of(sig, p.signals.urdf_path)
-                       if _src in ("parallax", "fused") else None)
+                       if depth_src in ("parallax", "fused") else None)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
              "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}
