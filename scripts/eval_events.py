@@ -247,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drop", action="append", default=[], metavar="KEY",
                     help="remove this key of an existing figures.json (repeatable)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "events"), help="folder of figures.json and results.md")
+    ap.add_argument("--bench", default="", metavar="FILE",
+                    help="also the per-class tables as text (the repo's: benchmarks/events.txt)")
     a = ap.parse_args(argv)
 
     command = "python scripts/eval_events.py " + " ".join(shlex.quote(x) for x in
@@ -302,6 +304,18 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(variants_text(sets["heldout"], var_rows))
     text = "\n\n".join(parts)
     (out / "results.md").write_text(f"<!-- written by scripts/eval_events.py -->\n{head}\n{text}\n")
+    if a.bench:
+        from offline.events.evaluate import format_table
+
+        lines = [f"lapcam event parser vs simulator truth (scripts/eval_events.py), {when}",
+                 f"code:     {meta['code_version']}, load {meta['loadavg']}", f"command:  {command}",
+                 "params:   " + ("the given --params" if a.params else "EventParams() defaults (config/events.json)")
+                 + (", events re-detected from the saved signals" if a.redetect else ""), ""]
+        for key, title in (("heldout", "held-out (never tuned on)"), ("tune", "tuning")):
+            st = sets[key]
+            lines += [f"{title}: {st['bags']} procedures, seeds {', '.join(str(x) for x in st['seeds'])} ({st['dir']})",
+                      format_table(st), ""]
+        Path(a.bench).write_text("\n".join(lines))
     print(text)
     if kept:
         print(f"kept in {fig} (not written by this script): {', '.join(sorted(kept))}")

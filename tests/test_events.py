@@ -489,8 +489,12 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     out = tmp_path / "out"
     out.mkdir()
     (out / "figures.json").write_text(json.dumps({"throughput": {"1_worker": 1.78}, "stale": 1}))
+    bench = tmp_path / "events.txt"
     assert mod.main(["--tune", str(d), "--heldout", str(d), "--params", str(pj), "--out", str(out),
-                     "--drop", "stale", "--variant", 'image depth={"depth": {"source": "image"}}']) == 0
+                     "--drop", "stale", "--variant", 'image depth={"depth": {"source": "image"}}',
+                     "--bench", str(bench)]) == 0
+    btxt = bench.read_text()
+    assert btxt.count("interaction ") == 2 and "held-out (never tuned on): 1 procedures" in btxt
 
     def no_nan(x):
         raise AssertionError(f"non-JSON constant {x}")
