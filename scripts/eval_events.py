@@ -45,8 +45,6 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 OWNED_KEYS = ("tune", "heldout", "tune_per_bag_f1", "heldout_per_bag_f1", "heldout_variants", "eval_events")
 
