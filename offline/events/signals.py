@@ -40,8 +40,9 @@ Every frame is resized to the working resolution (short side
 - per instrument: ``InstrumentTracker`` (lapcam_nodes/core/instruments.py, the class the
   tracker node publishes from) gives up to two instruments with identities (left / right,
   by the side their shaft enters from) from the same candidates; each gets its own tip
-  track, speed and S_def (``inst_*``, n x 2, column 0 left, 1 right), so that two tools'
-  overlapping actions can be two interaction events.
+  track, speed and S_def (``inst_*``, n x 2, column 0 left, 1 right): the identity of each
+  interaction event, and per-instrument detection (``interaction.per_instrument``, off by
+  default: docs/events.md).
 
 Hard cuts (mean |grey difference| above ``cut_grey_diff``) and frames whose
 background is too small or too incoherent for the fit give no motion (0 increments,
