@@ -23,8 +23,11 @@ def main(argv=None) -> int:
     pub = node.create_publisher(String, topics.VOICE_TEXT, RELIABLE_QOS)
     node.create_subscription(String, topics.VOICE_FEEDBACK, lambda m: answers.append(m.data), RELIABLE_QOS)
     try:
+        # wait for both directions: the node hears the text, and its answer reaches us (publishing
+        # before the feedback subscription has matched loses the answer)
         deadline = time.monotonic() + 5.0
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while ((pub.get_subscription_count() == 0 or node.count_publishers(topics.VOICE_FEEDBACK) == 0)
+               and time.monotonic() < deadline):
             rclpy.spin_once(node, timeout_sec=0.05)
         if pub.get_subscription_count() == 0:
             print("error: no speech_override node is listening", file=sys.stderr)
