@@ -64,6 +64,12 @@ def _pct(a, ps=(50, 99)):
     return [float(np.percentile(a, p)) for p in ps] + [float(a.max())]
 
 
+def _poll_until(t_ns: int, _now=time.monotonic_ns) -> None:
+    """Wait for t_ns (CLOCK_MONOTONIC) by polling the clock: the core never idles."""
+    while _now() < t_ns:
+        pass
+
+
 def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend: str | None = None,
         realtime: int = 0, spin: bool = False) -> dict:
     """The loop in this process (the child); imports whatever lapcam_nodes PYTHONPATH finds first.
@@ -120,12 +126,7 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
     cpu = {k: np.zeros(steps) for k in HOT}
     px_err, rcm_err = np.zeros(steps), np.zeros(steps)
     qp_ok, tracking, qp_viol = np.zeros(steps, dtype=bool), np.zeros(steps, dtype=bool), np.zeros(steps)
-    sleep_until, sleep_how = make_sleep_until()
-    if spin:
-        def sleep_until(t_ns: int, _now=time.monotonic_ns) -> None:
-            while _now() < t_ns:
-                pass
-        sleep_how = "busy-wait on CLOCK_MONOTONIC"
+    sleep_until, sleep_how = (_poll_until, "busy-wait on CLOCK_MONOTONIC") if spin else make_sleep_until()
     period_ns = int(round(1e9 / rate))
     overruns = 0
     if realtime:
@@ -205,11 +206,7 @@ def run_fixed(seconds: float, rate: float, pacing: str, realtime: int = 0) -> di
             acc += d["k"] * 1e-9
         return acc
 
-    sleep_until, _ = make_sleep_until()
-    if pacing == "polled":
-        def sleep_until(t_ns: int, _now=time.monotonic_ns) -> None:
-            while _now() < t_ns:
-                pass
+    sleep_until = _poll_until if pacing == "polled" else make_sleep_until()[0]
     if realtime and pacing != "polled":
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))

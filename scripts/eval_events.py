@@ -162,28 +162,10 @@ def _seeds(seeds: list) -> str:
 
 
 def depth_text(s: dict[str, Any]) -> list[str]:
-    nb, nm = s.get("depth_bags", 0), s.get("depth_bags_metric", 0)
-    if not nb:
-        return ["Depth: no bag with a depth series and a truth depth."]
-    k = s.get("depth_scale_metric") or {}
-    out = []
-    if nm:
-        out.append(f"Depth, metric (no scale fitted to the truth; {nm} of {nb} bags): change error "
-                   f"**{_f(s['depth_change_mae_mm'], '.2f')} mm** over {s['depth_change_n']} annotated depth "
-                   f"intervals, frame MAE **{_f(s['depth_mae_mm'], '.2f')} mm**"
-                   + (f" (median ratio truth / parser per bag {k['median']:.3f}, "
-                      f"{k['min']:.3f}-{k['max']:.3f})" if k else "") + ".")
-    else:
-        out.append(f"Depth, metric: none (no bag has a metric depth; {nb} bags with a relative one).")
-    rel = s.get("depth_bags_relative") or []
-    if rel:
-        out.append(f"{len(rel)} bag(s) have a relative depth only (image cue) and are left out of the metric "
-                   f"figures: {', '.join(rel)}.")
-    src = ", ".join(f"{a} {b}" for a, b in (s.get("depth_sources") or {}).items())
-    out.append(f"Depth scaled to the truth per bag (median ratio, a scale fitted to the truth; {nb} bags: {src}): "
-               f"change error {_f(s['depth_change_mae_mm_scaled'], '.2f')} mm over {s['depth_change_n_scaled']} "
-               f"intervals, frame MAE {_f(s['depth_mae_mm_scaled'], '.2f')} mm.")
-    return out
+    """evaluate.depth_summary's sentences with the metric figures in bold."""
+    from offline.events.evaluate import depth_summary
+
+    return [x[0].upper() + x[1:] + "." for x in depth_summary(s, strong=lambda v: f"**{v}**")]
 
 
 def set_text(title: str, s: dict[str, Any]) -> str:

@@ -17,7 +17,10 @@ import numpy as np
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import DepthParams
 
-__all__ = ["detect_depth", "depth_signal", "axial_travel_of"]
+__all__ = ["detect_depth", "depth_signal", "axial_travel_of", "METRIC_DEPTH_SOURCES"]
+
+# depth_signal's sources whose z is in metres (from the joint states); "image" is relative
+METRIC_DEPTH_SOURCES = ("parallax", "fused")
 
 
 def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_hz: float = 2.5,

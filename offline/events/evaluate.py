@@ -31,18 +31,16 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .depth import METRIC_DEPTH_SOURCES
 from .intervals import tiou
 from .representation import EVENT_TYPES, Event
 
 __all__ = ["Interval", "match_intervals", "ClassCounts", "BagEvaluation", "evaluate_bag",
-           "summarize", "DepthErrors", "depth_errors", "METRIC_DEPTH_SOURCES", "load_truth", "format_table"]
-
-# depth_signal's sources whose z is in metres; any other ("image") is relative
-METRIC_DEPTH_SOURCES = ("parallax", "fused")
+           "summarize", "DepthErrors", "depth_errors", "depth_summary", "METRIC_DEPTH_SOURCES", "load_truth", "format_table"]
 
 
 @dataclass
@@ -304,6 +302,33 @@ def load_truth(bag: str | Path) -> dict[str, Any] | None:
     return json.loads(p.read_text())
 
 
+def depth_summary(s: dict[str, Any], strong: Callable[[str], str] = str) -> list[str]:
+    """The depth figures of a `summarize` result as sentences: the metric ones first, the bags
+    left out of them, then the scaled ones (``strong`` marks the primary numbers, e.g. bold)."""
+    nb, nm = s.get("depth_bags", 0), s.get("depth_bags_metric", 0)
+    if not nb:
+        return ["depth: no bag with a depth series and a truth depth"]
+    out = []
+    if nm:
+        k = s.get("depth_scale_metric") or {}
+        out.append(f"depth (metric, no scale fitted; {nm} of {nb} bags): change MAE "
+                   + strong(f"{s['depth_change_mae_mm']:.2f} mm")
+                   + f" over {s['depth_change_n']} annotated intervals; frame MAE "
+                   + strong(f"{s['depth_mae_mm']:.2f} mm")
+                   + (f"; median ratio truth/parser {k['median']:.3f} [{k['min']:.3f}, {k['max']:.3f}]" if k else ""))
+    else:
+        out.append(f"depth (metric): none, no bag has a metric depth ({nb} bags, relative only)")
+    rel = s.get("depth_bags_relative") or []
+    if rel:
+        out.append(f"depth: {len(rel)} bag(s) with a relative depth only (image cue), left out of the metric "
+                   f"figures: {', '.join(rel)}")
+    src = ", ".join(f"{k} {v}" for k, v in s.get("depth_sources", {}).items())
+    out.append(f"depth scaled to the truth per bag (median ratio, a scale fitted to the truth; {nb} bags: {src}): "
+               f"change MAE {s['depth_change_mae_mm_scaled']:.2f} mm over {s['depth_change_n_scaled']} annotated "
+               f"intervals; frame MAE {s['depth_mae_mm_scaled']:.2f} mm")
+    return out
+
+
 def format_table(s: dict[str, Any]) -> str:
     lines = [f"{'class':<14}{'P':>7}{'R':>7}{'F1':>7}{'tIoU':>7}{'TP':>6}{'pred':>6}{'true':>6}"]
     for c in EVENT_TYPES:
@@ -311,23 +336,4 @@ def format_table(s: dict[str, Any]) -> str:
         lines.append(f"{c:<14}{d['precision']:7.3f}{d['recall']:7.3f}{d['f1']:7.3f}{d['mean_tiou']:7.3f}"
                      f"{d['tp']:6d}{d['n_pred']:6d}{d['n_true']:6d}")
     lines.append(f"mean F1 {s['mean_f1']:.3f}, mean tIoU {s['mean_tiou']:.3f}, bags {s['bags']}")
-    nb, nm = s.get("depth_bags", 0), s.get("depth_bags_metric", 0)
-    if not nb:
-        lines.append("depth: no bag with a depth series and a truth depth")
-        return "\n".join(lines)
-    src = ", ".join(f"{k} {v}" for k, v in s.get("depth_sources", {}).items())
-    if nm:
-        k = s.get("depth_scale_metric") or {}
-        lines.append(f"depth (metric, no scale fitted; {nm} of {nb} bags): change MAE {s['depth_change_mae_mm']:.2f} mm "
-                     f"over {s['depth_change_n']} annotated intervals; frame MAE {s['depth_mae_mm']:.2f} mm"
-                     + (f"; median ratio truth/parser {k['median']:.3f} [{k['min']:.3f}, {k['max']:.3f}]" if k else ""))
-    else:
-        lines.append(f"depth (metric): none, no bag has a metric depth ({nb} bags, relative only)")
-    rel = s.get("depth_bags_relative") or []
-    if rel:
-        lines.append(f"depth: {len(rel)} bag(s) with a relative depth only (image cue), left out of the metric "
-                     f"figures: {', '.join(rel)}")
-    lines.append(f"depth scaled to the truth per bag (median ratio; {nb} bags: {src}): change MAE "
-                 f"{s['depth_change_mae_mm_scaled']:.2f} mm over {s['depth_change_n_scaled']} annotated intervals; "
-                 f"frame MAE {s['depth_mae_mm_scaled']:.2f} mm")
-    return "\n".join(lines)
+    return "\n".join(lines + depth_summary(s))

@@ -28,7 +28,7 @@ from lapcam_nodes.bag.schema import BagCorruptError, BagError
 from lapcam_nodes.core.instruments import IDS
 
 from .contamination import contamination_mask, detect_contamination, detect_withdrawals, link_withdrawals
-from .depth import axial_travel_of, depth_signal, detect_depth
+from .depth import METRIC_DEPTH_SOURCES, axial_travel_of, depth_signal, detect_depth
 from lapcam_nodes.bag.cdr_read import FAST_READERS, same_fields
 from .interaction import detect_interaction
 from .params import EventParams
@@ -238,7 +238,7 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     logz, depth_src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
                                         p.signals.depth_filter_order)
     dep = detect_depth(t, logz, p.depth, axial_travel_of(sig, p.signals.urdf_path)
-                       if depth_src in ("parallax", "fused") else None)
+                       if depth_src in METRIC_DEPTH_SOURCES else None)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
              "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}
