@@ -265,6 +265,20 @@ class BagRecorder(Node):
             f"while recording {100 * (share or 0):.1f} %")
 
 
+def _take_what_arrived(node: BagRecorder, quiet_s: float = 0.1, limit_s: float = 0.5) -> None:
+    """Messages DDS already delivered (a reliable publisher saw them acknowledged) sit in
+    the readers' caches until taken: take them before closing, so a stop does not lose
+    the last ones. Ends when nothing new arrived for ``quiet_s``, or after ``limit_s``."""
+    t_end = time.monotonic() + limit_s
+    quiet_until = time.monotonic() + quiet_s
+    got = sum(s.received for s in node.stats.values())
+    while time.monotonic() < min(quiet_until, t_end):
+        rclpy.spin_once(node, timeout_sec=0.02)
+        now = sum(s.received for s in node.stats.values())
+        if now != got:
+            got, quiet_until = now, time.monotonic() + quiet_s
+
+
 def main(args=None) -> int:
     """Spin until SIGINT/SIGTERM, then close the bag before rclpy shuts down (so the
     closing log lines still reach /rosout and nothing races the executor)."""
@@ -288,6 +302,8 @@ def main(args=None) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second ^C must not cut the close short
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if rclpy.ok():
+            _take_what_arrived(node)
         node.close()
         node.destroy_node()
         if rclpy.ok():

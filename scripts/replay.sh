@@ -85,22 +85,23 @@ register_stack "replay.sh --stack ($(basename "$BAG"))"
 trap 'stop_nodes; unregister_stack' EXIT INT TERM
 SIMT=(-p use_sim_time:=true)
 CAMERA=(--params-file config/camera.yaml -p width:="$WIDTH" -p height:="$HEIGHT")
-TOOL="$PREFIX/lapcam/tool_tip"; STATUS="$PREFIX/lapcam/controller/status"; CMD="$PREFIX/velocity_controller/commands"
+TOOL="$PREFIX/lapcam/tool_tip"; INST="$PREFIX/lapcam/instruments"; STATUS="$PREFIX/lapcam/controller/status"; CMD="$PREFIX/velocity_controller/commands"
 WAIT="tool_tracker,ibvs_rcm_controller${WAIT_FOR:+,$WAIT_FOR}"
 if [ "$HAS_IMAGE" != 1 ]; then  # only the sim's raw camera: relay it as the live stack does
   start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
   WAIT="$WAIT,camera_stream"
 fi
 if [ -z "$PREFIX" ]; then  # outputs under their own names: do not also play the recorded ones
-  EXCLUDE="${EXCLUDE:+$EXCLUDE,}/lapcam/tool_tip,/lapcam/controller/status"
+  EXCLUDE="${EXCLUDE:+$EXCLUDE,}/lapcam/tool_tip,/lapcam/instruments,/lapcam/controller/status"
 fi
-start_node tool_tracker lapcam_nodes.tool_tracker_node --params-file config/tracker.yaml "${SIMT[@]}" -p tool_topic:="$TOOL"
+start_node tool_tracker lapcam_nodes.tool_tracker_node --params-file config/tracker.yaml "${SIMT[@]}" -p tool_topic:="$TOOL" \
+  -p instruments_topic:="$INST"
 start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller --params-file config/robot.yaml \
   "${CAMERA[@]}" --params-file config/controller.yaml "${SIMT[@]}" \
-  -p tool_topic:="$TOOL" -p status_topic:="$STATUS" -p command_topic:="$CMD" "$@"
+  -p tool_topic:="$TOOL" -p instruments_topic:="$INST" -p status_topic:="$STATUS" -p command_topic:="$CMD" "$@"
 if [ -n "$RECORD" ]; then
   start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" \
-    -p topics:="$(plist "$TOOL,$STATUS,$CMD,/clock")"
+    -p topics:="$(plist "$TOOL,$INST,$STATUS,$CMD,/clock")"
   WAIT="$WAIT,bag_recorder"
 fi
 python -m lapcam_nodes.bag_player --ros-args "${PLAYER[@]}" -p topics:="$(plist "$TOPICS")" \

@@ -531,6 +531,21 @@ def test_player_rate_start_filter_remap(node, procs, tmp_path):
 
 
 # ----------------------------------------------------------------------------- (d) replay through the stack
+def _ns(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def _tips(reader, topic: str) -> dict[int, tuple[bool, float, float]]:
+    """The tracker's tool tips by image stamp: (visible, u, v)."""
+    return {_ns(m): (bool(m.visible), m.u, m.v) for _, _, _, m in reader.decoded(topics=[topic])}
+
+
+def _visible_at(tips: dict[int, tuple[bool, float, float]], t: int) -> bool | None:
+    """Whether the tip of the latest frame taken at or before t was visible (None: none yet)."""
+    before = [s for s in tips if s <= t]
+    return tips[max(before)][0] if before else None
+
+
 @pytest.mark.timeout(240)
 def test_replay_sim_run_through_stack(procs, tmp_path):
     """Record 5 s of the closed loop (320x240), replay it at half speed through
@@ -546,8 +561,14 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     the recorded command moves the arm (|qdot| >= 1e-3 rad/s), the median of
     |qdot_replay - qdot_recorded| is <= 10 % of the median |qdot_recorded|, the total
     (L1) difference <= 25 % of the total command, and the modes agree at >= 90 % of the
-    ticks where either controller moves the arm (compared from the live controller's first
-    tracking tick on).
+    ticks where either controller moves the arm and both had the same tool visibility
+    (compared from the live controller's first tracking tick on).
+    The tracker is deterministic in the frames it gets: where the live and the replayed
+    tracker each processed every image, their tool tips must be the same. A tracker that
+    skipped frames (a loaded machine) can keep or lose its track where the other does not,
+    so the ticks after such a difference compare the trackers, not the controllers: they
+    are counted, at most half of the ticks may be such, and they are left out of the mode
+    comparison.
     Half speed because this 2-core machine runs the tracker, controller, player and
     recorder together; under load the controller still skips ticks (not compared; at
     least 40 % of the ticks and 150 must be).
@@ -562,8 +583,7 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert sim.proc.wait(150) == 0, logtext(sim)[-3000:]
     r = BagReader(run)
     assert r.complete
-    status0 = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m
-               for _, _, _, m in r.decoded(topics=["/lapcam/controller/status"])}
+    status0 = {_ns(m): m for _, _, _, m in r.decoded(topics=["/lapcam/controller/status"])}
     assert len(status0) > 250
 
     out = tmp_path / "replayed"
@@ -573,12 +593,11 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert rep.proc.wait(120) == 0, logtext(rep)[-3000:]
     r2 = BagReader(out)
     assert r2.complete, logtext(rep)[-2000:]
-    info = r2.topic_info()
+    info, info0 = r2.topic_info(), r.topic_info()
     assert info["/replay/velocity_controller/commands"].count > 200
     assert info["/replay/lapcam/tool_tip"].count > 100
     assert "/velocity_controller/commands" not in logtext(rep).split("playing")[0]  # never replayed
-    status1 = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m
-               for _, _, _, m in r2.decoded(topics=["/replay/lapcam/controller/status"])}
+    status1 = {_ns(m): m for _, _, _, m in r2.decoded(topics=["/replay/lapcam/controller/status"])}
 
     # From the live controller's first tracking tick on: before it, the live run can hold
     # on inputs that DDS discovery had not yet delivered to the controller (though the
@@ -599,7 +618,19 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     # label is no different motion. Under CI load 25 % of the ticks were such once.
     live_or_replay_moves = [max(np.linalg.norm(a.joint_velocity_cmd), np.linalg.norm(b.joint_velocity_cmd)) >= 1e-3
                             for a, b in pairs]
-    same_mode = float(np.mean([a.mode == b.mode for (a, b), mv in zip(pairs, live_or_replay_moves) if mv]))
+    n_images = info0["/camera/image_raw"].count
+    tips0, tips1 = _tips(r, "/lapcam/tool_tip"), _tips(r2, "/replay/lapcam/tool_tip")
+    common = sorted(set(tips0) & set(tips1))
+    tip_agree = float(np.mean([tips0[t][0] == tips1[t][0] for t in common]))
+    print(f"tool tips: {len(tips0)} live, {len(tips1)} replayed of {n_images} images; visibility agrees on "
+          f"{100 * tip_agree:.1f} % of the {len(common)} frames both processed")
+    if len(tips0) == len(tips1) == n_images:   # the same frames, so the same tips
+        for t in common:
+            assert tips0[t][0] == tips1[t][0] and np.allclose(tips0[t][1:], tips1[t][1:], equal_nan=True), t
+    same_input = [_visible_at(tips0, _ns(a)) == _visible_at(tips1, _ns(a)) for a, _ in pairs]
+    assert np.mean(same_input) >= 0.5, np.mean(same_input)
+    compared = [a.mode == b.mode for (a, b), mv, si in zip(pairs, live_or_replay_moves, same_input) if mv and si]
+    same_mode = float(np.mean(compared))
     q0 = np.array([a.joint_velocity_cmd for a, _ in pairs if a.mode == 1])
     q1 = np.array([b.joint_velocity_cmd for a, b in pairs if a.mode == 1])
     n0, d = np.linalg.norm(q0, axis=1), np.linalg.norm(q1 - q0, axis=1)
@@ -607,7 +638,9 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert moving.sum() >= 20, "the recorded run hardly moved"
     med = float(np.median(d[moving]) / np.median(n0[moving]))
     l1 = float(d.sum() / n0.sum())
-    print(f"replay vs recorded: from t = {t_track * 1e-9:.2f} s, {len(pairs)} of {len(t0)} ticks matched, modes agree {100 * same_mode:.1f} %, "
+    print(f"replay vs recorded: from t = {t_track * 1e-9:.2f} s, {len(pairs)} of {len(t0)} ticks matched, "
+          f"{len(pairs) - sum(same_input)} with a different tool visibility, modes agree {100 * same_mode:.1f} % "
+          f"of {len(compared)}, "
           f"{moving.sum()} moving ticks: median |dq|/median |q| {100 * med:.1f} %, L1 {100 * l1:.1f} %")
     print("mode mismatches (live mode, live reason, replay mode, replay reason, either moving):",
           Counter((a.mode, a.reason, b.mode, b.reason, mv) for (a, b), mv in zip(pairs, live_or_replay_moves)

@@ -208,6 +208,7 @@ def _stats(bag: Path) -> dict:
 @pytest.mark.timeout(120)
 def test_throttled_recorder_bounded_memory_and_every_image_accounted(dds, tmp_path):
     from dds_utils import wait_until
+    from rclpy.duration import Duration
     from sensor_msgs.msg import Image, JointState
 
     from lapcam_nodes.common import RELIABLE_QOS, SENSOR_QOS
@@ -223,6 +224,8 @@ def test_throttled_recorder_bounded_memory_and_every_image_accounted(dds, tmp_pa
                "recorder subscribed")
     rss0 = _rss_mb(rec.proc.pid)
     sent, rss = _stream(n, ex, pubs, 6.0, rss_of=rec.proc.pid)
+    # the reliable stream's last messages are in the recorder's reader before it is stopped
+    assert pubs["js"].wait_for_all_acked(Duration(seconds=30)), "joint states not acknowledged"
     assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()[-2000:]
     st = _stats(bag)
     img = st["topics"]["/camera/image_raw"]
@@ -277,6 +280,7 @@ def test_record_sh_skips_sim_camera_and_compresses(dds, tmp_path):
     """scripts/record.sh leaves /sim/camera/image_raw out (camera_stream republishes it) and
     --compress records a camera topic as <topic>/compressed."""
     from dds_utils import REPO, NodeProcess, wait_until
+    from rclpy.duration import Duration
     from sensor_msgs.msg import Image, JointState
 
     from lapcam_nodes.bag import BagReader
@@ -299,6 +303,7 @@ def test_record_sh_skips_sim_camera_and_compresses(dds, tmp_path):
         pubs["js"].publish(JointState(name=["j1"], position=[float(k)]))
         ex.spin_once(timeout_sec=0.02)
     assert pubs["sim"].get_subscription_count() == 0
+    assert pubs["js"].wait_for_all_acked(Duration(seconds=30)), "joint states not acknowledged"
     assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()[-2000:]
     info = BagReader(bag).topic_info()
     assert "/sim/camera/image_raw" not in info and "/camera/image_raw" not in info
