@@ -71,6 +71,12 @@
       fit_gain_mm: 150.0         # mm of withdrawal (advance) per unit of spread above (below) the band
       fit_max_out_mm: 100.0      # the fit withdraws at most this far behind the baseline depth ...
       fit_max_in_mm: 0.0         # ... and advances at most this far, and only once the view is centred
+      by_strategy: [""]          # the framing chosen by the strategy in force (mode baseline): entries
+                                 # "strategy=mode", e.g. ["stable_hold=fit", "local_workspace_shift=midpoint"];
+                                 # the strategy is the one a fresh predictor command names (a knowledge base's
+                                 # "#2" suffix ignored); a predicted zero direction leaves the view to this
+                                 # framing. [""]: ``mode`` whatever the strategy (none is mapped by default:
+                                 # no measurement yet says which strategy gains from which framing)
     # Safety limits: all enforced by the QP filter (lapcam_nodes/core/safety_filter.py).
     limits:
       velocity_scale: 0.5        # of the URDF joint velocity limits

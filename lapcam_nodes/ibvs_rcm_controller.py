@@ -321,7 +321,8 @@ class IbvsRcmControllerNode(Node):
                       cycle_errors=self.cycle_errors,
                       last_error=self.last_error, clock_jumps=c.clock_jumps,
                       dropped_predictor=c.dropped[PREDICTOR], dropped_voice=c.dropped[VOICE],
-                      braking=out.braking if out is not None else "", heartbeat=self.heartbeat)
+                      braking=out.braking if out is not None else "", framing=out.framing if out is not None else "",
+                      heartbeat=self.heartbeat)
         return level, msg, values
 
     def _publish_status(self, out, compute_ms: float):

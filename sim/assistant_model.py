@@ -173,8 +173,8 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         lens = LensContamination(script.splatters, width, height)
         ep = ExpertParams.sample(int(seed))
         s_u = ep.step_frac * width
-        # full+reactive: the controller's arbitration as designed (predictor direction > reactive
-        # baseline): the predictor's non-zero directions drive, its holds leave the tracking to the baseline
+        # full+reactive: the controller in baseline mode (arbitrate): the predictor's non-zero
+        # directions drive, a predicted zero leaves the view to the reactive baseline
         mode = "baseline" if arm in ("reactive", "full+reactive") else "predictor"
         ctl = expert_controller(cam, asdict(robot), mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u,
                                 s_z_mm=ep.s_z_mm, **({"k_lambda": ep.k_lambda} if arm == "expert" else {}))
@@ -252,8 +252,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
                 p = predictor.predict(rgb)
                 lat.append(p.latency_ms)
                 strategies.append(p.strategy_name)
-                if arm == "full" or p.direction != (0, 0, 0):
-                    ctl.set_direction(t, p.du, p.dv, p.dz, "predictor", ttl=0.3, strategy=p.strategy_name)
+                ctl.set_direction(t, p.du, p.dv, p.dz, "predictor", ttl=0.3, strategy=p.strategy_name)
             elif decide and operator is not None:
                 tk = script.task_at(t)
                 site = np.array([tk.site[0], tk.site[1], float(world.tissue.height(*tk.site))])

@@ -81,7 +81,11 @@ def test_arbitration_holds_the_depth_of_a_direction_stream():
 
 def test_arbitration_carries_the_roll_axis():
     assert arb(Inputs(predictor=direction("predictor", du=0, droll=-1))).droll == -1
-    assert arb(Inputs(predictor=direction("predictor", du=0))).droll is None
+    # a zero direction without a roll axis: in predictor mode it holds the view, roll left free
+    assert arb(Inputs(predictor=direction("predictor", du=0)), p=ControllerParams(mode="predictor")).droll is None
+    # in baseline mode it leaves the view to the baseline (here without a tool: hold)
+    assert arb(Inputs(predictor=direction("predictor", du=0))).reason == "tool not visible"
+    assert arb(Inputs(tool=tool(), predictor=direction("predictor", du=0))).source == "baseline"
 
 
 # ------------------------------------------------------------------ the steps of the core

@@ -115,7 +115,18 @@ def test_framing_modes():
         FramingParams(mode="both")
 
 
-def _core(framing: str):
+def test_framing_by_strategy_entries():
+    p = FramingParams(mode="primary", by_strategy=("stable_hold=fit", " local_workspace_shift = midpoint ", ""))
+    assert p.mode_for("stable_hold") == "fit" and p.mode_for("stable_hold#2") == "fit"
+    assert p.mode_for("local_workspace_shift") == "midpoint"
+    assert p.mode_for("depth_approach") == "primary" and p.mode_for("") == "primary"
+    assert FramingParams(mode="midpoint").mode_for("stable_hold") == "midpoint"
+    for bad in (("stable_hold",), ("stable_hold=both",), ("=fit",), ("a=fit", "a=midpoint")):
+        with pytest.raises(ValueError, match="by_strategy"):
+            FramingParams(by_strategy=bad)
+
+
+def _core(framing: str, **flat_extra):
     from pathlib import Path
 
     from lapcam_nodes.core.camera import CameraModel
@@ -127,6 +138,7 @@ def _core(framing: str):
     robot["urdf_path"] = str(root / robot["urdf_path"])
     flat = ros_params(root / "config" / "controller.yaml")
     flat["framing.mode"] = framing
+    flat.update(flat_extra)
     cam = CameraModel.from_params(ros_params(root / "config" / "camera.yaml"))
     core = controller_from_params(flat, robot, cam)
     core.set_joint_state(0.0, list(robot["joint_names"]), np.array(robot["initial_joint_positions"], float))
@@ -187,3 +199,86 @@ def test_a_clock_going_back_forgets_the_instruments():
     assert core.set_instruments(10.0, [(True, 300.0, 20.0, 0.9), (True, 320.0, 460.0, 0.8)])
     core.step(5.0)                                   # a looping bag's /clock
     assert core.inp.instruments == ()
+
+
+def _inputs(core, t: float, tips=((True, 420.0, 200.0, 0.9), (True, 120.0, 300.0, 0.8)), q=None):
+    core.set_joint_state(t, core.kin.joint_names, core.q if q is None else q)
+    core.set_camera_info(t, core.K.ravel(), core.width, core.height)
+    core.set_tool(t, *tips[0])
+    assert core.set_instruments(t, list(tips))
+
+
+def _track(core, t: float, tips=((True, 420.0, 200.0, 0.9), (True, 120.0, 300.0, 0.8)), direction=None):
+    """Cycles 10 ms apart from t with these inputs (and a fresh predictor direction
+    (du, dv, dz, strategy) each cycle) until one drives the arm; a target that jumps is first
+    held by the veto while the filter brakes the previous motion."""
+    from lapcam_nodes.core.controller import MODE_TRACKING
+
+    for k in range(50):
+        tk = t + 0.01 * k
+        _inputs(core, tk, tips)
+        if direction is not None:
+            assert core.set_direction(tk, *direction[:3], "predictor", ttl=0.3, strategy=direction[3])
+        out = core.step(tk + 0.005)
+        if out.mode == MODE_TRACKING:
+            return out
+    raise AssertionError(f"no tracking cycle: {out.reason}")
+
+
+def test_the_strategy_in_force_chooses_the_baseline_framing():
+    """Mode baseline, framing.by_strategy: a predicted zero direction leaves the view to the
+    baseline, framed as its strategy says; a direction that asks for motion still drives;
+    without a fresh strategy the parameter's mode frames."""
+    core = _core("primary", **{"framing.by_strategy": ["stable_hold=midpoint", "depth_withdrawal=fit"]})
+    out = _track(core, 0.0)
+    assert (out.source, out.framing, out.feature) == ("baseline", "primary", pytest.approx((420.0, 200.0)))
+
+    out = _track(core, 1.0, direction=(0, 0, 0, "stable_hold#2"))
+    assert (out.source, out.framing, out.feature) == ("baseline", "midpoint", pytest.approx((270.0, 250.0)))
+
+    # the fit withdraws to take in both (the arm moves by the commands: q += dt qdot)
+    wide = ((True, 40.0, 200.0, 0.9), (True, 600.0, 300.0, 0.8))       # spread 0.875 of the width
+    lam0, q, framings = out.lam, core.q.copy(), set()
+    for k in range(100):
+        tk = 2.0 + 0.01 * k
+        _inputs(core, tk, wide, q)
+        assert core.set_direction(tk, 0, 0, 0, "predictor", ttl=0.3, strategy="depth_withdrawal")
+        out = core.step(tk + 0.005)
+        framings.add(out.framing)
+        q = q + 0.01 * out.qdot
+    assert "fit" in framings and out.lam > lam0 + 0.02, (framings, lam0, out.lam, out.reason)
+
+    out = _track(core, 3.0, direction=(1, 0, 0, "stable_hold"))
+    assert out.source == "predictor" and out.framing == ""               # a motion drives
+
+    out = _track(core, 4.0)                                              # no fresh command: the parameter
+    assert (out.source, out.framing) == ("baseline", "primary")
+
+
+def test_a_predicted_zero_holds_the_view_in_predictor_mode():
+    from lapcam_nodes.core.controller import MODE_TRACKING
+
+    core = _core("primary", mode="predictor", **{"framing.by_strategy": ["stable_hold=midpoint"]})
+    out = _track(core, 0.0, direction=(0, 0, 0, "stable_hold"))
+    assert out.mode == MODE_TRACKING and out.source == "predictor"
+    assert out.feature_desired == pytest.approx(out.feature)             # f_d = f: the view stays
+
+
+def test_a_fit_whose_withdrawal_works_against_the_centring_centres_first():
+    """The midpoint 10 px below the centre and the tips far apart: withdrawing shifts the view
+    against the centring, which the veto holds on; with the tools still, that hold lasted for
+    ever (no cycle of 100 tracked). The core then centres at the depth it has, and the fit's
+    withdrawal goes on once it may."""
+    from lapcam_nodes.core.controller import MODE_TRACKING
+
+    core = _core("fit")
+    wide = ((True, 40.0, 200.0, 0.9), (True, 600.0, 300.0, 0.8))
+    q, modes, lam0 = core.q.copy(), [], None
+    for k in range(100):
+        _inputs(core, 0.01 * k, wide, q)
+        out = core.step(0.01 * k + 0.005)
+        lam0 = out.lam if lam0 is None else lam0
+        modes.append(out.mode)
+        q = q + 0.01 * out.qdot
+    assert modes.count(MODE_TRACKING) >= 90, out.reason
+    assert out.lam > lam0 + 0.02                                          # it withdrew

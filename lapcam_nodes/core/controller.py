@@ -159,6 +159,11 @@ class Direction:
     def fresh(self, t: float) -> bool:
         return 0.0 <= t - self.received <= self.ttl
 
+    @property
+    def is_zero(self) -> bool:
+        """No motion asked for (a roll hold, droll = 0, asks for none either)."""
+        return self.du == 0 and self.dv == 0 and self.dz == 0 and not self.droll
+
 
 @dataclass
 class ToolSample:
@@ -203,6 +208,7 @@ class Target:
     hold_depth: bool = False           # the law's depth row (direction commands)
     droll: int | None = None           # the law's roll row (a command with a roll axis)
     x_ref: np.ndarray | None = None
+    framing: str = ""                  # the baseline's framing mode this cycle (FramingParams.mode_for)
 
 
 @dataclass
@@ -233,6 +239,7 @@ class Output:
     qp_max_violation: float = 0.0
     braking: str = ""                  # how a hold stopped: "at rest", "QP", "scaled"
     q_cmd: np.ndarray | None = None    # position interface: the joint positions to send (None: send nothing)
+    framing: str = ""                  # the baseline's framing mode when the baseline drives
 
 
 def penetration_ratio(p_base: np.ndarray, p_tip: np.ndarray, trocar: np.ndarray) -> float:
@@ -288,7 +295,11 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     left it (``lam_hold``; lambda_d = lambda would let it drift). The baseline centres the
     tool on the principal point and holds the depth at ``lambda_baseline``; with framing
     "midpoint" or "fit" and both instruments usable it centres their midpoint instead, and
-    "fit" sets the depth so that both stay in view (`instruments.framing_target`)."""
+    "fit" sets the depth so that both stay in view (`instruments.framing_target`). In mode
+    "baseline" a fresh predictor direction drives only when it asks for motion; a predicted
+    zero leaves the view to the baseline, and the strategy it names chooses the baseline's
+    framing (``framing.by_strategy``; the strategy in force is that of the fresh predictor
+    command, whatever its direction)."""
     tool_ok = tool_usable(inp.tool, t, p)
     tool = inp.tool
     f = np.array([tool.u, tool.v]) if tool_ok else principal_point
@@ -309,8 +320,13 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     if inp.cleaning_lambda is not None:
         return Target("cleaning", MODE_CLEANING, f, f, z_d, inp.cleaning_lambda)
     cmd = inp.voice if inp.voice is not None and inp.voice.fresh(t) else None
+    strategy = ""
     if cmd is None and inp.predictor is not None and inp.predictor.fresh(t):
-        cmd = inp.predictor
+        strategy = inp.predictor.strategy
+        # baseline mode: a predicted zero direction leaves the view to the reactive baseline,
+        # framed as its strategy says; in predictor mode it holds the view still
+        if p.mode != "baseline" or not inp.predictor.is_zero:
+            cmd = inp.predictor
     if cmd is not None:
         f_d = np.array([f[0] - p.s_u * cmd.du, f[1] - p.s_v * cmd.dv])
         if cmd.dz != 0 or inp.lam_hold is None:
@@ -320,18 +336,20 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
         return Target(cmd.source, MODE_TRACKING, f, f_d, z_d, lam_d, lam_hold=lam_hold, hold_depth=True,
                       droll=cmd.droll)
     if p.mode == "baseline":
-        tips = framing_tips(inp.instruments, t, p) if p.framing.mode != "primary" else []
+        framing = p.framing.mode_for(strategy)
+        tips = framing_tips(inp.instruments, t, p) if framing != "primary" else []
         lam_d = lambda_baseline
         if tips:
             cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
             centred = math.hypot(cu - principal_point[0], cv - principal_point[1]) < p.feature_deadband_px
-            f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred)
+            f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred,
+                                      framing)
         elif not tool_ok:
             return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
         else:                                           # the primary tool (every mode without instruments)
             centred = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1]) < p.feature_deadband_px
         f_d = f if centred else principal_point
-        return Target("baseline", MODE_TRACKING, f, f_d, z_d, lam_d)
+        return Target("baseline", MODE_TRACKING, f, f_d, z_d, lam_d, framing=framing)
     return Hold(MODE_HOLD, "no fresh direction command")
 
 
@@ -627,9 +645,15 @@ class ControllerCore:
             return self._held(target, True, feature=self._feature_of(t), lam=self._lam,
                               rcm_error_mm=self._rcm_mm)
         self.inp.lam_hold = target.lam_hold
-        law = self.reference(target)
-        res = self.filter.filter(self._x_ref, self.q, self.x_prev[: self.n], self._lam, self._rcm_J, self._p_rcm,
-                                 self.trocar, self.kin.J_tip, self.kin.p_tip)
+        law, res = self._law_and_filter(target)
+        hold = self.veto(target, law, res.x) if res.ok else None
+        if hold is not None and target.source == "baseline" and target.lam_d != self._lam:
+            # A framing's depth change whose image motion works against the centring (with an
+            # angled view axis, withdrawing shifts the view) would be held on for as long as
+            # the tools stay where they are: centre first, at the depth the scope has.
+            target = dataclasses.replace(target, lam_d=self._lam)
+            law, res = self._law_and_filter(target)
+            hold = self.veto(target, law, res.x) if res.ok else None
         info = dict(feature=(float(target.f[0]), float(target.f[1])),
                     feature_desired=(float(target.f_d[0]), float(target.f_d[1])), lam=self._lam,
                     lam_d=float(target.lam_d), rcm_error_mm=self._rcm_mm)
@@ -640,7 +664,6 @@ class ControllerCore:
             return self._command(Output(self.x_prev[: self.n].copy(), MODE_HOLD, f"safety filter: {res.status}",
                                         "none", qp_ok=False, qp_max_violation=res.max_violation,
                                         braking="scaled", **info))
-        hold = self.veto(target, law, res.x)
         if hold is not None:
             return self._held(hold, True, **info)
         self.x_prev = res.x.copy()
@@ -649,7 +672,13 @@ class ControllerCore:
         v_tip = self.kin.J_tip.dot(qdot)
         return self._command(Output(qdot, target.mode, "", target.source,
                                     tip_speed=math.sqrt(float(v_tip.dot(v_tip))), qp_ok=True,
-                                    qp_max_violation=res.max_violation, **info))
+                                    qp_max_violation=res.max_violation, framing=target.framing, **info))
+
+    def _law_and_filter(self, target: Target):
+        law = self.reference(target)
+        res = self.filter.filter(self._x_ref, self.q, self.x_prev[: self.n], self._lam, self._rcm_J, self._p_rcm,
+                                 self.trocar, self.kin.J_tip, self.kin.p_tip)
+        return law, res
 
     def check_latches(self) -> Hold | None:
         if self.estop:

@@ -157,6 +157,8 @@ class FramingParams:
     fit_gain_mm: float = 150.0     # mm of withdrawal per unit of spread error
     fit_max_out_mm: float = 100.0  # the fit withdraws at most this far behind the baseline depth ...
     fit_max_in_mm: float = 0.0     # ... and advances at most this far, only once the view is centred
+    by_strategy: tuple[str, ...] = ("",)  # "strategy=mode" entries: the mode while that strategy is in
+                                   # force (a fresh predictor command names it); others: ``mode``
 
     def __post_init__(self):
         if self.mode not in FRAMING_MODES:
@@ -164,10 +166,30 @@ class FramingParams:
         if not (0 < self.fit_spread < 1 and 0 <= self.fit_band < self.fit_spread
                 and self.fit_max_out_mm >= 0 and self.fit_max_in_mm >= 0):
             raise ValueError("0 < fit_spread < 1, 0 <= fit_band < fit_spread and fit_max_*_mm >= 0 required")
+        modes: dict[str, str] = {}
+        for entry in self.by_strategy:
+            if not entry.strip():
+                continue
+            name, sep, mode = (x.strip() for x in entry.partition("="))
+            if not sep or not name or mode not in FRAMING_MODES:
+                raise ValueError(f"framing.by_strategy entry {entry!r}: need 'strategy=mode', "
+                                 f"mode one of {FRAMING_MODES}")
+            if modes.get(name, mode) != mode:
+                raise ValueError(f"framing.by_strategy names {name!r} twice, with different modes")
+            modes[name] = mode
+        self._modes = modes
+
+    def mode_for(self, strategy: str) -> str:
+        """The framing mode while ``strategy`` is in force ("" for none). A mined knowledge base
+        numbers repeated names ("stable_hold#2"): the suffix is not part of the name here."""
+        if not strategy or not self._modes:
+            return self.mode
+        return self._modes.get(strategy.split("#", 1)[0].strip(), self.mode)
 
 
 def framing_target(tips: Sequence[tuple[float, float]], size: tuple[int, int], lam: float, lam_baseline: float,
-                   scope_length: float, p: FramingParams, centred: bool = True) -> tuple[np.ndarray, float]:
+                   scope_length: float, p: FramingParams, centred: bool = True,
+                   mode: str | None = None) -> tuple[np.ndarray, float]:
     """(feature, desired penetration ratio) for the baseline from the usable tips (the primary
     first). Mode "primary", or "midpoint" with fewer than two tips: the first tip at the
     baseline depth; "fit" with one tip follows it at the depth it has (returning to the
@@ -178,13 +200,15 @@ def framing_target(tips: Sequence[tuple[float, float]], size: tuple[int, int], l
     (lambda grows: less of the shaft inside) in proportion, at once; one below advances it,
     but only while the view is ``centred`` (advancing pushes an off-centre feature outward,
     against the centring, which the controller's veto would hold on), both within
-    ``fit_max_out_mm`` / ``fit_max_in_mm`` of the baseline depth; inside the band it holds."""
+    ``fit_max_out_mm`` / ``fit_max_in_mm`` of the baseline depth; inside the band it holds.
+    ``mode``: this cycle's mode (`FramingParams.mode_for`), else ``p.mode``."""
+    mode = p.mode if mode is None else mode
     f = np.array(tips[0], dtype=float)
-    if p.mode == "primary" or len(tips) < 2:
-        return f, (lam if p.mode == "fit" and len(tips) == 1 else lam_baseline)
+    if mode == "primary" or len(tips) < 2:
+        return f, (lam if mode == "fit" and len(tips) == 1 else lam_baseline)
     (u1, v1), (u2, v2) = tips[0], tips[1]
     f = np.array([(u1 + u2) / 2.0, (v1 + v2) / 2.0])
-    if p.mode == "midpoint":
+    if mode == "midpoint":
         return f, lam_baseline
     spread = max(abs(u1 - u2) / size[0], abs(v1 - v2) / size[1])
     err = spread - p.fit_spread
