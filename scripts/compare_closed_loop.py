@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import subprocess
 import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -74,7 +75,8 @@ def report(runs: list[dict], summary: dict, args) -> str:
          f"{args.width}x{args.height} at 15 fps, control 100 Hz",
          f"# written by scripts/compare_closed_loop.py on {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC; "
          f"model {args.model} (quantize {args.quantize}, min_axis_prob {args.min_axis_prob})",
-         f"# tasks {', '.join(TASKS)} (cut at the duration); paper margins vs human: e_cen -35.26 %, S -62.33 %", "",
+         f"# tasks {', '.join(TASKS)} (cut at the duration); paper margins vs human: e_cen -35.26 %, S -62.33 %",
+         *(f"# merged: {m}; run here: arms {args.arms}" for m in getattr(args, "merged", [])), "",
          f"  {'metric':<26s}" + "".join(f"{a:>18s}" for a in arms)
          + "".join(f"   {f_arm + ' vs hum/react':>19s}" for f_arm in arms if f_arm.startswith("full"))]
     for k, name, f in KEYS:
@@ -87,7 +89,8 @@ def report(runs: list[dict], summary: dict, args) -> str:
     L += ["", "Per run:"]
     for r in runs:
         L.append(f"  seed {r['seed']} {r['arm']:<9s} " + ", ".join(f"{n.split(' (')[0]} {f.format(r[k])}"
-                                                            for k, n, f in KEYS) + f"  [{r['wall_s']} s wall]"
+                                                            for k, n, f in KEYS)
+                 + f"  [{r['wall_s']} s wall, code {r.get('code', 'not recorded')}]"
                  + (f"  predictor p50/p99 {r['predictor_latency_ms_p50']:.1f}/{r['predictor_latency_ms_p99']:.1f} ms"
                     if "predictor_latency_ms_p50" in r else ""))
     return "\n".join(L) + "\n"
@@ -144,9 +147,12 @@ def main(argv=None) -> int:
             runs = list(pool.map(_job, [(s, arm, a) for s, arm in jobs]))
     else:
         runs = [_job((s, arm, a)) for s, arm in jobs]
+    a.merged = []
     for prev in a.merge:
         old = [r for r in json.loads(prev.read_text())["runs"] if r["arm"] not in a.drop]
         runs = old + runs
+        a.merged.append(f"{len(old)} runs of arms {', '.join(dict.fromkeys(r['arm'] for r in old))} "
+                        f"from {prev} (as written there)")
         arms = [x for x in dict.fromkeys(r["arm"] for r in old) if x not in arms] + arms
     summary = summarise(runs, arms)
     text = report(runs, summary, a)
@@ -162,6 +168,8 @@ def _job(x) -> dict:
     s, arm, a = x
     r = run_arm(s, arm, a.duration, a.model, a.width, a.height, quantize=a.quantize, root=ROOT,
                 min_axis_prob=a.min_axis_prob)
+    r["code"] = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
+                               text=True).stdout.strip() or "unknown"
     print(f"seed {s} {arm}: e_cen {r['e_cen_px']:.1f} px, S {r['S_px']:.3f}, in view {r['tip_in_view']:.3f} "
           f"({r['wall_s']} s)", flush=True)
     return r
