@@ -5,6 +5,7 @@ Usage:
     nice -n 10 python scripts/generate_procedures.py --out DIR --seeds 0-19 --workers 2
         [--duration 150] [--width 320 --height 240] [--fps 15] [--overwrite] [--ready FILE]
     python scripts/generate_procedures.py --examples DIR/proc_0000 docs/procedures
+    python scripts/generate_procedures.py --summary DIR [DIR ...] --summary-out docs/procedures/cost.md
 
 One process per procedure (concurrent.futures, spawn), each seed fully deterministic.
 Writes DIR/proc_<seed>/ (rosbag2 MCAP folder + truth.json) and DIR/index.json (seeds,
@@ -167,6 +168,42 @@ def write_examples(bag: Path, out_dir: Path, quality: int = 85) -> dict[str, str
     return got
 
 
+def summary_markdown(dirs: list[Path]) -> str:
+    """What generating each set cost and what it holds, from its index.json (the figures of
+    docs/procedures/cost.md)."""
+    import datetime as _dt
+
+    import numpy as np
+
+    lines = ["<!-- written by scripts/generate_procedures.py --summary -->",
+             f"Written {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC from each set's `index.json` "
+             f"(per procedure: CPU and wall seconds of its worker process, as the generator measured them).", "",
+             "| set | seeds | duration, size, fps | CPU s per procedure (min / mean / max) | CPU s per simulated s "
+             "| wall s (min / max) | bag MB per procedure (mean) | events per procedure (mean) | primary tool in view |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for d in dirs:
+        idx = json.loads((d / "index.json").read_text())
+        cfg, procs = idx.get("config", {}), [p for p in idx["procedures"].values() if "error" not in p]
+        if not procs:
+            lines.append(f"| {d.name} | none complete | | | | | | | |")
+            continue
+        cpu = np.array([p["cpu_s"] for p in procs])
+        wall = np.array([p["wall_s"] for p in procs])
+        kinds = sorted({k for p in procs for k in p["events"]})
+        ev = ", ".join(f"{k} {np.mean([p['events'].get(k, 0) for p in procs]):.1f}" for k in kinds)
+        seeds = sorted(int(p["seed"]) for p in procs)
+        mb = np.mean([sum(f.stat().st_size for f in (d / p["bag"]).glob("*.mcap"))
+                      for p in procs if (d / p["bag"]).is_dir()] or [np.nan]) / 1e6
+        lines.append(f"| {d.name} | {', '.join(map(str, seeds))} | {cfg.get('duration', '?'):.0f} s, "
+                     f"{cfg.get('width')}x{cfg.get('height')}, {cfg.get('fps', '?'):.0f} | "
+                     f"{cpu.min():.0f} / {cpu.mean():.0f} / {cpu.max():.0f} | "
+                     f"{cpu.mean() / float(cfg.get('duration', np.nan)):.2f} | {wall.min():.0f} / {wall.max():.0f} | {mb:.0f} | "
+                     f"{ev} | {np.mean([p['primary_in_view'] for p in procs]):.3f} |")
+    lines += ["", "Wall time depends on what else the machine runs (workers in parallel, other jobs); "
+              "CPU time is the figure to plan with."]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", help="output folder (one bag folder per procedure)")
@@ -181,7 +218,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ready", help="file to touch when all requested procedures are done")
     ap.add_argument("--examples", nargs=2, metavar=("BAG", "OUT_DIR"),
                     help="only write example JPEG frames of a generated procedure (docs/procedures/)")
+    ap.add_argument("--summary", nargs="+", type=Path, metavar="DIR",
+                    help="only summarise generated sets (their index.json) as a markdown table")
+    ap.add_argument("--summary-out", type=Path, help="write the --summary table here (default: print it)")
     a = ap.parse_args(argv)
+    if a.summary:
+        text = summary_markdown(a.summary)
+        if a.summary_out:
+            a.summary_out.parent.mkdir(parents=True, exist_ok=True)
+            a.summary_out.write_text(text)
+        print(text, end="")
+        return 0
     if a.examples:
         for name, what in write_examples(Path(a.examples[0]), Path(a.examples[1])).items():
             print(f"{name}: {what}")
