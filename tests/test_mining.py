@@ -439,3 +439,30 @@ def test_action_encodings_soft_and_hard_direction():
     hard = soft_direction_action(xn, x, m, np.ones(3, bool), kb, hard=True)
     assert soft[0, IU] > 0.99 and 0 < -soft[2, IU] < 1 and abs(soft[1, IU]) < 0.5
     assert hard[:, IU].tolist() == [1.0, 0.0, -1.0] and hard[:, IZ].tolist() == [0.0, 1.0, 0.0]
+
+
+@pytest.mark.timeout(30)
+def test_labels_against_the_experts_commands(tmp_path):
+    """label_command_agreement: per split and axis, agreement with the sidecar's command at each
+    sample's time, the shares that move, and the label x command counts; a procedure without a
+    sidecar is an error, a time outside every strategy interval is left out."""
+    from offline.mining.evaluate import agreement_markdown, command_at, label_command_agreement
+
+    strategies = [{"t_s": 0.0, "t_e": 1.0, "direction": [1, 0, 0]}, {"t_s": 1.0, "t_e": 2.0, "direction": [0, 0, -1]}]
+    assert command_at(strategies, 0.5) == (1, 0, 0) and command_at(strategies, 1.0) == (0, 0, -1)
+    assert command_at(strategies, 2.5) is None
+    (tmp_path / "proc_0000").mkdir()
+    (tmp_path / "proc_0000" / "truth.json").write_text(json.dumps(
+        {"format": "lapcam-procedure-truth/1", "strategies": strategies}))
+    row = lambda t, du, dz: {"procedure": "proc_0000", "split": "train", "t": t, "du": du, "dv": 0, "dz": dz}  # noqa: E731
+    rows = [row(0.2, 1, 0), row(0.4, 0, 0), row(1.2, 1, -1), row(1.6, 0, -1), row(3.0, 1, 1)]
+    agr = label_command_agreement(rows, [tmp_path])
+    tr = agr["train"]
+    assert tr["samples"] == 4 and set(agr) == {"train"}
+    assert tr["axes"]["du"]["agree"] == pytest.approx(0.5)          # (1|1), (0|1) miss, (1|0) miss, (0|0)
+    assert tr["axes"]["du"]["label_moves"] == pytest.approx(0.5) and tr["axes"]["du"]["command_moves"] == 0.5
+    assert tr["axes"]["du"]["counts"] == [[0, 0, 0], [0, 1, 1], [0, 1, 1]]
+    assert tr["axes"]["dz"]["agree"] == 1.0 and tr["axes"]["dv"]["agree"] == 1.0
+    assert "| train | 4 | du | 0.500 | 0.500 | 0.500 |" in agreement_markdown(agr)
+    with pytest.raises(FileNotFoundError, match="proc_0001"):
+        label_command_agreement([dict(rows[0], procedure="proc_0001")], [tmp_path])

@@ -3,7 +3,9 @@
   run INPUT [INPUT ...] --out DIR [--params config/mining.json] [--workers N]
       [--address tcp://host:port] [--no-dataset] [--split NAME=train|val|test ...] [--no-progress]
   predict MINER.pkl EVENTS [EVENTS ...]     cluster ids and strategy names of new events
-  counts DATASET [--out FILE.md]            a built dataset's counts (dataset.json) as markdown
+  counts DATASET [--out FILE.md] [--truth DIR ...]
+                                            a built dataset's counts (dataset.json) as markdown; with
+                                            --truth also its labels against the expert's commands
 
 INPUT: a folder of bags (parsed into INPUT/events first where needed, with the same
 Dask map as ``python -m offline.events parse-dir``) or a folder of *.events.json.
@@ -58,8 +60,16 @@ def _cmd_counts(a: argparse.Namespace) -> int:
 
     p = Path(a.dataset)
     text = counts_markdown(json.loads((p / "dataset.json" if p.is_dir() else p).read_text()))
+    if a.truth:
+        from .dataset import read_index
+        from .evaluate import agreement_markdown, label_command_agreement
+
+        index = (p if p.is_dir() else p.parent) / "index.csv"
+        kept = [r for r in read_index(index) if r["kept"]]    # what training and evaluation read
+        text += "\n" + agreement_markdown(label_command_agreement(kept, a.truth))
     if a.out:
-        Path(a.out).write_text(f"<!-- written by python -m offline.mining counts {a.dataset} -->\n" + text)
+        cmd = " ".join(["python -m offline.mining counts", a.dataset] + [f"--truth {d}" for d in a.truth])
+        Path(a.out).write_text(f"<!-- written by {cmd} -->\n" + text)
     print(text, end="")
     return 0
 
@@ -85,6 +95,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     c = sub.add_parser("counts", help="a built dataset's sample counts as markdown tables")
     c.add_argument("dataset", help="DIR/dataset (or its dataset.json)")
     c.add_argument("--out", help="also write them to this file")
+    c.add_argument("--truth", action="append", default=[], metavar="DIR",
+                   help="procedure folders with truth.json sidecars: also compare the labels with the "
+                        "expert's commands (evaluation only)")
     c.set_defaults(fn=_cmd_counts)
     a = ap.parse_args(argv)
     try:

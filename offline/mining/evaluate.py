@@ -105,6 +105,63 @@ def commanded_directions(tb: EventTable, dirs: Sequence[str | Path]) -> list[tup
     return out
 
 
+def command_at(strategies: Sequence[dict[str, Any]], t: float) -> tuple[int, int, int] | None:
+    """The direction the expert commanded at time t (the sidecar's strategy intervals), or None."""
+    for st in strategies:
+        if float(st["t_s"]) <= t < float(st["t_e"]):
+            return tuple(int(v) for v in st.get("direction", (0, 0, 0)))   # type: ignore[return-value]
+    return None
+
+
+def label_command_agreement(rows: Sequence[dict[str, Any]], truth_dirs: Sequence[str | Path]) -> dict[str, Any]:
+    """How the dataset's direction labels (the miner's: the event's net camera motion) compare
+    with what the expert commanded at each sample's time (truth sidecars: evaluation only).
+
+    Per split and axis: the share of samples whose label equals the command, the share labelled
+    +-1 and the share commanded +-1, and the 3 x 3 counts (label row, command column; -1, 0, +1).
+    It says how much of the labels' motion the expert asked for on that axis, which bounds what
+    a predictor of the expert's intent can score against these labels."""
+    strategies: dict[str, list] = {}
+    for d in truth_dirs:
+        for f in sorted(Path(d).glob("*/truth.json")):
+            strategies[f.parent.name] = load_truth_file(f)["strategies"]
+    out: dict[str, Any] = {}
+    for split in ("train", "val", "test"):
+        sel = [r for r in rows if r.get("split") == split]
+        if not sel:
+            continue
+        missing = sorted({r["procedure"] for r in sel} - set(strategies))
+        if missing:
+            raise FileNotFoundError(f"no truth.json for {', '.join(missing)} under {', '.join(map(str, truth_dirs))}")
+        pairs = [(tuple(int(r[a]) for a in ("du", "dv", "dz")), command_at(strategies[r["procedure"]], float(r["t"])))
+                 for r in sel]
+        pairs = [(lab, cmd) for lab, cmd in pairs if cmd is not None]
+        axes = {}
+        for k, ax in enumerate(("du", "dv", "dz")):
+            m = np.zeros((3, 3), int)
+            for lab, cmd in pairs:
+                m[lab[k] + 1, cmd[k] + 1] += 1
+            n = int(m.sum())
+            axes[ax] = {"agree": float(np.trace(m) / n) if n else float("nan"),
+                        "label_moves": float((m[0].sum() + m[2].sum()) / n) if n else float("nan"),
+                        "command_moves": float((m[:, 0].sum() + m[:, 2].sum()) / n) if n else float("nan"),
+                        "counts": m.tolist()}
+        out[split] = {"samples": len(pairs), "axes": axes}
+    return out
+
+
+def agreement_markdown(agr: dict[str, Any]) -> str:
+    L = ["Labels of the kept samples against the expert's command at the sample time (truth sidecars, "
+         "evaluation only): the share of samples where they agree, and the share that moves (+-1) in each.", "",
+         "| split | samples | axis | agree | labelled +-1 | commanded +-1 | counts (label -1 / 0 / +1 x command -1 / 0 / +1) |",
+         "|---|---|---|---|---|---|---|"]
+    for split, v in agr.items():
+        for ax, a in v["axes"].items():
+            L.append(f"| {split} | {v['samples']} | {ax} | {a['agree']:.3f} | {a['label_moves']:.3f} | "
+                     f"{a['command_moves']:.3f} | {' ; '.join(' / '.join(map(str, row)) for row in a['counts'])} |")
+    return "\n".join(L) + "\n"
+
+
 def label_bounds(tb: EventTable, labels: Sequence[str], directions: np.ndarray, commanded: Sequence[tuple],
                  context: np.ndarray, x_norm: np.ndarray, matched: np.ndarray | None = None
                  ) -> dict[str, dict[str, Any]]:
