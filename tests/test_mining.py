@@ -466,3 +466,49 @@ def test_labels_against_the_experts_commands(tmp_path):
     assert "| train | 4 | du | 0.500 | 0.500 | 0.500 |" in agreement_markdown(agr)
     with pytest.raises(FileNotFoundError, match="proc_0001"):
         label_command_agreement([dict(rows[0], procedure="proc_0001")], [tmp_path])
+
+
+@pytest.mark.timeout(60)
+def test_lateral_labels_from_the_cameras_rotation(tmp_path):
+    """rotation_lateral_labels: the sign of the camera's pan over each event from the joint
+    states in the parsed signals (forward kinematics of the shipped URDF), 0 inside the
+    deadband; None for events files that are not the dataset's."""
+    import dataclasses
+
+    from lapcam_nodes.core.kinematics import ScopeKinematics
+    from offline.events.signals import Signals
+    from offline.mining.evaluate import rotation_lateral_labels
+
+    root = Path(__file__).resolve().parents[1]
+    names = [f"joint{k}" for k in range(1, 8)]
+    q0 = np.array([0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])
+    kin = ScopeKinematics(str(root / "lapcam_nodes/description/urdf/er7pro_scope.urdf"), names)
+    # the joint that turns the optical axis most toward the camera's +x (a pan to the right)
+    kin.update(q0)
+    x_cam, axis0 = kin.T_cam[:3, 0].copy(), kin.T_cam[:3, 2].copy()
+    gain = []
+    for j in range(7):
+        kin.update(q0 + 0.05 * np.eye(7)[j])
+        gain.append(float(np.dot(kin.T_cam[:3, 2] - axis0, x_cam)))
+    j = int(np.argmax(np.abs(gain)))
+    step = 0.3 * np.sign(gain[j]) * np.eye(7)[j]                  # about 0.3 rad of pan to the right
+    n = 100
+    t = np.linspace(0.0, 9.9, n)
+    jt = np.linspace(0.0, 10.0, 1001)
+    jq = np.tile(q0, (jt.size, 1))
+    jq[(jt >= 2.0) & (jt < 3.0)] += step * ((jt[(jt >= 2.0) & (jt < 3.0)] - 2.0)[:, None])   # pans over 2-3 s
+    jq[jt >= 3.0] += step
+    required = {f.name: np.zeros(n) for f in dataclasses.fields(Signals)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
+    required.update(t=t, t0=0.0, input_size=(320, 240), work_size=(320, 240))
+    sig = Signals(**required, joint_t=jt, joint_q=jq, joint_names=tuple(names))
+    (tmp_path / "events").mkdir()
+    sig.save(tmp_path / "events" / "proc_0000.signals.npz")
+    events = [{"t_s": 0.5, "t_e": 1.5}, {"t_s": 1.8, "t_e": 3.2}, {"t_s": 3.2, "t_e": 1.0 + 3.2}]
+    (tmp_path / "events" / "proc_0000.events.json").write_text(json.dumps({"events": events}))
+    rows = [{"procedure": "proc_0000", "event_id": i, "t": e["t_s"] + 0.1} for i, e in enumerate(events)]
+    lab = rotation_lateral_labels(rows, [tmp_path])
+    assert lab == {("proc_0000", 0): (0, 0), ("proc_0000", 1): (1, lab[("proc_0000", 1)][1]),
+                   ("proc_0000", 2): (0, 0)}, lab
+    assert rotation_lateral_labels([dict(rows[0], event_id=7)], [tmp_path]) is None          # not its events
+    assert rotation_lateral_labels(rows, [tmp_path / "nowhere"]) is None
