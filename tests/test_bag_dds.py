@@ -566,9 +566,9 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     The tracker is deterministic in the frames it gets: where the live and the replayed
     tracker each processed every image, their tool tips must be the same. A tracker that
     skipped frames (a loaded machine) can keep or lose its track where the other does not,
-    so the ticks after such a difference compare the trackers, not the controllers: they
-    are counted, at most half of the ticks may be such, and they are left out of the mode
-    comparison.
+    so the ticks whose latest tips differ in visibility compare the trackers, not the
+    controllers: they are counted, at most half of the ticks may be such, and they are left
+    out of the mode and command comparisons.
     Half speed because this 2-core machine runs the tracker, controller, player and
     recorder together; under load the controller still skips ticks (not compared; at
     least 40 % of the ticks and 150 must be).
@@ -631,8 +631,8 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert np.mean(same_input) >= 0.5, np.mean(same_input)
     compared = [a.mode == b.mode for (a, b), mv, si in zip(pairs, live_or_replay_moves, same_input) if mv and si]
     same_mode = float(np.mean(compared))
-    q0 = np.array([a.joint_velocity_cmd for a, _ in pairs if a.mode == 1])
-    q1 = np.array([b.joint_velocity_cmd for a, b in pairs if a.mode == 1])
+    q0 = np.array([a.joint_velocity_cmd for (a, _), si in zip(pairs, same_input) if a.mode == 1 and si])
+    q1 = np.array([b.joint_velocity_cmd for (a, b), si in zip(pairs, same_input) if a.mode == 1 and si])
     n0, d = np.linalg.norm(q0, axis=1), np.linalg.norm(q1 - q0, axis=1)
     moving = n0 >= 1e-3
     assert moving.sum() >= 20, "the recorded run hardly moved"
