@@ -20,6 +20,9 @@ CAP_SYS_NICE; else it says so and runs normally), so a busy machine delays it le
 ``wait_for_nodes``: start only once these nodes are in the graph and every one of
 our publishers has matched all subscriptions the graph shows on its topic (so the
 first messages are not lost to discovery), or after ``startup_timeout`` s.
+``wait_for_topics``: also wait until the graph shows a publisher and a subscriber on each
+of these topics (the links between the nodes a replay feeds, e.g. tracker -> controller,
+which our own matches say nothing about).
 
     python -m lapcam_nodes.bag_player --ros-args -p bag:=/tmp/run1 -p rate:=1.0
 """
@@ -209,7 +212,8 @@ class BagPlayer(Node):
         super().__init__("bag_player")
         p = declare(self, bag="", rate=1.0, start_offset=0.0, duration=0.0, loop=False, topics=[""],
                     exclude=[""], remap=[""], publish_clock=True, clock_rate=100.0,
-                    wait_for_nodes=[""], startup_timeout=30.0, ack_timeout=2.0, realtime_priority=0)
+                    wait_for_nodes=[""], wait_for_topics=[""], startup_timeout=30.0, ack_timeout=2.0,
+                    realtime_priority=0)
         if not p["bag"]:
             raise ValueError("parameter 'bag' is required")
         if not p["rate"] > 0:
@@ -253,9 +257,13 @@ class BagPlayer(Node):
                 return False
         return True
 
+    def _linked(self) -> bool:
+        return all(self.count_publishers(t) > 0 and self.count_subscribers(t) > 0
+                   for t in self.p["wait_for_topics"] if t)
+
     def wait_for_nodes(self) -> None:
         want = {n.strip("/") for n in self.p["wait_for_nodes"] if n}
-        if not want:
+        if not want and not any(self.p["wait_for_topics"]):
             return
         deadline = time.monotonic() + self.p["startup_timeout"]
         ok_since = None
@@ -264,7 +272,7 @@ class BagPlayer(Node):
             names = set(nodes)
             # a node is there once it has subscribed to something (nodes that load models
             # first appear in the graph well before their subscriptions do)
-            ready = (not (want - names) and self._matched()
+            ready = (not (want - names) and self._matched() and self._linked()
                      and all(self.get_subscriber_names_and_types_by_node(n, ns) for n, ns in nodes.items()))
             now = time.monotonic()
             if ready:
@@ -274,8 +282,8 @@ class BagPlayer(Node):
             else:
                 ok_since = None
             if now > deadline:
-                self.get_logger().warning(f"starting without {sorted(want - names)} "
-                                          f"(or unmatched subscriptions) after {self.p['startup_timeout']:.0f} s")
+                self.get_logger().warning(f"starting without {sorted(want - names)} (or unmatched subscriptions, "
+                                          f"or unlinked topics) after {self.p['startup_timeout']:.0f} s")
                 return
             rclpy.spin_once(self, timeout_sec=0.05)
 

@@ -87,6 +87,7 @@ SIMT=(-p use_sim_time:=true)
 CAMERA=(--params-file config/camera.yaml -p width:="$WIDTH" -p height:="$HEIGHT")
 TOOL="$PREFIX/lapcam/tool_tip"; INST="$PREFIX/lapcam/instruments"; STATUS="$PREFIX/lapcam/controller/status"; CMD="$PREFIX/velocity_controller/commands"
 WAIT="tool_tracker,ibvs_rcm_controller${WAIT_FOR:+,$WAIT_FOR}"
+LINKS="$TOOL,$INST"   # tracker -> controller: play once the graph shows both ends (status -> recorder below)
 if [ "$HAS_IMAGE" != 1 ]; then  # only the sim's raw camera: relay it as the live stack does
   start_node camera_stream lapcam_nodes.camera_stream "${CAMERA[@]}" "${SIMT[@]}" -p source:=topic
   WAIT="$WAIT,camera_stream"
@@ -102,10 +103,10 @@ start_node ibvs_rcm_controller lapcam_nodes.ibvs_rcm_controller --params-file co
 if [ -n "$RECORD" ]; then
   start_node bag_recorder lapcam_nodes.bag_recorder "${SIMT[@]}" -p output:="$RECORD" \
     -p topics:="$(plist "$TOOL,$INST,$STATUS,$CMD,/clock")"
-  WAIT="$WAIT,bag_recorder"
+  WAIT="$WAIT,bag_recorder"; LINKS="$LINKS,$STATUS,$CMD"
 fi
 python -m lapcam_nodes.bag_player --ros-args "${PLAYER[@]}" -p topics:="$(plist "$TOPICS")" \
   -p exclude:="$(plist "$EXCLUDE")" -p remap:="$(plist "$REMAP")" \
-  -p wait_for_nodes:="$(plist "$WAIT")" 2>&1 | tee "$LAPCAM_LOGDIR/bag_player.log"
+  -p wait_for_nodes:="$(plist "$WAIT")" -p wait_for_topics:="$(plist "$LINKS")" 2>&1 | tee "$LAPCAM_LOGDIR/bag_player.log"
 stop_nodes
 echo "[lapcam] logs in $LAPCAM_LOGDIR" >&2

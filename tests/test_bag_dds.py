@@ -562,7 +562,7 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     |qdot_replay - qdot_recorded| is <= 10 % of the median |qdot_recorded|, the total
     (L1) difference <= 25 % of the total command, and the modes agree at >= 90 % of the
     ticks where either controller moves the arm and both had the same tool visibility
-    (compared from the live controller's first tracking tick on).
+    (compared from the later of the two controllers' first tracking ticks on).
     The tracker is deterministic in the frames it gets: where the live and the replayed
     tracker each processed every image, their tool tips must be the same. A tracker that
     skipped frames (a loaded machine) can keep or lose its track where the other does not,
@@ -599,10 +599,13 @@ def test_replay_sim_run_through_stack(procs, tmp_path):
     assert "/velocity_controller/commands" not in logtext(rep).split("playing")[0]  # never replayed
     status1 = {_ns(m): m for _, _, _, m in r2.decoded(topics=["/replay/lapcam/controller/status"])}
 
-    # From the live controller's first tracking tick on: before it, the live run can hold
-    # on inputs that DDS discovery had not yet delivered to the controller (though the
-    # recorder had them), which the replayed controller does get.
-    t_track = min(t for t, m in status0.items() if m.mode == 1)
+    # From the later of the two controllers' first tracking ticks on: before it, either can
+    # hold on inputs that DDS discovery had not yet delivered to it (the live controller's
+    # camera or tool tips, which the recorder had; in the replay, the tool tips of a tracker
+    # whose publisher had not yet matched the controller: the player waits for its own
+    # subscribers only).
+    t_track = max(min(t for t, m in status0.items() if m.mode == 1),
+                  min((t for t, m in status1.items() if m.mode == 1), default=0))
     t0 = np.array(sorted(t for t in status0 if t >= t_track))
     pairs = []
     for t, m in sorted(status1.items()):
