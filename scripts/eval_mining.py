@@ -127,7 +127,7 @@ def table_text(res: dict) -> str:
     if res.get("window_shift"):
         lines.append("")
         lines.append("Hand rule (type x direction label) with the action measured over [t_s + lead, t_e + lag] "
-                     "(the parsed signals): purity NMI #groups")
+                     "(the parsed image signals, lateral axes too): purity NMI #groups")
         for split, rows in res["window_shift"].items():
             lines.append(f"  {split:<8} " + "; ".join(f"+{r['lead_s']:g}/+{r['lag_s']:g} s: {r['purity']:.3f} "
                                                      f"{r['nmi']:.3f} {r['clusters']}" for r in rows))

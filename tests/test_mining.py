@@ -469,46 +469,50 @@ def test_labels_against_the_experts_commands(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_lateral_labels_from_the_cameras_rotation(tmp_path):
-    """rotation_lateral_labels: the sign of the camera's pan over each event from the joint
-    states in the parsed signals (forward kinematics of the shipped URDF), 0 inside the
-    deadband; None for events files that are not the dataset's."""
-    import dataclasses
-
+def test_the_cameras_pan_from_the_joint_states_labels_the_lateral_axes():
+    """camera_pan: the sign of the camera's own pan over an interval from the joint states
+    (forward kinematics of the shipped URDF); direction_labels takes the lateral labels from
+    it where an event has one, from the image's background motion where not, and never with
+    lateral_source "image"; events carry it through their JSON."""
     from lapcam_nodes.core.kinematics import ScopeKinematics
-    from offline.events.signals import Signals
-    from offline.mining.evaluate import rotation_lateral_labels
+    from offline.events.kinematic_depth import camera_pan
+    from offline.events.representation import Event
 
-    root = Path(__file__).resolve().parents[1]
     names = [f"joint{k}" for k in range(1, 8)]
     q0 = np.array([0.3956, 0.025, -0.4075, 1.4098, 0.014, 1.3283, 0.0])
-    kin = ScopeKinematics(str(root / "lapcam_nodes/description/urdf/er7pro_scope.urdf"), names)
-    # the joint that turns the optical axis most toward the camera's +x (a pan to the right)
+    kin = ScopeKinematics(str(ROOT / "lapcam_nodes/description/urdf/er7pro_scope.urdf"), names)
     kin.update(q0)
     x_cam, axis0 = kin.T_cam[:3, 0].copy(), kin.T_cam[:3, 2].copy()
     gain = []
-    for j in range(7):
+    for j in range(7):   # the joint that turns the optical axis most toward the camera's +x
         kin.update(q0 + 0.05 * np.eye(7)[j])
         gain.append(float(np.dot(kin.T_cam[:3, 2] - axis0, x_cam)))
     j = int(np.argmax(np.abs(gain)))
-    step = 0.3 * np.sign(gain[j]) * np.eye(7)[j]                  # about 0.3 rad of pan to the right
-    n = 100
-    t = np.linspace(0.0, 9.9, n)
     jt = np.linspace(0.0, 10.0, 1001)
     jq = np.tile(q0, (jt.size, 1))
-    jq[(jt >= 2.0) & (jt < 3.0)] += step * ((jt[(jt >= 2.0) & (jt < 3.0)] - 2.0)[:, None])   # pans over 2-3 s
-    jq[jt >= 3.0] += step
-    required = {f.name: np.zeros(n) for f in dataclasses.fields(Signals)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
-    required.update(t=t, t0=0.0, input_size=(320, 240), work_size=(320, 240))
-    sig = Signals(**required, joint_t=jt, joint_q=jq, joint_names=tuple(names))
-    (tmp_path / "events").mkdir()
-    sig.save(tmp_path / "events" / "proc_0000.signals.npz")
-    events = [{"t_s": 0.5, "t_e": 1.5}, {"t_s": 1.8, "t_e": 3.2}, {"t_s": 3.2, "t_e": 1.0 + 3.2}]
-    (tmp_path / "events" / "proc_0000.events.json").write_text(json.dumps({"events": events}))
-    rows = [{"procedure": "proc_0000", "event_id": i, "t": e["t_s"] + 0.1} for i, e in enumerate(events)]
-    lab = rotation_lateral_labels(rows, [tmp_path])
-    assert lab == {("proc_0000", 0): (0, 0), ("proc_0000", 1): (1, lab[("proc_0000", 1)][1]),
-                   ("proc_0000", 2): (0, 0)}, lab
-    assert rotation_lateral_labels([dict(rows[0], event_id=7)], [tmp_path]) is None          # not its events
-    assert rotation_lateral_labels(rows, [tmp_path / "nowhere"]) is None
+    ramp = np.clip(jt - 2.0, 0.0, 1.0)[:, None]                       # pans over 2-3 s, then holds
+    jq += 0.3 * np.sign(gain[j]) * np.eye(7)[j] * ramp
+    right = camera_pan(jt, jq, 1.8, 3.2, None, names)
+    assert right is not None and right[0] > np.radians(4.0)
+    assert camera_pan(jt, jq, 0.5, 1.5, None, names) == pytest.approx((0.0, 0.0), abs=1e-9)
+    back = camera_pan(jt, jq, 3.2, 1.8, None, names)                  # the same pan the other way
+    assert back[0] == pytest.approx(-right[0], abs=1e-6)
+    assert camera_pan(jt[:0], jq[:0], 0.0, 1.0) is None and camera_pan(jt + 5.0, jq, 1.0, 2.0, None, names) is None
+
+    e = Event("depth", "advance", 1.8, 3.2, pan=right)
+    assert Event.from_json(json.loads(json.dumps(e.to_json()))).pan == pytest.approx(right, abs=1e-6)
+    assert "pan_rad" not in Event("depth", "advance", 0.0, 1.0).to_json()
+    tb = EventTable.from_events([[e.to_json(), Event("depth", "advance", 4.0, 5.0).to_json()]], ["proc_0000"])
+    assert np.isfinite(tb.pan[0]).all() and np.isnan(tb.pan[1]).all()
+
+    x = np.zeros((3, len(FEATURE_NAMES)))
+    iu, iv = FEATURE_NAMES.index("delta_u"), FEATURE_NAMES.index("delta_v")
+    x[:, iu] = -30.0                                                   # background left: the view moved right
+    x[:, iv] = 30.0                                                    # background down: the view moved up
+    pan = np.array([[0.0, 0.0], [-0.2, 0.2], [np.nan, np.nan]])
+    d = direction_labels(x, np.zeros(3, bool), KnowledgeBaseParams(), pan)
+    assert d[:, :2].tolist() == [[0, 0], [-1, 1], [1, -1]]              # pan; pan; image motion (no pan)
+    d = direction_labels(x, np.zeros(3, bool), KnowledgeBaseParams(lateral_source="image"), pan)
+    assert d[:, :2].tolist() == [[1, -1]] * 3
+    with pytest.raises(ValueError, match="lateral_source"):
+        direction_labels(x, np.zeros(3, bool), KnowledgeBaseParams(lateral_source="both"), pan)

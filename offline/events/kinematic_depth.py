@@ -191,6 +191,28 @@ def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
     return P, Ax
 
 
+def camera_pan(joint_t: np.ndarray, joint_q: np.ndarray, t_s: float, t_e: float,
+               urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
+               ) -> tuple[float, float] | None:
+    """The camera's own pan over [t_s, t_e] (rad): its optical axis at t_e seen from its frame at
+    t_s, as the angles toward +x (the view moves right) and +y (the view moves down). None
+    without a finite joint state at or before t_s. Unlike the image's background motion it
+    does not move with the tissue, the instruments or the view's drift along a depth change."""
+    jt = np.asarray(joint_t, float)
+    jq = np.asarray(joint_q, float)
+    if jq.ndim != 2 or jt.size == 0:
+        return None
+    valid = np.isfinite(jt) & np.isfinite(jq).all(axis=1)
+    jt, jq = jt[valid], jq[valid]
+    if jt.size == 0 or t_s < jt[0] - 1e-6:
+        return None
+    names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
+    ps = pose_source(urdf_path, names)
+    i_s, i_e = (int(np.searchsorted(jt, t + 1e-6, side="right") - 1) for t in (t_s, t_e))
+    a = ps.pose(jq[i_s])[0].T @ ps.pose(jq[i_e])[0][:, 2]
+    return float(np.arctan2(a[0], a[2])), float(np.arctan2(a[1], a[2]))
+
+
 def axial_travel(P: np.ndarray, Ax: np.ndarray) -> np.ndarray:
     """s: accumulated (p_i - p_{i-1}) . a_i (m, forward positive, s_0 = 0): exact for advance /
     retreat, insensitive to sideways motion and rotation."""

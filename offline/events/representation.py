@@ -70,6 +70,8 @@ class Event:
     x: np.ndarray = field(default_factory=lambda: np.zeros(len(FEATURE_NAMES)))
     mask: np.ndarray = field(default_factory=lambda: np.zeros(len(FEATURE_NAMES), bool))
     instrument: str = ""            # interaction: the instrument's identity ("left" / "right"; "" unknown)
+    pan: tuple[float, float] | None = None   # the camera's own pan over the event (rad, +x right, +y down;
+                                             # kinematic_depth.camera_pan), None without joint states
 
     @property
     def duration(self) -> float:
@@ -92,14 +94,17 @@ class Event:
              "mask": [int(m) for m in self.mask], "attrs": self.attrs()}
         if self.instrument:
             d["instrument"] = self.instrument
+        if self.pan is not None:
+            d["pan_rad"] = [round(float(a), 6) for a in self.pan]
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "Event":
         x = np.asarray(d.get("x", np.zeros(len(FEATURE_NAMES))), float)
         m = np.asarray(d.get("mask", np.zeros(len(FEATURE_NAMES))), bool)
+        pan = d.get("pan_rad")
         return cls(d["type"], d.get("subtype", ""), float(d["t_s"]), float(d["t_e"]), x, m,
-                   str(d.get("instrument", "")))
+                   str(d.get("instrument", "")), None if pan is None else (float(pan[0]), float(pan[1])))
 
 
 def type_mask(etype: str) -> np.ndarray:

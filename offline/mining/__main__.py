@@ -62,19 +62,11 @@ def _cmd_counts(a: argparse.Namespace) -> int:
     text = counts_markdown(json.loads((p / "dataset.json" if p.is_dir() else p).read_text()))
     if a.truth:
         from .dataset import read_index
-        from .evaluate import agreement_markdown, label_command_agreement, rotation_lateral_labels
+        from .evaluate import agreement_markdown, label_command_agreement
 
         index = (p if p.is_dir() else p.parent) / "index.csv"
         kept = [r for r in read_index(index) if r["kept"]]    # what training and evaluation read
-        rotation = rotation_lateral_labels(kept, a.truth)      # DIR/events/ beside the bags, when there
-        text += "\n" + agreement_markdown(label_command_agreement(kept, a.truth, rotation))
-        if rotation is None:
-            text += ("\n(no lateral labels from the camera's rotation: DIR/events/ is missing, has no joint "
-                     "states, or is not the events the dataset was built from)\n")
-        else:
-            text += ("\n\"du/dv (rotation)\": lateral labels from the camera's rotation over each event "
-                     "(the parsed joint states, DIR/events/*.signals.npz; deadband 4 degrees), beside the "
-                     "labels' own du/dv from the image's background motion.\n")
+        text += "\n" + agreement_markdown(label_command_agreement(kept, a.truth))
     if a.out:
         cmd = " ".join(["python -m offline.mining counts", a.dataset] + [f"--truth {d}" for d in a.truth])
         Path(a.out).write_text(f"<!-- written by {cmd} -->\n" + text)

@@ -13,7 +13,6 @@ and a hand rule (type x direction label); ablations switch off one WSBGC part.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -115,57 +114,14 @@ def command_at(strategies: Sequence[dict[str, Any]], t: float) -> tuple[int, int
     return None
 
 
-def rotation_lateral_labels(rows: Sequence[dict[str, Any]], dirs: Sequence[str | Path], deadband_deg: float = 4.0
-                            ) -> dict[tuple[str, int], tuple[int, int]] | None:
-    """Lateral labels of the samples' events from the camera's rotation over each event (the
-    joint states the parser kept in DIR/events/<procedure>.signals.npz; forward kinematics): the
-    optical axis at t_e in the camera frame of t_s, turned right (+u) or down (+v) by more than
-    ``deadband_deg``. What a labelling from the camera's own pan would say, beside the image's
-    background motion that the labels use; None when a procedure has no signals or joint states,
-    or its events file is not the one the dataset was built from (an event id out of range or a
-    sample outside its event)."""
-    from offline.events.kinematic_depth import pose_source
-    from offline.events.signals import Signals
-
-    out: dict[tuple[str, int], tuple[int, int]] = {}
-    lim = math.radians(deadband_deg)
-    for proc in sorted({r["procedure"] for r in rows}):
-        found = [Path(d) / "events" / proc for d in dirs if (Path(d) / "events" / f"{proc}.signals.npz").exists()]
-        if not found:
-            return None
-        sig = Signals.load(f"{found[0]}.signals.npz")
-        events = json.loads(Path(f"{found[0]}.events.json").read_text())["events"]
-        if sig.joint_q.size == 0:
-            return None
-        ps = pose_source(None, sig.joint_names or [f"joint{k}" for k in range(1, sig.joint_q.shape[1] + 1)])
-
-        def R_at(t: float) -> np.ndarray:
-            j = int(np.clip(np.searchsorted(sig.joint_t, t, side="right") - 1, 0, len(sig.joint_t) - 1))
-            return ps.pose(sig.joint_q[j])[0]
-
-        for r in rows:     # the events files the dataset was built from (same ids, same intervals)?
-            if r["procedure"] == proc and not (int(r["event_id"]) < len(events) and float(
-                    events[int(r["event_id"])]["t_s"]) - 0.1 <= float(r["t"]) <= float(events[int(r["event_id"])]["t_e"]) + 0.1):
-                return None
-        for eid in sorted({int(r["event_id"]) for r in rows if r["procedure"] == proc}):
-            e = events[eid]
-            a = R_at(float(e["t_s"])).T @ R_at(float(e["t_e"]))[:, 2]
-            th = (math.atan2(a[0], a[2]), math.atan2(a[1], a[2]))
-            out[(proc, eid)] = tuple(0 if abs(x) < lim else (1 if x > 0 else -1) for x in th)  # type: ignore[misc]
-    return out
-
-
-def label_command_agreement(rows: Sequence[dict[str, Any]], truth_dirs: Sequence[str | Path],
-                            rotation: dict[tuple[str, int], tuple[int, int]] | None = None) -> dict[str, Any]:
+def label_command_agreement(rows: Sequence[dict[str, Any]], truth_dirs: Sequence[str | Path]) -> dict[str, Any]:
     """How the dataset's direction labels (the miner's: the event's net camera motion) compare
     with what the expert commanded at each sample's time (truth sidecars: evaluation only).
 
     Per split and axis: the share of samples whose label equals the command, the share labelled
     +-1 and the share commanded +-1, and the 3 x 3 counts (label row, command column; -1, 0, +1).
     It says how much of the labels' motion the expert asked for on that axis, which bounds what
-    a predictor of the expert's intent can score against these labels. ``rotation``
-    (`rotation_lateral_labels`): the same figures for lateral labels from the camera's rotation,
-    as axes "du (rotation)" and "dv (rotation)"."""
+    a predictor of the expert's intent can score against these labels."""
     strategies: dict[str, list] = {}
     for d in truth_dirs:
         for f in sorted(Path(d).glob("*/truth.json")):
@@ -178,16 +134,14 @@ def label_command_agreement(rows: Sequence[dict[str, Any]], truth_dirs: Sequence
         missing = sorted({r["procedure"] for r in sel} - set(strategies))
         if missing:
             raise FileNotFoundError(f"no truth.json for {', '.join(missing)} under {', '.join(map(str, truth_dirs))}")
-        pairs = [(tuple(int(r[a]) for a in ("du", "dv", "dz"))
-                  + (rotation[(r["procedure"], int(r["event_id"]))] if rotation is not None else ()),
-                  command_at(strategies[r["procedure"]], float(r["t"]))) for r in sel]
+        pairs = [(tuple(int(r[a]) for a in ("du", "dv", "dz")), command_at(strategies[r["procedure"]], float(r["t"])))
+                 for r in sel]
         pairs = [(lab, cmd) for lab, cmd in pairs if cmd is not None]
         axes = {}
-        names = ("du", "dv", "dz") + (("du (rotation)", "dv (rotation)") if rotation is not None else ())
-        for k, ax in enumerate(names):
+        for k, ax in enumerate(("du", "dv", "dz")):
             m = np.zeros((3, 3), int)
             for lab, cmd in pairs:
-                m[lab[k] + 1, cmd[k % 3] + 1] += 1
+                m[lab[k] + 1, cmd[k] + 1] += 1
             n = int(m.sum())
             axes[ax] = {"agree": float(np.trace(m) / n) if n else float("nan"),
                         "label_moves": float((m[0].sum() + m[2].sum()) / n) if n else float("nan"),
@@ -303,7 +257,7 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
         from .knowledge_base import direction_labels
         from .miner import metric_depth_flags
 
-        d = direction_labels(tb.x, metric_depth_flags(tb), p.kb)
+        d = direction_labels(tb.x, metric_depth_flags(tb), p.kb, tb.pan)
         for name, cl in baselines(X, M, tb.types, d, K, p.graph.knn, p.wsbgc.random_state).items():
             rows.setdefault(name, {})[f"in_sample_{split}"] = scores(cl, lab, xn)
     mm = StrategyMiner(p)
@@ -323,7 +277,7 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
         mm = StrategyMiner(p)
         mm.features(tb, fit=True)
         out["label_bounds"][split] = label_bounds(
-            tb, lab, _dl(tb.x, _md(tb), p.kb), commanded_directions(tb, dirs),
+            tb, lab, _dl(tb.x, _md(tb), p.kb, tb.pan), commanded_directions(tb, dirs),
             context_features(tb, p.graph.context_pad_s), mm.scaler_.transform(tb.x, tb.mask, tb.video), mt)
         out[split]["label_counts_by_type"] = {t: _counts([l_ for l_, tt in zip(lab, tb.types) if tt == t])
                                               for t in sorted(set(tb.types.tolist()))}
@@ -444,7 +398,8 @@ def response_window_actions(tb: EventTable, lead_s: float, lag_s: float) -> np.n
 def window_shift_rule(tb: EventTable, labels: Sequence[str], kb: Any, x_norm: np.ndarray,
                       windows: Sequence[tuple[float, float]] = ((0.0, 0.0), (0.3, 0.3), (0.45, 0.45), (0.0, 1.0),
                                                                (0.45, 1.0), (0.0, 2.0))) -> list[dict[str, Any]]:
-    """The hand rule (type x direction label) with the action measured over shifted windows."""
+    """The hand rule (type x direction label) with the action measured over shifted windows
+    (all three axes from the image signals: the camera's pan is per event, not per window)."""
     from .knowledge_base import direction_labels
     from .miner import metric_depth_flags
 

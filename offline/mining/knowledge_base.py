@@ -42,8 +42,15 @@ __all__ = ["direction_labels", "build_knowledge_base", "name_cluster", "save_kno
 _IU, _IV, _IZ = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z"))
 
 
-def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams) -> np.ndarray:
-    """M x 3 int labels in {-1, 0, 1} (camera command convention: +u view right, +v down, +z advance)."""
+def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams,
+                     pan: np.ndarray | None = None) -> np.ndarray:
+    """M x 3 int labels in {-1, 0, 1} (camera command convention: +u view right, +v down, +z advance).
+
+    ``pan`` (M x 2, rad; NaN: unknown; `EventTable.pan`): with ``p.lateral_source == "pan"``
+    the lateral labels of the events that have it come from the camera's own pan (outside
+    ``pan_deadband_deg``), the others from the image's background motion."""
+    if p.lateral_source not in ("pan", "image"):
+        raise ValueError(f"kb.lateral_source must be 'pan' or 'image', not {p.lateral_source!r}")
     x_raw = np.asarray(x_raw, float)
     du, dv, dz = x_raw[:, _IU], x_raw[:, _IV], x_raw[:, _IZ]
     dzb = np.where(np.asarray(metric_depth, bool), p.dz_deadband_m, p.dz_deadband_rel)
@@ -51,6 +58,11 @@ def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBa
     d[:, 0] = np.where(np.abs(du) >= p.du_deadband_px, -np.sign(du), 0)
     d[:, 1] = np.where(np.abs(dv) >= p.dv_deadband_px, -np.sign(dv), 0)
     d[:, 2] = np.where(np.abs(dz) >= dzb, -np.sign(dz), 0)
+    if p.lateral_source == "pan" and pan is not None and len(pan):
+        pan = np.asarray(pan, float)
+        known = np.isfinite(pan).all(axis=1)
+        lim = np.radians(p.pan_deadband_deg)
+        d[known, :2] = np.where(np.abs(pan[known]) >= lim, np.sign(pan[known]), 0).astype(int)
     return d
 
 
