@@ -4,21 +4,20 @@ strategies:
 - id: 0
   cluster: C1
   size: 7
-  name: local_workspace_shift
-  base_name: local_workspace_shift
+  name: depth_approach
+  base_name: depth_approach
   dominant_type: depth
   type_share:
     depth: 0.571
     interaction: 0.429
   direction:
-  - -1
+  - 0
   - 0
   - 1
   direction_share:
-    0,0,1: 0.286
+    0,0,1: 0.571
     -1,1,1: 0.286
-    -1,0,1: 0.286
-    0,1,1: 0.143
+    -1,0,1: 0.143
   action_median:
     delta_u_px: 27.19
     delta_v_px: -9.69
@@ -46,8 +45,8 @@ strategies:
 - id: 1
   cluster: C2
   size: 13
-  name: local_workspace_shift#2
-  base_name: local_workspace_shift
+  name: depth_withdrawal
+  base_name: depth_withdrawal
   dominant_type: depth
   type_share:
     depth: 0.846
@@ -55,12 +54,11 @@ strategies:
     interaction: 0.077
   direction:
   - 0
-  - 1
+  - 0
   - -1
   direction_share:
-    0,0,-1: 0.385
-    0,1,-1: 0.308
-    1,1,-1: 0.308
+    0,0,-1: 0.923
+    0,1,-1: 0.077
   action_median:
     delta_u_px: -7.16
     delta_v_px: -17.39
@@ -134,7 +132,7 @@ strategies:
 - id: 3
   cluster: C4
   size: 10
-  name: local_workspace_shift#3
+  name: local_workspace_shift
   base_name: local_workspace_shift
   dominant_type: depth
   type_share:
@@ -145,9 +143,9 @@ strategies:
   - 0
   - 1
   direction_share:
-    1,0,1: 0.7
+    1,0,1: 0.6
     1,-1,-1: 0.2
-    0,0,1: 0.1
+    0,0,1: 0.2
   action_median:
     delta_u_px: -52.61
     delta_v_px: -1.7
@@ -181,7 +179,7 @@ strategies:
 - id: 4
   cluster: C5
   size: 22
-  name: depth_approach
+  name: depth_approach#2
   base_name: depth_approach
   dominant_type: depth
   type_share:
@@ -191,10 +189,7 @@ strategies:
   - 0
   - 1
   direction_share:
-    0,0,1: 0.773
-    -1,-1,1: 0.091
-    -1,0,1: 0.091
-    0,-1,1: 0.045
+    0,0,1: 1.0
   action_median:
     delta_u_px: 6.26
     delta_v_px: 3.01
@@ -229,9 +224,8 @@ strategies:
   - 0
   direction_share:
     0,0,0: 0.5
-    0,0,1: 0.286
+    0,0,1: 0.357
     0,0,-1: 0.143
-    -1,0,1: 0.071
   action_median:
     delta_u_px: 0.9
     delta_v_px: 0.29
@@ -303,11 +297,11 @@ strategies:
   - 0
   - -1
   direction_share:
-    -1,0,-1: 0.417
-    0,0,-1: 0.167
-    -1,-1,-1: 0.167
-    0,-1,-1: 0.083
+    -1,0,-1: 0.5
+    0,0,-1: 0.25
     -1,0,0: 0.083
+    -1,-1,-1: 0.083
+    0,-1,-1: 0.083
   action_median:
     delta_u_px: 39.73
     delta_v_px: 2.14
@@ -371,20 +365,20 @@ strategies:
 - id: 9
   cluster: C10
   size: 8
-  name: vertical_tracking
-  base_name: vertical_tracking
+  name: stable_hold#4
+  base_name: stable_hold
   dominant_type: interaction
   type_share:
     interaction: 1.0
   direction:
   - 0
-  - 1
+  - 0
   - 0
   direction_share:
-    0,1,0: 0.5
-    1,0,1: 0.25
-    0,1,1: 0.125
-    0,0,1: 0.125
+    0,0,1: 0.375
+    0,0,0: 0.25
+    0,1,0: 0.25
+    1,0,1: 0.125
   action_median:
     delta_u_px: 0.54
     delta_v_px: -33.61
@@ -409,8 +403,8 @@ strategies:
 - id: 10
   cluster: C11
   size: 12
-  name: global_workspace_transition#2
-  base_name: global_workspace_transition
+  name: depth_withdrawal#2
+  base_name: depth_withdrawal
   dominant_type: depth
   type_share:
     depth: 0.583
@@ -418,14 +412,14 @@ strategies:
     contamination: 0.083
   direction:
   - 0
-  - -1
+  - 0
   - -1
   direction_share:
-    0,-1,0: 0.333
-    0,0,-1: 0.25
+    0,0,-1: 0.417
+    0,0,0: 0.25
     1,-1,-1: 0.167
-    1,0,-1: 0.167
     0,-1,-1: 0.083
+    0,-1,0: 0.083
   action_median:
     delta_u_px: -11.62
     delta_v_px: 30.36
@@ -463,7 +457,7 @@ strategies:
 - id: 11
   cluster: C12
   size: 10
-  name: depth_withdrawal
+  name: depth_withdrawal#3
   base_name: depth_withdrawal
   dominant_type: depth
   type_share:
@@ -507,7 +501,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: e37d4f36c94cae7d47da95f975910551848f0396
+  code_version: cf71242f7b8409c546f95c2889d5b2d8cefe6901+dirty
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -561,6 +555,8 @@ provenance:
       use_confidence: true
       random_state: 0
     kb:
+      lateral_source: pan
+      pan_deadband_deg: 2.5
       du_deadband_px: 15.0
       dv_deadband_px: 15.0
       dz_deadband_rel: 0.04
@@ -579,4 +575,4 @@ provenance:
       - 0
       - 0
   events: 161
-  kb_hash: 5265bdccd963a8cd
+  kb_hash: 0bf3469062a0f144

@@ -84,7 +84,8 @@ class KnowledgeBaseParams:
     lateral_source: str = "pan"     # du, dv labels: "pan": the camera's own pan over the event (joint
                                     # states; image motion for events without them), "image": the image's
                                     # background motion (x_k's Delta u, Delta v) always
-    pan_deadband_deg: float = 4.0   # |pan| below: 0 (15 px at the sim camera's 221 px working focal length)
+    pan_deadband_deg: float = 2.5   # |pan| below: 0 (chosen on the tuning procedures, between the pans of events
+                                    # without a lateral command and of those with one)
     du_deadband_px: float = 15.0    # |Delta u| (working px, background motion) below: 0
     dv_deadband_px: float = 15.0
     dz_deadband_rel: float = 0.04   # |Delta z| / median event |z| scale below: 0 (see docs)
