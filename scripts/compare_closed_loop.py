@@ -32,8 +32,8 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import subprocess
 import math
+import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
