@@ -194,10 +194,11 @@ def summary_markdown(dirs: list[Path]) -> str:
         seeds = sorted(int(p["seed"]) for p in procs)
         mb = np.mean([sum(f.stat().st_size for f in (d / p["bag"]).glob("*.mcap"))
                       for p in procs if (d / p["bag"]).is_dir()] or [np.nan]) / 1e6
-        lines.append(f"| {d.name} | {', '.join(map(str, seeds))} | {cfg.get('duration', '?'):.0f} s, "
-                     f"{cfg.get('width')}x{cfg.get('height')}, {cfg.get('fps', '?'):.0f} | "
+        dur = float(cfg.get("duration", np.nan))
+        lines.append(f"| {d.name} | {', '.join(map(str, seeds))} | {dur:.0f} s, "
+                     f"{cfg.get('width')}x{cfg.get('height')}, {float(cfg.get('fps', np.nan)):.0f} | "
                      f"{cpu.min():.0f} / {cpu.mean():.0f} / {cpu.max():.0f} | "
-                     f"{cpu.mean() / float(cfg.get('duration', np.nan)):.2f} | {wall.min():.0f} / {wall.max():.0f} | {mb:.0f} | "
+                     f"{cpu.mean() / dur:.2f} | {wall.min():.0f} / {wall.max():.0f} | {mb:.0f} | "
                      f"{ev} | {np.mean([p['primary_in_view'] for p in procs]):.3f} |")
     lines += ["", "Wall time depends on what else the machine runs (workers in parallel, other jobs); "
               "CPU time is the figure to plan with."]

@@ -382,3 +382,32 @@ def test_expert_gives_up_blocked_motions():
     cmds = _run(op, lambda t: _ob(t, distance="close", z=0.075), 4.0)
     assert cmds[5].strategy == "depth_approach" and cmds[-1].strategy != "depth_approach"
     assert [w for _, w in op.stalls] == ["depth_approach"]
+
+
+@pytest.mark.timeout(60)
+def test_generate_procedures_summary_writes_the_cost_table(tmp_path):
+    """generate_procedures.py --summary: per set, the CPU and wall seconds each worker recorded
+    in index.json, CPU per simulated second, bag size and event counts (docs/procedures/cost.md)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    d = tmp_path / "tune"
+    procs = {}
+    for seed, cpu, wall in ((0, 150.0, 200.0), (1, 250.0, 400.0)):
+        (d / f"proc_{seed:04d}").mkdir(parents=True)
+        (d / f"proc_{seed:04d}" / f"proc_{seed:04d}_0.mcap").write_bytes(b"x" * 2_000_000)
+        procs[str(seed)] = {"bag": f"proc_{seed:04d}", "cpu_s": cpu, "wall_s": wall, "frames": 2250, "seed": seed,
+                            "events": {"depth": 10 + seed, "interaction": 20}, "primary_in_view": 0.98}
+    procs["2"] = {"seed": 2, "error": "RuntimeError('boom')"}        # a failed one is left out
+    (d / "index.json").write_text(json.dumps({"config": {"duration": 100.0, "fps": 15.0, "width": 320, "height": 240},
+                                              "procedures": procs}))
+    out = tmp_path / "cost.md"
+    r = subprocess.run([sys.executable, str(root / "scripts/generate_procedures.py"), "--summary", str(d),
+                        "--summary-out", str(out)], capture_output=True, text=True, timeout=50)
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert text.startswith("<!-- written by scripts/generate_procedures.py --summary -->")
+    assert ("| tune | 0, 1 | 100 s, 320x240, 15 | 150 / 200 / 250 | 2.00 | 200 / 400 | 2 | "
+            "depth 10.5, interaction 20.0 | 0.980 |") in text, text
