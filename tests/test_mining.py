@@ -469,13 +469,14 @@ def test_labels_against_the_experts_commands(tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_the_cameras_pan_from_the_joint_states_labels_the_lateral_axes():
-    """camera_pan: the sign of the camera's own pan over an interval from the joint states
-    (forward kinematics of the shipped URDF); direction_labels takes the lateral labels from
-    it where an event has one, from the image's background motion where not, and never with
-    lateral_source "image"; events carry it through their JSON."""
+def test_the_cameras_own_motion_from_the_joint_states_labels_the_directions():
+    """camera_motion: the camera's own pan and axial travel over an interval from the joint
+    states (forward kinematics of the shipped URDF); direction_labels takes the lateral labels
+    from the pan and the depth label from the axial travel where an event has them, from the
+    image where not, and never with lateral_source "image" / dz_source "depth"; events carry
+    both through their JSON."""
     from lapcam_nodes.core.kinematics import ScopeKinematics
-    from offline.events.kinematic_depth import camera_pan
+    from offline.events.kinematic_depth import camera_motion
     from offline.events.representation import Event
 
     names = [f"joint{k}" for k in range(1, 8)]
@@ -492,18 +493,27 @@ def test_the_cameras_pan_from_the_joint_states_labels_the_lateral_axes():
     jq = np.tile(q0, (jt.size, 1))
     ramp = np.clip(jt - 2.0, 0.0, 1.0)[:, None]                       # pans over 2-3 s, then holds
     jq += 0.3 * np.sign(gain[j]) * np.eye(7)[j] * ramp
-    right = camera_pan(jt, jq, 1.8, 3.2, None, names)
+    right = camera_motion(jt, jq, 1.8, 3.2, None, names)
     assert right is not None and right[0] > np.radians(4.0)
-    assert camera_pan(jt, jq, 0.5, 1.5, None, names) == pytest.approx((0.0, 0.0), abs=1e-9)
-    back = camera_pan(jt, jq, 3.2, 1.8, None, names)                  # the same pan the other way
+    assert camera_motion(jt, jq, 0.5, 1.5, None, names) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    back = camera_motion(jt, jq, 3.2, 1.8, None, names)               # the same pan the other way
     assert back[0] == pytest.approx(-right[0], abs=1e-6)
-    assert camera_pan(jt[:0], jq[:0], 0.0, 1.0) is None and camera_pan(jt + 5.0, jq, 1.0, 2.0, None, names) is None
+    assert camera_motion(jt[:0], jq[:0], 0.0, 1.0) is None
+    assert camera_motion(jt + 5.0, jq, 1.0, 2.0, None, names) is None
+    # the axial travel: the camera's displacement along its optical axis of t_s
+    kin.update(q0)
+    R0, p0 = kin.T_cam[:3, :3].copy(), kin.T_cam[:3, 3].copy()
+    kin.update(jq[-1])
+    assert right[2] == pytest.approx(float((kin.T_cam[:3, 3] - p0) @ R0[:, 2]), abs=1e-9)
 
-    e = Event("depth", "advance", 1.8, 3.2, pan=right)
-    assert Event.from_json(json.loads(json.dumps(e.to_json()))).pan == pytest.approx(right, abs=1e-6)
-    assert "pan_rad" not in Event("depth", "advance", 0.0, 1.0).to_json()
+    e = Event("depth", "advance", 1.8, 3.2, pan=right[:2], axial=-0.01)
+    back_e = Event.from_json(json.loads(json.dumps(e.to_json())))
+    assert back_e.pan == pytest.approx(right[:2], abs=1e-6) and back_e.axial == pytest.approx(-0.01)
+    assert not {"pan_rad", "axial_m"} & set(Event("depth", "advance", 0.0, 1.0).to_json())
     tb = EventTable.from_events([[e.to_json(), Event("depth", "advance", 4.0, 5.0).to_json()]], ["proc_0000"])
     assert np.isfinite(tb.pan[0]).all() and np.isnan(tb.pan[1]).all()
+    assert tb.axial[0] == pytest.approx(-0.01) and np.isnan(tb.axial[1])
+    assert tb.subset(np.array([1, 0])).axial[1] == pytest.approx(-0.01)
 
     x = np.zeros((3, len(FEATURE_NAMES)))
     iu, iv = FEATURE_NAMES.index("delta_u"), FEATURE_NAMES.index("delta_v")
@@ -516,3 +526,12 @@ def test_the_cameras_pan_from_the_joint_states_labels_the_lateral_axes():
     assert d[:, :2].tolist() == [[1, -1]] * 3
     with pytest.raises(ValueError, match="lateral_source"):
         direction_labels(x, np.zeros(3, bool), KnowledgeBaseParams(lateral_source="both"), pan)
+    iz = FEATURE_NAMES.index("delta_z")
+    x[:, iz] = -0.01                                                   # the working distance shrank: an advance
+    axial = np.array([0.001, -0.006, np.nan])                          # still; a withdrawal; unknown
+    d = direction_labels(x, np.ones(3, bool), KnowledgeBaseParams(), pan, axial)
+    assert d[:, 2].tolist() == [0, -1, 1]
+    d = direction_labels(x, np.ones(3, bool), KnowledgeBaseParams(dz_source="depth"), pan, axial)
+    assert d[:, 2].tolist() == [1, 1, 1]
+    with pytest.raises(ValueError, match="dz_source"):
+        direction_labels(x, np.ones(3, bool), KnowledgeBaseParams(dz_source="both"), pan, axial)

@@ -191,13 +191,15 @@ def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
     return P, Ax
 
 
-def camera_pan(joint_t: np.ndarray, joint_q: np.ndarray, t_s: float, t_e: float,
-               urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
-               ) -> tuple[float, float] | None:
-    """The camera's own pan over [t_s, t_e] (rad): its optical axis at t_e seen from its frame at
-    t_s, as the angles toward +x (the view moves right) and +y (the view moves down). None
-    without a finite joint state at or before t_s. Unlike the image's background motion it
-    does not move with the tissue, the instruments or the view's drift along a depth change."""
+def camera_motion(joint_t: np.ndarray, joint_q: np.ndarray, t_s: float, t_e: float,
+                  urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
+                  ) -> tuple[float, float, float] | None:
+    """The camera's own motion over [t_s, t_e]: (pan_x, pan_y, axial). pan: its optical axis at
+    t_e seen from its frame at t_s, as the angles (rad) toward +x (the view moves right) and +y
+    (the view moves down); axial: its travel along the optical axis of t_s (m, + forward: an
+    advance). None without a finite joint state at or before t_s. Unlike the image's background
+    motion and the parallax depth, it does not move with the tissue, the instruments or the
+    relief under the view."""
     jt = np.asarray(joint_t, float)
     jq = np.asarray(joint_q, float)
     if jq.ndim != 2 or jt.size == 0:
@@ -209,8 +211,9 @@ def camera_pan(joint_t: np.ndarray, joint_q: np.ndarray, t_s: float, t_e: float,
     names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
     ps = pose_source(urdf_path, names)
     i_s, i_e = (int(np.searchsorted(jt, t + 1e-6, side="right") - 1) for t in (t_s, t_e))
-    a = ps.pose(jq[i_s])[0].T @ ps.pose(jq[i_e])[0][:, 2]
-    return float(np.arctan2(a[0], a[2])), float(np.arctan2(a[1], a[2]))
+    (R_s, p_s), (R_e, p_e) = ps.pose(jq[i_s]), ps.pose(jq[i_e])
+    a = R_s.T @ R_e[:, 2]
+    return float(np.arctan2(a[0], a[2])), float(np.arctan2(a[1], a[2])), float((p_e - p_s) @ R_s[:, 2])
 
 
 def axial_travel(P: np.ndarray, Ax: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from .contamination import contamination_mask, detect_contamination, detect_with
 from .depth import METRIC_DEPTH_SOURCES, axial_travel_of, depth_signal, detect_depth
 from lapcam_nodes.bag.cdr_read import FAST_READERS, same_fields
 from .interaction import detect_interaction
-from .kinematic_depth import camera_pan
+from .kinematic_depth import camera_motion
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
 from .signals import SignalExtractor, Signals, savgol
@@ -251,18 +251,19 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
             ident = IDS[k] if k is not None else ""
             if etype == "interaction" and k is None and tracked is not None:
                 ident = _identity(t, tracked, a, b)
-            events.append(Event(etype, sub, float(a), float(b), x, m, ident, _pan(sig, a, b, p.signals.urdf_path)))
+            cam = _camera_motion(sig, a, b, p.signals.urdf_path)
+            events.append(Event(etype, sub, float(a), float(b), x, m, ident, cam and cam[:2], cam and cam[2]))
     events.sort(key=lambda e: (e.t_s, e.type, e.instrument))
     return events
 
 
-def _pan(sig: Signals, a: float, b: float, urdf_path: str) -> tuple[float, float] | None:
-    """The camera's pan over [a, b] from the bag's joint states (None without them, or for
-    joints that do not fit the URDF)."""
+def _camera_motion(sig: Signals, a: float, b: float, urdf_path: str) -> tuple[float, float, float] | None:
+    """The camera's pan and axial travel over [a, b] from the bag's joint states (None without
+    them, or for joints that do not fit the URDF)."""
     if not sig.joint_q.size:
         return None
     try:
-        return camera_pan(sig.joint_t, sig.joint_q, a, b, urdf_path or None, sig.joint_names or None)
+        return camera_motion(sig.joint_t, sig.joint_q, a, b, urdf_path or None, sig.joint_names or None)
     except (ValueError, OSError, RuntimeError):
         return None
 

@@ -71,7 +71,8 @@ class Event:
     mask: np.ndarray = field(default_factory=lambda: np.zeros(len(FEATURE_NAMES), bool))
     instrument: str = ""            # interaction: the instrument's identity ("left" / "right"; "" unknown)
     pan: tuple[float, float] | None = None   # the camera's own pan over the event (rad, +x right, +y down;
-                                             # kinematic_depth.camera_pan), None without joint states
+                                             # kinematic_depth.camera_motion), None without joint states
+    axial: float | None = None               # its travel along its optical axis (m, + advance), likewise
 
     @property
     def duration(self) -> float:
@@ -96,15 +97,18 @@ class Event:
             d["instrument"] = self.instrument
         if self.pan is not None:
             d["pan_rad"] = [round(float(a), 6) for a in self.pan]
+        if self.axial is not None:
+            d["axial_m"] = round(float(self.axial), 6)
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "Event":
         x = np.asarray(d.get("x", np.zeros(len(FEATURE_NAMES))), float)
         m = np.asarray(d.get("mask", np.zeros(len(FEATURE_NAMES))), bool)
-        pan = d.get("pan_rad")
+        pan, axial = d.get("pan_rad"), d.get("axial_m")
         return cls(d["type"], d.get("subtype", ""), float(d["t_s"]), float(d["t_e"]), x, m,
-                   str(d.get("instrument", "")), None if pan is None else (float(pan[0]), float(pan[1])))
+                   str(d.get("instrument", "")), None if pan is None else (float(pan[0]), float(pan[1])),
+                   None if axial is None else float(axial))
 
 
 def type_mask(etype: str) -> np.ndarray:

@@ -257,7 +257,7 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
         from .knowledge_base import direction_labels
         from .miner import metric_depth_flags
 
-        d = direction_labels(tb.x, metric_depth_flags(tb), p.kb, tb.pan)
+        d = direction_labels(tb.x, metric_depth_flags(tb), p.kb, tb.pan, tb.axial)
         for name, cl in baselines(X, M, tb.types, d, K, p.graph.knn, p.wsbgc.random_state).items():
             rows.setdefault(name, {})[f"in_sample_{split}"] = scores(cl, lab, xn)
     mm = StrategyMiner(p)
@@ -277,7 +277,7 @@ def evaluate_sets(tune_dirs: Sequence[str | Path], heldout_dirs: Sequence[str | 
         mm = StrategyMiner(p)
         mm.features(tb, fit=True)
         out["label_bounds"][split] = label_bounds(
-            tb, lab, _dl(tb.x, _md(tb), p.kb, tb.pan), commanded_directions(tb, dirs),
+            tb, lab, _dl(tb.x, _md(tb), p.kb, tb.pan, tb.axial), commanded_directions(tb, dirs),
             context_features(tb, p.graph.context_pad_s), mm.scaler_.transform(tb.x, tb.mask, tb.video), mt)
         out[split]["label_counts_by_type"] = {t: _counts([l_ for l_, tt in zip(lab, tb.types) if tt == t])
                                               for t in sorted(set(tb.types.tolist()))}

@@ -42,10 +42,13 @@ class EventTable:
     sources: list[str] = field(default_factory=list)   # events file per procedure
     infos: list[dict[str, Any]] = field(default_factory=list)
     pan: np.ndarray | None = None     # M x 2 the camera's own pan (rad, +x right, +y down); NaN: unknown
+    axial: np.ndarray | None = None   # M the camera's travel along its axis (m, + advance); NaN: unknown
 
     def __post_init__(self):
         if self.pan is None:
             self.pan = np.full((len(self.x), 2), np.nan)
+        if self.axial is None:
+            self.axial = np.full(len(self.x), np.nan)
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -54,7 +57,7 @@ class EventTable:
         idx = np.asarray(idx)
         return EventTable(self.x[idx], self.mask[idx], self.types[idx], self.subtypes[idx], self.t_s[idx],
                           self.t_e[idx], self.video[idx], list(self.videos), list(self.sources), list(self.infos),
-                          self.pan[idx])
+                          self.pan[idx], self.axial[idx])
 
     def by_video(self) -> list[np.ndarray]:
         return [np.flatnonzero(self.video == v) for v in range(len(self.videos))]
@@ -75,17 +78,19 @@ class EventTable:
         return cls(cat([t.x for t in xs], np.zeros((0, d))), cat([t.mask for t in xs], np.zeros((0, d), bool)),
                    cat([t.types for t in xs], np.zeros(0, "<U16")), cat([t.subtypes for t in xs], np.zeros(0, "<U16")),
                    cat([t.t_s for t in xs], np.zeros(0)), cat([t.t_e for t in xs], np.zeros(0)),
-                   cat(vids, np.zeros(0, int)), names, srcs, infos, cat([t.pan for t in xs], np.zeros((0, 2))))
+                   cat(vids, np.zeros(0, int)), names, srcs, infos, cat([t.pan for t in xs], np.zeros((0, 2))),
+                   cat([t.axial for t in xs], np.zeros(0)))
 
     @classmethod
     def from_events(cls, per_video: Sequence[Sequence[dict[str, Any]]], names: Sequence[str] | None = None
                     ) -> "EventTable":
         """From lists of event dicts (the ``events`` entries of lapcam-events/1 files)."""
         d = len(FEATURE_NAMES)
-        rows, masks, ty, st, ts, te, vid, pan = [], [], [], [], [], [], [], []
+        rows, masks, ty, st, ts, te, vid, pan, axial = [], [], [], [], [], [], [], [], []
         for v, evs in enumerate(per_video):
             for e in evs:
                 pan.append(e.get("pan_rad") or (np.nan, np.nan))
+                axial.append(e.get("axial_m", np.nan))
                 rows.append(np.asarray(e.get("x", np.zeros(d)), float))
                 masks.append(np.asarray(e.get("mask", np.zeros(d)), bool))
                 ty.append(str(e["type"]))
@@ -97,7 +102,7 @@ class EventTable:
         return cls(np.array(rows, float).reshape(-1, d), np.array(masks, bool).reshape(-1, d),
                    np.array(ty, dtype="<U16"), np.array(st, dtype="<U16"), np.array(ts, float),
                    np.array(te, float), np.array(vid, int), names, [""] * len(names), [{} for _ in names],
-                   np.array(pan, float).reshape(-1, 2))
+                   np.array(pan, float).reshape(-1, 2), np.array(axial, float))
 
 
 def find_event_files(path: str | Path) -> list[Path]:

@@ -43,14 +43,19 @@ _IU, _IV, _IZ = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z
 
 
 def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams,
-                     pan: np.ndarray | None = None) -> np.ndarray:
+                     pan: np.ndarray | None = None, axial: np.ndarray | None = None) -> np.ndarray:
     """M x 3 int labels in {-1, 0, 1} (camera command convention: +u view right, +v down, +z advance).
 
     ``pan`` (M x 2, rad; NaN: unknown; `EventTable.pan`): with ``p.lateral_source == "pan"``
     the lateral labels of the events that have it come from the camera's own pan (outside
-    ``pan_deadband_deg``), the others from the image's background motion."""
+    ``pan_deadband_deg``), the others from the image's background motion. ``axial`` (M, m;
+    `EventTable.axial`): with ``p.dz_source == "axial"`` the depth label of the events that
+    have it comes from the camera's travel along its axis (outside ``dz_deadband_m``), the
+    others from the working distance."""
     if p.lateral_source not in ("pan", "image"):
         raise ValueError(f"kb.lateral_source must be 'pan' or 'image', not {p.lateral_source!r}")
+    if p.dz_source not in ("axial", "depth"):
+        raise ValueError(f"kb.dz_source must be 'axial' or 'depth', not {p.dz_source!r}")
     x_raw = np.asarray(x_raw, float)
     du, dv, dz = x_raw[:, _IU], x_raw[:, _IV], x_raw[:, _IZ]
     dzb = np.where(np.asarray(metric_depth, bool), p.dz_deadband_m, p.dz_deadband_rel)
@@ -63,6 +68,10 @@ def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBa
         known = np.isfinite(pan).all(axis=1)
         lim = np.radians(p.pan_deadband_deg)
         d[known, :2] = np.where(np.abs(pan[known]) >= lim, np.sign(pan[known]), 0).astype(int)
+    if p.dz_source == "axial" and axial is not None and len(axial):
+        axial = np.asarray(axial, float)
+        known = np.isfinite(axial)
+        d[known, 2] = np.where(np.abs(axial[known]) >= p.dz_deadband_m, np.sign(axial[known]), 0).astype(int)
     return d
 
 

@@ -99,7 +99,7 @@ class StrategyMiner:
         self.model_ = wsbgc_from_params(self.params, **self.wsbgc_override)
         self.model_.fit(X, mask=M, adjacency=A)
         self.labels_ = self.model_.labels_
-        self.directions_ = direction_labels(table.x, metric_depth_flags(table), self.params.kb, table.pan)
+        self.directions_ = direction_labels(table.x, metric_depth_flags(table), self.params.kb, table.pan, table.axial)
         self.timings_["total_s"] = time.perf_counter() - t0
         return self
 

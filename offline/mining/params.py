@@ -86,10 +86,13 @@ class KnowledgeBaseParams:
                                     # background motion (x_k's Delta u, Delta v) always
     pan_deadband_deg: float = 2.5   # |pan| below: 0 (chosen on the tuning procedures, between the pans of events
                                     # without a lateral command and of those with one)
+    dz_source: str = "axial"        # dz labels: "axial": the camera's travel along its axis over the event (joint
+                                    # states; deadband dz_deadband_m; the depth signal for events without them),
+                                    # "depth": x_k's Delta z (the parser's working distance) always
     du_deadband_px: float = 15.0    # |Delta u| (working px, background motion) below: 0
     dv_deadband_px: float = 15.0
     dz_deadband_rel: float = 0.04   # |Delta z| / median event |z| scale below: 0 (see docs)
-    dz_deadband_m: float = 0.004    # absolute deadband when z is metric (parallax depth)
+    dz_deadband_m: float = 0.004    # absolute deadband when z is metric (parallax depth) and for the axial travel
     small_motion_px: float = 25.0   # median |(Delta u, Delta v)| below: "small" (re-centring / local)
     composite_ratio: float = 0.45   # minor / major lateral component above: diagonal / composite
 
