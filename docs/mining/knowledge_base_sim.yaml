@@ -8,94 +8,79 @@ strategies:
   base_name: depth_approach
   dominant_type: depth
   type_share:
-    depth: 0.571
-    interaction: 0.429
+    depth: 1.0
   direction:
   - 0
   - 0
   - 1
   direction_share:
-    0,0,1: 0.571
+    0,0,1: 0.429
     -1,1,1: 0.286
-    -1,0,1: 0.143
+    1,0,1: 0.286
   action_median:
-    delta_u_px: 27.19
-    delta_v_px: -9.69
-    delta_z: -0.02872
-    lateral_px: 32.91
-  duration_median_s: 2.46
+    delta_u_px: -3.84
+    delta_v_px: -12.11
+    delta_z: -0.04042
+    lateral_px: 40.11
+  duration_median_s: 2.53
   prototype:
     speed_mean: -0.0061
-    speed_peak: 0.1527
-    speed_var: 0.0331
-    acc_mean: -0.0619
-    acc_peak: -0.0421
-    tip_visible_frac: -0.013
-    sdef_mean: 0.0202
-    sdef_peak: -0.0027
-    sdef_var: -0.0349
-    sdef_energy: 0.0518
-    depth_dir: -0.2624
-    depth_abs_dlogz: 0.3434
-    depth_rate_mean: -0.244
-    duration: 0.084
-    delta_u: 0.2191
+    speed_peak: 0.0083
+    speed_var: -0.0044
+    acc_mean: -0.0775
+    acc_peak: -0.0533
+    tip_visible_frac: -0.0107
+    depth_dir: -0.2451
+    depth_abs_dlogz: 0.2009
+    depth_rate_mean: -0.1895
+    duration: 0.1001
+    delta_u: -0.0105
     delta_v: -0.1747
-    delta_z: -0.3851
+    delta_z: -0.416
 - id: 1
   cluster: C2
-  size: 13
-  name: depth_withdrawal
-  base_name: depth_withdrawal
+  size: 8
+  name: horizontal_tracking
+  base_name: horizontal_tracking
   dominant_type: depth
   type_share:
-    depth: 0.846
-    contamination: 0.077
-    interaction: 0.077
+    depth: 0.625
+    interaction: 0.375
   direction:
+  - 1
   - 0
   - 0
-  - -1
   direction_share:
-    0,0,-1: 0.923
-    0,1,-1: 0.077
+    1,0,0: 0.625
+    0,0,-1: 0.25
+    0,0,0: 0.125
   action_median:
-    delta_u_px: -7.16
-    delta_v_px: -17.39
-    delta_z: 0.02458
-    lateral_px: 19.04
-  duration_median_s: 2.27
+    delta_u_px: -43.6
+    delta_v_px: -2.28
+    delta_z: -0.00832
+    lateral_px: 43.62
+  duration_median_s: 1.4
   prototype:
-    speed_mean: -0.0555
-    speed_peak: 0.0871
-    speed_var: 0.0202
-    acc_mean: -0.0829
-    acc_peak: -0.0794
-    tip_visible_frac: -0.0107
-    sdef_mean: -0.0696
-    sdef_peak: -0.0796
-    sdef_var: 0.0044
-    sdef_energy: -0.0771
-    depth_dir: 0.3269
-    depth_abs_dlogz: -0.0436
-    depth_rate_mean: 0.258
-    f_q10: -0.167
-    f_q50: -0.2022
-    f_q90: 0.3017
-    c_q10: -0.2944
-    c_q50: -0.286
-    c_q90: 0.3265
-    v_min: -0.2066
-    scont_q50: 0.0
-    scont_q90: 0.1232
-    scont_max: 0.425
-    duration: 0.0079
-    delta_u: -0.0991
-    delta_v: -0.2005
-    delta_z: 0.2667
+    speed_mean: 0.3595
+    speed_peak: 0.1555
+    speed_var: 0.0399
+    acc_mean: -0.0045
+    acc_peak: 0.0312
+    tip_visible_frac: 0.0
+    sdef_mean: -0.03
+    sdef_peak: 0.0057
+    sdef_var: 0.0192
+    sdef_energy: 0.0299
+    depth_dir: -0.3267
+    depth_abs_dlogz: -0.0649
+    depth_rate_mean: -0.1751
+    duration: -0.0715
+    delta_u: -0.4852
+    delta_v: -0.0157
+    delta_z: -0.0945
 - id: 2
   cluster: C3
-  size: 21
+  size: 30
   name: stable_hold
   base_name: stable_hold
   dominant_type: interaction
@@ -106,113 +91,32 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 0.905
-    0,0,1: 0.095
+    0,0,0: 0.967
+    0,1,0: 0.033
   action_median:
-    delta_u_px: 0.16
-    delta_v_px: 0.08
-    delta_z: 5.0e-05
-    lateral_px: 0.42
-  duration_median_s: 1.33
+    delta_u_px: 0.07
+    delta_v_px: -0.05
+    delta_z: 0.00024
+    lateral_px: 0.51
+  duration_median_s: 1.53
   prototype:
-    speed_mean: -0.4422
-    speed_peak: -0.3699
-    speed_var: -0.0639
-    acc_mean: -0.1689
-    acc_peak: -0.2159
-    tip_visible_frac: 0.0134
-    sdef_mean: -0.272
-    sdef_peak: -0.181
-    sdef_var: -0.0726
-    sdef_energy: -0.4554
-    duration: -0.2022
-    delta_u: -0.0063
-    delta_v: -0.0674
-    delta_z: -0.0055
+    speed_mean: 0.2021
+    speed_peak: 0.1429
+    speed_var: 0.0429
+    acc_mean: 0.0984
+    acc_peak: 0.0586
+    tip_visible_frac: 0.0067
+    sdef_mean: 0.3558
+    sdef_peak: 0.3715
+    sdef_var: 0.1964
+    sdef_energy: 0.2317
+    duration: -0.0068
+    delta_u: -0.0059
+    delta_v: -0.0236
+    delta_z: -0.0019
 - id: 3
   cluster: C4
-  size: 10
-  name: local_workspace_shift
-  base_name: local_workspace_shift
-  dominant_type: depth
-  type_share:
-    depth: 0.8
-    contamination: 0.2
-  direction:
-  - 1
-  - 0
-  - 1
-  direction_share:
-    1,0,1: 0.6
-    1,-1,-1: 0.2
-    0,0,1: 0.2
-  action_median:
-    delta_u_px: -52.61
-    delta_v_px: -1.7
-    delta_z: -0.01774
-    lateral_px: 53.64
-  duration_median_s: 1.965
-  prototype:
-    speed_mean: 0.3147
-    speed_peak: 0.1078
-    speed_var: 0.0016
-    acc_mean: -0.0385
-    acc_peak: -0.0045
-    tip_visible_frac: -0.0026
-    depth_dir: -0.3211
-    depth_abs_dlogz: -0.0181
-    depth_rate_mean: -0.1864
-    f_q10: -0.108
-    f_q50: -0.1233
-    f_q90: 0.1944
-    c_q10: -0.2009
-    c_q50: -0.1899
-    c_q90: 0.1073
-    v_min: -0.1438
-    scont_q50: 0.0
-    scont_q90: 0.3419
-    scont_max: 0.3419
-    duration: 0.0122
-    delta_u: -0.3878
-    delta_v: -0.0042
-    delta_z: -0.1636
-- id: 4
-  cluster: C5
-  size: 22
-  name: depth_approach#2
-  base_name: depth_approach
-  dominant_type: depth
-  type_share:
-    depth: 1.0
-  direction:
-  - 0
-  - 0
-  - 1
-  direction_share:
-    0,0,1: 1.0
-  action_median:
-    delta_u_px: 6.26
-    delta_v_px: 3.01
-    delta_z: -0.01936
-    lateral_px: 7.68
-  duration_median_s: 1.8
-  prototype:
-    speed_mean: -0.1118
-    speed_peak: -0.0159
-    speed_var: -0.009
-    acc_mean: -0.0731
-    acc_peak: -0.0691
-    tip_visible_frac: 0.0047
-    depth_dir: -0.612
-    depth_abs_dlogz: -0.0083
-    depth_rate_mean: -0.3102
-    duration: 0.0057
-    delta_u: 0.076
-    delta_v: 0.0683
-    delta_z: -0.3671
-- id: 5
-  cluster: C6
-  size: 14
+  size: 16
   name: stable_hold#2
   base_name: stable_hold
   dominant_type: interaction
@@ -223,30 +127,108 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 0.5
-    0,0,1: 0.357
-    0,0,-1: 0.143
+    0,0,0: 1.0
   action_median:
-    delta_u_px: 0.9
-    delta_v_px: 0.29
-    delta_z: -0.00156
-    lateral_px: 1.83
-  duration_median_s: 1.835
+    delta_u_px: 0.05
+    delta_v_px: 0.11
+    delta_z: 0.00023
+    lateral_px: 0.32
+  duration_median_s: 1.3
   prototype:
-    speed_mean: 0.0065
-    speed_peak: -0.0512
-    speed_var: -0.0106
-    acc_mean: 0.7218
-    acc_peak: 0.3349
+    speed_mean: -0.4439
+    speed_peak: -0.3485
+    speed_var: -0.0618
+    acc_mean: -0.1729
+    acc_peak: -0.2371
+    tip_visible_frac: 0.0234
+    sdef_mean: -0.2708
+    sdef_peak: -0.1995
+    sdef_var: -0.0862
+    sdef_energy: -0.4894
+    duration: -0.2083
+    delta_u: -0.0146
+    delta_v: -0.0954
+    delta_z: 0.0035
+- id: 4
+  cluster: C5
+  size: 12
+  name: horizontal_tracking#2
+  base_name: horizontal_tracking
+  dominant_type: interaction
+  type_share:
+    interaction: 0.75
+    depth: 0.25
+  direction:
+  - -1
+  - 0
+  - 0
+  direction_share:
+    0,0,0: 0.333
+    -1,0,0: 0.333
+    -1,0,-1: 0.167
+    -1,0,1: 0.083
+    0,-1,1: 0.083
+  action_median:
+    delta_u_px: 26.17
+    delta_v_px: 3.28
+    delta_z: 0.00365
+    lateral_px: 39.69
+  duration_median_s: 1.865
+  prototype:
+    speed_mean: 0.2712
+    speed_peak: 0.2314
+    speed_var: 0.0743
+    acc_mean: 0.1417
+    acc_peak: 0.0579
+    tip_visible_frac: 0.0018
+    sdef_mean: -0.0253
+    sdef_peak: -0.0396
+    sdef_var: -0.0093
+    sdef_energy: 0.1083
+    depth_dir: 0.4311
+    depth_abs_dlogz: -0.1214
+    depth_rate_mean: 0.2354
+    duration: -0.0036
+    delta_u: 0.198
+    delta_v: 0.1276
+    delta_z: 0.036
+- id: 5
+  cluster: C6
+  size: 13
+  name: stable_hold#3
+  base_name: stable_hold
+  dominant_type: interaction
+  type_share:
+    interaction: 1.0
+  direction:
+  - 0
+  - 0
+  - 0
+  direction_share:
+    0,0,0: 0.538
+    0,0,1: 0.308
+    0,0,-1: 0.154
+  action_median:
+    delta_u_px: 0.92
+    delta_v_px: 0.48
+    delta_z: -0.00151
+    lateral_px: 1.7
+  duration_median_s: 1.87
+  prototype:
+    speed_mean: 0.0121
+    speed_peak: -0.0288
+    speed_var: -0.0095
+    acc_mean: 0.7431
+    acc_peak: 0.3377
     tip_visible_frac: 0.0
-    sdef_mean: -0.0072
-    sdef_peak: -0.0835
-    sdef_var: -0.0314
-    sdef_energy: 0.0001
-    duration: 0.0611
-    delta_u: 0.0031
-    delta_v: 0.0031
-    delta_z: -0.0402
+    sdef_mean: -0.0286
+    sdef_peak: -0.0962
+    sdef_var: -0.0316
+    sdef_energy: -0.0496
+    duration: 0.0614
+    delta_u: 0.0062
+    delta_v: 0.0029
+    delta_z: -0.0389
 - id: 6
   cluster: C7
   size: 9
@@ -260,8 +242,9 @@ strategies:
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.889
+    0,0,-1: 0.778
     -1,0,-1: 0.111
+    0,0,0: 0.111
   action_median:
     delta_u_px: 2.05
     delta_v_px: -0.14
@@ -285,215 +268,215 @@ strategies:
     delta_z: 0.1334
 - id: 7
   cluster: C8
-  size: 12
-  name: global_workspace_transition
-  base_name: global_workspace_transition
+  size: 23
+  name: depth_approach#2
+  base_name: depth_approach
   dominant_type: depth
   type_share:
-    depth: 0.75
-    interaction: 0.25
+    depth: 1.0
   direction:
-  - -1
   - 0
-  - -1
+  - 0
+  - 1
   direction_share:
-    -1,0,-1: 0.5
-    0,0,-1: 0.25
-    -1,0,0: 0.083
-    -1,-1,-1: 0.083
-    0,-1,-1: 0.083
+    0,0,1: 1.0
   action_median:
-    delta_u_px: 39.73
-    delta_v_px: 2.14
-    delta_z: 0.0113
-    lateral_px: 51.79
-  duration_median_s: 1.53
+    delta_u_px: 5.9
+    delta_v_px: 3.18
+    delta_z: -0.0201
+    lateral_px: 7.95
+  duration_median_s: 1.6
   prototype:
-    speed_mean: 0.2955
-    speed_peak: 0.0921
-    speed_var: 0.0051
-    acc_mean: -0.0369
-    acc_peak: -0.081
+    speed_mean: -0.1003
+    speed_peak: -0.0064
+    speed_var: -0.0089
+    acc_mean: -0.0675
+    acc_peak: -0.0634
     tip_visible_frac: 0.0
-    sdef_mean: 0.1836
-    sdef_peak: 0.2541
-    sdef_var: 0.1306
-    sdef_energy: 0.1083
-    depth_dir: 0.4311
-    depth_abs_dlogz: -0.1214
-    depth_rate_mean: 0.2354
-    duration: -0.0163
-    delta_u: 0.3281
-    delta_v: 0.0904
-    delta_z: 0.1346
+    depth_dir: -0.6112
+    depth_abs_dlogz: 0.0109
+    depth_rate_mean: -0.311
+    duration: 0.0034
+    delta_u: 0.0684
+    delta_v: 0.0751
+    delta_z: -0.3626
 - id: 8
   cluster: C9
-  size: 23
-  name: stable_hold#3
-  base_name: stable_hold
-  dominant_type: interaction
+  size: 10
+  name: depth_withdrawal
+  base_name: depth_withdrawal
+  dominant_type: depth
   type_share:
-    interaction: 1.0
+    depth: 0.8
+    contamination: 0.2
   direction:
   - 0
   - 0
-  - 0
+  - -1
   direction_share:
-    0,0,0: 0.957
-    0,0,-1: 0.043
+    0,0,-1: 0.5
+    1,-1,-1: 0.2
+    0,-1,-1: 0.1
+    -1,-1,0: 0.1
+    0,-1,0: 0.1
   action_median:
-    delta_u_px: 0.03
-    delta_v_px: -0.01
-    delta_z: 0.00025
-    lateral_px: 0.29
-  duration_median_s: 1.53
+    delta_u_px: -15.14
+    delta_v_px: 22.6
+    delta_z: 0.04624
+    lateral_px: 42.85
+  duration_median_s: 3.07
   prototype:
-    speed_mean: 0.1563
-    speed_peak: 0.1054
-    speed_var: 0.0226
-    acc_mean: 0.0918
-    acc_peak: 0.0555
-    tip_visible_frac: 0.0063
-    sdef_mean: 0.4287
-    sdef_peak: 0.4289
-    sdef_var: 0.2654
-    sdef_energy: 0.2755
-    duration: -0.0122
-    delta_u: -0.006
-    delta_v: -0.0198
-    delta_z: -0.0013
+    speed_mean: 0.0387
+    speed_peak: 0.045
+    speed_var: 0.0096
+    acc_mean: -0.0474
+    acc_peak: -0.0255
+    tip_visible_frac: 0.0
+    depth_dir: 0.2781
+    depth_abs_dlogz: 0.1895
+    depth_rate_mean: 0.1509
+    f_q10: -0.1303
+    f_q50: -0.1562
+    f_q90: 0.2743
+    c_q10: -0.263
+    c_q50: -0.2546
+    c_q90: 0.2978
+    v_min: -0.1754
+    scont_q50: 0.0
+    scont_q90: 0.2329
+    scont_max: 0.3838
+    duration: 0.1691
+    delta_u: -0.0965
+    delta_v: 0.2632
+    delta_z: 0.2475
 - id: 9
   cluster: C10
-  size: 8
-  name: stable_hold#4
-  base_name: stable_hold
-  dominant_type: interaction
-  type_share:
-    interaction: 1.0
-  direction:
-  - 0
-  - 0
-  - 0
-  direction_share:
-    0,0,1: 0.375
-    0,0,0: 0.25
-    0,1,0: 0.25
-    1,0,1: 0.125
-  action_median:
-    delta_u_px: 0.54
-    delta_v_px: -33.61
-    delta_z: -0.00383
-    lateral_px: 34.07
-  duration_median_s: 1.53
-  prototype:
-    speed_mean: 0.2731
-    speed_peak: 0.1916
-    speed_var: 0.1128
-    acc_mean: 0.1725
-    acc_peak: 0.1141
-    tip_visible_frac: 0.0
-    sdef_mean: 0.0376
-    sdef_peak: 0.1452
-    sdef_var: 0.0529
-    sdef_energy: 0.0269
-    duration: -0.026
-    delta_u: -0.0097
-    delta_v: -0.4338
-    delta_z: -0.0475
-- id: 10
-  cluster: C11
-  size: 12
+  size: 9
   name: depth_withdrawal#2
   base_name: depth_withdrawal
   dominant_type: depth
   type_share:
-    depth: 0.583
-    interaction: 0.333
-    contamination: 0.083
+    depth: 0.889
+    interaction: 0.111
   direction:
   - 0
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.417
-    0,0,0: 0.25
-    1,-1,-1: 0.167
-    0,-1,-1: 0.083
-    0,-1,0: 0.083
+    0,0,-1: 1.0
   action_median:
-    delta_u_px: -11.62
-    delta_v_px: 30.36
-    delta_z: 0.02861
-    lateral_px: 32.21
-  duration_median_s: 3.0
+    delta_u_px: -0.5
+    delta_v_px: -2.16
+    delta_z: 0.01567
+    lateral_px: 5.33
+  duration_median_s: 1.47
   prototype:
-    speed_mean: 0.0073
-    speed_peak: 0.0514
-    speed_var: 0.0191
-    acc_mean: -0.0263
-    acc_peak: 0.1176
-    tip_visible_frac: -0.0077
-    sdef_mean: -0.0677
-    sdef_peak: -0.0626
-    sdef_var: -0.0206
-    sdef_energy: 0.1819
-    depth_dir: 0.2713
-    depth_abs_dlogz: 0.3152
-    depth_rate_mean: 0.2231
-    f_q10: -0.0936
-    f_q50: -0.1101
-    f_q90: 0.2469
-    c_q10: -0.2315
-    c_q50: -0.2232
-    c_q90: 0.269
-    v_min: -0.1441
+    speed_mean: -0.0324
+    speed_peak: 0.0021
+    speed_var: 0.0238
+    acc_mean: 0.0437
+    acc_peak: 0.117
+    tip_visible_frac: -0.3915
+    sdef_mean: -0.136
+    sdef_peak: -0.0811
+    sdef_var: 0.0102
+    sdef_energy: -0.1308
+    depth_dir: 0.3603
+    depth_abs_dlogz: -0.0367
+    depth_rate_mean: 0.2654
+    duration: -0.0413
+    delta_u: 0.0062
+    delta_v: 0.003
+    delta_z: 0.2016
+- id: 10
+  cluster: C11
+  size: 9
+  name: depth_approach#3
+  base_name: depth_approach
+  dominant_type: interaction
+  type_share:
+    interaction: 0.778
+    contamination: 0.222
+  direction:
+  - 0
+  - 0
+  - 1
+  direction_share:
+    0,0,1: 0.778
+    1,-1,-1: 0.222
+  action_median:
+    delta_u_px: 1.29
+    delta_v_px: 0.57
+    delta_z: -0.00969
+    lateral_px: 4.23
+  duration_median_s: 1.8
+  prototype:
+    speed_mean: -0.1305
+    speed_peak: -0.2029
+    speed_var: -0.1045
+    acc_mean: -0.1496
+    acc_peak: -0.1589
+    tip_visible_frac: 0.0
+    sdef_mean: -0.3332
+    sdef_peak: -0.0273
+    sdef_var: 0.0107
+    sdef_energy: -0.3138
+    f_q10: -0.108
+    f_q50: -0.1233
+    f_q90: 0.1944
+    c_q10: -0.2009
+    c_q50: -0.1899
+    c_q90: 0.1073
+    v_min: -0.1438
     scont_q50: 0.0
-    scont_q90: 0.3427
-    scont_max: 0.3427
-    duration: 0.1936
-    delta_u: -0.0896
-    delta_v: 0.5111
-    delta_z: 0.1848
+    scont_q90: 0.3419
+    scont_max: 0.3419
+    duration: 0.0165
+    delta_u: -0.0063
+    delta_v: 0.069
+    delta_z: -0.1717
 - id: 11
   cluster: C12
-  size: 10
+  size: 15
   name: depth_withdrawal#3
   base_name: depth_withdrawal
   dominant_type: depth
   type_share:
-    depth: 0.7
-    interaction: 0.3
+    depth: 0.933
+    interaction: 0.067
   direction:
   - 0
   - 0
   - -1
   direction_share:
     0,0,-1: 0.8
-    0,0,0: 0.2
+    0,1,0: 0.067
+    0,1,-1: 0.067
+    -1,0,-1: 0.067
   action_median:
-    delta_u_px: -0.14
-    delta_v_px: -1.33
-    delta_z: 0.01393
-    lateral_px: 4.73
-  duration_median_s: 1.5
+    delta_u_px: -1.35
+    delta_v_px: -7.06
+    delta_z: 0.01257
+    lateral_px: 10.02
+  duration_median_s: 1.47
   prototype:
-    speed_mean: -0.0297
-    speed_peak: -0.0
-    speed_var: 0.025
-    acc_mean: 0.1975
-    acc_peak: 0.303
-    tip_visible_frac: -0.0053
-    sdef_mean: -0.136
-    sdef_peak: -0.0811
-    sdef_var: -0.0012
-    sdef_energy: 0.326
-    depth_dir: 0.3996
-    depth_abs_dlogz: -0.0412
-    depth_rate_mean: 0.2728
-    duration: -0.0345
-    delta_u: -0.0003
-    delta_v: -0.0139
-    delta_z: 0.1241
+    speed_mean: -0.1027
+    speed_peak: 0.0433
+    speed_var: 0.0089
+    acc_mean: -0.0945
+    acc_peak: -0.12
+    tip_visible_frac: 0.0
+    sdef_mean: -0.2807
+    sdef_peak: -0.3029
+    sdef_var: -0.1697
+    sdef_energy: -0.3427
+    depth_dir: 0.491
+    depth_abs_dlogz: -0.1306
+    depth_rate_mean: 0.2619
+    duration: -0.0493
+    delta_u: -0.0123
+    delta_v: -0.1991
+    delta_z: 0.2016
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -501,7 +484,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: cf71242f7b8409c546f95c2889d5b2d8cefe6901+dirty
+  code_version: 0a4e097fdee42beb02f1ba3adb84aeeb10226ef4+dirty
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -557,6 +540,7 @@ provenance:
     kb:
       lateral_source: pan
       pan_deadband_deg: 2.5
+      dz_source: axial
       du_deadband_px: 15.0
       dv_deadband_px: 15.0
       dz_deadband_rel: 0.04
@@ -575,4 +559,4 @@ provenance:
       - 0
       - 0
   events: 161
-  kb_hash: 0bf3469062a0f144
+  kb_hash: 706f2c9f67d0b7de

@@ -42,9 +42,12 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
 
 
 def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, metric: np.ndarray,
-                          kb: Any, hard: bool = False) -> np.ndarray:
+                          kb: Any, hard: bool = False, pan: np.ndarray | None = None,
+                          axial: np.ndarray | None = None) -> np.ndarray:
     """Replace the action block by tanh(Delta / deadband) (camera-command sign), state block re-scaled
-    so that the state part keeps its unit norm: the row is then [state (norm 1) || soft direction]."""
+    so that the state part keeps its unit norm: the row is then [state (norm 1) || soft direction].
+    Where an event has the camera's own pan / axial travel (and ``kb`` takes the labels from them,
+    `knowledge_base.direction_labels`), the action is that motion over its deadband instead."""
     from offline.events.representation import FEATURE_NAMES
 
     iu, iv, iz = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z"))
@@ -58,6 +61,14 @@ def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, m
     out[:, iu] = -f(x_raw[:, iu] / kb.du_deadband_px)
     out[:, iv] = -f(x_raw[:, iv] / kb.dv_deadband_px)
     out[:, iz] = -f(x_raw[:, iz] / dzb)
+    if pan is not None and kb.lateral_source == "pan":
+        known = np.isfinite(pan).all(axis=1)
+        lim = np.radians(kb.pan_deadband_deg)
+        out[known, iu] = f(pan[known, 0] / lim)
+        out[known, iv] = f(pan[known, 1] / lim)
+    if axial is not None and kb.dz_source == "axial":
+        known = np.isfinite(axial)
+        out[known, iz] = f(axial[known] / kb.dz_deadband_m)
     return np.where(mask, out, 0.0)
 
 
@@ -75,7 +86,7 @@ class StrategyMiner:
         g = self.params.graph
         if g.action_encoding in ("soft_direction", "direction"):
             xn = soft_direction_action(xn, table.x, table.mask, metric_depth_flags(table), self.params.kb,
-                                       hard=g.action_encoding == "direction")
+                                       hard=g.action_encoding == "direction", pan=table.pan, axial=table.axial)
         elif g.action_encoding != "normalised":
             raise ValueError(f"unknown action_encoding {g.action_encoding!r}")
         # miners pickled before the context block have none (the class default must not stand in for it)
