@@ -484,7 +484,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: 0a4e097fdee42beb02f1ba3adb84aeeb10226ef4+dirty
+  code_version: ffe344341c6b8c32b087834bc452149d6a9f8902
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
