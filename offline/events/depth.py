@@ -17,7 +17,7 @@ import numpy as np
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import DepthParams
 
-__all__ = ["detect_depth", "depth_signal", "axial_travel_of", "METRIC_DEPTH_SOURCES"]
+__all__ = ["detect_depth", "depth_signal", "camera_track_of", "axial_travel_of", "METRIC_DEPTH_SOURCES"]
 
 # depth_signal's sources whose z is in metres (from the joint states); "image" is relative
 METRIC_DEPTH_SOURCES = ("parallax", "fused")
@@ -44,15 +44,14 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
     cache = getattr(sig, "_fused_cache", None)
     if cache is not None and cache[0] == key:
         return cache[1]
-    from .kinematic_depth import (axial_travel, camera_track, fused_log_depth, parallax_rel_sd,
-                                  surface_offset_smoother)
+    from .kinematic_depth import axial_travel, fused_log_depth, parallax_rel_sd, surface_offset_smoother
 
-    try:
-        P, Ax = camera_track(sig.t, sig.joint_t, sig.joint_q, urdf_path or None, sig.joint_names or None)
-    except (ValueError, OSError, RuntimeError):      # joints that do not fit the URDF
+    track = camera_track_of(sig, urdf_path)
+    if track is None:                                # joints that do not fit the URDF
         out = (sig.logz, "image", float("nan"))
         sig._fused_cache = (key, out)
         return out
+    P, Ax = track
     rho = sig.par_rho if sig.par_rho.size == sig.n else np.full(sig.n, np.nan)
     px = sig.par_px if sig.par_px.size == sig.n else np.zeros(sig.n)
     rel = parallax_rel_sd(px, p.par_flow_noise_px, p.par_rel_floor)
@@ -69,22 +68,31 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
     return out
 
 
-def axial_travel_of(sig, urdf_path: str = "") -> np.ndarray | None:
-    """s(t): the camera's travel along its own axis (m) per frame from the joint states, or None
-    (no joint states, or joints that do not fit the URDF). Cached on ``sig``."""
-    cache = getattr(sig, "_axial_cache", None)
+def camera_track_of(sig, urdf_path: str = "") -> tuple[np.ndarray, np.ndarray] | None:
+    """The camera's position and optical axis per frame from the joint states
+    (`kinematic_depth.camera_track`), or None (no joint states, or joints that do not fit the
+    URDF). Cached on ``sig``: the depth signal and the axial travel both need it."""
+    cache = getattr(sig, "_track_cache", None)
     if cache is not None and cache[0] == urdf_path:
         return cache[1]
-    s = None
+    track = None
     if sig.joint_q.size and sig.joint_t.size >= 2:
-        from .kinematic_depth import axial_travel, camera_track
+        from .kinematic_depth import camera_track
         try:
-            s = axial_travel(*camera_track(sig.t, sig.joint_t, sig.joint_q, urdf_path or None,
-                                           sig.joint_names or None))
+            track = camera_track(sig.t, sig.joint_t, sig.joint_q, urdf_path or None, sig.joint_names or None)
         except (ValueError, OSError, RuntimeError):
-            s = None
-    sig._axial_cache = (urdf_path, s)
-    return s
+            track = None
+    sig._track_cache = (urdf_path, track)
+    return track
+
+
+def axial_travel_of(sig, urdf_path: str = "") -> np.ndarray | None:
+    """s(t): the camera's travel along its own axis (m) per frame from the joint states, or None
+    (no joint states, or joints that do not fit the URDF)."""
+    from .kinematic_depth import axial_travel
+
+    track = camera_track_of(sig, urdf_path)
+    return None if track is None else axial_travel(*track)
 
 
 def detect_depth(t: np.ndarray, logz: np.ndarray, p: DepthParams | None = None,

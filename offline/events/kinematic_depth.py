@@ -167,6 +167,19 @@ def parallax_rel_sd(parallax_px: np.ndarray, flow_noise_px: float = 0.3, rel_flo
         return np.hypot(flow_noise_px / np.asarray(parallax_px, float), rel_floor)
 
 
+def _finite_joint_states(joint_t: np.ndarray, joint_q: np.ndarray, joint_names: Sequence[str] | None
+                         ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The joint states whose every value is finite (the pose holds over the others), and the
+    joint names (joint1..jointN when the bag gave none)."""
+    jt = np.asarray(joint_t, float)
+    jq = np.asarray(joint_q, float)
+    if jq.ndim != 2 or jq.shape[0] != jt.size:
+        return np.zeros(0), np.zeros((0, 0)), []
+    valid = np.isfinite(jt) & np.isfinite(jq).all(axis=1)
+    names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
+    return jt[valid], jq[valid], names
+
+
 def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
                  urdf_path: str | Path | None = None, joint_names: Sequence[str] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -174,14 +187,10 @@ def camera_track(t: np.ndarray, joint_t: np.ndarray, joint_q: np.ndarray,
     latest valid joint state at or before it (forward kinematics).  Joint states with a
     non-finite value are skipped (the pose holds over them); none valid: ValueError."""
     t = np.asarray(t, float)
-    jt = np.asarray(joint_t, float)
-    jq = np.asarray(joint_q, float)
-    valid = np.isfinite(jt) & np.isfinite(jq).all(axis=1) if jq.ndim == 2 else np.zeros(0, bool)
-    if not valid.any():
+    jt, jq, names = _finite_joint_states(joint_t, joint_q, joint_names)
+    if jt.size == 0:
         raise ValueError("no finite joint state")
-    jt, jq = jt[valid], jq[valid]
-    names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
-    ps = PoseSource(urdf_path, names)
+    ps = pose_source(urdf_path, names)
     idx = np.clip(np.searchsorted(jt, t + 1e-6, side="right") - 1, 0, len(jt) - 1)
     P = np.zeros((t.size, 3))
     Ax = np.zeros((t.size, 3))
@@ -200,15 +209,9 @@ def camera_motion(joint_t: np.ndarray, joint_q: np.ndarray, t_s: float, t_e: flo
     advance). None without a finite joint state at or before t_s. Unlike the image's background
     motion and the parallax depth, it does not move with the tissue, the instruments or the
     relief under the view."""
-    jt = np.asarray(joint_t, float)
-    jq = np.asarray(joint_q, float)
-    if jq.ndim != 2 or jt.size == 0:
-        return None
-    valid = np.isfinite(jt) & np.isfinite(jq).all(axis=1)
-    jt, jq = jt[valid], jq[valid]
+    jt, jq, names = _finite_joint_states(joint_t, joint_q, joint_names)
     if jt.size == 0 or t_s < jt[0] - 1e-6:
         return None
-    names = list(joint_names) if joint_names else [f"joint{k}" for k in range(1, jq.shape[1] + 1)]
     ps = pose_source(urdf_path, names)
     i_s, i_e = (int(np.searchsorted(jt, t + 1e-6, side="right") - 1) for t in (t_s, t_e))
     (R_s, p_s), (R_e, p_e) = ps.pose(jq[i_s]), ps.pose(jq[i_e])

@@ -252,7 +252,8 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
             if etype == "interaction" and k is None and tracked is not None:
                 ident = _identity(t, tracked, a, b)
             cam = _camera_motion(sig, a, b, p.signals.urdf_path)
-            events.append(Event(etype, sub, float(a), float(b), x, m, ident, cam and cam[:2], cam and cam[2]))
+            pan, axial = (cam[:2], cam[2]) if cam is not None else (None, None)
+            events.append(Event(etype, sub, float(a), float(b), x, m, ident, pan, axial))
     events.sort(key=lambda e: (e.t_s, e.type, e.instrument))
     return events
 

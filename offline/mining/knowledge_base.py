@@ -36,43 +36,49 @@ from offline.events.representation import FEATURE_NAMES
 
 from .params import KnowledgeBaseParams
 
-__all__ = ["direction_labels", "build_knowledge_base", "name_cluster", "save_knowledge_base",
+__all__ = ["camera_action", "direction_labels", "build_knowledge_base", "name_cluster", "save_knowledge_base",
            "load_knowledge_base", "git_commit", "kb_hash"]
 
 _IU, _IV, _IZ = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z"))
 
 
-def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams,
-                     pan: np.ndarray | None = None, axial: np.ndarray | None = None) -> np.ndarray:
-    """M x 3 int labels in {-1, 0, 1} (camera command convention: +u view right, +v down, +z advance).
+def camera_action(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams,
+                  pan: np.ndarray | None = None, axial: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(a, band), both M x 3: the camera's motion per axis over the event in the camera-command
+    sign (+u view right, +v down, +z advance) and the deadband it is a move outside of.
 
-    ``pan`` (M x 2, rad; NaN: unknown; `EventTable.pan`): with ``p.lateral_source == "pan"``
-    the lateral labels of the events that have it come from the camera's own pan (outside
-    ``pan_deadband_deg``), the others from the image's background motion. ``axial`` (M, m;
-    `EventTable.axial`): with ``p.dz_source == "axial"`` the depth label of the events that
-    have it comes from the camera's travel along its axis (outside ``dz_deadband_m``), the
-    others from the working distance."""
+    From x_k's action block (the image's background motion, Delta u / Delta v in working px, a
+    view moving right drags it left; the working distance Delta z, which an advance shortens),
+    except where an event has the camera's own motion and ``p`` takes it: ``pan`` (M x 2, rad;
+    NaN: unknown; `EventTable.pan`) for u and v with ``lateral_source == "pan"`` (deadband
+    ``pan_deadband_deg``), ``axial`` (M, m; `EventTable.axial`) for z with ``dz_source ==
+    "axial"`` (deadband ``dz_deadband_m``)."""
     if p.lateral_source not in ("pan", "image"):
         raise ValueError(f"kb.lateral_source must be 'pan' or 'image', not {p.lateral_source!r}")
     if p.dz_source not in ("axial", "depth"):
         raise ValueError(f"kb.dz_source must be 'axial' or 'depth', not {p.dz_source!r}")
     x_raw = np.asarray(x_raw, float)
-    du, dv, dz = x_raw[:, _IU], x_raw[:, _IV], x_raw[:, _IZ]
-    dzb = np.where(np.asarray(metric_depth, bool), p.dz_deadband_m, p.dz_deadband_rel)
-    d = np.zeros((len(x_raw), 3), int)
-    d[:, 0] = np.where(np.abs(du) >= p.du_deadband_px, -np.sign(du), 0)
-    d[:, 1] = np.where(np.abs(dv) >= p.dv_deadband_px, -np.sign(dv), 0)
-    d[:, 2] = np.where(np.abs(dz) >= dzb, -np.sign(dz), 0)
+    a = -x_raw[:, [_IU, _IV, _IZ]]
+    band = np.empty_like(a)
+    band[:, 0], band[:, 1] = p.du_deadband_px, p.dv_deadband_px
+    band[:, 2] = np.where(np.asarray(metric_depth, bool), p.dz_deadband_m, p.dz_deadband_rel)
     if p.lateral_source == "pan" and pan is not None and len(pan):
-        pan = np.asarray(pan, float)
-        known = np.isfinite(pan).all(axis=1)
-        lim = np.radians(p.pan_deadband_deg)
-        d[known, :2] = np.where(np.abs(pan[known]) >= lim, np.sign(pan[known]), 0).astype(int)
+        known = np.isfinite(np.asarray(pan, float)).all(axis=1)
+        a[known, :2] = np.asarray(pan, float)[known]
+        band[known, :2] = np.radians(p.pan_deadband_deg)
     if p.dz_source == "axial" and axial is not None and len(axial):
-        axial = np.asarray(axial, float)
-        known = np.isfinite(axial)
-        d[known, 2] = np.where(np.abs(axial[known]) >= p.dz_deadband_m, np.sign(axial[known]), 0).astype(int)
-    return d
+        known = np.isfinite(np.asarray(axial, float))
+        a[known, 2] = np.asarray(axial, float)[known]
+        band[known, 2] = p.dz_deadband_m
+    return a, band
+
+
+def direction_labels(x_raw: np.ndarray, metric_depth: np.ndarray, p: KnowledgeBaseParams,
+                     pan: np.ndarray | None = None, axial: np.ndarray | None = None) -> np.ndarray:
+    """M x 3 int labels in {-1, 0, 1}: the sign of `camera_action` outside its deadband."""
+    a, band = camera_action(x_raw, metric_depth, p, pan, axial)
+    return np.where(np.abs(a) >= band, np.sign(a), 0).astype(int)
 
 
 def _mode(v: np.ndarray) -> int:

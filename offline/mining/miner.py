@@ -15,7 +15,7 @@ import numpy as np
 
 from .features import EventTable, FeatureScaler, context_features, weighted_features
 from .graph import temporal_adjacency
-from .knowledge_base import build_knowledge_base, direction_labels
+from .knowledge_base import build_knowledge_base, camera_action, direction_labels
 from .params import MiningParams
 from .wsbgc import WSBGC
 
@@ -44,31 +44,21 @@ def wsbgc_from_params(p: MiningParams, **override: Any) -> WSBGC:
 def soft_direction_action(xn: np.ndarray, x_raw: np.ndarray, mask: np.ndarray, metric: np.ndarray,
                           kb: Any, hard: bool = False, pan: np.ndarray | None = None,
                           axial: np.ndarray | None = None) -> np.ndarray:
-    """Replace the action block by tanh(Delta / deadband) (camera-command sign), state block re-scaled
-    so that the state part keeps its unit norm: the row is then [state (norm 1) || soft direction].
-    Where an event has the camera's own pan / axial travel (and ``kb`` takes the labels from them,
-    `knowledge_base.direction_labels`), the action is that motion over its deadband instead."""
+    """Replace the action block by tanh(motion / deadband) of `knowledge_base.camera_action` (the
+    camera-command sign; the camera's own pan / axial travel where an event has them and ``kb``
+    takes them, as the labels do), state block re-scaled so that the state part keeps its unit
+    norm: the row is then [state (norm 1) || soft direction]."""
     from offline.events.representation import FEATURE_NAMES
 
-    iu, iv, iz = (FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z"))
+    act = [FEATURE_NAMES.index(n) for n in ("delta_u", "delta_v", "delta_z")]
     out = xn.copy()
     st = np.ones(xn.shape[1], bool)
-    st[[iu, iv, iz]] = False
+    st[act] = False
     nrm = np.linalg.norm(out[:, st], axis=1, keepdims=True)
     out[:, st] = np.where(nrm > 0, out[:, st] / np.where(nrm > 0, nrm, 1.0), 0.0)
-    dzb = np.where(np.asarray(metric, bool), kb.dz_deadband_m, kb.dz_deadband_rel)
-    f = (lambda r: np.sign(r) * (np.abs(r) > 1.0)) if hard else np.tanh   # hard: the label d_i itself
-    out[:, iu] = -f(x_raw[:, iu] / kb.du_deadband_px)
-    out[:, iv] = -f(x_raw[:, iv] / kb.dv_deadband_px)
-    out[:, iz] = -f(x_raw[:, iz] / dzb)
-    if pan is not None and kb.lateral_source == "pan":
-        known = np.isfinite(pan).all(axis=1)
-        lim = np.radians(kb.pan_deadband_deg)
-        out[known, iu] = f(pan[known, 0] / lim)
-        out[known, iv] = f(pan[known, 1] / lim)
-    if axial is not None and kb.dz_source == "axial":
-        known = np.isfinite(axial)
-        out[known, iz] = f(axial[known] / kb.dz_deadband_m)
+    a, band = camera_action(x_raw, metric, kb, pan, axial)
+    r = a / band
+    out[:, act] = np.sign(r) * (np.abs(r) > 1.0) if hard else np.tanh(r)   # hard: the label d_i itself
     return np.where(mask, out, 0.0)
 
 
