@@ -33,6 +33,7 @@
     s_v: 40.0
     s_z_mm: 5.0                  # mm of insertion change per depth step
     lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
+                                 # (after a direction command the baseline keeps the depth it left)
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)
     max_direction_rate_hz: 200.0 # per channel (predictor topic, voice topic): a command closer than
                                  # 1/rate to the last accepted one is a flood: dropped, counted, logged

@@ -79,6 +79,42 @@ def test_arbitration_holds_the_depth_of_a_direction_stream():
     assert arb(Inputs(predictor=direction("predictor", t=0.0))).reason == "tool not visible"   # expired
 
 
+def test_the_baseline_keeps_the_depth_a_direction_command_chose():
+    # without a chosen depth the baseline goes to its own; with one (where the last direction
+    # command left the scope) it stays there: a "zoom in" outlives the command
+    assert arb(Inputs(tool=tool()), lam=0.55).lam_d == 0.5
+    out = arb(Inputs(tool=tool(), lam_chosen=0.53), lam=0.55)
+    assert out.source == "baseline" and out.lam_d == 0.53
+    assert arb(Inputs(tool=tool(), lam_chosen=0.53), p=ControllerParams(mode="predictor")).reason \
+        == "no fresh direction command"
+
+
+def test_a_zoom_command_stays_after_it_expires_in_baseline_mode():
+    c = make()
+    q, t = Q0.copy(), 0.0
+
+    def cycle():
+        nonlocal q, t
+        feed(c, t, q=q, uv=(330.0, 250.0))
+        out = c.step(t)
+        q, t = q + 0.01 * out.qdot, t + 0.01                 # the arm follows the command
+        return out
+
+    for _ in range(50):                                   # settle on the baseline
+        cycle()
+    assert c.inp.lam_chosen is None
+    c.set_direction(t, 0, 0, 1, "voice", ttl=0.3)         # one "closer" command
+    while (out := cycle()).source == "voice":
+        pass
+    chosen = c.inp.lam_chosen
+    assert out.source == "baseline" and chosen is not None and chosen < c.lam_d_baseline - 1e-3
+    for _ in range(100):                                  # a second later: held there, not pulled back
+        out = cycle()
+    assert out.lam_d == pytest.approx(chosen) and out.lam == pytest.approx(chosen, abs=1e-3)
+    c._observe_clock(t - 10.0)                            # a new timeline forgets it
+    assert c.inp.lam_chosen is None
+
+
 def test_arbitration_carries_the_roll_axis():
     assert arb(Inputs(predictor=direction("predictor", du=0, droll=-1))).droll == -1
     # a zero direction without a roll axis: in predictor mode it holds the view, roll left free

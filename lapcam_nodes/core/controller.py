@@ -191,6 +191,7 @@ class Inputs:
     cleaning_state: int = 0                  # the CleaningState being obeyed (reported, for recovery)
     cleaning_received: float | None = None   # node time of that state (None: not tracked)
     lam_hold: float | None = None            # depth held by a stream of directions (see arbitrate)
+    lam_chosen: float | None = None          # where the last direction command left the depth: the baseline holds it
 
 
 @dataclass
@@ -293,7 +294,9 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     "baseline") > hold. A direction is camera motion (+du: the view moves right), so the
     feature's setpoint moves the other way; its depth is held where the last dz != 0 command
     left it (``lam_hold``; lambda_d = lambda would let it drift). The baseline centres the
-    tool on the principal point and holds the depth at ``lambda_baseline``; with framing
+    tool on the principal point and holds the depth at ``lambda_baseline``, or where the last
+    direction command left it (``lam_chosen``: a "zoom in" stays in, and a predicted approach
+    is not pulled back between two predictions); with framing
     "midpoint" or "fit" and both instruments usable it centres their midpoint instead, and
     "fit" sets the depth so that both stay in view (`instruments.framing_target`). In mode
     "baseline" a fresh predictor direction drives only when it asks for motion; a predicted
@@ -338,6 +341,8 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     if p.mode == "baseline":
         framing = p.framing.mode_for(strategy)
         tips = framing_tips(inp.instruments, t, p) if framing != "primary" else []
+        if inp.lam_chosen is not None:
+            lambda_baseline = inp.lam_chosen
         lam_d = lambda_baseline
         if tips:
             cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
@@ -443,7 +448,7 @@ class ControllerCore:
             inp.instruments = ()
             if inp.cleaning_received is not None:
                 inp.cleaning_received = -math.inf
-            inp.lam_hold = None
+            inp.lam_hold = inp.lam_chosen = None
             self._accepted = dict.fromkeys(self._accepted, -math.inf)
             self.t_last = t
         else:
@@ -645,6 +650,8 @@ class ControllerCore:
             return self._held(target, True, feature=self._feature_of(t), lam=self._lam,
                               rcm_error_mm=self._rcm_mm)
         self.inp.lam_hold = target.lam_hold
+        if target.hold_depth:                    # a direction command: its depth outlasts it
+            self.inp.lam_chosen = target.lam_hold
         law, res = self._law_and_filter(target)
         hold = self.veto(target, law, res.x) if res.ok else None
         if hold is not None and target.source == "baseline" and target.lam_d != self._lam:
