@@ -32,6 +32,10 @@
     s_u: 40.0                    # px shift of f_d per lateral direction step (Appendix B)
     s_v: 40.0
     s_z_mm: 5.0                  # mm of insertion change per depth step
+    depth_ramp_s: 0.3            # s: a direction command's depth push (its dz step) ramps in and out over this
+                                 # time instead of within one cycle: one predicted "closer" (alive for its 0.3 s
+                                 # TTL) starts and stops the scope smoothly; a held command's speed is the same;
+                                 # the depth then held is where that motion ends (0: at once)
     lambda_desired: .nan         # baseline penetration ratio; NaN = lambda_initial from robot.yaml
                                  # (after a direction command the baseline keeps the depth it left)
     rcm_fault_mm: 2.0            # RCM error that stops motion (latched until reset)

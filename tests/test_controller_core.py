@@ -218,7 +218,9 @@ def test_lateral_directions_hold_the_depth():
     # dz still moves the depth, and the depth then holds where the command left it
     depth, lam, _ = _direction_run([(0, 0, 1, 1.0), (1, 0, 0, 1.0)])
     assert depth[0] - depth[99] > 3e-3                          # advanced (~5 mm in 1 s)
-    assert abs(lam[-1] - lam[100]) * L < 1e-3                   # then held while panning
+    # then held while panning, from the end of the push's ramp out (depth_ramp_s) on
+    ramp = int(round(ControllerParams().depth_ramp_s * 100)) + 5
+    assert abs(lam[-1] - lam[100 + ramp]) * L < 1e-3
 
 
 @pytest.mark.timeout(60)

@@ -106,11 +106,12 @@ def test_a_zoom_command_stays_after_it_expires_in_baseline_mode():
     c.set_direction(t, 0, 0, 1, "voice", ttl=0.3)         # one "closer" command
     while (out := cycle()).source == "voice":
         pass
-    chosen = c.inp.lam_chosen
-    assert out.source == "baseline" and chosen is not None and chosen < c.lam_d_baseline - 1e-3
+    assert out.source == "baseline"
     for _ in range(100):                                  # a second later: held there, not pulled back
         out = cycle()
-    assert out.lam_d == pytest.approx(chosen) and out.lam == pytest.approx(chosen, abs=1e-3)
+    chosen = c.inp.lam_chosen                             # where the command's motion ended (its ramp out)
+    assert chosen is not None and chosen < c.lam_d_baseline - 1e-3
+    assert out.lam_d == pytest.approx(chosen) and out.lam == pytest.approx(chosen, abs=2e-4)
     c._observe_clock(t - 10.0)                            # a new timeline forgets it
     assert c.inp.lam_chosen is None
 

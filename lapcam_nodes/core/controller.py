@@ -79,6 +79,7 @@ class ControllerParams:
     s_u: float = 40.0                  # px per direction step
     s_v: float = 40.0
     s_z_mm: float = 5.0                # mm of insertion per depth step
+    depth_ramp_s: float = 0.3          # s: a command's depth push ramps in and out over this (0: at once)
     lambda_desired: float = float("nan")  # baseline working depth; NaN = hold the initial one
     rcm_fault_mm: float = 2.0          # motion stops (latched) past this RCM error
     max_direction_rate_hz: float = 200.0  # per channel (predictor, voice): commands closer together
@@ -206,6 +207,7 @@ class Target:
     z_d: float                         # m, depth in J_int
     lam_d: float
     lam_hold: float | None = None      # the held depth to carry into the next cycle
+    depth_step: float = 0.0            # a command's dz as lam_d - lam (-dz s_z / L; 0: none)
     hold_depth: bool = False           # the law's depth row (direction commands)
     droll: int | None = None           # the law's roll row (a command with a roll axis)
     x_ref: np.ndarray | None = None
@@ -332,12 +334,13 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
             cmd = inp.predictor
     if cmd is not None:
         f_d = np.array([f[0] - p.s_u * cmd.du, f[1] - p.s_v * cmd.dv])
+        step = -cmd.dz * p.s_z_mm * 1e-3 / scope_length
         if cmd.dz != 0 or inp.lam_hold is None:
-            lam_d, lam_hold = lam - cmd.dz * p.s_z_mm * 1e-3 / scope_length, lam
+            lam_d, lam_hold = lam + step, lam
         else:
             lam_d = lam_hold = inp.lam_hold
-        return Target(cmd.source, MODE_TRACKING, f, f_d, z_d, lam_d, lam_hold=lam_hold, hold_depth=True,
-                      droll=cmd.droll)
+        return Target(cmd.source, MODE_TRACKING, f, f_d, z_d, lam_d, lam_hold=lam_hold, depth_step=step,
+                      hold_depth=True, droll=cmd.droll)
     if p.mode == "baseline":
         framing = p.framing.mode_for(strategy)
         tips = framing_tips(inp.instruments, t, p) if framing != "primary" else []
@@ -415,6 +418,7 @@ class ControllerCore:
         self._q_min, self._q_max = kinematics.lower - 0.05, kinematics.upper + 0.05
         self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()
         self._x_ref = np.empty(self.n + 1)
+        self._depth_push = 0.0             # a command's ramped lam_d - lam (depth_ramp_s, `_ramp_depth`)
 
     # ----- inputs (the names tests and the node read) --------------------------------------
     tool = property(lambda self: self.inp.tool)
@@ -649,8 +653,9 @@ class ControllerCore:
             self.inp.lam_hold = None
             return self._held(target, True, feature=self._feature_of(t), lam=self._lam,
                               rcm_error_mm=self._rcm_mm)
+        target = self._ramp_depth(target)
         self.inp.lam_hold = target.lam_hold
-        if target.hold_depth:                    # a direction command: its depth outlasts it
+        if target.hold_depth:                    # a direction command (or its ramp): its depth outlasts it
             self.inp.lam_chosen = target.lam_hold
         law, res = self._law_and_filter(target)
         hold = self.veto(target, law, res.x) if res.ok else None
@@ -795,8 +800,30 @@ class ControllerCore:
                 return res.x.copy(), "QP"
         return scaled, "scaled"
 
+    def _ramp_depth(self, target: Target) -> Target:
+        """A direction command's depth push through the ramp (``depth_ramp_s``): the push
+        lam_d - lam moves to the command's dz step, and back to zero after it, at one step per
+        depth_ramp_s, so a "closer" (or one predicted approach, alive for its TTL) starts and
+        stops the scope over that time instead of within a cycle (a trapezoidal speed); the
+        speed a held command reaches is the same. While
+        the push decays after the command, whoever drives moves the depth by it, and the depth
+        to hold is where that motion ends. Open loop (lam_d stays relative to the present
+        depth): the depth servo keeps its first-order response. Restarts after every hold."""
+        tau = self.p.depth_ramp_s
+        if tau <= 0.0 or target.mode != MODE_TRACKING:   # the cleaning sequence keeps its own timing
+            self._depth_push = 0.0
+            return target
+        push = self._depth_push
+        rate = self.dt * self.p.s_z_mm * 1e-3 / (self.L * tau)   # one step's push per depth_ramp_s
+        push += min(max(target.depth_step - push, -rate), rate)
+        self._depth_push = push
+        if push == 0.0 and target.depth_step == 0.0:
+            return target
+        return dataclasses.replace(target, lam_d=self._lam + push, lam_hold=self._lam, hold_depth=True)
+
     def _held(self, h: Hold, state_known: bool, **info) -> Output:
         """Brake (the braking QP where the pivot state is known and it is no emergency)."""
+        self._depth_push = 0.0
         x, how = self._brake(state_known and not h.emergency)
         self.x_prev = x
         reason = h.reason
