@@ -804,11 +804,11 @@ class ControllerCore:
         """A direction command's depth push through the ramp (``depth_ramp_s``): the push
         lam_d - lam moves to the command's dz step, and back to zero after it, at one step per
         depth_ramp_s, so a "closer" (or one predicted approach, alive for its TTL) starts and
-        stops the scope over that time instead of within a cycle (a trapezoidal speed); the
-        speed a held command reaches is the same. While
-        the push decays after the command, whoever drives moves the depth by it, and the depth
-        to hold is where that motion ends. Open loop (lam_d stays relative to the present
-        depth): the depth servo keeps its first-order response. Restarts after every hold."""
+        stops the scope over that time instead of within a cycle (a trapezoidal speed); a held
+        command reaches the same speed. While the push decays after the command, whoever drives
+        moves the depth by it, and the depth to hold is where that motion ends. Open loop (lam_d
+        stays relative to the present depth), so the depth servo keeps its first-order
+        response. Restarts from zero after every hold and cleaning step."""
         tau = self.p.depth_ramp_s
         if tau <= 0.0 or target.mode != MODE_TRACKING:   # the cleaning sequence keeps its own timing
             self._depth_push = 0.0
