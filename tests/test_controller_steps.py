@@ -116,6 +116,48 @@ def test_a_zoom_command_stays_after_it_expires_in_baseline_mode():
     assert c.inp.lam_chosen is None
 
 
+def test_a_depth_command_ramps_in_and_out_and_a_stop_is_not_ramped():
+    c = make(mode="predictor")
+    q, t = Q0.copy(), 0.0
+    step = c.p.s_z_mm * 1e-3 / c.L
+    n_ramp = int(round(c.p.depth_ramp_s / c.dt))
+
+    def cycle():
+        nonlocal q, t
+        feed(c, t, q=q, uv=(330.0, 250.0))
+        out = c.step(t)
+        q, t = q + c.dt * out.qdot, t + c.dt
+        return out
+
+    c.set_direction(t, 0, 0, 0, "predictor", ttl=0.3)
+    cycle()
+    pushes = []
+    for _ in range(2 * n_ramp):                       # "closer" held: the push ramps to one step
+        c.set_direction(t, 0, 0, 1, "predictor", ttl=0.3)
+        out = cycle()
+        pushes.append(out.lam_d - out.lam)
+    assert pushes[0] == pytest.approx(-step / n_ramp, rel=0.05)      # not the whole step at once
+    assert pushes[n_ramp] == pytest.approx(-step, rel=1e-6)          # the whole step after depth_ramp_s
+    for _ in range(n_ramp + 2):                       # then "hold": it ramps out, the scope comes to rest
+        c.set_direction(t, 0, 0, 0, "predictor", ttl=0.3)
+        out = cycle()
+    rest = out.lam
+    for _ in range(50):
+        c.set_direction(t, 0, 0, 0, "predictor", ttl=0.3)
+        out = cycle()
+    assert out.lam_d == pytest.approx(rest, abs=1e-5) and out.lam == pytest.approx(rest, abs=1e-4)
+    # a voice stop in the middle of a push brakes at once, and the push starts from zero after it
+    for _ in range(n_ramp):
+        c.set_direction(t, 0, 0, 1, "predictor", ttl=0.3)
+        cycle()
+    c.set_voice_stop(True)
+    assert cycle().reason.startswith("voice stop") and c._depth_push == 0.0
+    c.set_voice_stop(False)
+    c.set_direction(t, 0, 0, 1, "predictor", ttl=0.3)
+    out = cycle()
+    assert out.lam_d - out.lam == pytest.approx(-step / n_ramp, rel=0.05)
+
+
 def test_arbitration_carries_the_roll_axis():
     assert arb(Inputs(predictor=direction("predictor", du=0, droll=-1))).droll == -1
     # a zero direction without a roll axis: in predictor mode it holds the view, roll left free
