@@ -3,8 +3,8 @@
 
 Usage:
     nice -n 10 python scripts/eval_events.py --tune /tmp/lapcam_procedures/tune \
-        --heldout /tmp/lapcam_procedures/heldout [--redetect] [--params config/events.json] \
-        [--variant NAME=JSON ...] [--out docs/events]
+        --heldout /tmp/lapcam_procedures/heldout [--untuned /tmp/lapcam_procedures/train] \
+        [--redetect] [--params config/events.json] [--variant NAME=JSON ...] [--out docs/events]
 
 Each DIR holds proc_*/truth.json and DIR/events/*.events.json + *.signals.npz from
 ``python -m offline.events parse-dir DIR`` (``--tune-events`` / ``--heldout-events`` for
@@ -46,7 +46,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
-OWNED_KEYS = ("tune", "heldout", "tune_per_bag_f1", "heldout_per_bag_f1", "heldout_variants", "eval_events")
+OWNED_KEYS = ("tune", "heldout", "tune_per_bag_f1", "heldout_per_bag_f1", "heldout_variants", "eval_events",
+              "untuned", "untuned_per_bag_f1", "never_tuned_pooled")
 
 
 def git_commit() -> str:
@@ -149,6 +150,34 @@ def evaluate_set(directory: str, events_dir: str | None, params, redetect: bool)
     return out
 
 
+def pooled(sets: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per class TP / pred / true summed over sets, and the P / R / F1 of the sums (every bag
+    counts once, whichever set holds it)."""
+    from offline.events.representation import EVENT_TYPES
+
+    out: dict[str, Any] = {"bags": sum(x["bags"] for x in sets), "dirs": [x["dir"] for x in sets], "classes": {}}
+    for c in EVENT_TYPES:
+        tp, n_pred, n_true = (sum(x["classes"][c][k] for x in sets) for k in ("tp", "n_pred", "n_true"))
+        prec = tp / n_pred if n_pred else float("nan")
+        rec = tp / n_true if n_true else float("nan")
+        f1 = 2 * tp / (n_pred + n_true) if n_pred + n_true else float("nan")
+        out["classes"][c] = {"tp": tp, "n_pred": n_pred, "n_true": n_true, "precision": prec, "recall": rec, "f1": f1}
+    return out
+
+
+def pooled_text(p: dict[str, Any]) -> str:
+    from offline.events.representation import EVENT_TYPES
+
+    lines = [f"### Every procedure never tuned on, pooled: {p['bags']} procedures "
+             f"({', '.join(f'`{d}`' for d in p['dirs'])})", "",
+             "| class | precision | recall | F1 | TP / pred / true |", "|---|---|---|---|---|"]
+    for c in EVENT_TYPES:
+        d = p["classes"][c]
+        lines.append(f"| {c} | {_f(d['precision'])} | {_f(d['recall'])} | **{_f(d['f1'])}** | "
+                     f"{d['tp']} / {d['n_pred']} / {d['n_true']} |")
+    return "\n".join(lines)
+
+
 def _f(x: Any, fmt: str = ".3f") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
@@ -216,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tune", required=True, help="tuning procedures: DIR/proc_*/truth.json, DIR/events/")
     ap.add_argument("--heldout", required=True, help="held-out procedures (never tuned on)")
+    ap.add_argument("--untuned", help="more procedures never tuned on (seeds apart from the held-out ones): "
+                                      "evaluated like them, and pooled with them")
     ap.add_argument("--tune-events", help="events folder of --tune (default: DIR/events)")
     ap.add_argument("--heldout-events", help="events folder of --heldout (default: DIR/events)")
     ap.add_argument("--params", help="EventParams JSON (default: EventParams(), = config/events.json)")
@@ -237,7 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     variants = [_variant(params, v) for v in a.variant]
     t0 = time.perf_counter()
     sets = {}
-    for key, d, evd in (("tune", a.tune, a.tune_events), ("heldout", a.heldout, a.heldout_events)):
+    todo = [("tune", a.tune, a.tune_events), ("heldout", a.heldout, a.heldout_events)]
+    if a.untuned:
+        todo.append(("untuned", a.untuned, None))
+    for key, d, evd in todo:
         print(f"evaluating {key}: {d}", flush=True)
         s = evaluate_set(d, evd, params, a.redetect)
         if s["bags"] == 0:
@@ -268,6 +302,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     if var_rows:
         res["heldout_variants"] = var_rows
+    if "untuned" in sets:
+        res["untuned"] = sets["untuned"]
+        res["untuned_per_bag_f1"] = {b["bag"]: b["f1"] for b in sets["untuned"]["per_bag"]}
+        res["never_tuned_pooled"] = pooled([sets["heldout"], sets["untuned"]])
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     fig = out / "figures.json"
@@ -279,7 +317,10 @@ def main(argv: list[str] | None = None) -> int:
 
     head = (f"# Event parser vs the simulator's truth (scripts/eval_events.py), {when}, "
             f"code {meta['code_version']}, load {meta['loadavg']}\n\n`{command}`\n")
-    parts = [set_text("Held-out", sets["heldout"]), set_text("Tuning", sets["tune"])]
+    parts = [set_text("Held-out", sets["heldout"])]
+    if "untuned" in sets:
+        parts += [set_text("More procedures never tuned on", sets["untuned"]), pooled_text(res["never_tuned_pooled"])]
+    parts.append(set_text("Tuning", sets["tune"]))
     if var_rows:
         parts.append(variants_text(sets["heldout"], var_rows))
     text = "\n\n".join(parts)
@@ -291,10 +332,18 @@ def main(argv: list[str] | None = None) -> int:
                  f"code:     {meta['code_version']}, load {meta['loadavg']}", f"command:  {command}",
                  "params:   " + ("the given --params" if a.params else "EventParams() defaults (config/events.json)")
                  + (", events re-detected from the saved signals" if a.redetect else ""), ""]
-        for key, title in (("heldout", "held-out (never tuned on)"), ("tune", "tuning")):
+        for key, title in (("heldout", "held-out (never tuned on)"), ("untuned", "more procedures never tuned on"),
+                           ("tune", "tuning")):
+            if key not in sets:
+                continue
             st = sets[key]
             lines += [f"{title}: {st['bags']} procedures, seeds {', '.join(str(x) for x in st['seeds'])} ({st['dir']})",
                       format_table(st), ""]
+            if key == "untuned":
+                pl = res["never_tuned_pooled"]
+                lines += [f"held-out and these pooled ({pl['bags']} procedures never tuned on): "
+                          + ", ".join(f"{c} F1 {_f(v['f1'])} ({v['tp']}/{v['n_pred']}/{v['n_true']})"
+                                      for c, v in pl["classes"].items()), ""]
         Path(a.bench).write_text("\n".join(lines))
     print(text)
     if kept:

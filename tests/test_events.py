@@ -490,11 +490,12 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     out.mkdir()
     (out / "figures.json").write_text(json.dumps({"throughput": {"1_worker": 1.78}, "stale": 1}))
     bench = tmp_path / "events.txt"
-    assert mod.main(["--tune", str(d), "--heldout", str(d), "--params", str(pj), "--out", str(out),
-                     "--drop", "stale", "--variant", 'image depth={"depth": {"source": "image"}}',
+    assert mod.main(["--tune", str(d), "--heldout", str(d), "--untuned", str(d), "--params", str(pj),
+                     "--out", str(out), "--drop", "stale", "--variant", 'image depth={"depth": {"source": "image"}}',
                      "--bench", str(bench)]) == 0
     btxt = bench.read_text()
-    assert btxt.count("interaction ") == 2 and "held-out (never tuned on): 1 procedures" in btxt
+    assert "held-out (never tuned on): 1 procedures" in btxt and "more procedures never tuned on: 1" in btxt
+    assert "held-out and these pooled (2 procedures never tuned on): interaction F1" in btxt
 
     def no_nan(x):
         raise AssertionError(f"non-JSON constant {x}")
@@ -505,6 +506,11 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     h = fig["heldout"]
     assert h["bags"] == 1 and h["bag_names"] == [tiny_bag.name] and h["seeds"] == [3]
     assert h["classes"]["contamination"]["f1"] == 1.0 and fig["heldout_per_bag_f1"][tiny_bag.name]["depth"] == 1.0
+    pool = fig["never_tuned_pooled"]                 # the same bag twice: twice the counts, the same F1
+    assert pool["bags"] == 2 and fig["untuned_per_bag_f1"] == fig["heldout_per_bag_f1"]
+    for c, v in pool["classes"].items():
+        assert (v["tp"], v["n_true"]) == (2 * h["classes"][c]["tp"], 2 * h["classes"][c]["n_true"])
+        assert v["f1"] == h["classes"][c]["f1"] or (v["f1"] is None and h["classes"][c]["f1"] is None)
     for k in ("depth_change_mae_mm", "depth_mae_mm", "depth_change_mae_mm_scaled", "depth_mae_mm_scaled",
               "depth_bags", "depth_bags_metric", "depth_bags_relative", "depth_sources"):
         assert k in h, k
@@ -521,6 +527,7 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     md = (out / "results.md").read_text()
     assert "scripts/eval_events.py --tune" in md and meta["code_version"] in md and "| contamination |" in md
     assert "scaled to the truth per bag" in md and "| image depth |" in md
+    assert "### Every procedure never tuned on, pooled: 2 procedures" in md
     # a bag without results is an error, and nothing is written
     shutil.copytree(tiny_bag, d / "proc_001")
     (out / "results.md").unlink()
