@@ -153,15 +153,14 @@ def evaluate_set(directory: str, events_dir: str | None, params, redetect: bool)
 def pooled(sets: list[dict[str, Any]]) -> dict[str, Any]:
     """Per class TP / pred / true summed over sets, and the P / R / F1 of the sums (every bag
     counts once, whichever set holds it)."""
+    from offline.events.evaluate import ClassCounts
     from offline.events.representation import EVENT_TYPES
 
+    keys = ("tp", "n_pred", "n_true", "precision", "recall", "f1")
     out: dict[str, Any] = {"bags": sum(x["bags"] for x in sets), "dirs": [x["dir"] for x in sets], "classes": {}}
     for c in EVENT_TYPES:
-        tp, n_pred, n_true = (sum(x["classes"][c][k] for x in sets) for k in ("tp", "n_pred", "n_true"))
-        prec = tp / n_pred if n_pred else float("nan")
-        rec = tp / n_true if n_true else float("nan")
-        f1 = 2 * tp / (n_pred + n_true) if n_pred + n_true else float("nan")
-        out["classes"][c] = {"tp": tp, "n_pred": n_pred, "n_true": n_true, "precision": prec, "recall": rec, "f1": f1}
+        cc = ClassCounts(*(sum(x["classes"][c][k] for x in sets) for k in keys[:3]))
+        out["classes"][c] = {k: v for k, v in cc.as_dict().items() if k in keys}
     return out
 
 

@@ -419,6 +419,9 @@ class ControllerCore:
         self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()
         self._x_ref = np.empty(self.n + 1)
         self._depth_push = 0.0             # a command's ramped lam_d - lam (depth_ramp_s, `_ramp_depth`)
+        # its change per cycle: one depth step per depth_ramp_s (inf: the whole step at once)
+        self._push_rate = (self.dt * params.s_z_mm * 1e-3 / (self.L * params.depth_ramp_s)
+                           if params.depth_ramp_s > 0 else math.inf)
 
     # ----- inputs (the names tests and the node read) --------------------------------------
     tool = property(lambda self: self.inp.tool)
@@ -809,12 +812,10 @@ class ControllerCore:
         moves the depth by it, and the depth to hold is where that motion ends. Open loop (lam_d
         stays relative to the present depth), so the depth servo keeps its first-order
         response. Restarts from zero after every hold and cleaning step."""
-        tau = self.p.depth_ramp_s
-        if tau <= 0.0 or target.mode != MODE_TRACKING:   # the cleaning sequence keeps its own timing
+        if target.mode != MODE_TRACKING:             # the cleaning sequence keeps its own timing
             self._depth_push = 0.0
             return target
-        push = self._depth_push
-        rate = self.dt * self.p.s_z_mm * 1e-3 / (self.L * tau)   # one step's push per depth_ramp_s
+        rate, push = self._push_rate, self._depth_push
         push += min(max(target.depth_step - push, -rate), rate)
         self._depth_push = push
         if push == 0.0 and target.depth_step == 0.0:
