@@ -429,10 +429,15 @@ def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
     assert not sig.inst_visible[:, 1].any() and sig.inst_visible[:, 0].mean() > 0.5
     assert json.loads(out.read_text())["events"][[x.type for x in events].index("interaction")]["instrument"] == "left"
     params = EventParams.from_dict({"contamination": {"require_withdrawal": False}})
-    per = [x for x in detect_events(sig, params.replace(interaction={"per_instrument": True}))
+    # the rules (the fallback) find the same interaction, on the tracked tool and per instrument
+    rules = params.replace(interaction={"detector": "rules"})
+    by_rules = [x for x in detect_events(sig, rules) if x.type == "interaction"]
+    assert [x.instrument for x in by_rules] == ["left"]
+    assert tiou((by_rules[0].t_s, by_rules[0].t_e), (inter[0].t_s, inter[0].t_e)) > 0.8
+    per = [x for x in detect_events(sig, rules.replace(interaction={"per_instrument": True}))
            if x.type == "interaction"]
     assert [x.instrument for x in per] == ["left"] and tiou((per[0].t_s, per[0].t_e), (inter[0].t_s, inter[0].t_e)) > 0.8
-    # signals written before the instruments existed: the tracked tool alone, no identity
+    # signals written before the instruments existed: the rules on the tracked tool alone, no identity
     with np.load(tmp_path / "s.npz") as z:
         old = {k: z[k] for k in z.files if not k.startswith("inst_")}
     np.savez(tmp_path / "old.npz", **old)
@@ -441,7 +446,8 @@ def test_tiny_bag_end_to_end(tiny_bag, tmp_path, capsys):
     again = [x for x in detect_events(old_sig, params.replace(interaction={"per_instrument": True}))
              if x.type == "interaction"]
     assert [x.instrument for x in again] == [""]
-    assert (again[0].t_s, again[0].t_e) == pytest.approx((inter[0].t_s, inter[0].t_e), abs=1e-3)
+    assert (again[0].t_s, again[0].t_e) == pytest.approx((by_rules[0].t_s, by_rules[0].t_e), abs=1e-3)
+    assert [x.instrument for x in detect_events(old_sig, params) if x.type == "interaction"] == [""]
 
 
 @pytest.mark.timeout(150)

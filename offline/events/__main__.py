@@ -4,6 +4,7 @@
   parse-dir DIR [--out-dir DIR/events] [--workers N] [--address tcp://host:port] [--skip-existing]
   evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
   tune DIR [--events-dir DIR/events] [--out params.json]
+  train-detector DIR [DIR ...] [--seeds 0-7] [--out offline/events/models/interaction_tcn.pt]
 
 Every subcommand takes ``--params PARAMS.json`` (an EventParams.to_dict(), or the
 subset of it to change).  Errors print one line ``error: ...`` and exit 2.
@@ -166,6 +167,18 @@ def cmd_tune(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_detector(a: argparse.Namespace) -> int:
+    from .learned_interaction import BUNDLED_MODEL
+    from .train_detector import parse_seeds, train_detector
+
+    out = Path(a.out) if a.out else BUNDLED_MODEL
+    params = {"steps": a.steps, "n_models": a.models, "random_state": a.random_state}
+    det, prov = train_detector(a.dirs, out, parse_seeds(a.seeds) if a.seeds else None, **params)
+    print(f"trained on {len(prov['procedures'])} procedures ({prov['intervals']} interactions) in "
+          f"{prov['fit_wall_s']} s; wrote {out} and {out.with_suffix('.json')}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m offline.events", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -212,6 +225,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="event_params.json")
     p.add_argument("--params")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("train-detector", help="train the learned interaction detector on parsed, annotated "
+                       "procedures (their truth.json intervals are the labels)")
+    p.add_argument("dirs", nargs="+")
+    p.add_argument("--seeds", help="only these procedure seeds, e.g. 0-7 (keep the evaluated ones out)")
+    p.add_argument("--out", help="model file (default: the bundled offline/events/models/interaction_tcn.pt)")
+    p.add_argument("--steps", type=int, default=1500, help="optimiser steps per net")
+    p.add_argument("--models", type=int, default=3, help="nets in the ensemble")
+    p.add_argument("--random-state", type=int, default=0)
+    p.set_defaults(func=cmd_train_detector)
 
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(levelname)s %(message)s")

@@ -86,8 +86,15 @@ class SignalParams:
 
 @dataclass
 class InteractionParams:
-    """Interaction-driven events (interaction.py)."""
+    """Interaction-driven events: the learned detector (learned_interaction.py) or the rules
+    (interaction.py; their thresholds below)."""
 
+    detector: str = "learned"           # "learned": the temporal conv net over the signals (the bundled
+                                        # model, or model_path), one event per acting tool (primary /
+                                        # secondary), held-out F1 0.94 vs the rules' 0.73 (docs/events/
+                                        # results.md); "rules": the thresholds below (also used for signals
+                                        # without the identified instruments)
+    model_path: str = ""                # "" = offline/events/models/interaction_tcn.pt
     tau_def: float = 2.0                # S_def (smoothed ratio) above: tissue response
     tau_def_exit: float = 0.8           # hysteresis: stay active down to this
     tau_p: float = 5.0                  # tip speed above (working px / s): kinematic intent
@@ -193,6 +200,10 @@ class EventParams:
     visibility: VisibilityParams = field(default_factory=VisibilityParams)
     contamination: ContaminationParams = field(default_factory=ContaminationParams)
     representation: RepresentationParams = field(default_factory=RepresentationParams)
+
+    def __post_init__(self) -> None:
+        if self.interaction.detector not in ("learned", "rules"):
+            raise ValueError(f"interaction.detector must be 'learned' or 'rules', not {self.interaction.detector!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

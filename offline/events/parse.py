@@ -226,7 +226,9 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     tracked = (sig.tip_visible[:, None] & sig.inst_visible
                & (np.hypot(sig.inst_u - sig.tip_u[:, None], sig.inst_v - sig.tip_v[:, None])
                   <= p.signals.tip_merge_px)) if sig.has_instruments else None
-    if p.interaction.per_instrument and tracked is not None:
+    if p.interaction.detector == "learned" and tracked is not None:
+        inter = _learned_interactions(sig, p.interaction.model_path, tracked)
+    elif p.interaction.per_instrument and tracked is not None:
         # the view-wide non-rigidity belongs to the tool the camera follows (a press close to the
         # scope), so it enters the score of the instrument that is the tracked tool on that frame
         inter = [(a, b, sub, k) for k in range(len(IDS))
@@ -256,6 +258,26 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
             events.append(Event(etype, sub, float(a), float(b), x, m, ident, pan, axial))
     events.sort(key=lambda e: (e.t_s, e.type, e.instrument))
     return events
+
+
+def _learned_interactions(sig: Signals, model_path: str, tracked: np.ndarray) -> list[tuple[float, float, str, Any]]:
+    """The learned detector's events as (t_s, t_e, subtype, instrument index or None): a primary
+    tool's action is the tracked tool's (None: its features and identity as in the rules path); a
+    secondary one is the other identified instrument's, when it is seen over the interval."""
+    from .learned_interaction import load_detector
+
+    t = sig.t
+    out = []
+    for a, b, role in load_detector(model_path).predict(sig):
+        k = None
+        if role == "secondary":
+            sel = (t >= a - 1e-9) & (t <= b + 1e-9)
+            primary = int(np.argmax(tracked[sel].mean(axis=0))) if sel.any() else 0
+            other = 1 - primary
+            if sel.any() and sig.inst_visible[sel, other].mean() >= 0.5:
+                k = other
+        out.append((a, b, "manipulation", k))
+    return out
 
 
 def _camera_motion(sig: Signals, a: float, b: float, urdf_path: str) -> tuple[float, float, float] | None:

@@ -19,7 +19,7 @@ from .params import EventParams
 from .parse import detect_events, find_bags, load_events
 from .signals import Signals
 
-__all__ = ["GRID", "tune_dir", "score"]
+__all__ = ["GRID", "tune_dir", "score", "load_parsed"]
 
 GRID: dict[str, dict[str, list[Any]]] = {
     "contamination": {
@@ -65,7 +65,8 @@ GRID: dict[str, dict[str, list[Any]]] = {
 }
 
 
-def _load(directory: str | Path, events_dir: str | Path | None):
+def load_parsed(directory: str | Path, events_dir: str | Path | None = None):
+    """[(bag name, Signals, truth, t_offset)] of the parsed bags with a truth sidecar under directory."""
     d = Path(directory)
     ev_dir = Path(events_dir) if events_dir else d / "events"
     data = []
@@ -105,7 +106,7 @@ def _valid(section: str, d: dict[str, Any]) -> bool:
 
 def tune_dir(directory: str | Path, events_dir: str | Path | None = None,
              start: EventParams | None = None, passes: int = 2) -> tuple[EventParams, dict[str, Any]]:
-    data = _load(directory, events_dir)
+    data = load_parsed(directory, events_dir)
     best = start or EventParams()
     report: dict[str, Any] = {}
     for cls in ("contamination", "visibility", "depth", "interaction"):

@@ -1,0 +1,87 @@
+"""Train the learned interaction detector from parsed procedures with annotations.
+
+The labels are the annotated interaction intervals of each procedure (the simulator's
+``truth.json``: its ``tool`` says which instrument acted, "primary" or "secondary"), shifted
+onto the signals' clock. Only the procedures whose seed is in ``seeds`` are used, so that the
+procedures an evaluation reports on stay unseen.
+
+    python -m offline.events train-detector /tmp/lapcam_procedures/tune /tmp/lapcam_procedures/train \
+        --seeds 0-7 --out offline/events/models/interaction_tcn.pt
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from .learned_interaction import ROLES, InteractionDetector
+from .tune import load_parsed
+
+__all__ = ["parse_seeds", "training_set", "train_detector"]
+
+
+def parse_seeds(spec: str) -> set[int]:
+    """"0-7,10" -> {0..7, 10}."""
+    out: set[int] = set()
+    for part in filter(None, (s.strip() for s in spec.split(","))):
+        a, _, b = part.partition("-")
+        try:
+            lo, hi = int(a), int(b or a)
+        except ValueError:
+            raise ValueError(f"bad seed range {part!r} (want e.g. 0-7,10)") from None
+        if hi < lo:
+            raise ValueError(f"bad seed range {part!r}: end before start")
+        out.update(range(lo, hi + 1))
+    return out
+
+
+def training_set(dirs: Iterable[str | Path], seeds: set[int] | None = None):
+    """(names, signals, intervals): the parsed procedures under dirs (with truth), their
+    annotated interactions as (t_s, t_e, role) on the signals' clock."""
+    names, sigs, ivs = [], [], []
+    for d in dirs:
+        for name, sig, truth, off in load_parsed(d):
+            if seeds is not None and int(truth.get("seed", -1)) not in seeds:
+                continue
+            iv = []
+            for e in truth.get("events", []):
+                if e.get("type") != "interaction":
+                    continue
+                role = e.get("tool", "primary")
+                iv.append((float(e["t_s"]) - off, float(e["t_e"]) - off, role if role in ROLES else "primary"))
+            names.append(name)
+            sigs.append(sig)
+            ivs.append(iv)
+    if not sigs:
+        raise FileNotFoundError("no parsed procedure with a truth sidecar matches (dirs, seeds)")
+    return names, sigs, ivs
+
+
+def _code_version() -> str:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, timeout=10).stdout.strip()
+        return rev or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: set[int] | None = None,
+                   **params: Any) -> tuple[InteractionDetector, dict[str, Any]]:
+    """Fit on the procedures, save the model and a readable JSON beside it; (detector, provenance)."""
+    names, sigs, ivs = training_set(dirs, seeds)
+    t0 = time.perf_counter()
+    det = InteractionDetector(**params).fit(sigs, ivs)
+    prov = {"trained": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "code": _code_version(), "procedures": names, "seeds": sorted(seeds) if seeds is not None else "all",
+            "dirs": [str(d) for d in dirs], "intervals": sum(len(v) for v in ivs),
+            "fit_wall_s": round(time.perf_counter() - t0, 1), "final_loss": [round(x, 4) for x in det.loss_],
+            "params": det.get_params()}
+    det.provenance_ = prov
+    det.save(out, prov)
+    Path(out).with_suffix(".json").write_text(json.dumps(prov, indent=1) + "\n")
+    return det, prov
