@@ -47,7 +47,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 
 OWNED_KEYS = ("tune", "heldout", "tune_per_bag_f1", "heldout_per_bag_f1", "heldout_variants", "eval_events",
-              "untuned", "untuned_per_bag_f1", "never_tuned_pooled")
+              "untuned", "untuned_per_bag_f1", "never_tuned_pooled", "interaction_detector", "detector_retrained")
 
 
 def git_commit() -> str:
@@ -240,6 +240,53 @@ def variants_text(base: dict[str, Any], rows: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def detector_info(params) -> dict[str, Any] | None:
+    """The learned interaction detector's provenance (None with the rules)."""
+    if params.interaction.detector != "learned":
+        return None
+    from offline.events.learned_interaction import BUNDLED_MODEL, load_detector
+
+    det = load_detector(params.interaction.model_path)
+    path = Path(params.interaction.model_path or BUNDLED_MODEL)
+    return {"model": str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path),
+            **{k: v for k, v in det.provenance_.items() if k != "params"}}
+
+
+def retrain(info: dict[str, Any], params, n: int, sets: list[tuple[str, str]]) -> list[dict[str, Any]]:
+    """The detector trained again n times as its provenance says, with other random states
+    (100, 200, ...), each evaluated on the given sets: how much its figures owe to the seed."""
+    import tempfile
+
+    from offline.events.learned_interaction import load_detector
+    from offline.events.train_detector import train_detector
+
+    base = dict(load_detector(params.interaction.model_path).get_params())
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(1, n + 1):
+            rs = base["random_state"] + 100 * r
+            path = Path(tmp) / f"det_{rs}.pt"
+            print(f"retraining the interaction detector, random_state {rs}", flush=True)
+            train_detector(info["dirs"], path, set(info["seeds"]), **{**base, "random_state": rs})
+            pr = params.replace(interaction={"model_path": str(path)})
+            row = {"random_state": rs}
+            for key, d in sets:
+                row[key] = evaluate_set(d, None, pr, True)["classes"]["interaction"]
+            rows.append(row)
+    return rows
+
+
+def retrain_text(base: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    keys = [k for k in ("heldout", "untuned") if k in base]
+    lines = ["### The learned interaction detector trained again with other random states (same data, same parameters)",
+             "", "| random_state | " + " | ".join(f"{k} interaction F1 (TP / pred / true)" for k in keys) + " |",
+             "|---|" + "---|" * len(keys)]
+    for r in [{"random_state": "given model", **{k: base[k]["classes"]["interaction"] for k in keys}}, *rows]:
+        lines.append(f"| {r['random_state']} | " + " | ".join(
+            f"{_f(r[k]['f1'])} ({r[k]['tp']} / {r[k]['n_pred']} / {r[k]['n_true']})" for k in keys) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tune", required=True, help="tuning procedures: DIR/proc_*/truth.json, DIR/events/")
@@ -259,12 +306,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "events"), help="folder of figures.json and results.md")
     ap.add_argument("--bench", default="", metavar="FILE",
                     help="also the per-class tables as text (the repo's: benchmarks/events.txt)")
+    ap.add_argument("--retrain", type=int, default=0, metavar="N",
+                    help="also train the learned interaction detector N more times (other random states) as its "
+                         "provenance says and report the held-out figures of each")
     a = ap.parse_args(argv)
 
     command = "python scripts/eval_events.py " + " ".join(shlex.quote(x) for x in
                                                           (sys.argv[1:] if argv is None else argv))
     params = _load_params(a.params)
     variants = [_variant(params, v) for v in a.variant]
+    det = detector_info(params)
+    if det is not None:    # a figure on procedures the detector was trained on is not a held-out figure
+        from offline.events.evaluate import load_truth
+        from offline.events.parse import find_bags
+
+        for d in (a.heldout, a.untuned):
+            seen = sorted({b.name for b in (find_bags(d) if d else []) if b.name in det["procedures"]
+                           and (t := load_truth(b)) and int(t.get("seed", -1)) in set(det["seeds"])})
+            if seen:
+                print(f"error: the interaction detector ({det['model']}) was trained on {', '.join(seen)} of {d}",
+                      file=sys.stderr)
+                return 2
     t0 = time.perf_counter()
     sets = {}
     todo = [("tune", a.tune, a.tune_events), ("heldout", a.heldout, a.heldout_events)]
@@ -288,6 +350,9 @@ def main(argv: list[str] | None = None) -> int:
         var_rows[name] = {"changes": changes, **{k: v for k, v in r.items()
                                                  if k not in ("per_bag", "bag_names", "seeds", "dir",
                                                               "events_dir")}}
+    retrained = []
+    if a.retrain and det is not None:
+        retrained = retrain(det, params, a.retrain, [("heldout", a.heldout)] + ([("untuned", a.untuned)] if a.untuned else []))
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     meta = {"command": command, "code_version": git_commit(), "date": when,
             "loadavg": [round(v, 2) for v in os.getloadavg()], "wall_s": round(time.perf_counter() - t0, 1),
@@ -301,6 +366,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     if var_rows:
         res["heldout_variants"] = var_rows
+    if det is not None:
+        res["interaction_detector"] = det
+    if retrained:
+        res["detector_retrained"] = retrained
     if "untuned" in sets:
         res["untuned"] = sets["untuned"]
         res["untuned_per_bag_f1"] = {b["bag"]: b["f1"] for b in sets["untuned"]["per_bag"]}
@@ -316,12 +385,18 @@ def main(argv: list[str] | None = None) -> int:
 
     head = (f"# Event parser vs the simulator's truth (scripts/eval_events.py), {when}, "
             f"code {meta['code_version']}, load {meta['loadavg']}\n\n`{command}`\n")
+    if det is not None:
+        head += (f"\nInteraction events: the learned detector `{det['model']}`, trained on the annotated intervals "
+                 f"of seeds {_seeds(det['seeds'])} (code {det['code']}); the tuning procedures among them are "
+                 f"in-sample for it, the held-out and never-tuned ones were never trained on (checked here).\n")
     parts = [set_text("Held-out", sets["heldout"])]
     if "untuned" in sets:
         parts += [set_text("More procedures never tuned on", sets["untuned"]), pooled_text(res["never_tuned_pooled"])]
     parts.append(set_text("Tuning", sets["tune"]))
     if var_rows:
         parts.append(variants_text(sets["heldout"], var_rows))
+    if retrained:
+        parts.append(retrain_text(sets, retrained))
     text = "\n\n".join(parts)
     (out / "results.md").write_text(f"<!-- written by scripts/eval_events.py -->\n{head}\n{text}\n")
     if a.bench:
@@ -343,7 +418,16 @@ def main(argv: list[str] | None = None) -> int:
                 lines += [f"held-out and these pooled ({pl['bags']} procedures never tuned on): "
                           + ", ".join(f"{c} F1 {_f(v['f1'])} ({v['tp']}/{v['n_pred']}/{v['n_true']})"
                                       for c, v in pl["classes"].items()), ""]
-        Path(a.bench).write_text("\n".join(lines))
+        if det is not None:
+            lines.insert(4, f"detector: interaction events by the learned detector {det['model']}, trained on seeds "
+                            f"{_seeds(det['seeds'])}")
+        for r in retrained:
+            lines.append(f"detector retrained with random_state {r['random_state']}: interaction F1 "
+                         + ", ".join(f"{k} {_f(r[k]['f1'])}" for k in ("heldout", "untuned") if k in r))
+        if var_rows:
+            lines += [""] + [f"variant {n}: interaction F1 {_f(r['classes']['interaction']['f1'])}, depth F1 "
+                             f"{_f(r['classes']['depth']['f1'])}" for n, r in var_rows.items()]
+        Path(a.bench).write_text("\n".join(lines) + "\n")
     print(text)
     if kept:
         print(f"kept in {fig} (not written by this script): {', '.join(sorted(kept))}")

@@ -528,6 +528,10 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     v = fig["heldout_variants"]["image depth"]
     assert v["depth_bags_relative"] == [tiny_bag.name] and v["depth_change_mae_mm"] is None
     assert v["depth_change_mae_mm_scaled"] is not None
+    # the learned interaction detector: named with its training seeds in both outputs
+    assert fig["interaction_detector"]["model"] == "offline/events/models/interaction_tcn.pt"
+    assert "Interaction events: the learned detector" in (out / "results.md").read_text()
+    assert "detector: interaction events by the learned detector" in btxt
     meta = fig["eval_events"]
     assert meta["command"].startswith("python scripts/eval_events.py --tune") and meta["code_version"] and meta["date"]
     md = (out / "results.md").read_text()
@@ -539,6 +543,30 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     (out / "results.md").unlink()
     assert mod.main(["--tune", str(d), "--heldout", str(d), "--out", str(out)]) == 2
     assert "proc_001" in capsys.readouterr().err and not (out / "results.md").exists()
+    # a procedure the detector was trained on (the bundled one saw proc_0003, seed 3) is refused
+    # as held-out; a detector trained here (train-detector) and retrained (--retrain) is reported
+    seen = tmp_path / "seen"
+    shutil.copytree(d, seen)
+    (seen / tiny_bag.name).rename(seen / "proc_0003")
+    assert mod.main(["--tune", str(d), "--heldout", str(seen), "--params", str(pj), "--out", str(tmp_path / "out2")]) == 2
+    assert "was trained on proc_0003" in capsys.readouterr().err
+    model = tmp_path / "det.pt"
+    assert events_main(["train-detector", str(d), "--seeds", "3", "--steps", "3", "--models", "1",
+                        "--out", str(model)]) == 0
+    assert json.loads(model.with_suffix(".json").read_text())["procedures"] == [tiny_bag.name]
+    other = tmp_path / "other"                        # the same bag under a name the detector never saw
+    shutil.copytree(tiny_bag, other / "proc_777")
+    (other / "events").mkdir()
+    for suffix in (".events.json", ".signals.npz"):
+        shutil.copy(d / "events" / f"{tiny_bag.name}{suffix}", other / "events" / f"proc_777{suffix}")
+    pj2 = tmp_path / "params2.json"
+    pj2.write_text(json.dumps({"contamination": {"require_withdrawal": False},
+                               "interaction": {"model_path": str(model)}}))
+    assert mod.main(["--tune", str(other), "--heldout", str(other), "--params", str(pj2), "--out", str(tmp_path / "out2"),
+                     "--retrain", "1"]) == 0
+    fig = json.loads((tmp_path / "out2" / "figures.json").read_text())
+    assert [r["random_state"] for r in fig["detector_retrained"]] == [100]
+    assert fig["detector_retrained"][0]["heldout"]["n_true"] == 1
 
 
 @pytest.mark.timeout(60)
