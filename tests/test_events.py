@@ -471,6 +471,16 @@ def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
     assert "interaction" in table and "change MAE" in table and "scaled to the truth per bag" in table
     s = json.loads((tmp_path / "ev.json").read_text())
     assert s["classes"]["contamination"]["f1"] == 1.0
+    # redetect: the events again from the saved signals, here by the rules; the file's info is kept
+    jp = d / "events" / f"{tiny_bag.name}.events.json"
+    before = json.loads(jp.read_text())
+    pr = tmp_path / "rules.json"
+    pr.write_text(json.dumps({"contamination": {"require_withdrawal": False}, "interaction": {"detector": "rules"}}))
+    assert main(["redetect", str(d), "--params", str(pr)]) == 0
+    after = json.loads(jp.read_text())
+    assert after["info"] == {**before["info"], "redetected": True} and after["params"]["interaction"]["detector"] == "rules"
+    assert [e["type"] for e in after["events"]] == [e["type"] for e in before["events"]]
+    assert main(["redetect", str(tmp_path / "nowhere")]) == 2
 
 
 @pytest.mark.timeout(150)

@@ -4,6 +4,7 @@
   parse-dir DIR [--out-dir DIR/events] [--workers N] [--address tcp://host:port] [--skip-existing]
   evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
   tune DIR [--events-dir DIR/events] [--out params.json]
+  redetect DIR [--events-dir DIR/events]
   train-detector DIR [DIR ...] [--seeds 0-7] [--out offline/events/models/interaction_tcn.pt]
 
 Every subcommand takes ``--params PARAMS.json`` (an EventParams.to_dict(), or the
@@ -167,6 +168,29 @@ def cmd_tune(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_redetect(a: argparse.Namespace) -> int:
+    from collections import Counter
+
+    from .parse import redetect_file
+
+    ev_dir = Path(a.events_dir) if a.events_dir else Path(a.dir) / "events"
+    files = sorted(ev_dir.glob("*.events.json"))
+    if not files:
+        print(f"error: no *.events.json under {ev_dir}", file=sys.stderr)
+        return 2
+    p, done = _params(a.params), 0
+    for jp in files:
+        npz = jp.with_name(jp.name[:-len(".events.json")] + ".signals.npz")
+        if not npz.is_file():
+            print(f"{jp.name}: no signals file beside it, left as it was", file=sys.stderr)
+            continue
+        res = redetect_file(jp, npz, p)
+        done += 1
+        print(f"{jp.name}: " + ", ".join(f"{k} {v}" for k, v in sorted(Counter(e.type for e in res.events).items())))
+    print(f"re-detected {done} of {len(files)} events files in {ev_dir}")
+    return 0 if done == len(files) else 1
+
+
 def cmd_train_detector(a: argparse.Namespace) -> int:
     from .learned_interaction import BUNDLED_MODEL
     from .train_detector import parse_seeds, train_detector
@@ -225,6 +249,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="event_params.json")
     p.add_argument("--params")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("redetect", help="detect the events again from the saved signals (new parameters or "
+                       "detector) and rewrite DIR/events/*.events.json")
+    p.add_argument("dir")
+    p.add_argument("--events-dir", help="default: DIR/events")
+    p.add_argument("--params")
+    p.set_defaults(func=cmd_redetect)
 
     p = sub.add_parser("train-detector", help="train the learned interaction detector on parsed, annotated "
                        "procedures (their truth.json intervals are the labels)")

@@ -406,6 +406,17 @@ def write_result(res: ParseResult, out_json: str | Path, signals_npz: str | Path
         res.signals.save(signals_npz)
 
 
+def redetect_file(events_json: str | Path, signals_npz: str | Path, params: EventParams | None = None) -> ParseResult:
+    """Detect the events again from saved signals (new parameters or a new detector, no video
+    decoding) and rewrite the events file in place; its info (frames, t0, parse speed) is kept."""
+    p = params or EventParams()
+    _, doc = load_events(events_json)
+    sig = Signals.load(signals_npz)
+    res = ParseResult(doc["source"], detect_events(sig, p), sig, p, dict(doc["info"], redetected=True))
+    write_result(res, events_json)
+    return res
+
+
 def load_events(path: str | Path) -> tuple[list[Event], dict[str, Any]]:
     d = json.loads(Path(path).read_text())
     if d.get("format") != FORMAT:
