@@ -91,9 +91,9 @@ class InteractionParams:
 
     detector: str = "learned"           # "learned": the temporal conv net over the signals (the bundled
                                         # model, or model_path), one event per acting tool (primary /
-                                        # secondary), held-out F1 0.94 vs the rules' 0.73 (docs/events/
-                                        # results.md); "rules": the thresholds below (also used for signals
-                                        # without the identified instruments)
+                                        # secondary; docs/events/results.md compares it with the rules);
+                                        # "rules": the thresholds below (also used for signals without
+                                        # the identified instruments)
     model_path: str = ""                # "" = offline/events/models/interaction_tcn.pt
     tau_def: float = 2.0                # S_def (smoothed ratio) above: tissue response
     tau_def_exit: float = 0.8           # hysteresis: stay active down to this

@@ -6,7 +6,7 @@ onto the signals' clock. Only the procedures whose seed is in ``seeds`` are used
 procedures an evaluation reports on stay unseen.
 
     python -m offline.events train-detector /tmp/lapcam_procedures/tune /tmp/lapcam_procedures/train \
-        --seeds 0-7 --out offline/events/models/interaction_tcn.pt
+        /tmp/lapcam_procedures/train2 --seeds 0-7,12-19 --out offline/events/models/interaction_tcn.pt
 """
 from __future__ import annotations
 
