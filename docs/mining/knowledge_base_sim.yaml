@@ -3,7 +3,7 @@ n_clusters: 12
 strategies:
 - id: 0
   cluster: C1
-  size: 24
+  size: 28
   name: depth_approach
   base_name: depth_approach
   dominant_type: depth
@@ -14,75 +14,63 @@ strategies:
   - 0
   - 1
   direction_share:
-    0,0,1: 1.0
+    0,0,1: 0.929
+    1,0,1: 0.071
   action_median:
     delta_u_px: 5.41
-    delta_v_px: 2.3
-    delta_z: -0.02111
-    lateral_px: 8.47
-  duration_median_s: 1.8
+    delta_v_px: 1.5
+    delta_z: -0.02378
+    lateral_px: 9.17
+  duration_median_s: 2.235
   prototype:
-    speed_mean: -0.0784
-    speed_peak: 0.0007
-    speed_var: -0.0014
-    acc_mean: -0.0308
-    acc_peak: 0.0125
+    speed_mean: -0.0723
+    speed_peak: 0.0004
+    speed_var: 0.0007
+    acc_mean: -0.0465
+    acc_peak: -0.0111
     tip_visible_frac: 0.0
-    depth_dir: -0.5796
-    depth_abs_dlogz: 0.0158
-    depth_rate_mean: -0.3049
-    duration: 0.0869
-    delta_u: 0.0543
-    delta_v: 0.0409
-    delta_z: -0.371
+    depth_dir: -0.5479
+    depth_abs_dlogz: 0.0202
+    depth_rate_mean: -0.3043
+    duration: 0.0944
+    delta_u: 0.0548
+    delta_v: 0.0183
+    delta_z: -0.3823
 - id: 1
   cluster: C2
-  size: 23
+  size: 16
   name: depth_withdrawal
   base_name: depth_withdrawal
   dominant_type: depth
   type_share:
-    depth: 0.957
-    contamination: 0.043
+    depth: 1.0
   direction:
   - 0
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.696
-    1,0,0: 0.174
-    1,-1,-1: 0.087
-    0,1,-1: 0.043
+    0,0,-1: 0.938
+    0,1,-1: 0.062
   action_median:
-    delta_u_px: -13.89
-    delta_v_px: -0.92
-    delta_z: 0.01572
-    lateral_px: 19.4
-  duration_median_s: 1.47
+    delta_u_px: -4.3
+    delta_v_px: -2.78
+    delta_z: 0.01741
+    lateral_px: 14.39
+  duration_median_s: 1.765
   prototype:
-    speed_mean: -0.0001
-    speed_peak: 0.1079
-    speed_var: 0.019
-    acc_mean: -0.0746
-    acc_peak: -0.0464
+    speed_mean: -0.1205
+    speed_peak: 0.004
+    speed_var: 0.021
+    acc_mean: -0.0873
+    acc_peak: -0.085
     tip_visible_frac: 0.0
-    depth_dir: 0.321
-    depth_abs_dlogz: -0.0583
-    depth_rate_mean: 0.2433
-    f_q10: -0.1598
-    f_q50: -0.1935
-    f_q90: 0.2888
-    c_q10: -0.2818
-    c_q50: -0.2738
-    c_q90: 0.3125
-    v_min: -0.1978
-    scont_q50: 0.0
-    scont_q90: 0.1179
-    scont_max: 0.4068
-    duration: 0.0437
-    delta_u: -0.1108
-    delta_v: -0.1228
-    delta_z: 0.203
+    depth_dir: 0.4822
+    depth_abs_dlogz: -0.0904
+    depth_rate_mean: 0.2528
+    duration: 0.0524
+    delta_u: -0.0586
+    delta_v: -0.1295
+    delta_z: 0.236
 - id: 2
   cluster: C3
   size: 11
@@ -105,20 +93,20 @@ strategies:
     lateral_px: 3.73
   duration_median_s: 1.66
   prototype:
-    speed_mean: -0.0897
-    speed_peak: -0.0813
-    speed_var: -0.0344
-    acc_mean: -0.0706
-    acc_peak: -0.0839
+    speed_mean: -0.0877
+    speed_peak: -0.0848
+    speed_var: -0.0385
+    acc_mean: -0.0636
+    acc_peak: -0.0819
     tip_visible_frac: 0.0
-    sdef_mean: -0.153
-    sdef_peak: -0.0406
-    sdef_var: -0.0112
-    sdef_energy: -0.1878
-    duration: -0.02
+    sdef_mean: -0.1528
+    sdef_peak: -0.0416
+    sdef_var: -0.012
+    sdef_energy: -0.1879
+    duration: -0.0204
     delta_u: 0.003
-    delta_v: 0.0501
-    delta_z: -0.2629
+    delta_v: 0.0493
+    delta_z: -0.2608
 - id: 3
   cluster: C4
   size: 22
@@ -138,26 +126,118 @@ strategies:
     delta_v_px: 0.01
     delta_z: 0.00022
     lateral_px: 0.2
-  duration_median_s: 1.135
+  duration_median_s: 1.13
   prototype:
-    speed_mean: -0.5142
-    speed_peak: -0.428
-    speed_var: -0.1079
-    acc_mean: -0.1922
-    acc_peak: -0.1882
+    speed_mean: -0.5075
+    speed_peak: -0.4332
+    speed_var: -0.1075
+    acc_mean: -0.1877
+    acc_peak: -0.1869
     tip_visible_frac: 0.0003
-    sdef_mean: -0.2163
-    sdef_peak: -0.1198
-    sdef_var: -0.043
-    sdef_energy: -0.3858
-    duration: -0.1964
-    delta_u: -0.029
-    delta_v: -0.0494
-    delta_z: 0.0136
+    sdef_mean: -0.2154
+    sdef_peak: -0.1145
+    sdef_var: -0.0468
+    sdef_energy: -0.3896
+    duration: -0.1977
+    delta_u: -0.0277
+    delta_v: -0.0479
+    delta_z: 0.0129
 - id: 4
   cluster: C5
-  size: 17
+  size: 25
   name: stable_hold#2
+  base_name: stable_hold
+  dominant_type: interaction
+  type_share:
+    interaction: 0.72
+    depth: 0.28
+  direction:
+  - 0
+  - 0
+  - 0
+  direction_share:
+    0,0,-1: 0.44
+    0,0,0: 0.44
+    0,0,1: 0.12
+  action_median:
+    delta_u_px: 0.56
+    delta_v_px: 0.02
+    delta_z: -3.0e-05
+    lateral_px: 2.35
+  duration_median_s: 1.54
+  prototype:
+    speed_mean: -0.0616
+    speed_peak: -0.0173
+    speed_var: 0.0028
+    acc_mean: 0.152
+    acc_peak: 0.2531
+    tip_visible_frac: -0.0464
+    sdef_mean: -0.0664
+    sdef_peak: -0.0451
+    sdef_var: 0.0001
+    sdef_energy: -0.06
+    depth_dir: 0.3893
+    depth_abs_dlogz: -0.0579
+    depth_rate_mean: 0.2757
+    duration: 0.0062
+    delta_u: 0.0072
+    delta_v: 0.0074
+    delta_z: 0.0087
+- id: 5
+  cluster: C6
+  size: 8
+  name: horizontal_tracking
+  base_name: horizontal_tracking
+  dominant_type: depth
+  type_share:
+    depth: 0.75
+    interaction: 0.125
+    contamination: 0.125
+  direction:
+  - 1
+  - 0
+  - 0
+  direction_share:
+    1,0,0: 0.625
+    0,0,-1: 0.375
+  action_median:
+    delta_u_px: -39.49
+    delta_v_px: -1.7
+    delta_z: -0.00761
+    lateral_px: 42.27
+  duration_median_s: 1.605
+  prototype:
+    speed_mean: 0.35
+    speed_peak: 0.1353
+    speed_var: -0.0047
+    acc_mean: -0.0526
+    acc_peak: -0.0122
+    tip_visible_frac: -0.01
+    sdef_mean: 0.0101
+    sdef_peak: 0.0262
+    sdef_var: 0.0159
+    sdef_energy: 0.0761
+    depth_dir: -0.3222
+    depth_abs_dlogz: -0.0551
+    depth_rate_mean: -0.1601
+    f_q10: -0.1599
+    f_q50: -0.1936
+    f_q90: 0.2889
+    c_q10: -0.2819
+    c_q50: -0.2739
+    c_q90: 0.3127
+    v_min: -0.1979
+    scont_q50: 0.0
+    scont_q90: 0.118
+    scont_max: 0.407
+    duration: -0.009
+    delta_u: -0.3446
+    delta_v: -0.0102
+    delta_z: -0.0592
+- id: 6
+  cluster: C7
+  size: 7
+  name: stable_hold#3
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -167,200 +247,156 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 0.647
-    0,0,-1: 0.176
-    0,0,1: 0.176
+    0,0,0: 0.429
+    -1,0,0: 0.286
+    -1,0,1: 0.143
+    0,0,1: 0.143
   action_median:
-    delta_u_px: 0.56
-    delta_v_px: 0.14
-    delta_z: -0.00072
-    lateral_px: 1.31
-  duration_median_s: 1.8
+    delta_u_px: 39.87
+    delta_v_px: 0.85
+    delta_z: 0.00045
+    lateral_px: 39.87
+  duration_median_s: 1.46
   prototype:
-    speed_mean: -0.0792
-    speed_peak: -0.0196
-    speed_var: -0.0124
-    acc_mean: 0.1188
-    acc_peak: 0.2505
-    tip_visible_frac: -0.0451
-    sdef_mean: -0.0596
-    sdef_peak: -0.0352
-    sdef_var: -0.0144
-    sdef_energy: -0.0594
-    duration: 0.0648
-    delta_u: 0.0071
-    delta_v: 0.0092
-    delta_z: -0.0137
-- id: 5
-  cluster: C6
-  size: 10
-  name: visibility_mild_retreat
-  base_name: visibility_mild_retreat
-  dominant_type: visibility
-  type_share:
-    visibility: 0.9
-    interaction: 0.1
-  direction:
-  - 0
-  - 0
-  - -1
-  direction_share:
-    0,0,-1: 0.8
-    -1,0,-1: 0.1
-    0,0,0: 0.1
-  action_median:
-    delta_u_px: 1.31
-    delta_v_px: -0.98
-    delta_z: 0.01091
-    lateral_px: 4.02
-  duration_median_s: 4.07
-  prototype:
-    speed_mean: 0.1643
-    speed_peak: 0.2496
-    speed_var: 0.0345
-    acc_mean: 0.2146
-    acc_peak: 0.0702
-    tip_visible_frac: 0.0005
-    sdef_mean: -0.4736
-    sdef_peak: -0.1608
-    sdef_var: -0.0542
-    sdef_energy: -0.578
-    f_q10: 0.3348
-    f_q50: 0.2679
-    f_q90: -0.1472
-    c_q10: 0.0454
-    c_q50: 0.0779
-    c_q90: -0.0701
-    v_min: 0.2862
-    scont_q50: 0.0
-    scont_q90: 0.0
-    scont_max: -0.0429
-    duration: 0.4712
-    delta_u: 0.0058
-    delta_v: -0.0064
-    delta_z: 0.1408
-- id: 6
-  cluster: C7
-  size: 4
-  name: depth_approach#3
-  base_name: depth_approach
+    speed_mean: 0.3889
+    speed_peak: 0.3325
+    speed_var: 0.2794
+    acc_mean: 0.107
+    acc_peak: 0.0524
+    tip_visible_frac: 0.0002
+    sdef_mean: 0.2343
+    sdef_peak: 0.3435
+    sdef_var: 0.1909
+    sdef_energy: 0.2592
+    duration: -0.0
+    delta_u: 0.2215
+    delta_v: -0.0317
+    delta_z: 0.0002
+- id: 7
+  cluster: C8
+  size: 7
+  name: global_workspace_transition
+  base_name: global_workspace_transition
   dominant_type: depth
   type_share:
     depth: 1.0
   direction:
-  - 0
-  - 0
-  - 1
-  direction_share:
-    -1,1,1: 0.5
-    0,0,1: 0.5
-  action_median:
-    delta_u_px: 48.34
-    delta_v_px: -25.38
-    delta_z: -0.0691
-    lateral_px: 57.07
-  duration_median_s: 2.495
-  prototype:
-    speed_mean: -0.0406
-    speed_peak: -0.0229
-    speed_var: -0.006
-    acc_mean: -0.0634
-    acc_peak: -0.0529
-    tip_visible_frac: -0.2753
-    depth_dir: -0.2626
-    depth_abs_dlogz: 0.4345
-    depth_rate_mean: -0.3141
-    duration: 0.1179
-    delta_u: 0.2641
-    delta_v: -0.2632
-    delta_z: -0.5158
-- id: 7
-  cluster: C8
-  size: 14
-  name: horizontal_tracking
-  base_name: horizontal_tracking
-  dominant_type: interaction
-  type_share:
-    interaction: 0.5
-    depth: 0.5
-  direction:
   - -1
-  - 0
-  - 0
+  - -1
+  - -1
   direction_share:
-    -1,0,0: 0.214
-    0,0,0: 0.214
-    -1,0,1: 0.143
-    -1,0,-1: 0.143
-    0,-1,-1: 0.071
+    1,-1,-1: 0.286
+    -1,1,1: 0.286
+    0,-1,-1: 0.143
+    -1,-1,0: 0.143
+    0,-1,0: 0.143
   action_median:
-    delta_u_px: 40.56
-    delta_v_px: 1.22
-    delta_z: 0.00709
-    lateral_px: 45.92
-  duration_median_s: 1.635
+    delta_u_px: 22.75
+    delta_v_px: 33.85
+    delta_z: 0.01212
+    lateral_px: 75.16
+  duration_median_s: 2.53
   prototype:
-    speed_mean: 0.2068
-    speed_peak: 0.1757
-    speed_var: 0.0455
-    acc_mean: 0.0188
-    acc_peak: 0.0361
-    tip_visible_frac: 0.0001
-    sdef_mean: 0.238
-    sdef_peak: 0.341
-    sdef_var: 0.1888
-    sdef_energy: 0.2585
-    depth_dir: 0.3108
-    depth_abs_dlogz: -0.1094
-    depth_rate_mean: 0.1904
-    duration: 0.0099
-    delta_u: 0.2447
-    delta_v: 0.0204
-    delta_z: 0.0616
+    speed_mean: -0.0077
+    speed_peak: 0.0453
+    speed_var: 0.0025
+    acc_mean: -0.0386
+    acc_peak: -0.0184
+    tip_visible_frac: -0.0147
+    depth_dir: 0.2518
+    depth_abs_dlogz: 0.3068
+    depth_rate_mean: 0.0645
+    duration: 0.1217
+    delta_u: 0.1023
+    delta_v: 0.4941
+    delta_z: 0.1155
 - id: 8
   cluster: C9
-  size: 10
-  name: depth_withdrawal#2
-  base_name: depth_withdrawal
-  dominant_type: depth
+  size: 9
+  name: stable_hold#4
+  base_name: stable_hold
+  dominant_type: interaction
   type_share:
-    depth: 0.9
-    interaction: 0.1
+    interaction: 0.667
+    contamination: 0.333
   direction:
   - 0
   - 0
-  - -1
+  - 0
   direction_share:
-    0,0,-1: 0.9
-    -1,0,-1: 0.1
+    0,0,0: 0.667
+    1,-1,-1: 0.222
+    0,0,-1: 0.111
   action_median:
-    delta_u_px: 0.21
-    delta_v_px: -2.02
-    delta_z: 0.0165
-    lateral_px: 5.26
-  duration_median_s: 1.405
+    delta_u_px: -6.04
+    delta_v_px: 23.79
+    delta_z: 0.0011
+    lateral_px: 24.47
+  duration_median_s: 1.33
   prototype:
-    speed_mean: -0.0198
-    speed_peak: 0.0076
-    speed_var: 0.0094
-    acc_mean: 0.0686
-    acc_peak: 0.134
-    tip_visible_frac: -0.1513
-    sdef_mean: -0.1264
-    sdef_peak: -0.0551
-    sdef_var: 0.019
-    sdef_energy: -0.1103
-    depth_dir: 0.3897
-    depth_abs_dlogz: -0.0408
-    depth_rate_mean: 0.2767
-    duration: -0.0332
-    delta_u: 0.006
-    delta_v: 0.0058
-    delta_z: 0.2399
+    speed_mean: 0.1648
+    speed_peak: 0.0712
+    speed_var: 0.0414
+    acc_mean: 0.0794
+    acc_peak: -0.0552
+    tip_visible_frac: 0.1756
+    sdef_mean: -0.1283
+    sdef_peak: -0.0666
+    sdef_var: -0.0583
+    sdef_energy: -0.2027
+    f_q10: -0.0892
+    f_q50: -0.105
+    f_q90: 0.2181
+    c_q10: -0.1981
+    c_q50: -0.1882
+    c_q90: 0.2144
+    v_min: -0.1374
+    scont_q50: 0.0
+    scont_q90: 0.3268
+    scont_max: 0.3268
+    duration: -0.0187
+    delta_u: -0.0545
+    delta_v: 0.3681
+    delta_z: 0.0147
 - id: 9
   cluster: C10
+  size: 6
+  name: stable_hold#5
+  base_name: stable_hold
+  dominant_type: interaction
+  type_share:
+    interaction: 1.0
+  direction:
+  - 0
+  - 0
+  - 0
+  direction_share:
+    0,0,0: 1.0
+  action_median:
+    delta_u_px: -25.28
+    delta_v_px: 13.13
+    delta_z: -0.00118
+    lateral_px: 33.56
+  duration_median_s: 1.495
+  prototype:
+    speed_mean: 0.2222
+    speed_peak: 0.0892
+    speed_var: 0.0411
+    acc_mean: 0.2627
+    acc_peak: 0.1089
+    tip_visible_frac: 0.1422
+    sdef_mean: -0.0623
+    sdef_peak: -0.0667
+    sdef_var: -0.0728
+    sdef_energy: -0.0712
+    duration: -0.0024
+    delta_u: -0.5469
+    delta_v: 0.2762
+    delta_z: -0.0231
+- id: 10
+  cluster: C11
   size: 33
-  name: stable_hold#3
+  name: stable_hold#6
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -374,108 +410,78 @@ strategies:
     0,1,0: 0.03
   action_median:
     delta_u_px: 0.07
-    delta_v_px: -0.05
-    delta_z: 0.00016
-    lateral_px: 0.38
+    delta_v_px: -0.09
+    delta_z: 0.00017
+    lateral_px: 0.42
   duration_median_s: 1.34
   prototype:
-    speed_mean: 0.1546
-    speed_peak: 0.1494
-    speed_var: 0.0312
-    acc_mean: 0.0921
-    acc_peak: 0.1196
+    speed_mean: 0.1552
+    speed_peak: 0.146
+    speed_var: 0.0321
+    acc_mean: 0.0931
+    acc_peak: 0.1222
     tip_visible_frac: 0.0002
-    sdef_mean: 0.3385
-    sdef_peak: 0.316
-    sdef_var: 0.1729
-    sdef_energy: 0.2825
+    sdef_mean: 0.3344
+    sdef_peak: 0.3169
+    sdef_var: 0.1739
+    sdef_energy: 0.2829
     duration: -0.011
-    delta_u: -0.0034
-    delta_v: -0.0311
+    delta_u: -0.0033
+    delta_v: -0.0316
     delta_z: -0.0
-- id: 10
-  cluster: C11
-  size: 5
-  name: contamination_withdrawal
-  base_name: contamination_withdrawal
-  dominant_type: contamination
+- id: 11
+  cluster: C12
+  size: 14
+  name: visibility_mild_retreat
+  base_name: visibility_mild_retreat
+  dominant_type: visibility
   type_share:
-    contamination: 0.6
-    depth: 0.4
+    visibility: 0.643
+    depth: 0.286
+    interaction: 0.071
   direction:
-  - 1
+  - 0
   - 0
   - -1
   direction_share:
-    1,-1,-1: 0.4
-    1,0,1: 0.4
-    0,0,-1: 0.2
+    0,0,-1: 0.571
+    -1,0,-1: 0.286
+    -1,0,0: 0.071
+    0,0,0: 0.071
   action_median:
-    delta_u_px: -42.34
-    delta_v_px: 4.61
-    delta_z: 0.04332
-    lateral_px: 52.82
-  duration_median_s: 9.6
+    delta_u_px: 3.23
+    delta_v_px: 0.32
+    delta_z: 0.0136
+    lateral_px: 10.06
+  duration_median_s: 3.135
   prototype:
-    speed_mean: 0.1773
-    speed_peak: 0.2448
-    speed_var: 0.2698
-    acc_mean: 0.0318
-    acc_peak: 0.2109
-    tip_visible_frac: -0.0192
-    depth_dir: -0.3849
-    depth_abs_dlogz: 0.1004
-    depth_rate_mean: -0.1702
-    f_q10: -0.0892
-    f_q50: -0.1049
-    f_q90: 0.2181
-    c_q10: -0.1979
-    c_q50: -0.1882
-    c_q90: 0.2144
-    v_min: -0.1373
+    speed_mean: 0.2377
+    speed_peak: 0.1671
+    speed_var: 0.0344
+    acc_mean: 0.0171
+    acc_peak: -0.0369
+    tip_visible_frac: 0.0
+    sdef_mean: -0.4672
+    sdef_peak: -0.1559
+    sdef_var: -0.0567
+    sdef_energy: -0.5795
+    depth_dir: 0.4047
+    depth_abs_dlogz: -0.0484
+    depth_rate_mean: 0.2253
+    f_q10: 0.3348
+    f_q50: 0.2683
+    f_q90: -0.1472
+    c_q10: 0.0454
+    c_q50: 0.078
+    c_q90: -0.0701
+    v_min: 0.2864
     scont_q50: 0.0
-    scont_q90: 0.3265
-    scont_max: 0.3265
-    duration: 0.633
-    delta_u: -0.1963
-    delta_v: 0.0598
-    delta_z: 0.2366
-- id: 11
-  cluster: C12
-  size: 13
-  name: stable_hold#4
-  base_name: stable_hold
-  dominant_type: interaction
-  type_share:
-    interaction: 1.0
-  direction:
-  - 0
-  - 0
-  - 0
-  direction_share:
-    0,0,0: 0.923
-    1,0,0: 0.077
-  action_median:
-    delta_u_px: -6.04
-    delta_v_px: 18.52
-    delta_z: -0.00105
-    lateral_px: 26.78
-  duration_median_s: 1.34
-  prototype:
-    speed_mean: 0.1823
-    speed_peak: 0.0323
-    speed_var: 0.0351
-    acc_mean: 0.1156
-    acc_peak: 0.0
-    tip_visible_frac: 0.1482
-    sdef_mean: -0.0848
-    sdef_peak: -0.036
-    sdef_var: -0.0549
-    sdef_energy: -0.07
-    duration: -0.0187
-    delta_u: -0.0844
-    delta_v: 0.4731
-    delta_z: -0.0177
+    scont_q90: 0.0
+    scont_max: -0.0429
+    duration: 0.2483
+    delta_u: 0.0315
+    delta_v: 0.0153
+    delta_z: 0.1564
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -483,7 +489,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: 1337436562c882944ab8094faeb832041129d71e
+  code_version: 81a3398c275a8574f02d0fb2e6ac938b46864524
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -558,4 +564,4 @@ provenance:
       - 0
       - 0
   events: 186
-  kb_hash: ed860fa8774e7d91
+  kb_hash: 9d31de2ca5a12ebe
