@@ -577,6 +577,16 @@ def test_eval_events_script_writes_figures_and_results(tiny_bag, tmp_path, capsy
     fig = json.loads((tmp_path / "out2" / "figures.json").read_text())
     assert [r["random_state"] for r in fig["detector_retrained"]] == [100]
     assert fig["detector_retrained"][0]["heldout"]["n_true"] == 1
+    # --cv: the decoding grid cross-validated over the training procedures (here two copies)
+    shutil.copytree(tiny_bag, other / "proc_778")
+    for suffix in (".events.json", ".signals.npz"):
+        shutil.copy(d / "events" / f"{tiny_bag.name}{suffix}", other / "events" / f"proc_778{suffix}")
+    cv = tmp_path / "cv.md"
+    assert events_main(["train-detector", str(other), "--cv", "2", "--steps", "3", "--models", "1",
+                        "--cv-out", str(cv)]) == 0
+    rows = [ln for ln in cv.read_text().splitlines() if ln.startswith("| 0.")]
+    assert len(rows) == 24 and all(ln.endswith("/ 2 |") for ln in rows)       # 2 true interactions in all
+    assert events_main(["train-detector", str(other), "--cv", "3"]) == 2       # more folds than procedures
 
 
 @pytest.mark.timeout(60)

@@ -5,7 +5,7 @@
   evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
   tune DIR [--events-dir DIR/events] [--out params.json]
   redetect DIR [--events-dir DIR/events]
-  train-detector DIR [DIR ...] [--seeds 0-7] [--out offline/events/models/interaction_tcn.pt]
+  train-detector DIR [DIR ...] [--seeds 0-7] [--out offline/events/models/interaction_tcn.pt] [--cv K]
 
 Every subcommand takes ``--params PARAMS.json`` (an EventParams.to_dict(), or the
 subset of it to change).  Errors print one line ``error: ...`` and exit 2.
@@ -195,9 +195,26 @@ def cmd_train_detector(a: argparse.Namespace) -> int:
     from .learned_interaction import BUNDLED_MODEL
     from .train_detector import parse_seeds, train_detector
 
-    out = Path(a.out) if a.out else BUNDLED_MODEL
     params = {"steps": a.steps, "n_models": a.models, "random_state": a.random_state}
-    det, prov = train_detector(a.dirs, out, parse_seeds(a.seeds) if a.seeds else None, **params)
+    seeds = parse_seeds(a.seeds) if a.seeds else None
+    if a.cv:
+        from .train_detector import cross_validate
+
+        res = cross_validate(a.dirs, seeds, a.cv, **params)
+        lines = [f"# Decoding of the learned interaction detector, {a.cv}-fold cross-validation over "
+                 f"{len(res['procedures'])} training procedures (python -m offline.events train-detector "
+                 f"{' '.join(a.dirs)}{' --seeds ' + a.seeds if a.seeds else ''} --cv {a.cv} --models {a.models} "
+                 f"--steps {a.steps})", "", "| threshold | boundary_peak | t_min_s | F1 | TP / pred / true |",
+                 "|---|---|---|---|---|"]
+        lines += [f"| {r['threshold']} | {r['boundary_peak']} | {r['t_min_s']} | {r['f1']:.3f} | "
+                  f"{r['tp']} / {r['n_pred']} / {r['n_true']} |" for r in res["rows"]]
+        text = "\n".join(lines) + "\n"
+        print(text)
+        if a.cv_out:
+            Path(a.cv_out).write_text(text)
+        return 0
+    out = Path(a.out) if a.out else BUNDLED_MODEL
+    det, prov = train_detector(a.dirs, out, seeds, **params)
     print(f"trained on {len(prov['procedures'])} procedures ({prov['intervals']} interactions) in "
           f"{prov['fit_wall_s']} s; wrote {out} and {out.with_suffix('.json')}")
     return 0
@@ -265,6 +282,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=1500, help="optimiser steps per net")
     p.add_argument("--models", type=int, default=3, help="nets in the ensemble")
     p.add_argument("--random-state", type=int, default=0)
+    p.add_argument("--cv", type=int, default=0, metavar="K",
+                   help="instead of training: K-fold cross-validation of the decoding thresholds")
+    p.add_argument("--cv-out", help="write the --cv table here (markdown)")
     p.set_defaults(func=cmd_train_detector)
 
     a = ap.parse_args(argv)

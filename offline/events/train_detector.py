@@ -20,7 +20,7 @@ from typing import Any, Iterable, Sequence
 from .learned_interaction import ROLES, InteractionDetector
 from .tune import load_parsed
 
-__all__ = ["parse_seeds", "training_set", "train_detector"]
+__all__ = ["parse_seeds", "training_set", "train_detector", "cross_validate", "DECODE_GRID"]
 
 
 def parse_seeds(spec: str) -> set[int]:
@@ -85,3 +85,44 @@ def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: set[int] 
     det.save(out, prov)
     Path(out).with_suffix(".json").write_text(json.dumps(prov, indent=1) + "\n")
     return det, prov
+
+
+DECODE_GRID = {"threshold": (0.4, 0.5, 0.6), "boundary_peak": (0.2, 0.3, 0.4, float("inf")), "t_min_s": (0.4, 0.6)}
+
+
+def cross_validate(dirs: Sequence[str | Path], seeds: set[int] | None = None, folds: int = 4,
+                   **params: Any) -> dict[str, Any]:
+    """K-fold cross-validation of the decoding over the training procedures only (fold f holds
+    every folds-th procedure out): a net fitted on the others, its probabilities on the held-out
+    fold decoded with every combination of DECODE_GRID; TP / predicted / true summed over the
+    folds. This is how the decoding defaults were chosen, without looking at evaluation seeds."""
+    import itertools
+
+    from .evaluate import match_intervals
+    from .learned_interaction import decode_intervals
+
+    names, sigs, ivs = training_set(dirs, seeds)
+    if len(sigs) < folds:
+        raise ValueError(f"{len(sigs)} procedures: fewer than {folds} folds")
+    combos = list(itertools.product(*DECODE_GRID.values()))
+    counts = {c: [0, 0, 0] for c in combos}
+    for f in range(folds):
+        val = list(range(f, len(sigs), folds))
+        fit = [i for i in range(len(sigs)) if i not in val]
+        det = InteractionDetector(**params).fit([sigs[i] for i in fit], [ivs[i] for i in fit])
+        for i in val:
+            prob = det.predict_proba(sigs[i])
+            true = [(a, b) for a, b, _ in ivs[i]]
+            for c in combos:
+                pred = [(a, b) for a, b, _ in decode_intervals(sigs[i].t, prob, *c)]
+                n = counts[c]
+                n[0] += len(match_intervals(pred, true))
+                n[1] += len(pred)
+                n[2] += len(true)
+    rows = []
+    for c, (tp, npred, ntrue) in counts.items():
+        p, r = tp / max(npred, 1), tp / max(ntrue, 1)
+        rows.append({**dict(zip(DECODE_GRID, c)), "tp": tp, "n_pred": npred, "n_true": ntrue,
+                     "f1": 2 * p * r / (p + r) if p + r else 0.0})
+    rows.sort(key=lambda r: -r["f1"])
+    return {"procedures": names, "folds": folds, "params": InteractionDetector(**params).get_params(), "rows": rows}
