@@ -481,6 +481,10 @@ def test_parse_dir_dask_and_evaluate_cli(tiny_bag, tmp_path, capsys):
     assert after["info"] == {**before["info"], "redetected": True} and after["params"]["interaction"]["detector"] == "rules"
     assert [e["type"] for e in after["events"]] == [e["type"] for e in before["events"]]
     assert main(["redetect", str(tmp_path / "nowhere")]) == 2
+    # tune: the rules' thresholds; with the learned detector its section is skipped, and says why
+    assert main(["tune", str(d), "--params", str(pj), "--out", str(tmp_path / "tuned.json")]) == 0
+    rep = json.loads((tmp_path / "tuned.json").read_text())["report"]
+    assert "train-detector" in rep["interaction"]["skipped"] and "f1" in rep["depth"]
 
 
 @pytest.mark.timeout(150)

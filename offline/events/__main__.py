@@ -163,7 +163,7 @@ def cmd_tune(a: argparse.Namespace) -> int:
     best, report = tune_dir(a.dir, a.events_dir, _params(a.params))
     Path(a.out).write_text(json.dumps({"params": best.to_dict(), "report": report}, indent=1, default=float))
     for c, r in report.items():
-        print(f"{c:<14} F1 {r['f1']:.3f}  {r['changes']}")
+        print(f"{c:<14} " + (r["skipped"] if "skipped" in r else f"F1 {r['f1']:.3f}  {r['changes']}"))
     print(f"wrote {a.out}")
     return 0
 
@@ -214,7 +214,7 @@ def cmd_train_detector(a: argparse.Namespace) -> int:
             Path(a.cv_out).write_text(text)
         return 0
     out = Path(a.out) if a.out else BUNDLED_MODEL
-    det, prov = train_detector(a.dirs, out, seeds, **params)
+    _, prov = train_detector(a.dirs, out, seeds, **params)
     print(f"trained on {len(prov['procedures'])} procedures ({prov['intervals']} interactions) in "
           f"{prov['fit_wall_s']} s; wrote {out} and {out.with_suffix('.json')}")
     return 0

@@ -107,7 +107,7 @@ class InteractionParams:
     nonrigid_weight: float = 2.0        # score = max(S_def, w x (1 - RANSAC inlier fraction)) while
                                         # a tip is seen: a press dimple close to the scope deforms
                                         # much of the view, which the ratio's reference also sees
-    per_instrument: bool = False        # True: detect per identified instrument (signals inst_*: S_def
+    per_instrument: bool = False        # (the rules only) True: detect per identified instrument (signals inst_*: S_def
                                         # and speed at each tool's own tip; two tools' overlapping actions
                                         # are two events). False: the tracked tool, S_def = max over tips,
                                         # each event named by the instrument the tracked tool was

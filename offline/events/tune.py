@@ -110,6 +110,11 @@ def tune_dir(directory: str | Path, events_dir: str | Path | None = None,
     best = start or EventParams()
     report: dict[str, Any] = {}
     for cls in ("contamination", "visibility", "depth", "interaction"):
+        if cls == "interaction" and best.interaction.detector == "learned":
+            # the thresholds below belong to the rules; the learned detector is trained (train-detector)
+            report[cls] = {"skipped": "interaction.detector is 'learned': train it with train-detector, or "
+                                      "tune the rules with {\"interaction\": {\"detector\": \"rules\"}}"}
+            continue
         cur = dataclasses.asdict(getattr(best, cls))
         f_best, t_best, _ = score(data, best, cls)
         start_f1 = f_best
