@@ -122,3 +122,17 @@ def test_bundled_model_is_the_default_and_names_its_training_set():
     sig, _ = _procedure(1)
     assert signal_features(sig).shape == (len(FEATURE_NAMES), sig.n)
     assert all(r in ("primary", "secondary") for *_, r in det.predict(sig))
+
+
+def test_bundled_model_on_short_and_broken_signals_gives_events_not_errors():
+    det = load_detector()
+    sig, _ = _procedure(2, duration=60.0)
+    sig.inst_sdef[100:200] = np.nan            # lost tracks, NaN fills, an inf from a bad frame
+    sig.sdef[:50] = np.nan
+    sig.tip_speed[300] = np.inf
+    p = det.predict_proba(sig)
+    assert p.shape == (N_OUT, sig.n) and np.isfinite(p).all() and ((p >= 0) & (p <= 1)).all()
+    for n in (1, 2, 5):                        # shorter than t_min_s (0.6 s), down to one frame: no event
+        short = _signals(n / FPS, [], 0)
+        assert short.n == n and det.predict(short) == []
+        assert det.predict_proba(short).shape == (N_OUT, n)
