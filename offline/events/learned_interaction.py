@@ -9,7 +9,7 @@ whether the primary tool (the one the camera follows) and the secondary tool (co
 are acting on tissue, and where an action starts or ends; intervals are decoded from that.
 
 - Input: `signal_features` (frames x channels; no pixels, no truth), resampled to
-  ``rate_hz`` so that the receptive field (about 3 s) does not depend on the recording's fps.
+  ``rate_hz`` so that the receptive field (65 samples, about 4.3 s) does not depend on the recording's fps.
 - Output channels: primary active, secondary active, primary start / end, secondary start /
   end (Gaussian bumps of ``boundary_sigma_s`` around the annotated boundaries).
 - Decoding: per role, runs of active > ``threshold``, split where the start and the end
