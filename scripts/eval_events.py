@@ -38,7 +38,6 @@ import json
 import math
 import os
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -52,14 +51,9 @@ OWNED_KEYS = ("tune", "heldout", "tune_per_bag_f1", "heldout_per_bag_f1", "heldo
 
 def git_commit() -> str:
     """HEAD, with '+dirty' when the code that makes the figures has uncommitted changes."""
-    try:
-        c = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
-                           timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--", "offline", "config",
-                                "scripts/eval_events.py"], capture_output=True, text=True, timeout=10).stdout.strip()
-        return c + ("+dirty" if dirty else "") if c else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    from offline.provenance import git_commit as commit
+
+    return commit("offline", "config", "scripts/eval_events.py")
 
 
 def clean(x: Any) -> Any:
@@ -320,9 +314,10 @@ def main(argv: list[str] | None = None) -> int:
         from offline.events.evaluate import load_truth
         from offline.events.parse import find_bags
 
+        trained = set(det["seeds"])
         for d in (a.heldout, a.untuned):
             seen = sorted({b.name for b in (find_bags(d) if d else []) if b.name in det["procedures"]
-                           and (t := load_truth(b)) and int(t.get("seed", -1)) in set(det["seeds"])})
+                           and (t := load_truth(b)) and int(t.get("seed", -1)) in trained})
             if seen:
                 print(f"error: the interaction detector ({det['model']}) was trained on {', '.join(seen)} of {d}",
                       file=sys.stderr)

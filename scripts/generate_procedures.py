@@ -26,25 +26,6 @@ from multiprocessing import get_context
 from pathlib import Path
 
 
-def parse_seeds(text: str) -> list[int]:
-    """'0-7,100-119,42' -> [0..7, 100..119, 42] (order kept, duplicates dropped)."""
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        if "-" in part[1:]:
-            a, b = part.split("-", 1) if not part.startswith("-") else (part, part)
-            lo, hi = int(a), int(b)
-            if hi < lo:
-                raise ValueError(f"bad seed range {part!r}")
-            out += list(range(lo, hi + 1))
-        else:
-            out.append(int(part))
-    seen: set[int] = set()
-    return [s for s in out if not (s in seen or seen.add(s))]
-
-
 def _worker(seed: int, out: str, cfg_kw: dict, niceness: int) -> dict:
     try:
         cur = os.nice(0)
@@ -239,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--out is required")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    from offline.provenance import parse_seeds
+
     seeds = parse_seeds(a.seeds)
     cfg_kw = {"duration": a.duration, "width": a.width, "height": a.height, "fps": a.fps}
     todo = []

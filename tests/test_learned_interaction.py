@@ -11,7 +11,7 @@ from offline.events.learned_interaction import (BUNDLED_MODEL, FEATURE_NAMES, N_
                                                 decode_intervals, load_detector, signal_features)
 from offline.events.params import EventParams
 from offline.events.signals import Signals
-from offline.events.train_detector import parse_seeds
+from offline.provenance import parse_seeds
 
 FPS = 15.0
 
@@ -108,7 +108,7 @@ def test_fit_and_load_refuse_what_they_cannot_use(tmp_path):
         InteractionDetector.load(tmp_path / "x.pt")
     with pytest.raises(ValueError, match="interaction.detector"):
         EventParams.from_dict({"interaction": {"detector": "magic"}})
-    assert parse_seeds("0-3,7") == {0, 1, 2, 3, 7}
+    assert parse_seeds("0-3,7,2") == [0, 1, 2, 3, 7]
     with pytest.raises(ValueError):
         parse_seeds("5-2")
 

@@ -193,7 +193,9 @@ def cmd_redetect(a: argparse.Namespace) -> int:
 
 def cmd_train_detector(a: argparse.Namespace) -> int:
     from .learned_interaction import BUNDLED_MODEL
-    from .train_detector import parse_seeds, train_detector
+    from offline.provenance import parse_seeds
+
+    from .train_detector import train_detector
 
     params = {"steps": a.steps, "n_models": a.models, "random_state": a.random_state}
     seeds = parse_seeds(a.seeds) if a.seeds else None

@@ -12,36 +12,23 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import subprocess
 import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from offline.provenance import git_commit
+
 from .learned_interaction import ROLES, InteractionDetector
 from .tune import load_parsed
 
-__all__ = ["parse_seeds", "training_set", "train_detector", "cross_validate", "DECODE_GRID"]
+__all__ = ["training_set", "train_detector", "cross_validate", "DECODE_GRID"]
 
 
-def parse_seeds(spec: str) -> set[int]:
-    """"0-7,10" -> {0..7, 10}."""
-    out: set[int] = set()
-    for part in filter(None, (s.strip() for s in spec.split(","))):
-        a, _, b = part.partition("-")
-        try:
-            lo, hi = int(a), int(b or a)
-        except ValueError:
-            raise ValueError(f"bad seed range {part!r} (want e.g. 0-7,10)") from None
-        if hi < lo:
-            raise ValueError(f"bad seed range {part!r}: end before start")
-        out.update(range(lo, hi + 1))
-    return out
-
-
-def training_set(dirs: Iterable[str | Path], seeds: set[int] | None = None):
+def training_set(dirs: Iterable[str | Path], seeds: Iterable[int] | None = None):
     """(names, signals, intervals): the parsed procedures under dirs (with truth), their
     annotated interactions as (t_s, t_e, role) on the signals' clock."""
     names, sigs, ivs = [], [], []
+    seeds = set(seeds) if seeds is not None else None
     for d in dirs:
         for name, sig, truth, off in load_parsed(d):
             if seeds is not None and int(truth.get("seed", -1)) not in seeds:
@@ -60,24 +47,14 @@ def training_set(dirs: Iterable[str | Path], seeds: set[int] | None = None):
     return names, sigs, ivs
 
 
-def _code_version() -> str:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
-                             text=True, timeout=10).stdout.strip()
-        return rev or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: set[int] | None = None,
+def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: Iterable[int] | None = None,
                    **params: Any) -> tuple[InteractionDetector, dict[str, Any]]:
     """Fit on the procedures, save the model and a readable JSON beside it; (detector, provenance)."""
     names, sigs, ivs = training_set(dirs, seeds)
     t0 = time.perf_counter()
     det = InteractionDetector(**params).fit(sigs, ivs)
     prov = {"trained": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "code": _code_version(), "procedures": names, "seeds": sorted(seeds) if seeds is not None else "all",
+            "code": git_commit("offline"), "procedures": names, "seeds": sorted(seeds) if seeds is not None else "all",
             "dirs": [str(d) for d in dirs], "intervals": sum(len(v) for v in ivs),
             "fit_wall_s": round(time.perf_counter() - t0, 1), "final_loss": [round(x, 4) for x in det.loss_],
             "params": det.get_params()}
@@ -90,7 +67,7 @@ def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: set[int] 
 DECODE_GRID = {"threshold": (0.4, 0.5, 0.6), "boundary_peak": (0.2, 0.3, 0.4, float("inf")), "t_min_s": (0.4, 0.6)}
 
 
-def cross_validate(dirs: Sequence[str | Path], seeds: set[int] | None = None, folds: int = 4,
+def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = None, folds: int = 4,
                    **params: Any) -> dict[str, Any]:
     """K-fold cross-validation of the decoding over the training procedures only (fold f holds
     every folds-th procedure out): a net fitted on the others, its probabilities on the held-out

@@ -24,7 +24,6 @@ A name used by several clusters gets a suffix (#2, #3) so every strategy id is u
 from __future__ import annotations
 
 import json
-import subprocess
 from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
@@ -33,6 +32,7 @@ import numpy as np
 
 from lapcam_nodes.core.predictor.checkpoint import kb_hash
 from offline.events.representation import FEATURE_NAMES
+from offline.provenance import git_commit as _git_commit
 
 from .params import KnowledgeBaseParams
 
@@ -161,16 +161,9 @@ def build_knowledge_base(labels: np.ndarray, x_norm: np.ndarray, mask: np.ndarra
     return kb
 
 
-def git_commit(root: str | Path | None = None) -> str:
-    root = Path(root) if root else Path(__file__).resolve().parents[2]
-    try:
-        c = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                           timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "offline"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return c + ("+dirty" if dirty else "") if c else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+def git_commit() -> str:
+    """The code version of a knowledge base: HEAD, '+dirty' with uncommitted changes under offline/."""
+    return _git_commit("offline")
 
 
 def save_knowledge_base(kb: dict[str, Any], path: str | Path) -> None:

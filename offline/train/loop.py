@@ -15,7 +15,6 @@ import json
 import math
 import os
 import random
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import torch
 
 from lapcam_nodes.core.predictor import ModelConfig, build_model, direction_loss, save_model_file
 from lapcam_nodes.core.predictor.model import n_parameters
+from offline.provenance import git_commit as _git_commit
 
 from . import figures
 from .config import TrainConfig
@@ -42,15 +42,8 @@ def seed_all(seed: int) -> None:
 
 
 def git_commit() -> str:
-    root = Path(__file__).resolve().parents[2]
-    try:
-        c = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                           timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "lapcam_nodes/core/predictor",
-                                "offline/train"], capture_output=True, text=True, timeout=10).stdout.strip()
-        return (c + ("+dirty" if dirty else "")) if c else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """HEAD, '+dirty' with uncommitted changes to the predictor or its training code."""
+    return _git_commit("lapcam_nodes/core/predictor", "offline/train")
 
 
 def dataset_hash(root: str | Path) -> str:
