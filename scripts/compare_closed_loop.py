@@ -76,7 +76,9 @@ def report(runs: list[dict], summary: dict, args) -> str:
          f"# written by scripts/compare_closed_loop.py on {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC; "
          f"model {args.model} (quantize {args.quantize}, min_axis_prob {args.min_axis_prob})",
          f"# tasks {', '.join(TASKS)} (cut at the duration); paper margins vs human: e_cen -35.26 %, S -62.33 %",
-         *(f"# merged: {m}; run here: arms {args.arms}" for m in getattr(args, "merged", [])), "",
+         *(f"# merged: {m}; run here: arms {args.arms}" for m in getattr(args, "merged", [])),
+         *([f"# run here with controller settings {json.dumps(args.overrides)} (arm names + {args.tag!r})"]
+           if getattr(args, "overrides", None) else []), "",
          f"  {'metric':<26s}" + "".join(f"{a:>18s}" for a in arms)
          + "".join(f"   {f_arm + ' vs hum/react':>19s}" for f_arm in arms if f_arm.startswith("full"))]
     for k, name, f in KEYS:
@@ -92,7 +94,8 @@ def report(runs: list[dict], summary: dict, args) -> str:
                                                             for k, n, f in KEYS)
                  + f"  [{r['wall_s']} s wall, code {r.get('code', 'not recorded')}]"
                  + (f"  predictor p50/p99 {r['predictor_latency_ms_p50']:.1f}/{r['predictor_latency_ms_p99']:.1f} ms"
-                    if "predictor_latency_ms_p50" in r else ""))
+                    if "predictor_latency_ms_p50" in r else "")
+                 + (f", predicted zero {r['predicted_zero_share']:.3f} of predictions" if "predicted_zero_share" in r else ""))
     return "\n".join(L) + "\n"
 
 
@@ -130,6 +133,10 @@ def main(argv=None) -> int:
     ap.add_argument("--merge", type=Path, action="append", default=[],
                     help="add the runs of an earlier .json of this script to the table (same scenarios)")
     ap.add_argument("--drop", action="append", default=[], help="leave this arm of a merged file out")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a controller parameter (config/controller.yaml name; VALUE as JSON, else a string) "
+                         "for every arm run here")
+    ap.add_argument("--tag", default="", help="appended to the names of the arms run here (with --set)")
     ap.add_argument("--seeds", default="100,101")
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--width", type=int, default=320)
@@ -139,6 +146,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "closed_loop_compare.txt")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "predictor" / "closed_loop.png")
     a = ap.parse_args(argv)
+    a.overrides = dict(_setting(x) for x in a.set)
     seeds = [int(s) for s in a.seeds.split(",")]
     arms = a.arms.split(",") + (["expert"] if a.expert else [])
     jobs = [(s, arm) for s in seeds for arm in arms]
@@ -147,6 +155,7 @@ def main(argv=None) -> int:
             runs = list(pool.map(_job, [(s, arm, a) for s, arm in jobs]))
     else:
         runs = [_job((s, arm, a)) for s, arm in jobs]
+    arms = [x + a.tag for x in arms]
     a.merged = []
     for prev in a.merge:
         old = [r for r in json.loads(prev.read_text())["runs"] if r["arm"] not in a.drop]
@@ -164,10 +173,23 @@ def main(argv=None) -> int:
     return 0
 
 
+def _setting(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise SystemExit(f"--set {text!r}: need KEY=VALUE")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
 def _job(x) -> dict:
     s, arm, a = x
     r = run_arm(s, arm, a.duration, a.model, a.width, a.height, quantize=a.quantize, root=ROOT,
-                min_axis_prob=a.min_axis_prob)
+                min_axis_prob=a.min_axis_prob, overrides=a.overrides)
+    r["arm"] += a.tag
+    if a.overrides:
+        r["overrides"] = a.overrides
     r["code"] = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
                                text=True).stdout.strip() or "unknown"
     print(f"seed {s} {arm}: e_cen {r['e_cen_px']:.1f} px, S {r['S_px']:.3f}, in view {r['tip_in_view']:.3f} "

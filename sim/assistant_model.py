@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -130,11 +131,12 @@ class HumanAssistant:
 # =========================================================================== comparison loop
 def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 320, height: int = 240,
             fps: float = 15.0, control_hz: float = 100.0, quantize: str = "none", root: str | Path = ".",
-            min_axis_prob: float | None = None) -> dict:
+            min_axis_prob: float | None = None, overrides: dict | None = None) -> dict:
     """One arm ("full" | "full+reactive" | "reactive" | "human" | "expert") on the scenario of a held-out seed: the
     procedure generator's script and effects, the product's ControllerCore; returns the metrics
     (offline/metrics.py) and a short trace for the figure. Ground truth is read for the human /
-    expert arms' perception (a person sees the scene) and for the metrics only."""
+    expert arms' perception (a person sees the scene) and for the metrics only. ``overrides``:
+    flat controller parameters (config/controller.yaml names) for this arm's controller."""
     import cv2
 
     from lapcam_nodes.core.camera import CameraModel
@@ -177,7 +179,8 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         # directions drive, a predicted zero leaves the view to the reactive baseline
         mode = "baseline" if arm in ("reactive", "full+reactive") else "predictor"
         ctl = expert_controller(cam, asdict(robot), mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u,
-                                s_z_mm=ep.s_z_mm, **({"k_lambda": ep.k_lambda} if arm == "expert" else {}))
+                                s_z_mm=ep.s_z_mm, **({"k_lambda": ep.k_lambda} if arm == "expert" else {}),
+                                **(overrides or {}))
         params = ctl.p
         hand_kin = ScopeKinematics(str(resolve_path(robot.urdf_path)), robot.joint_names)
         tracker = ToolTipTracker(TrackerParams())
@@ -208,7 +211,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         next_frame = 0.0
         rgb = None
         rec = {k: [] for k in ("t", "uv", "in", "cam", "z", "zdes", "lam", "task")}
-        grays, lat, strategies = [], [], []
+        grays, lat, strategies, zeros = [], [], [], 0
         z_des = {"close": 1e-3 * ep.z_close_mm, "mid": 1e-3 * ep.z_mid_mm, "wide": 1e-3 * ep.z_wide_mm}
         for i in range(int(round(duration * control_hz))):
             t = i * dt
@@ -252,6 +255,7 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
                 p = predictor.predict(rgb)
                 lat.append(p.latency_ms)
                 strategies.append(p.strategy_name)
+                zeros += int(p.du == 0 and p.dv == 0 and p.dz == 0)
                 ctl.set_direction(t, p.du, p.dv, p.dz, "predictor", ttl=0.3, strategy=p.strategy_name)
             elif decide and operator is not None:
                 tk = script.task_at(t)
@@ -281,6 +285,9 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
     res = {k: np.asarray(v) for k, v in rec.items()}
     m = metrics(res, grays, cam, width, robot.scope_length)
     m.update(seed=seed, arm=name, min_axis_prob=min_axis_prob, wall_s=round(time.perf_counter() - wall0, 1), frames=len(grays))
+    if strategies:
+        m["strategy_share"] = {k: round(v / len(strategies), 3) for k, v in sorted(Counter(strategies).items())}
+        m["predicted_zero_share"] = round(zeros / len(strategies), 3)
     if lat:
         m["predictor_latency_ms_p50"] = float(np.percentile(lat, 50))
         m["predictor_latency_ms_p99"] = float(np.percentile(lat, 99))
