@@ -33,15 +33,16 @@ import argparse
 import datetime as _dt
 import json
 import math
-import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from offline.provenance import git_commit
 from sim.assistant_model import ARMS, TASKS, run_arm
 
 ROOT = Path(__file__).resolve().parents[1]
+CODE_PATHS = ("lapcam_nodes", "sim", "offline", "scripts", "config")   # what the figures depend on ("+dirty")
 
 
 KEYS = [("e_cen_px", "e_cen (px)", "{:.1f}"), ("S_px", "S (px/frame)", "{:.3f}"),
@@ -190,8 +191,8 @@ def _job(x) -> dict:
     r["arm"] += a.tag
     if a.overrides:
         r["overrides"] = a.overrides
-    r["code"] = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
-                               text=True).stdout.strip() or "unknown"
+    code = git_commit(*CODE_PATHS)
+    r["code"] = code[:12] + code[40:]                        # short hash (+dirty)
     print(f"seed {s} {arm}: e_cen {r['e_cen_px']:.1f} px, S {r['S_px']:.3f}, in view {r['tip_in_view']:.3f} "
           f"({r['wall_s']} s)", flush=True)
     return r
