@@ -62,7 +62,8 @@ def summarise(runs: list[dict], arms: list[str]) -> dict:
                 n = [tuple(map(int, r[k].split("/"))) for r in rs]
                 out[a][k] = f"{sum(x for x, _ in n)}/{sum(y for _, y in n)}"
             else:
-                out[a][k] = float(np.nanmean([r[k] for r in rs]))
+                vals = [float(r[k]) for r in rs if r[k] == r[k]]     # NaN: not reached in that run
+                out[a][k] = float(np.mean(vals)) if vals else math.nan
     return out
 
 
