@@ -178,9 +178,9 @@ def run_arm(seed: int, arm: str, duration: float, model_path: str, width: int = 
         # full+reactive: the controller in baseline mode (arbitrate): the predictor's non-zero
         # directions drive, a predicted zero leaves the view to the reactive baseline
         mode = "baseline" if arm in ("reactive", "full+reactive") else "predictor"
-        ctl = expert_controller(cam, asdict(robot), mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u,
-                                s_z_mm=ep.s_z_mm, **({"k_lambda": ep.k_lambda} if arm == "expert" else {}),
-                                **(overrides or {}))
+        settings = dict(mode=mode, rate_hz=control_hz, s_u=s_u, s_v=s_u, s_z_mm=ep.s_z_mm,
+                        **({"k_lambda": ep.k_lambda} if arm == "expert" else {}))
+        ctl = expert_controller(cam, asdict(robot), **{**settings, **(overrides or {})})   # overrides win
         params = ctl.p
         hand_kin = ScopeKinematics(str(resolve_path(robot.urdf_path)), robot.joint_names)
         tracker = ToolTipTracker(TrackerParams())
