@@ -2,26 +2,31 @@
 its arms run on the same held-out scenario through the product's controller, the human model
 shakes the view more than the reactive baseline, the predictor arm reports what it predicted,
 and ``--set`` reaches the arm's controller."""
+import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
 
+from sim.assistant_model import run_arm
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
-
-import compare_closed_loop as ccl  # noqa: E402
-from sim.assistant_model import run_arm  # noqa: E402
-
 MODEL = str(ROOT / "lapcam_nodes" / "models" / "direction_cnn.pt")
+
+
+def _script():
+    """scripts/compare_closed_loop.py as a module (scripts are run, not imported as packages)."""
+    spec = importlib.util.spec_from_file_location("compare_closed_loop", ROOT / "scripts" / "compare_closed_loop.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.mark.timeout(300)
 def test_compare_writes_the_table_for_each_arm(tmp_path):
     out = tmp_path / "cl.txt"
-    assert ccl.main(["--seeds", "100", "--duration", "4", "--arms", "reactive,human,full+reactive",
+    assert _script().main(["--seeds", "100", "--duration", "4", "--arms", "reactive,human,full+reactive",
                      "--out", str(out), "--figure", str(tmp_path / "cl.png")]) == 0
     text = out.read_text()
     data = json.loads(out.with_suffix(".json").read_text())
@@ -52,6 +57,7 @@ def test_set_reaches_the_arms_controller():
 
 
 def test_setting_parses_json_values_and_refuses_bad_text():
+    ccl = _script()
     assert ccl._setting("hold=28") == ("hold", 28)
     assert ccl._setting('names=["a", "b"]') == ("names", ["a", "b"])
     assert ccl._setting("mode=baseline") == ("mode", "baseline")
