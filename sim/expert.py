@@ -48,7 +48,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from lapcam_nodes.core.camera import CameraModel
-from lapcam_nodes.core.controller import ControllerCore, ControllerParams, controller_from_params, controller_param_defaults
+from lapcam_nodes.core.controller import ControllerCore, ControllerParams, controller_from_params
 from lapcam_nodes.core.params import resolve_path, ros_params
 
 STRATEGIES = (
@@ -65,9 +65,7 @@ def controller_params_from_yaml(path: str | Path | None = None, **overrides: Any
     through the product's one reader, ``overrides`` in its flat names (mode, s_u, k_lambda, ...),
     joint limits from config/robot.yaml's URDF. An override that is no controller parameter is
     an error (a misspelt name must not leave the default in place unnoticed)."""
-    unknown = sorted(set(overrides) - set(controller_param_defaults()))
-    if unknown:
-        raise ValueError(f"unknown controller parameter(s): {', '.join(unknown)}")
+    ControllerParams.from_flat(overrides, strict=True)     # as sim.closed_loop checks its --set
     flat = ros_params(resolve_path(path if path is not None else "config/controller.yaml"))
     robot = ros_params(resolve_path("config/robot.yaml"))
     return ControllerParams.from_flat({**flat, **overrides}, robot["urdf_path"], robot["joint_names"])

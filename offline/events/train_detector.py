@@ -74,8 +74,9 @@ def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = Non
     fold decoded with every combination of DECODE_GRID; TP / predicted / true summed over the
     folds. This is how the decoding defaults were chosen, without looking at evaluation seeds."""
     import itertools
+    import math
 
-    from .evaluate import match_intervals
+    from .evaluate import ClassCounts, match_intervals
     from .learned_interaction import decode_intervals
 
     names, sigs, ivs = training_set(dirs, seeds)
@@ -98,8 +99,8 @@ def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = Non
                 n[2] += len(true)
     rows = []
     for c, (tp, npred, ntrue) in counts.items():
-        p, r = tp / max(npred, 1), tp / max(ntrue, 1)
+        f1 = ClassCounts(tp, npred, ntrue).f1             # the evaluation's F1; no prediction at all: 0
         rows.append({**dict(zip(DECODE_GRID, c)), "tp": tp, "n_pred": npred, "n_true": ntrue,
-                     "f1": 2 * p * r / (p + r) if p + r else 0.0})
+                     "f1": f1 if math.isfinite(f1) else 0.0})
     rows.sort(key=lambda r: -r["f1"])
     return {"procedures": names, "folds": folds, "params": InteractionDetector(**params).get_params(), "rows": rows}
