@@ -4,6 +4,7 @@ and every bad-input path of Predictor (it holds and says why, it never raises)."
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -69,6 +70,19 @@ def test_loss_is_direction_plus_weighted_strategy_cross_entropy():
     want_dir = (ce(d[:, 0], dt[:, 0]) + ce(d[:, 1], dt[:, 1]) + ce(d[:, 2], dt[:, 2])) / 3
     assert float(loss) == pytest.approx(float(want_dir + 0.5 * ce(s, st)))
     assert parts["l_dir"] == pytest.approx(float(want_dir))
+
+
+def test_loss_ignores_strategy_labels_of_mirrored_samples():
+    s = torch.tensor([[2.0, 0.0, 0.0], [0.0, 1.0, 0.0]], requires_grad=True)
+    d = torch.zeros(2, 3, 3, requires_grad=True)
+    dt = torch.tensor([[1, 1, 0], [2, 1, 1]])
+    ce = torch.nn.functional.cross_entropy
+    loss, parts = direction_loss(s, d, torch.tensor([1, -100]), dt, lambda_s=0.5)
+    assert parts["l_str"] == pytest.approx(float(ce(s[:1], torch.tensor([1]))))
+    loss, parts = direction_loss(s, d, torch.tensor([-100, -100]), dt, lambda_s=0.5)
+    assert parts["l_str"] == 0.0 and math.isfinite(parts["loss"])
+    loss.backward()            # no strategy label left: still a graph, no NaN in the gradient
+    assert torch.isfinite(s.grad).all() and not s.grad.any()
 
 
 def _frame(value=120):

@@ -71,6 +71,27 @@ def _args(ds: Path, out: Path, *extra: str) -> list[str]:
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.timeout(60)
+def test_mirror_flips_the_image_and_its_axis_label_and_drops_the_strategy_label():
+    import torch
+
+    from offline.train.data import mirror
+
+    x = torch.arange(2 * 3 * 2 * 4, dtype=torch.uint8).reshape(2, 3, 2, 4)
+    s, d = torch.tensor([1, 2]), torch.tensor([[0, 2, 1], [2, 0, 0]])
+    g = torch.Generator().manual_seed(0)
+    xm, sm, dm = mirror(x, s, d, 1.0, g)
+    assert torch.equal(xm, x.flip(-1)) and sm.tolist() == [-100, -100]
+    assert dm.tolist() == [[2, 2, 1], [0, 0, 0]]                    # du -1 <-> +1; dv, dz kept
+    assert torch.equal(x, torch.arange(48, dtype=torch.uint8).reshape(2, 3, 2, 4))   # input untouched
+    xv, sv, dv = mirror(x, s, d, 1.0, g, axis=1)
+    assert torch.equal(xv, x.flip(-2)) and dv.tolist() == [[0, 0, 1], [2, 2, 0]]   # dv negated
+    xn, sn, dn = mirror(x, s, d, 0.0, g)
+    assert xn is x and sn is s and dn is d
+    flipped = [mirror(x, s, d, 0.5, g)[1][0].item() == -100 for _ in range(400)]
+    assert 0.4 < sum(flipped) / 400 < 0.6
+
+
 def test_cnn_learns_a_visible_direction_and_writes_figures_and_provenance(tiny, tmp_path):
     from offline.train.cli import parse
     from offline.train.loop import train

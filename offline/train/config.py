@@ -18,7 +18,9 @@ class TrainConfig:
     class_weights: str = "sqrt"            # none | sqrt | inv: per-axis class weights from the train split
     image_size: tuple[int, int] = (0, 0)   # (0, 0): the backbone's default
     voice_aug: float = 0.0                 # qwen: share of samples given a voice text matching their label
-    augment: bool = True                   # photometric jitter (no geometric: it would change the labels)
+    augment: bool = True                   # photometric jitter
+    mirror: float = 0.0                    # share of training samples mirrored left-right, du negated
+    mirror_v: float = 0.0                  # share mirrored up-down, dv negated
     seed: int = 0
     device: str = "auto"                   # auto | cpu | cuda
     workers: int = 0

@@ -2,8 +2,9 @@
 
 The supervision dataset (``offline.mining.dataset``) stores full frames; the model eats
 small ones, so every frame is resized once (cv2 INTER_AREA, the same area filter the model
-applies itself) instead of every epoch. Augmentation is photometric only: a shift or a
-flip would move the instrument and so change the direction label.
+applies itself) instead of every epoch. Augmentation: photometric jitter, and optionally a
+left-right mirror with its label mirrored too (du negated: +x is right in the image, as the
+miner's pan is). A shift would move the instrument without a label to match, so there is none.
 """
 from __future__ import annotations
 
@@ -58,6 +59,24 @@ def photometric(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     x = (x - mean) * contrast + mean
     x = x * gain * chan + bias + 3.0 * torch.randn(x.shape, generator=g)
     return x.clamp(0, 255)
+
+
+def mirror(x: torch.Tensor, strategy: torch.Tensor, direction: torch.Tensor, share: float,
+           g: torch.Generator, axis: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mirror ``share`` of a batch, left-right (axis 0: du) or up-down (axis 1: dv): the image,
+    that axis's label (classes d + 1: c -> 2 - c), and the strategy label set to -100 (ignored
+    by the loss): a knowledge-base strategy carries a direction prototype, whose mirror need
+    not be a strategy of the base."""
+    if share <= 0.0:
+        return x, strategy, direction
+    m = torch.rand(x.shape[0], generator=g) < share
+    if not bool(m.any()):
+        return x, strategy, direction
+    x, strategy, direction = x.clone(), strategy.clone(), direction.clone()
+    x[m] = x[m].flip(-1 if axis == 0 else -2)
+    direction[m, axis] = 2 - direction[m, axis]
+    strategy[m] = -100
+    return x, strategy, direction
 
 
 def voice_texts(direction: torch.Tensor, share: float, g: torch.Generator) -> list[str | None]:

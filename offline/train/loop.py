@@ -29,7 +29,7 @@ from offline.provenance import git_commit as _git_commit
 
 from . import figures
 from .config import TrainConfig
-from .data import FrameSet, class_weights, dataset_meta, photometric, voice_texts
+from .data import FrameSet, class_weights, dataset_meta, mirror, photometric, voice_texts
 from .evaluate import direction_metrics
 
 DEFAULT_SIZE = {"cnn": (96, 128), "qwen": (112, 140)}
@@ -204,6 +204,8 @@ def _train(cfg: TrainConfig, dist: Dist) -> dict[str, Any]:
         for b, (x, s, d, _idx) in enumerate(it):
             if b >= per_epoch:
                 break
+            x, s, d = mirror(x, s, d, cfg.mirror, gen)
+            x, s, d = mirror(x, s, d, cfg.mirror_v, gen, axis=1)
             xf = photometric(x, gen) if cfg.augment else x.float()
             text = voice_texts(d, cfg.voice_aug, gen) if (cfg.backbone == "qwen" and cfg.voice_aug > 0) else None
             s_logits, d_logits = ddp(xf.to(dist.device), text)

@@ -139,13 +139,16 @@ def direction_loss(strategy_logits: torch.Tensor, dir_logits: torch.Tensor, stra
                    axis_weights: Sequence[torch.Tensor] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """L = (1/3) sum_j CE(d*_j, p_hat_j) + lambda_s CE(s*, s_hat); ``direction`` holds classes d + 1.
 
-    ``axis_weights``: optional per-axis class weights (3 each) against class imbalance."""
+    ``axis_weights``: optional per-axis class weights (3 each) against class imbalance.
+    A strategy label of -100 is ignored (a mirrored training sample); none left: L_str = 0."""
     per_axis = []
     for j in range(len(AXES)):
         w = None if axis_weights is None else axis_weights[j]
         per_axis.append(F.cross_entropy(dir_logits[:, j], direction[:, j], weight=w))
     l_dir = torch.stack(per_axis).mean()
-    l_str = F.cross_entropy(strategy_logits, strategy)
+    known = strategy >= 0
+    l_str = (F.cross_entropy(strategy_logits[known], strategy[known]) if bool(known.any())
+             else strategy_logits.sum() * 0.0)
     loss = l_dir + lambda_s * l_str
     return loss, {"loss": float(loss.detach()), "l_dir": float(l_dir.detach()), "l_str": float(l_str.detach())}
 
