@@ -2,9 +2,9 @@
 
 The supervision dataset (``offline.mining.dataset``) stores full frames; the model eats
 small ones, so every frame is resized once (cv2 INTER_AREA, the same area filter the model
-applies itself) instead of every epoch. Augmentation: photometric jitter, and optionally a
-left-right mirror with its label mirrored too (du negated: +x is right in the image, as the
-miner's pan is). A shift would move the instrument without a label to match, so there is none.
+applies itself) instead of every epoch. Augmentation: photometric jitter, and optionally
+mirrors with the label mirrored too (left-right negates du, up-down dv: the miner's pan is in
+image axes). A shift would move the instrument without a label to match, so there is none.
 """
 from __future__ import annotations
 
