@@ -34,6 +34,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -108,15 +109,24 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
     from lapcam_nodes.msgtypes import get_message
     from lapcam_nodes.bag import BagReader
 
-    info = BagReader(bag).topic_info()
+    reader = BagReader(bag)
+    info = reader.topic_info()
+    # What the bag holds, by content: live nodes publish on some of its topics too (the player's
+    # own /diagnostics), and those must not count towards the played messages awaited below.
+    left = Counter((topic, _key(data)) for topic, _, _, data in reader.messages() if topic != "/clock")
     if rt > 0:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
     rclpy.init()
     node = Node("bench_sink")
     got: list[tuple[str, int, int, str]] = []
+    n_bag = [0]
 
     def cb(topic, data, minfo):
-        got.append((topic, int(minfo["received_timestamp"]), time.monotonic_ns(), _key(data)))
+        k = _key(data)
+        got.append((topic, int(minfo["received_timestamp"]), time.monotonic_ns(), k))
+        if left[(topic, k)] > 0:
+            left[(topic, k)] -= 1
+            n_bag[0] += 1
 
     for name, ti in info.items():
         if name == "/clock":
@@ -146,7 +156,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
     last = time.monotonic()
     deadline = last + 3600
     seen = 0
-    while rclpy.ok() and len(got) < expected and time.monotonic() < deadline:
+    while rclpy.ok() and n_bag[0] < expected and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
         if len(got) != seen:
             seen, last = len(got), time.monotonic()
@@ -283,12 +293,14 @@ def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
         queues.setdefault((topic, key), []).append(i)
     pos: dict[tuple[str, str], int] = {}
     matched = []  # (bag t, topic, recv ns)
+    queued = set()  # (topic, key) of every played message
     total = 0
     for topic, _, t_ns, data in BagReader(bag).messages():
         if topic == "/clock":
             continue
         total += 1
         k = (topic, _key(data))
+        queued.add(k)
         lst = queues.get(k)
         j = pos.get(k, 0)
         if lst and j < len(lst):
@@ -314,6 +326,7 @@ def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
         per_topic[topic] = dict(n=int(idx.sum()), delta_p50=pct(np.abs(de), 50), delta_p99=pct(np.abs(de), 99),
                                 sched_p99=pct(np.abs(sched_err_ms[idx]), 99))
     return dict(cmd=" ".join(cmd), played=total, received=len(got), matched=len(matched),
+                foreign=sorted({topic for topic, _, _, key in got if (topic, key) not in queued}),
                 delta_p50=pct(np.abs(delta_err_ms), 50), delta_p99=pct(np.abs(delta_err_ms), 99),
                 delta_max=float(np.abs(delta_err_ms).max()) if len(delta_err_ms) else float("nan"),
                 sched_p50=pct(np.abs(sched_err_ms), 50), sched_p99=pct(np.abs(sched_err_ms), 99),
@@ -382,7 +395,9 @@ def report(args, rec: dict, reps: list[dict], load: list[str], started: str) -> 
             f"## (ii{'abc'[i]}) replay at 1x into a separate subscriber process, {how}",
             f"$ {rep['cmd']}",
             f"machine CPU meanwhile: {rep['machine_cpu']}",
-            f"played {rep['played']} messages (all but /clock), received {rep['received']}, matched {rep['matched']}",
+            f"played {rep['played']} messages (all but /clock), received {rep['received']}, matched {rep['matched']}"
+            + (f" (the rest: not in the bag, from live publishers on {', '.join(rep['foreign'])})"
+               if rep.get("foreign") else ""),
             f"inter-message timing error |(recv delta) - (recorded delta)|: p50 {rep['delta_p50']:.3f} ms, "
             f"p99 {rep['delta_p99']:.3f} ms, max {rep['delta_max']:.1f} ms  (target p99 < 5 ms: "
             f"{'met' if rep['delta_p99'] < 5 else 'NOT met'})",
@@ -650,7 +665,7 @@ def bag_facts(bag: Path, msgs) -> dict:
         facts["channel metadata: topic_type_hash"] = "yes" if all(c.metadata.get("topic_type_hash") for c in chans) else "no"
         facts["message index records"] = "yes" if any(ci.message_index_length for ci in summ.chunk_indexes) else "no"
     # chunk CRCs, publish times and sequence numbers, from the records themselves
-    from mcap.records import Chunk, Message
+    from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
 
     n_chunks = n_crc = 0

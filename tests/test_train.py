@@ -70,7 +70,6 @@ def _args(ds: Path, out: Path, *extra: str) -> list[str]:
             "--lr", "3e-3", "--threads", "1", "--no-progress", *extra]
 
 
-@pytest.mark.timeout(240)
 @pytest.mark.timeout(60)
 def test_mirror_flips_the_image_and_its_axis_label_and_drops_the_strategy_label():
     import torch
@@ -92,6 +91,20 @@ def test_mirror_flips_the_image_and_its_axis_label_and_drops_the_strategy_label(
     assert 0.4 < sum(flipped) / 400 < 0.6
 
 
+@pytest.mark.timeout(240)
+def test_mirrored_training_still_learns_the_side_of_the_tip(tiny, tmp_path):
+    """Half the samples mirrored each way: were their labels not mirrored with them, half the
+    training set would say the opposite side and u, v could not be learned."""
+    from offline.train.cli import parse
+    from offline.train.loop import train
+
+    res = train(parse(_args(tiny, tmp_path, "--epochs", "8", "--class-weights", "none",
+                            "--mirror", "0.5", "--mirror-v", "0.5")))
+    assert res["eval"]["acc_u"] >= 0.8 and res["eval"]["acc_v"] >= 0.7, res["eval"]
+    assert res["provenance"]["train"]["mirror"] == 0.5
+
+
+@pytest.mark.timeout(240)
 def test_cnn_learns_a_visible_direction_and_writes_figures_and_provenance(tiny, tmp_path):
     from offline.train.cli import parse
     from offline.train.loop import train
