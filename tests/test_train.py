@@ -93,15 +93,15 @@ def test_mirror_flips_the_image_and_its_axis_label_and_drops_the_strategy_label(
 
 @pytest.mark.timeout(240)
 def test_mirrored_training_still_learns_the_side_of_the_tip(tiny, tmp_path):
-    """Half the samples mirrored each way: were their labels not mirrored with them, half the
-    training set would say the opposite side and u, v could not be learned."""
+    """Most samples mirrored each way: were their labels not mirrored with them, most of the
+    training set would say the opposite side (u, v learned backwards)."""
     from offline.train.cli import parse
     from offline.train.loop import train
 
     res = train(parse(_args(tiny, tmp_path, "--epochs", "8", "--class-weights", "none",
-                            "--mirror", "0.5", "--mirror-v", "0.5")))
+                            "--mirror", "0.7", "--mirror-v", "0.7")))
     assert res["eval"]["acc_u"] >= 0.8 and res["eval"]["acc_v"] >= 0.7, res["eval"]
-    assert res["provenance"]["train"]["mirror"] == 0.5
+    assert res["provenance"]["train"]["mirror"] == 0.7
 
 
 @pytest.mark.timeout(240)
