@@ -120,6 +120,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
     node = Node("bench_sink")
     got: list[tuple[str, int, int, str]] = []
     n_bag = [0]
+    foreign: set[str] = set()    # topics that had messages not from the bag
 
     def cb(topic, data, minfo):
         k = _key(data)
@@ -127,6 +128,8 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
         if left[(topic, k)] > 0:
             left[(topic, k)] -= 1
             n_bag[0] += 1
+        else:
+            foreign.add(topic)
 
     for name, ti in info.items():
         if name == "/clock":
@@ -163,7 +166,7 @@ def sink_main(bag: str, out: str, idle_s: float, rt: int = 0) -> int:
         elif got and time.monotonic() - last > idle_s:
             break
     done.set()
-    Path(out).write_text(json.dumps({"got": got, "stalls": stalls}))
+    Path(out).write_text(json.dumps({"got": got, "stalls": stalls, "foreign": sorted(foreign)}))
     node.destroy_node()
     rclpy.shutdown()
     return 0
@@ -293,14 +296,12 @@ def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
         queues.setdefault((topic, key), []).append(i)
     pos: dict[tuple[str, str], int] = {}
     matched = []  # (bag t, topic, recv ns)
-    queued = set()  # (topic, key) of every played message
     total = 0
     for topic, _, t_ns, data in BagReader(bag).messages():
         if topic == "/clock":
             continue
         total += 1
         k = (topic, _key(data))
-        queued.add(k)
         lst = queues.get(k)
         j = pos.get(k, 0)
         if lst and j < len(lst):
@@ -326,7 +327,7 @@ def replay(args, work: Path, env: dict, bag: str, rt: int = 0) -> dict:
         per_topic[topic] = dict(n=int(idx.sum()), delta_p50=pct(np.abs(de), 50), delta_p99=pct(np.abs(de), 99),
                                 sched_p99=pct(np.abs(sched_err_ms[idx]), 99))
     return dict(cmd=" ".join(cmd), played=total, received=len(got), matched=len(matched),
-                foreign=sorted({topic for topic, _, _, key in got if (topic, key) not in queued}),
+                foreign=res.get("foreign", []),
                 delta_p50=pct(np.abs(delta_err_ms), 50), delta_p99=pct(np.abs(delta_err_ms), 99),
                 delta_max=float(np.abs(delta_err_ms).max()) if len(delta_err_ms) else float("nan"),
                 sched_p50=pct(np.abs(sched_err_ms), 50), sched_p99=pct(np.abs(sched_err_ms), 99),
