@@ -18,6 +18,10 @@
       gc_full_period_s: 60.0     # and a full collection this often (0: never)
       switch_interval_s: 0.0005  # sys.setswitchinterval: how long the woken cycle thread can wait for the
                                  # GIL held by the executor thread (Python's default is 5 ms)
+      wake_early_s: 0.001        # wake this long before each deadline and poll the clock (yielding the GIL)
+                                 # to it: a vCPU woken from a whole period's halt runs the cycle ~2x slower
+                                 # (benchmarks/controller.txt, with and without). Costs this much of a core
+                                 # per period (10 % at 1 ms, 100 Hz); 0: sleep to the deadline itself
     mode: baseline               # baseline: keep the tool tip at the principal point (reactive IBVS);
                                  # predictor: execute DirectionCommand from the predictor / voice
     # Staleness: past these ages (s, node clock) the controller holds (brakes to rest).

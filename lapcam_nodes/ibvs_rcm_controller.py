@@ -134,7 +134,8 @@ class IbvsRcmControllerNode(Node):
                 self.sched_note = set_thread_fifo(prio)
                 (log.warning if "NOT" in self.sched_note else log.info)(self.sched_note)
 
-            self.loop = DeadlineLoop(self.dt, self.on_timer, on_start, name="controller_cycle")
+            self.loop = DeadlineLoop(self.dt, self.on_timer, on_start, name="controller_cycle",
+                                     wake_early_s=ls.wake_early_s)
             self.loop_note = f"own thread, {self.loop.sleep_how}"
             if prio > 1:
                 # The executor thread too, one below the cycle: the cycle waits for the GIL whenever

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import inspect
 import math
 import multiprocessing as mp
 import os
@@ -71,10 +72,12 @@ def _poll_until(t_ns: int, _now=time.monotonic_ns) -> None:
 
 
 def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend: str | None = None,
-        realtime: int = 0, spin: bool = False) -> dict:
+        realtime: int = 0, spin: bool = False, wake_early: float | None = None) -> dict:
     """The loop in this process (the child); imports whatever lapcam_nodes PYTHONPATH finds first.
     paced=False runs the same cycles back to back (no sleep) and times the stages; spin=True
-    waits for each deadline by polling the clock instead of sleeping (the core never idles)."""
+    waits for each deadline by polling the clock instead of sleeping (the core never idles).
+    wake_early: the sleep's early wake in s (None: loop.wake_early_s of config/, as the node;
+    code without the setting sleeps to the deadline)."""
     from lapcam_nodes.core.camera import CameraModel
     from lapcam_nodes.core.controller import MODE_TRACKING, controller_from_params
     from lapcam_nodes.core.kinematics import ScopeKinematics
@@ -126,7 +129,14 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
     cpu = {k: np.zeros(steps) for k in HOT}
     px_err, rcm_err = np.zeros(steps), np.zeros(steps)
     qp_ok, tracking, qp_viol = np.zeros(steps, dtype=bool), np.zeros(steps, dtype=bool), np.zeros(steps)
-    sleep_until, sleep_how = (_poll_until, "busy-wait on CLOCK_MONOTONIC") if spin else make_sleep_until()
+    if wake_early is None:
+        wake_early = float(flat.get("loop.wake_early_s", 0.0))
+    if spin:
+        sleep_until, sleep_how = _poll_until, "busy-wait on CLOCK_MONOTONIC"
+    elif inspect.signature(make_sleep_until).parameters:
+        sleep_until, sleep_how = make_sleep_until(wake_early)
+    else:
+        sleep_until, sleep_how = make_sleep_until()
     period_ns = int(round(1e9 / rate))
     overruns = 0
     if realtime:
@@ -139,6 +149,7 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
     guard = GcGuard(dt, 1.0, 60.0)
     guard.start()
     ru0 = resource.getrusage(resource.RUSAGE_THREAD)
+    loop_cpu0, loop_wall0 = cpu_clock(), clock()
     deadline = time.monotonic_ns() + period_ns
     for k in range(steps):
         if paced:
@@ -174,11 +185,12 @@ def run(seconds: float, rate: float, seed: int = 0, paced: bool = True, backend:
             overruns += 1
             deadline = now + period_ns
     ru1 = resource.getrusage(resource.RUSAGE_THREAD)
+    loop_share = (cpu_clock() - loop_cpu0) / max(clock() - loop_wall0, 1)   # of one core, waits included
     guard.stop()
     notes.append(f"GC collections after cycles: max {guard.max_ms:.3f} ms")
     period_ms = np.diff(t_wake) * 1e-6
     return dict(
-        steps=steps, dt_ms=dt * 1e3, sleep_how=sleep_how, overruns=overruns, notes=notes,
+        steps=steps, dt_ms=dt * 1e3, sleep_how=sleep_how, overruns=overruns, notes=notes, loop_share=loop_share,
         period=_pct(period_ms), period_err=_pct(np.abs(period_ms - dt * 1e3)),
         wall={k: _pct(v) for k, v in wall.items()}, cpu={k: _pct(v) for k, v in cpu.items()},
         invol_cs=ru1.ru_nivcsw - ru0.ru_nivcsw, qp_ok=int(qp_ok.sum()), tracking=int(tracking.sum()),
@@ -402,7 +414,7 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         "          thread is the primary compute figure (preemption excluded); wall time and the period",
         "          error include that interference.",
         f"loop:     {meta['seconds']:g} s at {meta['rate']:g} Hz per configuration, each in its own process, "
-        f"sleep = clock_nanosleep TIMER_ABSTIME, SCHED_FIFO {meta['realtime']} when granted;",
+        f"SCHED_FIFO {meta['realtime']} when granted;",
         "          the cycle = the inputs (joint state, CameraInfo, tool tip) + ControllerCore.step",
         "",
     ]
@@ -417,6 +429,8 @@ def report(res: dict, dds: dict, meta: dict) -> str:
         L.append("  " + "; ".join(f"{n}: overruns {res[n][cond]['overruns']}, preempted {res[n][cond]['invol_cs']}x, "
                                   f"QP ok {res[n][cond]['qp_ok']}/{res[n][cond]['steps']}, tracking "
                                   f"{res[n][cond]['tracking']}" for n in names))
+        L.append("  sleep: " + "; ".join(f"{n}: {res[n][cond]['sleep_how']}, loop thread "
+                                        f"{100 * res[n][cond].get('loop_share', math.nan):.1f} % of a core" for n in names))
         L.append("  before/after, CPU p99 of the cycle: " + ", ".join(
             f"{res[names[0]][cond]['cpu']['total'][1] / max(res[n][cond]['cpu']['total'][1], 1e-9):.1f}x ({n})"
             for n in names[1:]))
@@ -473,7 +487,16 @@ def report(res: dict, dds: dict, meta: dict) -> str:
     rep_med = float(np.median(reps))
     L.append(f"== {names[1]}, paced idle loop run {len(reps)} times (each its own process, {meta['seconds']:g} s): "
              "CPU p99 of the whole cycle per run (ms)")
-    L.append("  " + ", ".join(f"{v:.3f}" for v in reps) + f"; median {rep_med:.3f}, min {min(reps):.3f}, max {max(reps):.3f}")
+    off = res[names[1]].get("idle_repeats_no_early_wake") or []
+    off1 = res[names[1]].get("idle_no_early_wake")
+    rows = [("as configured", reps, ai)] + ([("early wake off (loop.wake_early_s 0)", off, off1)] if off else [])
+    for label, vals, one in rows:
+        L.append(f"  {label:<38s} " + ", ".join(f"{v:.3f}" for v in vals) + f"; median {float(np.median(vals)):.3f}, "
+                 f"min {min(vals):.3f}, max {max(vals):.3f}; loop thread {100 * one.get('loop_share', math.nan):.1f} % "
+                 f"of a core, period error p99 {one['period_err'][1]:.3f} ms")
+    if off:
+        L.append(f"  early wake off / as configured, median CPU p99: {float(np.median(off)) / max(rep_med, 1e-9):.2f}x "
+                 f"(interleaved runs; sleep as configured: {ai['sleep_how']})")
     L.append("")
     tgt = [(f"whole-cycle CPU p99 < 0.5 ms (idle, median of {len(reps)} runs)", rep_med, 0.5),
            ("period error p99 < 1 ms (idle)", ai["period_err"][1], 1.0),
@@ -519,13 +542,14 @@ def main(argv=None) -> int:
     ap.add_argument("--hot", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--spin", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--fixed", default="", help=argparse.SUPPRESS)
+    ap.add_argument("--wake-early", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child and args.fixed:
         print(json.dumps(run_fixed(args.seconds, args.rate, args.fixed, args.realtime)))
         return 0
     if args.child:
         r = run(args.seconds, args.rate, args.seed, paced=not args.hot, backend=args.backend or None,
-                realtime=args.realtime, spin=args.spin)
+                realtime=args.realtime, spin=args.spin, wake_early=args.wake_early)
         print(json.dumps(r))
         return 0
 
@@ -540,11 +564,19 @@ def main(argv=None) -> int:
     for n, (code, extra) in configs.items():
         print(f"[bench] {n}: idle", flush=True)
         res[n]["idle"] = _child(code, common + extra)
-    res["after:daqp"]["idle_repeats"] = [res["after:daqp"]["idle"]["cpu"]["total"][1]]
-    for k in range(1, max(1, args.repeats)):
-        print(f"[bench] after:daqp: idle, repeat {k + 1}/{args.repeats}", flush=True)
-        code, extra = configs["after:daqp"]
-        res["after:daqp"]["idle_repeats"].append(_child(code, common + extra)["cpu"]["total"][1])
+    # the repeats, interleaved: this tree as configured, and with the early wake off (sleep to the deadline)
+    code, extra = configs["after:daqp"]
+    reps = res["after:daqp"]["idle_repeats"] = [res["after:daqp"]["idle"]["cpu"]["total"][1]]
+    reps_off = res["after:daqp"]["idle_repeats_no_early_wake"] = []
+    for k in range(max(1, args.repeats)):
+        if k:
+            print(f"[bench] after:daqp: idle, repeat {k + 1}/{args.repeats}", flush=True)
+            reps.append(_child(code, common + extra)["cpu"]["total"][1])
+        print(f"[bench] after:daqp, early wake off: idle, repeat {k + 1}/{args.repeats}", flush=True)
+        off = _child(code, common + extra + ["--wake-early", "0"])
+        reps_off.append(off["cpu"]["total"][1])
+        if not k:
+            res["after:daqp"]["idle_no_early_wake"] = off
     for n in ("after:daqp",):
         print(f"[bench] {n}: idle, polled deadlines", flush=True)
         code, extra = configs[n]

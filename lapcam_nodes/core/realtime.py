@@ -17,6 +17,12 @@ Why each piece:
   `gc_period_s`, a full collection every `gc_full_period_s`, in the slack of the period.
 - SCHED_FIFO (the cycle thread only) and `mlockall` (no page faults on the critical path)
   when the system grants them; `describe` strings say plainly when it does not.
+- An early wake (`wake_early_s`): sleep to shortly before the deadline, then poll the clock to
+  it. On a VM a vCPU that halted for the whole period runs the next few hundred microseconds
+  slowly (the same cycle costs ~2x its back-to-back CPU time, benchmarks/controller.txt); a
+  vCPU that is already running when the deadline comes does not. The poll yields the GIL on
+  every turn, so the executor thread's callbacks are not held up; it costs wake_early_s of a
+  core per period.
 """
 from __future__ import annotations
 
@@ -46,6 +52,7 @@ class LoopSettings:
     gc_period_s: float = 1.0           # young-generation collection after a cycle, this often
     gc_full_period_s: float = 60.0     # full collection after a cycle, this often (0: never)
     switch_interval_s: float = 0.0005  # sys.setswitchinterval while the loop runs (bounds the GIL wait)
+    wake_early_s: float = 0.001        # wake this long before each deadline and poll the clock to it (0: off)
 
 
 class _Timespec(ctypes.Structure):
@@ -62,28 +69,40 @@ def _libc():
 _LIBC = _libc()
 
 
-def make_sleep_until() -> tuple[Callable[[int], None], str]:
-    """(sleep_until(t_ns on CLOCK_MONOTONIC), how): clock_nanosleep TIMER_ABSTIME when libc has it.
-    The ctypes call releases the GIL while it sleeps."""
+def make_sleep_until(wake_early_s: float = 0.0) -> tuple[Callable[[int], None], str]:
+    """(sleep_until(t_ns on CLOCK_MONOTONIC), how): clock_nanosleep TIMER_ABSTIME when libc has it,
+    to `wake_early_s` before t_ns and the rest polled (module docstring). The ctypes call and
+    the poll's sched_yield release the GIL. Never returns before t_ns."""
     fn = getattr(_LIBC, "clock_nanosleep", None) if _LIBC is not None else None
     if fn is not None:
         fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
         ts = _Timespec()
         ref = ctypes.byref(ts)
 
-        def sleep_until(t_ns: int) -> None:
+        def sleep(t_ns: int) -> None:
             ts.tv_sec, ts.tv_nsec = divmod(t_ns, 1_000_000_000)
             while fn(CLOCK_MONOTONIC, TIMER_ABSTIME, ref, None) == EINTR:
                 pass
 
-        return sleep_until, "clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)"
+        how = "clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)"
+    else:
+        def sleep(t_ns: int) -> None:
+            dt = (t_ns - time.monotonic_ns()) * 1e-9
+            if dt > 0:
+                time.sleep(dt)
+
+        how = "time.sleep(deadline - now) (clock_nanosleep unavailable: relative sleep)"
+    early_ns = int(round(max(0.0, wake_early_s) * 1e9))
+    if early_ns == 0:
+        return sleep, how
+    now, yield_ = time.monotonic_ns, os.sched_yield
 
     def sleep_until(t_ns: int) -> None:
-        dt = (t_ns - time.monotonic_ns()) * 1e-9
-        if dt > 0:
-            time.sleep(dt)
+        sleep(t_ns - early_ns)
+        while now() < t_ns:
+            yield_()
 
-    return sleep_until, "time.sleep(deadline - now) (clock_nanosleep unavailable: relative sleep)"
+    return sleep_until, f"{how} to {early_ns / 1e6:g} ms before the deadline, then the clock polled"
 
 
 def set_thread_fifo(priority: int) -> str:
@@ -156,11 +175,11 @@ class DeadlineLoop:
     up); `skipped` counts them. `on_start` runs first on the thread (e.g. set_thread_fifo)."""
 
     def __init__(self, period_s: float, cycle: Callable[[], None],
-                 on_start: Callable[[], None] | None = None, name: str = "cycle"):
+                 on_start: Callable[[], None] | None = None, name: str = "cycle", wake_early_s: float = 0.0):
         self.period_ns = int(round(period_s * 1e9))
         self.cycle = cycle
         self.on_start = on_start
-        self.sleep_until, self.sleep_how = make_sleep_until()
+        self.sleep_until, self.sleep_how = make_sleep_until(min(wake_early_s, 0.5 * period_s))
         self.skipped = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
