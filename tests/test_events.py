@@ -182,6 +182,11 @@ def test_plane_parallax_recovers_centre_depth():
     uv2b = ((X1b @ R21.T + t21) / (X1b @ R21.T + t21)[:, 2:3]) @ K.T
     fit_b = plane_parallax(pts, uv2b[:, :2] - pts, K, R21, t21)
     assert fit_b.rho == pytest.approx(1.0 / z_c, rel=0.05)
+    # sideways over the slant (no rotation): frame 2's centre sees the plane at (1 - 3 d) / a
+    d = 0.002
+    X2s = X1 - np.array([d, 0.0, 0.0])
+    fit_s = plane_parallax(pts, ((X2s / X2s[:, 2:3]) @ K.T)[:, :2] - pts, K, np.eye(3), np.array([-d, 0.0, 0.0]))
+    assert fit_s.dz_next == pytest.approx((1 - 3.0 * d) * z_c - z_c, rel=0.02)
     # no translation: no parallax, no measurement; too few points: none either
     assert math.isnan(plane_parallax(pts, flow, K, R21, np.zeros(3)).rho)
     assert math.isnan(plane_parallax(pts[:10], flow[:10], K, R21, t21).rho)
@@ -223,6 +228,34 @@ def test_surface_offset_smoother_follows_relief_and_axis():
         camera_track(np.arange(5) * 0.01, np.arange(5) * 0.01, np.full((5, 7), np.nan))
     # nothing measured: NaN, the caller falls back
     assert np.all(np.isnan(surface_offset_smoother(P, Ax, np.full(n, np.nan), np.full(n, np.nan))[0]))
+
+
+def test_smoother_steps_predicted_by_the_plane_follow_a_slope_the_noisy_depths_lag():
+    """Panning over a slope: each pair's plane predicts the step of the working distance; with
+    those steps the smoother follows the relief that noisy, sparse depth fixes alone lag behind."""
+    from offline.events.kinematic_depth import surface_offset_smoother
+
+    n = 150
+    t = np.arange(n) / 15.0
+    Ax = np.tile([0.0, 0.0, -1.0], (n, 1))
+    P = np.zeros((n, 3))
+    P[:, 2] = 0.15
+    P[:, 0] = np.interp(t, [0, 3, 5, 10], [0, 0, 0.02, 0.02])          # 20 mm pan at 3-5 s
+    height = 0.08 + np.interp(P[:, 0], [0.0, 0.02], [0.0, 0.008])       # over an 8 mm rise
+    z_true = P[:, 2] - height
+    rng = np.random.default_rng(5)
+    rho = np.full(n, np.nan)
+    fixes = np.arange(0, n, 5)
+    rho[fixes] = 1.0 / (z_true[fixes] * (1 + rng.normal(0, 0.08, fixes.size)))
+    dz = np.append(np.diff(z_true), np.nan) * (1 + rng.normal(0, 0.1, n))
+    kw = dict(slope=0.3)
+    z0, _ = surface_offset_smoother(P, Ax, rho, np.full(n, 0.08), **kw)
+    z1, _ = surface_offset_smoother(P, Ax, rho, np.full(n, 0.08), dz_next=dz, dz_rel_sd=0.2, dz_slope=0.05, **kw)
+    i, j = 45, 75                                              # the rise, as an event would measure it
+    err0, err1 = (abs((z[j] - z[i]) - (z_true[j] - z_true[i])) for z in (z0, z1))
+    assert err1 < 0.5 * err0 and err1 < 0.001, (err0, err1)
+    # off (dz_rel_sd 0), the steps are not used
+    np.testing.assert_array_equal(surface_offset_smoother(P, Ax, rho, np.full(n, 0.08), dz_next=dz, **kw)[0], z0)
 
 
 def test_fused_depth_recovers_start_distance():

@@ -40,7 +40,8 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
         raise ValueError(f"depth source must be 'fused' or 'image', not {p.source!r}")
     if p.source == "image" or sig.joint_q.size == 0 or sig.joint_t.size < 2:
         return sig.logz, "image", float("nan")
-    key = (p.par_slope, p.par_min_measurements, p.par_flow_noise_px, p.par_rel_floor, cutoff_hz, order)
+    key = (p.par_slope, p.par_min_measurements, p.par_flow_noise_px, p.par_rel_floor, p.par_dz_rel_sd,
+           p.par_dz_slope, cutoff_hz, order)
     cache = getattr(sig, "_fused_cache", None)
     if cache is not None and cache[0] == key:
         return cache[1]
@@ -57,7 +58,9 @@ def depth_signal(sig, p: DepthParams | None = None, urdf_path: str = "", cutoff_
     rel = parallax_rel_sd(px, p.par_flow_noise_px, p.par_rel_floor)
     n_meas = int((np.isfinite(rho) & (rho > 0) & np.isfinite(rel)).sum())
     if n_meas >= p.par_min_measurements:
-        z, _ = surface_offset_smoother(P, Ax, rho, rel, slope=p.par_slope)
+        dz = sig.par_dz if sig.par_dz.size == sig.n else None
+        z, _ = surface_offset_smoother(P, Ax, rho, rel, slope=p.par_slope, dz_next=dz,
+                                       dz_rel_sd=p.par_dz_rel_sd, dz_slope=p.par_dz_slope)
         z = np.clip(z, 0.2 * float(np.nanmedian(z)), None)     # never through the tissue
         out = (lowpass(np.log(z), sig.fps, cutoff_hz, order), "parallax", float(z[0]))
     else:

@@ -94,6 +94,8 @@ class ParallaxFit:
     rho: float = float("nan")        # inverse depth at the image centre (1/m), frame 1
     n: int = 0                       # points kept
     parallax_px: float = 0.0         # median translational flow the fit explained (px)
+    dz_next: float = float("nan")    # the fitted plane's distance along frame 2's optical axis minus
+                                     # 1 / rho (m): how the working distance changes, relief included
 
 
 def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.ndarray,
@@ -156,7 +158,21 @@ def plane_parallax(pts: np.ndarray, flow: np.ndarray, K: np.ndarray, R21: np.nda
     if (not np.isfinite(rho) or par < min_parallax_px
             or not 1.0 / z_range_m[1] <= rho <= 1.0 / z_range_m[0]):
         return ParallaxFit(n=int(keep.sum()), parallax_px=par)
-    return ParallaxFit(rho, int(keep.sum()), par)
+    return ParallaxFit(rho, int(keep.sum()), par, _plane_dz(coef, R21, t))
+
+
+def _plane_dz(coef: np.ndarray, R21: np.ndarray, t21: np.ndarray) -> float:
+    """Frame 1's plane 1/Z = a + b x + c y is n . X = 1 with n = (b, c, a); frame 2's optical axis
+    is the ray C + l d (C = -R21^T t21, d = R21^T e_z) in frame 1, so it meets the plane at
+    l = (1 - n . C) / (n . d): frame 2's working distance by frame 1's plane. Minus 1 / a: the
+    change, axial travel and relief under a pan together. NaN for a ray nearly along the plane."""
+    R21 = np.asarray(R21, float)
+    nvec = np.array([coef[1], coef[2], coef[0]], float)
+    C, d = -R21.T @ np.asarray(t21, float), R21[2]
+    nd = float(nvec @ d)
+    if not np.isfinite(nd) or nd <= 0.2 * coef[0]:
+        return float("nan")
+    return float((1.0 - nvec @ C) / nd - 1.0 / coef[0])
 
 
 def parallax_rel_sd(parallax_px: np.ndarray, flow_noise_px: float = 0.3, rel_floor: float = 0.03
@@ -230,7 +246,8 @@ def axial_travel(P: np.ndarray, Ax: np.ndarray) -> np.ndarray:
 
 def surface_offset_smoother(P: np.ndarray, Ax: np.ndarray, rho: np.ndarray, rel_sd: np.ndarray,
                             slope: float = 1.0, floor_m: float = 2e-4, z_nominal: float | None = None,
-                            outlier_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+                            outlier_sigma: float = 3.0, dz_next: np.ndarray | None = None,
+                            dz_rel_sd: float = 0.0, dz_slope: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """z(t) (m) at the image centre from the axial travel and the parallax measurements.
 
     State y = z + s (the tissue's position along the axis, s = axial travel); it random-walks
@@ -238,6 +255,11 @@ def surface_offset_smoother(P: np.ndarray, Ax: np.ndarray, rho: np.ndarray, rel_
     and is measured as 1 / rho + s with a relative error ``rel_sd``.  Kalman filter, RTS smoother, and a second pass in which
     measurements beyond ``outlier_sigma`` get their variance inflated (three re-weighting passes).  Returns (z, sd of z);
     NaN everywhere when there is no measurement.
+
+    With ``dz_next`` (per frame pair, `ParallaxFit.dz_next`) and ``dz_rel_sd`` > 0, each step of y
+    is predicted from the pair's fitted plane, which sees the relief the view moves over: the
+    step is dz_next + the axial travel of the step, with an error of ``dz_rel_sd`` x its size
+    plus ``dz_slope`` x the viewed point's sideways travel (instead of ``slope`` x it).
     """
     n = len(P)
     s = axial_travel(P, Ax)
@@ -255,12 +277,20 @@ def surface_offset_smoother(P: np.ndarray, Ax: np.ndarray, rho: np.ndarray, rel_
         dv = np.diff(view, axis=0)
         d[1:] = np.linalg.norm(dv - np.einsum("ij,ij->i", dv, Ax[1:])[:, None] * Ax[1:], axis=1)
     Q = (slope * d) ** 2 + floor_m ** 2
+    U = np.zeros(n)                                            # the predicted step of y into frame i
+    if dz_next is not None and dz_rel_sd > 0 and n > 1:
+        dzn = np.asarray(dz_next, float)
+        step = dzn[:-1] + np.diff(s)
+        use = np.isfinite(step) & (np.abs(step) < 0.5 * zn)
+        U[1:] = np.where(use, step, 0.0)
+        Q[1:] = np.where(use, (dz_rel_sd * U[1:]) ** 2 + (dz_slope * d[1:]) ** 2 + floor_m ** 2, Q[1:])
 
     def rts(Rm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         y, Pv = np.zeros(n), np.zeros(n)
         yp, Pp = np.zeros(n), np.zeros(n)
         cur_y, cur_P = float(m[np.flatnonzero(ok)[0]]), 1.0        # 1 m^2: uninformative
         for i in range(n):
+            cur_y += U[i]
             cur_P += Q[i]
             yp[i], Pp[i] = cur_y, cur_P
             if np.isfinite(Rm[i]):

@@ -133,6 +133,9 @@ class DepthParams:
     par_min_measurements: int = 30      # fewer parallax measurements: z = Z0 - s(t) (older fusion)
     par_flow_noise_px: float = 0.05     # parallax depth error: this flow error against the parallax ...
     par_rel_floor: float = 0.02         # ... plus this relative floor (kinematic_depth.parallax_rel_sd)
+    par_dz_rel_sd: float = 0.0          # > 0: each smoother step predicted by the frame pair's fitted plane
+                                        # (Signals.par_dz: relief under a pan), error this x its size ...
+    par_dz_slope: float = 0.3           # ... plus this x the viewed point's sideways travel (par_slope's role)
     relief_axial_frac: float = 0.3      # a change the scope's axial travel explains less than this share of
     relief_t_min_s: float = 1.0         # ... must last this long (0: off; tuned): short dips while panning are
                                         # parallax noise more often than relief (needs joint states)

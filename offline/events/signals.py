@@ -121,6 +121,8 @@ class Signals:
     par_rho: np.ndarray = field(default_factory=lambda: np.zeros(0))      # parallax inverse depth at the
                                                                           # centre, frame i -> i+1 (1/m; NaN: none)
     par_px: np.ndarray = field(default_factory=lambda: np.zeros(0))       # the parallax it came from (px)
+    par_dz: np.ndarray = field(default_factory=lambda: np.zeros(0))       # the pair's plane: change of the
+                                                                          # working distance i -> i+1 (m; NaN: none)
     joint_names: tuple = ()                                               # of joint_q's columns
     # kinematic context (optional)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -465,7 +467,7 @@ class SignalExtractor:
             sat = dch = 0.0
         prev = self._prev
         pose = self._camera_pose(t)
-        par_rho, par_px = float("nan"), 0.0
+        par_rho, par_px, par_dz = float("nan"), 0.0, float("nan")
         if prev is not None:
             diff = _mean_u8(cv2.absdiff(prev["grey"], grey))
             cut = diff > p.cut_grey_diff
@@ -480,7 +482,7 @@ class SignalExtractor:
                 if idx.size > p.max_fit_points:      # an even subset is plenty for 4 parameters
                     idx = idx[_even_subset(idx.size, p.max_fit_points)]
                 pf = self._parallax(prev, pose, fl, bg)
-                par_rho, par_px = pf.rho, pf.parallax_px
+                par_rho, par_px, par_dz = pf.rho, pf.parallax_px, pf.dz_next
                 fit = fit_similarity(G["pts"][idx], fl[idx], (W / 2.0, H / 2.0), p.ransac_thresh_px,
                                      p.min_bg_points, p.min_inlier_frac, p.max_scale_step)
                 if fit.ok:
@@ -520,7 +522,7 @@ class SignalExtractor:
                            det.v * sy if det.visible else np.nan, det.confidence,
                            s_raw, near, ref, du, dv, dlogs, ok, inl, cut,
                            vs.focus, vs.contrast, vs.contamination, vs.contaminated, vs.visibility,
-                           bright, sat, dch, len(tips), par_rho, par_px))
+                           bright, sat, dch, len(tips), par_rho, par_px, par_dz))
         self._inst_rows.append(tuple(x for k, tip in enumerate(inst_tips) for x in (
             tip is not None, tip[0] if tip else np.nan, tip[1] if tip else np.nan,
             inst_sdef[k] if tip else 0.0)))
@@ -554,6 +556,7 @@ class SignalExtractor:
         # a pair's parallax describes its first frame: row i measured i-1 -> i
         par_rho = np.append(a(23)[1:], np.nan)
         par_px = np.append(a(24)[1:], 0.0)
+        par_dz = np.append(a(25)[1:], np.nan)
         rate = np.gradient(logz, t) if n > 1 else np.zeros(n)
         jt = np.asarray(self._joint_t, float) - t0
         jq = np.vstack(self._joint_q) if self._joint_q and len({q.size for q in self._joint_q}) == 1 \
@@ -576,7 +579,7 @@ class SignalExtractor:
             logz_raw=logz_raw, logz=logz, z=np.exp(logz), dlogz_dt=rate,
             focus=a(14), contrast=a(15), s_cont=a(16), cont_flag=a(17, bool), v_online=a(18),
             brightness=a(19), saturation=a(20), dark_channel=a(21), n_tips=a(22, int),
-            par_rho=par_rho, par_px=par_px,
+            par_rho=par_rho, par_px=par_px, par_dz=par_dz,
             joint_names=tuple(self._joint_names or ()),
             joint_t=jt, joint_q=jq,
             inst_visible=i_vis, inst_u=i_u, inst_v=i_v, inst_speed=i_speed, inst_acc=i_acc,
