@@ -3,7 +3,7 @@
   parse BAG_OR_VIDEO [--out events.json] [--signals signals.npz] [--allow-truncated]
   parse-dir DIR [--out-dir DIR/events] [--workers N] [--address tcp://host:port] [--skip-existing]
   evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
-  tune DIR [--events-dir DIR/events] [--out params.json]
+  tune DIR [--events-dir DIR/events] [--out params.json] [--classes depth,...]
   redetect DIR [--events-dir DIR/events]
   train-detector DIR [DIR ...] [--kind interaction|depth] [--seeds 0-7] [--out MODEL.pt] [--cv K]
 
@@ -158,9 +158,10 @@ def cmd_evaluate(a: argparse.Namespace) -> int:
 
 
 def cmd_tune(a: argparse.Namespace) -> int:
-    from .tune import tune_dir
+    from .tune import CLASSES, tune_dir
 
-    best, report = tune_dir(a.dir, a.events_dir, _params(a.params))
+    best, report = tune_dir(a.dir, a.events_dir, _params(a.params),
+                            classes=tuple(a.classes.split(",")) if a.classes else CLASSES)
     Path(a.out).write_text(json.dumps({"params": best.to_dict(), "report": report}, indent=1, default=float))
     for c, r in report.items():
         print(f"{c:<14} " + (r["skipped"] if "skipped" in r else f"F1 {r['f1']:.3f}  {r['changes']}"))
@@ -270,6 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--events-dir")
     p.add_argument("--out", default="event_params.json")
     p.add_argument("--params")
+    p.add_argument("--classes", help="comma-separated classes to tune (default: all), e.g. depth")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("redetect", help="detect the events again from the saved signals (new parameters or "

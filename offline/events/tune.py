@@ -50,6 +50,8 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "par_slope": [0.5, 1.0, 2.0],
         "par_flow_noise_px": [0.05, 0.1, 0.3],
         "par_rel_floor": [0.02, 0.03, 0.05],
+        "par_dz_rel_sd": [0.0, 0.1, 0.2, 0.5],
+        "par_dz_slope": [0.05, 0.1, 0.3],
     },
     "interaction": {
         "tau_def": [1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0],
@@ -104,12 +106,18 @@ def _valid(section: str, d: dict[str, Any]) -> bool:
     return True
 
 
+CLASSES = ("contamination", "visibility", "depth", "interaction")   # the order they are tuned in
+
+
 def tune_dir(directory: str | Path, events_dir: str | Path | None = None,
-             start: EventParams | None = None, passes: int = 2) -> tuple[EventParams, dict[str, Any]]:
+             start: EventParams | None = None, passes: int = 2,
+             classes: tuple[str, ...] = CLASSES) -> tuple[EventParams, dict[str, Any]]:
+    if unknown := set(classes) - set(CLASSES):
+        raise ValueError(f"unknown event classes {sorted(unknown)}: choose from {CLASSES}")
     data = load_parsed(directory, events_dir)
     best = start or EventParams()
     report: dict[str, Any] = {}
-    for cls in ("contamination", "visibility", "depth", "interaction"):
+    for cls in (c for c in CLASSES if c in classes):
         if cls == "interaction" and best.interaction.detector == "learned":
             # the thresholds below belong to the rules; the learned detector is trained (train-detector)
             report[cls] = {"skipped": "interaction.detector is 'learned': train it with train-detector, or "
