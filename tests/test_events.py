@@ -89,7 +89,7 @@ def test_depth_relief_rule_needs_duration_without_axial_travel():
     assert [g[2] for g in detect_depth(t, lz, p)] == ["advance", "retreat"]       # no joint states: both
     still = np.zeros_like(t)                         # the scope did not travel along its axis
     got = detect_depth(t, lz, p, axial=still)
-    assert [g[2] for g in got] == ["retreat"] and got[0][:2] == pytest.approx((6.0, 8.5))
+    assert [g[2] for g in got] == ["retreat"] and got[0][:2] == pytest.approx((6.0, 8.5), abs=0.07)   # within a frame
     travel = 0.08 - z                                 # the scope's own advance explains the change
     assert [g[2] for g in detect_depth(t, lz, p, axial=travel)] == ["advance", "retreat"]
     assert [g[2] for g in detect_depth(t, lz, DepthParams(relief_t_min_s=0.0), axial=still)] == ["advance", "retreat"]

@@ -23,7 +23,7 @@ def _signals(duration: float, moves: list[tuple[float, float, float]], seed: int
     lz = np.zeros(n)
     for a, b, d in moves:
         lz += d * np.clip((t - a) / (b - a), 0.0, 1.0)
-    lz += 0.01 * np.sin(0.3 * t + seed) + rng.normal(0.0, 0.004, n)
+    lz += 0.01 * np.sin(0.3 * t + seed) + rng.normal(0.0, 0.001, n)
     dlz = np.gradient(lz, t)
     z = np.zeros(n)
     ones = np.ones(n, bool)

@@ -118,11 +118,11 @@ class InteractionParams:
 class DepthParams:
     """Depth-change events (depth.py)."""
 
-    tau_z: float = 0.03                 # |d log z / dt| above (1/s): moving along the axis
+    tau_z: float = 0.05                 # |d log z / dt| above (1/s): moving along the axis
     tau_z_exit: float = 0.03            # hysteresis: the interval extends while above this
     t_min_s: float = 0.6                # T_min (paper)
     delta_min_frac: float = 0.08        # |z~(t_e) - z~(t_s)| > 0.08 median(z~) (paper)
-    bridge_s: float = 0.3               # same-direction gaps up to this are bridged
+    bridge_s: float = 0.6               # same-direction gaps up to this are bridged
     source: str = "fused"               # "fused": z from the joint states' camera poses: axial travel +
                                         # motion parallax at the centre (kinematic_depth.surface_offset_
                                         # smoother), or z = Z0 - s(t) with too few parallax measurements;
@@ -132,8 +132,8 @@ class DepthParams:
                                         # the viewed point's sideways travel (smoother process noise)
     par_min_measurements: int = 30      # fewer parallax measurements: z = Z0 - s(t) (older fusion)
     par_flow_noise_px: float = 0.05     # parallax depth error: this flow error against the parallax ...
-    par_rel_floor: float = 0.02         # ... plus this relative floor (kinematic_depth.parallax_rel_sd)
-    par_dz_rel_sd: float = 0.0          # > 0: each smoother step predicted by the frame pair's fitted plane
+    par_rel_floor: float = 0.05         # ... plus this relative floor (kinematic_depth.parallax_rel_sd)
+    par_dz_rel_sd: float = 0.5          # > 0: each smoother step predicted by the frame pair's fitted plane
                                         # (Signals.par_dz: relief under a pan), error this x its size ...
     par_dz_slope: float = 0.3           # ... plus this x the viewed point's sideways travel (par_slope's role)
     relief_axial_frac: float = 0.3      # a change the scope's axial travel explains less than this share of
