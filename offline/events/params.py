@@ -159,6 +159,9 @@ class VisibilityParams:
     severe: float = 0.40                # subtype "severe" when min V below this, else "mild"
     exclude_contaminated: bool = True   # frames with a contamination event are not smoke
     haze_weight: float = 0.7            # score = V^(1-w) (Sat / Sat_ref)^w; 0: F and C only (paper)
+    after_cleaning_s: float = 4.0       # frames up to this long after a cleaning withdrawal (past its fade)
+                                        # or a contamination event are not smoke: the re-inserted scope's
+                                        # view settles (approach, exposure) before the work resumes
 
 
 @dataclass

@@ -215,9 +215,12 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     v = visibility_series(t, sig.focus, sig.contrast, p.visibility, use,
                           sig.saturation if sig.saturation.size == t.size else None, seg)
     excl = out_mask.copy()                       # a dark, withdrawn scope is not smoke
+    settle = p.visibility.after_cleaning_s       # nor the re-inserted scope's view settling
+    for a, b in withdrawals:
+        excl |= (t > b) & (t <= b + p.contamination.fade_margin_s + settle + 1e-9)
     if p.visibility.exclude_contaminated and cont:
         for a, b, _ in cont:
-            excl |= (t >= a - 1e-9) & (t <= b + 1e-9)
+            excl |= (t >= a - 1e-9) & (t <= b + settle + 1e-9)
     vis = detect_visibility(t, v, p.visibility, excl)
     seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),

@@ -39,6 +39,7 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "ref_window_s": [20.0, 60.0, 120.0, 1e6],
         "exclude_contaminated": [True, False],
         "haze_weight": [0.0, 0.3, 0.5, 0.7],   # <= 0.7: F and C stay in the score
+        "after_cleaning_s": [0.0, 2.0, 4.0, 6.0],
         "severe": [0.4],
     },
     "depth": {
