@@ -1,4 +1,5 @@
-"""The learned depth detector: features, fitting, files, and its place in the parser."""
+"""Detectors on synthetic signals through the parser: the learned depth detector (features, fitting,
+files) and the visibility rule around a cleaning withdrawal."""
 from __future__ import annotations
 
 import numpy as np
@@ -91,3 +92,22 @@ def test_fit_learns_advances_and_retreats_and_the_parser_uses_a_saved_model(tmp_
 def _interaction_model():
     from offline.events.learned_interaction import BUNDLED_MODEL
     return BUNDLED_MODEL
+
+
+def test_the_view_settling_after_a_cleaning_withdrawal_is_not_smoke():
+    """A withdrawal (dark scope, 10-14 s), then 2.5 s of a dull view as the scope comes back:
+    smoke by the visibility rule unless it falls in the settling time after the cleaning."""
+    sig, _ = _procedure(3, duration=40.0)
+    t = sig.t
+    sig.brightness = np.where((t >= 10) & (t <= 14), 15.0, 120.0)
+    dull = (t > 15.2) & (t < 17.7)
+    sig.focus = np.where(dull, 0.3, 1.0)
+    sig.contrast = np.where(dull, 0.3, 1.0)
+    sig.saturation = np.where(dull, 0.3, 0.6)
+
+    def vis(settle: float) -> list[tuple[float, float]]:
+        p = EventParams.from_dict({"visibility": {"after_cleaning_s": settle}})
+        return [(e.t_s, e.t_e) for e in detect_events(sig, p) if e.type == "visibility"]
+
+    assert len(vis(0.0)) == 1 and 15.0 <= vis(0.0)[0][0] <= 16.0, vis(0.0)
+    assert vis(4.0) == []
