@@ -234,19 +234,14 @@ def variants_text(base: dict[str, Any], rows: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def detector_info(params, kind: str = "interaction") -> dict[str, Any] | None:
-    """The learned interaction (or depth) detector's provenance (None with the rules)."""
-    sect = params.interaction if kind == "interaction" else params.depth
-    if sect.detector != "learned":
+def detector_info(params) -> dict[str, Any] | None:
+    """The learned interaction detector's provenance (None with the rules)."""
+    if params.interaction.detector != "learned":
         return None
-    if kind == "interaction":
-        from offline.events.learned_interaction import BUNDLED_MODEL, load_detector
-    else:
-        from offline.events.learned_depth import BUNDLED_DEPTH_MODEL as BUNDLED_MODEL
-        from offline.events.learned_depth import load_depth_detector as load_detector
+    from offline.events.learned_interaction import BUNDLED_MODEL, load_detector
 
-    det = load_detector(sect.model_path)
-    path = Path(sect.model_path or BUNDLED_MODEL)
+    det = load_detector(params.interaction.model_path)
+    path = Path(params.interaction.model_path or BUNDLED_MODEL)
     return {"model": str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path),
             **{k: v for k, v in det.provenance_.items() if k != "params"}}
 
@@ -315,19 +310,16 @@ def main(argv: list[str] | None = None) -> int:
     params = _load_params(a.params)
     variants = [_variant(params, v) for v in a.variant]
     det = detector_info(params)
-    det_depth = detector_info(params, "depth")
-    for kind, info in (("interaction", det), ("depth", det_depth)):
-        if info is None:   # a figure on procedures the detector was trained on is not a held-out figure
-            continue
+    if det is not None:    # a figure on procedures the detector was trained on is not a held-out figure
         from offline.events.evaluate import load_truth
         from offline.events.parse import find_bags
 
-        trained = set(info["seeds"])
+        trained = set(det["seeds"])
         for d in (a.heldout, a.untuned):
-            seen = sorted({b.name for b in (find_bags(d) if d else []) if b.name in info["procedures"]
+            seen = sorted({b.name for b in (find_bags(d) if d else []) if b.name in det["procedures"]
                            and (t := load_truth(b)) and int(t.get("seed", -1)) in trained})
             if seen:
-                print(f"error: the {kind} detector ({info['model']}) was trained on {', '.join(seen)} of {d}",
+                print(f"error: the interaction detector ({det['model']}) was trained on {', '.join(seen)} of {d}",
                       file=sys.stderr)
                 return 2
     t0 = time.perf_counter()
@@ -392,10 +384,6 @@ def main(argv: list[str] | None = None) -> int:
         head += (f"\nInteraction events: the learned detector `{det['model']}`, trained on the annotated intervals "
                  f"of seeds {_seeds(det['seeds'])} (code {det['code']}); the tuning procedures among them are "
                  f"in-sample for it, the held-out and never-tuned ones were never trained on (checked here).\n")
-    if det_depth is not None:
-        head += (f"\nDepth events: the learned detector `{det_depth['model']}`, trained on the annotated intervals "
-                 f"of seeds {_seeds(det_depth['seeds'])} (code {det_depth['code']}); the held-out and never-tuned "
-                 f"procedures were never trained on (checked here).\n")
     parts = [set_text("Held-out", sets["heldout"])]
     if "untuned" in sets:
         parts += [set_text("More procedures never tuned on", sets["untuned"]), pooled_text(res["never_tuned_pooled"])]
@@ -428,9 +416,6 @@ def main(argv: list[str] | None = None) -> int:
         if det is not None:
             lines.insert(4, f"detector: interaction events by the learned detector {det['model']}, trained on seeds "
                             f"{_seeds(det['seeds'])}")
-        if det_depth is not None:
-            lines.insert(5, f"detector: depth events by the learned detector {det_depth['model']}, trained on seeds "
-                            f"{_seeds(det_depth['seeds'])}")
         for r in retrained:
             lines.append(f"detector retrained with random_state {r['random_state']}: interaction F1 "
                          + ", ".join(f"{k} {_f(r[k]['f1'])}" for k in ("heldout", "untuned") if k in r))

@@ -5,7 +5,7 @@
   evaluate DIR [--events-dir DIR/events] [--redetect] [--workers N] [--json summary.json]
   tune DIR [--events-dir DIR/events] [--out params.json] [--classes depth,...]
   redetect DIR [--events-dir DIR/events]
-  train-detector DIR [DIR ...] [--kind interaction|depth] [--seeds 0-7] [--out MODEL.pt] [--cv K]
+  train-detector DIR [DIR ...] [--seeds 0-7] [--out offline/events/models/interaction_tcn.pt] [--cv K]
 
 Every subcommand takes ``--params PARAMS.json`` (an EventParams.to_dict(), or the
 subset of it to change).  Errors print one line ``error: ...`` and exit 2.
@@ -193,23 +193,20 @@ def cmd_redetect(a: argparse.Namespace) -> int:
 
 
 def cmd_train_detector(a: argparse.Namespace) -> int:
+    from .learned_interaction import BUNDLED_MODEL
     from offline.provenance import parse_seeds
 
-    from .learned_depth import BUNDLED_DEPTH_MODEL
-    from .learned_interaction import BUNDLED_MODEL
     from .train_detector import train_detector
 
     params = {"steps": a.steps, "n_models": a.models, "random_state": a.random_state}
     seeds = parse_seeds(a.seeds) if a.seeds else None
-    ep = _params(a.params)
     if a.cv:
         from .train_detector import cross_validate
 
-        res = cross_validate(a.dirs, seeds, a.cv, a.kind, ep, **params)
-        lines = [f"# Decoding of the learned {a.kind} detector, {a.cv}-fold cross-validation over "
+        res = cross_validate(a.dirs, seeds, a.cv, **params)
+        lines = [f"# Decoding of the learned interaction detector, {a.cv}-fold cross-validation over "
                  f"{len(res['procedures'])} training procedures (python -m offline.events train-detector "
-                 f"{' '.join(a.dirs)}{' --kind ' + a.kind if a.kind != 'interaction' else ''}"
-                 f"{' --seeds ' + a.seeds if a.seeds else ''} --cv {a.cv} --models {a.models} "
+                 f"{' '.join(a.dirs)}{' --seeds ' + a.seeds if a.seeds else ''} --cv {a.cv} --models {a.models} "
                  f"--steps {a.steps})", "", "| threshold | boundary_peak | t_min_s | F1 | TP / pred / true |",
                  "|---|---|---|---|---|"]
         lines += [f"| {r['threshold']} | {r['boundary_peak']} | {r['t_min_s']} | {r['f1']:.3f} | "
@@ -219,9 +216,9 @@ def cmd_train_detector(a: argparse.Namespace) -> int:
         if a.cv_out:
             Path(a.cv_out).write_text(text)
         return 0
-    out = Path(a.out) if a.out else (BUNDLED_DEPTH_MODEL if a.kind == "depth" else BUNDLED_MODEL)
-    _, prov = train_detector(a.dirs, out, seeds, a.kind, ep, **params)
-    print(f"trained on {len(prov['procedures'])} procedures ({prov['intervals']} {a.kind} events) in "
+    out = Path(a.out) if a.out else BUNDLED_MODEL
+    _, prov = train_detector(a.dirs, out, seeds, **params)
+    print(f"trained on {len(prov['procedures'])} procedures ({prov['intervals']} interactions) in "
           f"{prov['fit_wall_s']} s; wrote {out} and {out.with_suffix('.json')}")
     return 0
 
@@ -281,14 +278,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--params")
     p.set_defaults(func=cmd_redetect)
 
-    p = sub.add_parser("train-detector", help="train a learned detector (interaction or depth) on parsed, annotated "
+    p = sub.add_parser("train-detector", help="train the learned interaction detector on parsed, annotated "
                        "procedures (their truth.json intervals are the labels)")
     p.add_argument("dirs", nargs="+")
-    p.add_argument("--kind", choices=("interaction", "depth"), default="interaction")
     p.add_argument("--seeds", help="only these procedure seeds, e.g. 0-7 (keep the evaluated ones out)")
-    p.add_argument("--params", help="EventParams JSON the depth features are computed with (default: the defaults)")
-    p.add_argument("--out", help="model file (default: the bundled offline/events/models/interaction_tcn.pt, "
-                   "or depth_tcn.pt with --kind depth)")
+    p.add_argument("--out", help="model file (default: the bundled offline/events/models/interaction_tcn.pt)")
     p.add_argument("--steps", type=int, default=1500, help="optimiser steps per net")
     p.add_argument("--models", type=int, default=3, help="nets in the ensemble")
     p.add_argument("--random-state", type=int, default=0)

@@ -139,10 +139,6 @@ class DepthParams:
     relief_axial_frac: float = 0.3      # a change the scope's axial travel explains less than this share of
     relief_t_min_s: float = 1.0         # ... must last this long (0: off; tuned): short dips while panning are
                                         # parallax noise more often than relief (needs joint states)
-    detector: str = "rules"             # "rules": the thresholds above; "learned": the temporal conv net over
-                                        # the depth signals and the rules' events (learned_depth.py; the
-                                        # bundled model, or model_path)
-    model_path: str = ""                # "" = offline/events/models/depth_tcn.pt
 
 
 @dataclass
@@ -214,8 +210,6 @@ class EventParams:
     def __post_init__(self) -> None:
         if self.interaction.detector not in ("learned", "rules"):
             raise ValueError(f"interaction.detector must be 'learned' or 'rules', not {self.interaction.detector!r}")
-        if self.depth.detector not in ("learned", "rules"):
-            raise ValueError(f"depth.detector must be 'learned' or 'rules', not {self.depth.detector!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -243,12 +243,8 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
                                                                         p.interaction, nonrigid)]
     logz, depth_src, _z0 = depth_signal(sig, p.depth, p.signals.urdf_path, p.signals.depth_cutoff_hz,
                                         p.signals.depth_filter_order)
-    if p.depth.detector == "learned":
-        from .learned_depth import load_depth_detector
-        dep = load_depth_detector(p.depth.model_path).predict(sig, p)
-    else:
-        dep = detect_depth(t, logz, p.depth, axial_travel_of(sig, p.signals.urdf_path)
-                           if depth_src in METRIC_DEPTH_SOURCES else None)
+    dep = detect_depth(t, logz, p.depth, axial_travel_of(sig, p.signals.urdf_path)
+                       if depth_src in METRIC_DEPTH_SOURCES else None)
     cut_t = t[np.asarray(sig.cut, bool)]
     t_min = {"interaction": p.interaction.t_min_s, "depth": p.depth.t_min_s,
              "visibility": p.visibility.t_min_s, "contamination": p.contamination.t_min_s}

@@ -1,15 +1,12 @@
-"""Train a learned detector (interaction or depth) from parsed procedures with annotations.
+"""Train the learned interaction detector from parsed procedures with annotations.
 
-The labels are the annotated intervals of each procedure (the simulator's ``truth.json``),
-shifted onto the signals' clock: for interaction its ``tool`` says which instrument acted,
-"primary" or "secondary"; for depth the ``subtype`` says "advance" or "retreat". Only the
-procedures whose seed is in ``seeds`` are used, so that the procedures an evaluation reports
-on stay unseen. The depth detector's features are computed with the parser's parameters
-(``params``, default config/events.json's).
+The labels are the annotated interaction intervals of each procedure (the simulator's
+``truth.json``: its ``tool`` says which instrument acted, "primary" or "secondary"), shifted
+onto the signals' clock. Only the procedures whose seed is in ``seeds`` are used, so that the
+procedures an evaluation reports on stay unseen.
 
     python -m offline.events train-detector /tmp/lapcam_procedures/tune /tmp/lapcam_procedures/train \
         /tmp/lapcam_procedures/train2 --seeds 0-7,12-19 --out offline/events/models/interaction_tcn.pt
-    python -m offline.events train-detector ... --kind depth --out offline/events/models/depth_tcn.pt
 """
 from __future__ import annotations
 
@@ -21,32 +18,15 @@ from typing import Any, Iterable, Sequence
 
 from offline.provenance import git_commit
 
-from .learned_depth import DepthDetector
-from .learned_interaction import InteractionDetector
-from .params import EventParams
-from .temporal_net import SignalTCN, decode_intervals
+from .learned_interaction import ROLES, InteractionDetector
 from .tune import load_parsed
 
-__all__ = ["DETECTORS", "training_set", "train_detector", "cross_validate", "DECODE_GRID"]
-
-DETECTORS: dict[str, type[SignalTCN]] = {"interaction": InteractionDetector, "depth": DepthDetector}
+__all__ = ["training_set", "train_detector", "cross_validate", "DECODE_GRID"]
 
 
-def _role(kind: str, e: dict) -> str | None:
-    """The truth event's role for the detector of `kind`, or None when it is not such an event."""
-    if e.get("type") != kind:
-        return None
-    if kind == "interaction":
-        role = e.get("tool", "primary")
-        return role if role in InteractionDetector.ROLES else "primary"
-    return e.get("subtype") if e.get("subtype") in DepthDetector.ROLES else None
-
-
-def training_set(dirs: Iterable[str | Path], seeds: Iterable[int] | None = None, kind: str = "interaction"):
+def training_set(dirs: Iterable[str | Path], seeds: Iterable[int] | None = None):
     """(names, signals, intervals): the parsed procedures under dirs (with truth), their
-    annotated events of `kind` as (t_s, t_e, role) on the signals' clock."""
-    if kind not in DETECTORS:
-        raise ValueError(f"kind must be one of {sorted(DETECTORS)}, not {kind!r}")
+    annotated interactions as (t_s, t_e, role) on the signals' clock."""
     names, sigs, ivs = [], [], []
     seeds = set(seeds) if seeds is not None else None
     for d in dirs:
@@ -55,9 +35,10 @@ def training_set(dirs: Iterable[str | Path], seeds: Iterable[int] | None = None,
                 continue
             iv = []
             for e in truth.get("events", []):
-                role = _role(kind, e)
-                if role is not None:
-                    iv.append((float(e["t_s"]) - off, float(e["t_e"]) - off, role))
+                if e.get("type") != "interaction":
+                    continue
+                role = e.get("tool", "primary")
+                iv.append((float(e["t_s"]) - off, float(e["t_e"]) - off, role if role in ROLES else "primary"))
             names.append(name)
             sigs.append(sig)
             ivs.append(iv)
@@ -67,20 +48,16 @@ def training_set(dirs: Iterable[str | Path], seeds: Iterable[int] | None = None,
 
 
 def train_detector(dirs: Sequence[str | Path], out: str | Path, seeds: Iterable[int] | None = None,
-                   kind: str = "interaction", event_params: EventParams | None = None,
-                   **params: Any) -> tuple[SignalTCN, dict[str, Any]]:
+                   **params: Any) -> tuple[InteractionDetector, dict[str, Any]]:
     """Fit on the procedures, save the model and a readable JSON beside it; (detector, provenance)."""
-    names, sigs, ivs = training_set(dirs, seeds, kind)
-    ep = event_params or EventParams()
+    names, sigs, ivs = training_set(dirs, seeds)
     t0 = time.perf_counter()
-    det = DETECTORS[kind](**params).fit(sigs, ivs, ep)
-    prov = {"trained": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "kind": kind,
+    det = InteractionDetector(**params).fit(sigs, ivs)
+    prov = {"trained": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "code": git_commit("offline"), "procedures": names, "seeds": sorted(seeds) if seeds is not None else "all",
             "dirs": [str(d) for d in dirs], "intervals": sum(len(v) for v in ivs),
             "fit_wall_s": round(time.perf_counter() - t0, 1), "final_loss": [round(x, 4) for x in det.loss_],
             "params": det.get_params()}
-    if kind == "depth":     # what the features were computed with: the parser's depth settings
-        prov["event_params"] = {"depth": ep.to_dict()["depth"], "signals.urdf_path": ep.signals.urdf_path}
     det.provenance_ = prov
     det.save(out, prov)
     Path(out).with_suffix(".json").write_text(json.dumps(prov, indent=1) + "\n")
@@ -91,7 +68,7 @@ DECODE_GRID = {"threshold": (0.4, 0.5, 0.6), "boundary_peak": (0.2, 0.3, 0.4, fl
 
 
 def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = None, folds: int = 4,
-                   kind: str = "interaction", event_params: EventParams | None = None, **params: Any) -> dict[str, Any]:
+                   **params: Any) -> dict[str, Any]:
     """K-fold cross-validation of the decoding over the training procedures only (fold f holds
     every folds-th procedure out): a net fitted on the others, its probabilities on the held-out
     fold decoded with every combination of DECODE_GRID; TP / predicted / true summed over the
@@ -100,9 +77,9 @@ def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = Non
     import math
 
     from .evaluate import ClassCounts, match_intervals
+    from .learned_interaction import decode_intervals
 
-    names, sigs, ivs = training_set(dirs, seeds, kind)
-    cls, ep = DETECTORS[kind], event_params or EventParams()
+    names, sigs, ivs = training_set(dirs, seeds)
     if len(sigs) < folds:
         raise ValueError(f"{len(sigs)} procedures: fewer than {folds} folds")
     combos = list(itertools.product(*DECODE_GRID.values()))
@@ -110,12 +87,12 @@ def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = Non
     for f in range(folds):
         val = list(range(f, len(sigs), folds))
         fit = [i for i in range(len(sigs)) if i not in val]
-        det = cls(**params).fit([sigs[i] for i in fit], [ivs[i] for i in fit], ep)
+        det = InteractionDetector(**params).fit([sigs[i] for i in fit], [ivs[i] for i in fit])
         for i in val:
-            prob = det.predict_proba(sigs[i], ep)
+            prob = det.predict_proba(sigs[i])
             true = [(a, b) for a, b, _ in ivs[i]]
-            for c in combos:              # matched whatever the role, as the evaluation matches
-                pred = [(a, b) for a, b, _ in decode_intervals(sigs[i].t, prob, *c, roles=cls.ROLES)]
+            for c in combos:
+                pred = [(a, b) for a, b, _ in decode_intervals(sigs[i].t, prob, *c)]
                 n = counts[c]
                 n[0] += len(match_intervals(pred, true))
                 n[1] += len(pred)
@@ -126,4 +103,4 @@ def cross_validate(dirs: Sequence[str | Path], seeds: Iterable[int] | None = Non
         rows.append({**dict(zip(DECODE_GRID, c)), "tp": tp, "n_pred": npred, "n_true": ntrue,
                      "f1": f1 if math.isfinite(f1) else 0.0})
     rows.sort(key=lambda r: -r["f1"])
-    return {"procedures": names, "folds": folds, "kind": kind, "params": cls(**params).get_params(), "rows": rows}
+    return {"procedures": names, "folds": folds, "params": InteractionDetector(**params).get_params(), "rows": rows}
