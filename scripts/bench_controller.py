@@ -17,7 +17,9 @@ law, filter) with wrappers around the core's own objects. A DDS part (--dds S) r
 controller node itself (wall time) against a 100 Hz fake rig and reads the figures the node
 reports on /diagnostics. A reference run paces a fixed synthetic workload (no controller) the same
 three ways (slept, polled, back to back): the factor by which the same work slows down after a
-sleep on this machine, beside the controller's own.
+sleep on this machine, beside the controller's own. The idle loop of this tree runs --repeats
+times as configured (loop.wake_early_s of config/controller.yaml) and as often with the early
+wake off, interleaved, with the loop thread's CPU share beside each.
 
     python scripts/bench_controller.py                    # writes benchmarks/controller.txt
     python scripts/bench_controller.py --seconds 5 --no-write --no-dds

@@ -216,7 +216,7 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
                           sig.saturation if sig.saturation.size == t.size else None, seg)
     excl = out_mask.copy()                       # a dark, withdrawn scope is not smoke
     settle = p.visibility.after_cleaning_s       # nor the re-inserted scope's view settling
-    for a, b in withdrawals:
+    for _, b in withdrawals:
         excl |= (t > b) & (t <= b + p.contamination.fade_margin_s + settle + 1e-9)
     if p.visibility.exclude_contaminated and cont:
         for a, b, _ in cont:
