@@ -396,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "results.md").write_text(f"<!-- written by scripts/eval_events.py -->\n{head}\n{text}\n")
     if a.bench:
         from offline.events.evaluate import format_table
+        from offline.events.representation import EVENT_TYPES
 
         lines = [f"lapcam event parser vs simulator truth (scripts/eval_events.py), {when}",
                  f"code:     {meta['code_version']}, load {meta['loadavg']}", f"command:  {command}",
@@ -420,8 +421,8 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"detector retrained with random_state {r['random_state']}: interaction F1 "
                          + ", ".join(f"{k} {_f(r[k]['f1'])}" for k in ("heldout", "untuned") if k in r))
         if var_rows:
-            lines += [""] + [f"variant {n}: interaction F1 {_f(r['classes']['interaction']['f1'])}, depth F1 "
-                             f"{_f(r['classes']['depth']['f1'])}" for n, r in var_rows.items()]
+            lines += [""] + [f"variant {n}: " + ", ".join(f"{c} F1 {_f(r['classes'][c]['f1'])}" for c in EVENT_TYPES)
+                             for n, r in var_rows.items()]
         Path(a.bench).write_text("\n".join(lines) + "\n")
     print(text)
     if kept:
