@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import inspect
+import json
 import math
 import multiprocessing as mp
 import os
