@@ -59,6 +59,9 @@ ATTEMPTS = {
     "defaults, act 5": {"graph": {"group_weights": {**_STATE03, "act": 5.0}}},
     "defaults, type weight 4": {"graph": {"type_weight": 4.0}},
     "defaults, hard direction (d_i itself) as the action": {"graph": {"action_encoding": "direction"}},
+    "defaults, pan deadband 1.5 degrees": {"kb": {"pan_deadband_deg": 1.5}},
+    "defaults, pan deadband 1.0 degrees": {"kb": {"pan_deadband_deg": 1.0}},
+    "defaults, pan deadband 0.5 degrees": {"kb": {"pan_deadband_deg": 0.5}},
 }
 
 

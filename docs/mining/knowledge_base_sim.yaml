@@ -3,42 +3,92 @@ n_clusters: 12
 strategies:
 - id: 0
   cluster: C1
-  size: 28
-  name: depth_approach
-  base_name: depth_approach
+  size: 11
+  name: global_workspace_transition
+  base_name: global_workspace_transition
   dominant_type: depth
   type_share:
-    depth: 1.0
+    depth: 0.636
+    contamination: 0.364
+  direction:
+  - 1
+  - 0
+  - -1
+  direction_share:
+    0,0,-1: 0.364
+    1,0,0: 0.273
+    1,-1,-1: 0.182
+    1,0,-1: 0.182
+  action_median:
+    delta_u_px: -35.47
+    delta_v_px: -12.78
+    delta_z: 0.04876
+    lateral_px: 36.54
+  duration_median_s: 4.74
+  prototype:
+    speed_mean: -0.0436
+    speed_peak: -0.0093
+    speed_var: -0.0152
+    acc_mean: -0.0819
+    acc_peak: -0.0791
+    tip_visible_frac: -0.1107
+    depth_dir: 0.01
+    depth_abs_dlogz: 0.0867
+    depth_rate_mean: 0.0446
+    f_q10: -0.0948
+    f_q50: -0.1075
+    f_q90: 0.2242
+    c_q10: -0.1773
+    c_q50: -0.187
+    c_q90: 0.2161
+    v_min: -0.1283
+    scont_q50: 0.0
+    scont_q90: 0.3002
+    scont_max: 0.3002
+    duration: 0.3573
+    delta_u: -0.181
+    delta_v: -0.1264
+    delta_z: 0.2495
+- id: 1
+  cluster: C2
+  size: 15
+  name: depth_approach
+  base_name: depth_approach
+  dominant_type: interaction
+  type_share:
+    interaction: 1.0
   direction:
   - 0
   - 0
   - 1
   direction_share:
-    0,0,1: 0.929
-    1,0,1: 0.071
+    0,0,1: 0.8
+    0,0,0: 0.133
+    0,-1,1: 0.067
   action_median:
-    delta_u_px: 5.41
-    delta_v_px: 1.5
-    delta_z: -0.02378
-    lateral_px: 9.17
-  duration_median_s: 2.235
+    delta_u_px: 1.75
+    delta_v_px: 0.33
+    delta_z: -0.01016
+    lateral_px: 5.08
+  duration_median_s: 1.53
   prototype:
-    speed_mean: -0.0723
-    speed_peak: 0.0004
-    speed_var: 0.0007
-    acc_mean: -0.0465
-    acc_peak: -0.0111
+    speed_mean: 0.0044
+    speed_peak: -0.058
+    speed_var: -0.0046
+    acc_mean: 0.0208
+    acc_peak: -0.007
     tip_visible_frac: 0.0
-    depth_dir: -0.5479
-    depth_abs_dlogz: 0.0202
-    depth_rate_mean: -0.3043
-    duration: 0.0944
-    delta_u: 0.0548
-    delta_v: 0.0183
-    delta_z: -0.3823
-- id: 1
-  cluster: C2
-  size: 16
+    sdef_mean: -0.0669
+    sdef_peak: -0.0363
+    sdef_var: -0.0132
+    sdef_energy: -0.0554
+    duration: 0.0
+    delta_u: 0.0076
+    delta_v: 0.0263
+    delta_z: -0.1801
+- id: 2
+  cluster: C3
+  size: 23
   name: depth_withdrawal
   base_name: depth_withdrawal
   dominant_type: depth
@@ -49,67 +99,67 @@ strategies:
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.938
-    0,1,-1: 0.062
+    0,0,-1: 0.957
+    0,1,-1: 0.043
   action_median:
-    delta_u_px: -4.3
-    delta_v_px: -2.78
-    delta_z: 0.01741
-    lateral_px: 14.39
-  duration_median_s: 1.765
+    delta_u_px: -0.87
+    delta_v_px: -1.37
+    delta_z: 0.015
+    lateral_px: 8.2
+  duration_median_s: 1.54
   prototype:
-    speed_mean: -0.1205
-    speed_peak: 0.004
-    speed_var: 0.021
-    acc_mean: -0.0873
-    acc_peak: -0.085
+    speed_mean: -0.1978
+    speed_peak: -0.0711
+    speed_var: -0.0
+    acc_mean: -0.119
+    acc_peak: -0.0867
     tip_visible_frac: 0.0
-    depth_dir: 0.4822
-    depth_abs_dlogz: -0.0904
-    depth_rate_mean: 0.2528
-    duration: 0.0524
-    delta_u: -0.0586
-    delta_v: -0.1295
-    delta_z: 0.236
-- id: 2
-  cluster: C3
-  size: 11
+    depth_dir: 0.037
+    depth_abs_dlogz: -0.0321
+    depth_rate_mean: 0.1348
+    duration: 0.0155
+    delta_u: -0.0423
+    delta_v: -0.0247
+    delta_z: 0.2916
+- id: 3
+  cluster: C4
+  size: 8
   name: depth_approach#2
   base_name: depth_approach
-  dominant_type: interaction
+  dominant_type: depth
   type_share:
-    interaction: 1.0
+    depth: 1.0
   direction:
   - 0
   - 0
   - 1
   direction_share:
-    0,0,1: 0.909
-    0,-1,1: 0.091
+    0,1,1: 0.5
+    0,0,1: 0.25
+    1,0,1: 0.25
   action_median:
-    delta_u_px: 2.44
-    delta_v_px: 0.46
-    delta_z: -0.00991
-    lateral_px: 3.73
-  duration_median_s: 1.66
+    delta_u_px: -4.04
+    delta_v_px: -29.88
+    delta_z: -0.02395
+    lateral_px: 47.32
+  duration_median_s: 3.07
   prototype:
-    speed_mean: -0.0877
-    speed_peak: -0.0848
-    speed_var: -0.0385
-    acc_mean: -0.0636
-    acc_peak: -0.0819
-    tip_visible_frac: 0.0
-    sdef_mean: -0.1528
-    sdef_peak: -0.0416
-    sdef_var: -0.012
-    sdef_energy: -0.1879
-    duration: -0.0204
-    delta_u: 0.003
-    delta_v: 0.0493
-    delta_z: -0.2608
-- id: 3
-  cluster: C4
-  size: 22
+    speed_mean: 0.187
+    speed_peak: 0.1083
+    speed_var: 0.0463
+    acc_mean: 0.0465
+    acc_peak: 0.0702
+    tip_visible_frac: 0.0107
+    depth_dir: -0.6825
+    depth_abs_dlogz: -0.0255
+    depth_rate_mean: -0.3112
+    duration: 0.1871
+    delta_u: -0.0147
+    delta_v: -0.2656
+    delta_z: -0.1996
+- id: 4
+  cluster: C5
+  size: 15
   name: stable_hold
   base_name: stable_hold
   dominant_type: interaction
@@ -120,248 +170,151 @@ strategies:
   - 0
   - 0
   direction_share:
-    0,0,0: 1.0
+    0,0,0: 0.6
+    0,0,-1: 0.133
+    0,1,0: 0.133
+    0,1,-1: 0.067
+    0,1,1: 0.067
   action_median:
-    delta_u_px: 0.03
-    delta_v_px: 0.01
-    delta_z: 0.00022
-    lateral_px: 0.2
-  duration_median_s: 1.13
+    delta_u_px: -0.65
+    delta_v_px: -30.98
+    delta_z: -0.00107
+    lateral_px: 34.33
+  duration_median_s: 1.47
   prototype:
-    speed_mean: -0.5075
-    speed_peak: -0.4332
-    speed_var: -0.1075
-    acc_mean: -0.1877
-    acc_peak: -0.1869
-    tip_visible_frac: 0.0003
-    sdef_mean: -0.2154
-    sdef_peak: -0.1145
-    sdef_var: -0.0468
-    sdef_energy: -0.3896
-    duration: -0.1977
-    delta_u: -0.0277
-    delta_v: -0.0479
-    delta_z: 0.0129
-- id: 4
-  cluster: C5
-  size: 25
+    speed_mean: 0.3478
+    speed_peak: 0.1524
+    speed_var: 0.097
+    acc_mean: 0.1163
+    acc_peak: 0.0314
+    tip_visible_frac: 0.0084
+    sdef_mean: 0.2279
+    sdef_peak: 0.379
+    sdef_var: 0.2543
+    sdef_energy: 0.1754
+    duration: -0.0029
+    delta_u: -0.0182
+    delta_v: -0.2783
+    delta_z: -0.0078
+- id: 5
+  cluster: C6
+  size: 27
   name: stable_hold#2
   base_name: stable_hold
   dominant_type: interaction
   type_share:
-    interaction: 0.72
-    depth: 0.28
-  direction:
-  - 0
-  - 0
-  - 0
-  direction_share:
-    0,0,-1: 0.44
-    0,0,0: 0.44
-    0,0,1: 0.12
-  action_median:
-    delta_u_px: 0.56
-    delta_v_px: 0.02
-    delta_z: -3.0e-05
-    lateral_px: 2.35
-  duration_median_s: 1.54
-  prototype:
-    speed_mean: -0.0616
-    speed_peak: -0.0173
-    speed_var: 0.0028
-    acc_mean: 0.152
-    acc_peak: 0.2531
-    tip_visible_frac: -0.0464
-    sdef_mean: -0.0664
-    sdef_peak: -0.0451
-    sdef_var: 0.0001
-    sdef_energy: -0.06
-    depth_dir: 0.3893
-    depth_abs_dlogz: -0.0579
-    depth_rate_mean: 0.2757
-    duration: 0.0062
-    delta_u: 0.0072
-    delta_v: 0.0074
-    delta_z: 0.0087
-- id: 5
-  cluster: C6
-  size: 8
-  name: horizontal_tracking
-  base_name: horizontal_tracking
-  dominant_type: depth
-  type_share:
-    depth: 0.75
-    interaction: 0.125
-    contamination: 0.125
-  direction:
-  - 1
-  - 0
-  - 0
-  direction_share:
-    1,0,0: 0.625
-    0,0,-1: 0.375
-  action_median:
-    delta_u_px: -39.49
-    delta_v_px: -1.7
-    delta_z: -0.00761
-    lateral_px: 42.27
-  duration_median_s: 1.605
-  prototype:
-    speed_mean: 0.35
-    speed_peak: 0.1353
-    speed_var: -0.0047
-    acc_mean: -0.0526
-    acc_peak: -0.0122
-    tip_visible_frac: -0.01
-    sdef_mean: 0.0101
-    sdef_peak: 0.0262
-    sdef_var: 0.0159
-    sdef_energy: 0.0761
-    depth_dir: -0.3222
-    depth_abs_dlogz: -0.0551
-    depth_rate_mean: -0.1601
-    f_q10: -0.1599
-    f_q50: -0.1936
-    f_q90: 0.2889
-    c_q10: -0.2819
-    c_q50: -0.2739
-    c_q90: 0.3127
-    v_min: -0.1979
-    scont_q50: 0.0
-    scont_q90: 0.118
-    scont_max: 0.407
-    duration: -0.009
-    delta_u: -0.3446
-    delta_v: -0.0102
-    delta_z: -0.0592
-- id: 6
-  cluster: C7
-  size: 7
-  name: stable_hold#3
-  base_name: stable_hold
-  dominant_type: interaction
-  type_share:
     interaction: 1.0
   direction:
   - 0
   - 0
   - 0
   direction_share:
-    0,0,0: 0.429
-    -1,0,0: 0.286
-    -1,0,1: 0.143
-    0,0,1: 0.143
+    0,0,0: 1.0
   action_median:
-    delta_u_px: 39.87
-    delta_v_px: 0.85
-    delta_z: 0.00045
-    lateral_px: 39.87
-  duration_median_s: 1.46
+    delta_u_px: -0.07
+    delta_v_px: -0.01
+    delta_z: 4.0e-05
+    lateral_px: 0.33
+  duration_median_s: 1.14
   prototype:
-    speed_mean: 0.3889
-    speed_peak: 0.3325
-    speed_var: 0.2794
-    acc_mean: 0.107
-    acc_peak: 0.0524
-    tip_visible_frac: 0.0002
-    sdef_mean: 0.2343
-    sdef_peak: 0.3435
-    sdef_var: 0.1909
-    sdef_energy: 0.2592
-    duration: -0.0
-    delta_u: 0.2215
-    delta_v: -0.0317
-    delta_z: 0.0002
-- id: 7
-  cluster: C8
-  size: 7
-  name: global_workspace_transition
-  base_name: global_workspace_transition
-  dominant_type: depth
-  type_share:
-    depth: 1.0
-  direction:
-  - -1
-  - -1
-  - -1
-  direction_share:
-    1,-1,-1: 0.286
-    -1,1,1: 0.286
-    0,-1,-1: 0.143
-    -1,-1,0: 0.143
-    0,-1,0: 0.143
-  action_median:
-    delta_u_px: 22.75
-    delta_v_px: 33.85
-    delta_z: 0.01212
-    lateral_px: 75.16
-  duration_median_s: 2.53
-  prototype:
-    speed_mean: -0.0077
-    speed_peak: 0.0453
-    speed_var: 0.0025
-    acc_mean: -0.0386
-    acc_peak: -0.0184
-    tip_visible_frac: -0.0147
-    depth_dir: 0.2518
-    depth_abs_dlogz: 0.3068
-    depth_rate_mean: 0.0645
-    duration: 0.1217
-    delta_u: 0.1023
-    delta_v: 0.4941
-    delta_z: 0.1155
-- id: 8
-  cluster: C9
-  size: 9
-  name: stable_hold#4
+    speed_mean: -0.3902
+    speed_peak: -0.389
+    speed_var: -0.1548
+    acc_mean: -0.1479
+    acc_peak: -0.2319
+    tip_visible_frac: 0.0544
+    sdef_mean: -0.1297
+    sdef_peak: -0.0889
+    sdef_var: -0.019
+    sdef_energy: -0.3532
+    duration: -0.2242
+    delta_u: -0.0034
+    delta_v: 0.0733
+    delta_z: -0.0024
+- id: 6
+  cluster: C7
+  size: 22
+  name: stable_hold#3
   base_name: stable_hold
   dominant_type: interaction
   type_share:
-    interaction: 0.667
-    contamination: 0.333
+    interaction: 0.818
+    depth: 0.182
   direction:
   - 0
   - 0
   - 0
   direction_share:
-    0,0,0: 0.667
-    1,-1,-1: 0.222
-    0,0,-1: 0.111
+    0,0,0: 0.545
+    0,0,-1: 0.273
+    0,0,1: 0.136
+    0,-1,-1: 0.045
   action_median:
-    delta_u_px: -6.04
-    delta_v_px: 23.79
-    delta_z: 0.0011
-    lateral_px: 24.47
-  duration_median_s: 1.33
+    delta_u_px: 0.16
+    delta_v_px: 0.53
+    delta_z: -0.00033
+    lateral_px: 1.45
+  duration_median_s: 1.8
   prototype:
-    speed_mean: 0.1648
-    speed_peak: 0.0712
-    speed_var: 0.0414
-    acc_mean: 0.0794
-    acc_peak: -0.0552
-    tip_visible_frac: 0.1756
-    sdef_mean: -0.1283
-    sdef_peak: -0.0666
-    sdef_var: -0.0583
-    sdef_energy: -0.2027
-    f_q10: -0.0892
-    f_q50: -0.105
-    f_q90: 0.2181
-    c_q10: -0.1981
-    c_q50: -0.1882
-    c_q90: 0.2144
-    v_min: -0.1374
+    speed_mean: -0.0741
+    speed_peak: -0.0578
+    speed_var: -0.0046
+    acc_mean: 0.0845
+    acc_peak: 0.2413
+    tip_visible_frac: -0.0069
+    sdef_mean: -0.1267
+    sdef_peak: -0.053
+    sdef_var: -0.0097
+    sdef_energy: -0.0973
+    depth_dir: 0.0231
+    depth_abs_dlogz: 0.0387
+    depth_rate_mean: 0.1473
+    duration: 0.0176
+    delta_u: -0.0079
+    delta_v: 0.0517
+    delta_z: 0.0004
+- id: 7
+  cluster: C8
+  size: 9
+  name: visibility_mild_retreat
+  base_name: visibility_mild_retreat
+  dominant_type: visibility
+  type_share:
+    visibility: 1.0
+  direction:
+  - 0
+  - 0
+  - -1
+  direction_share:
+    0,0,-1: 0.444
+    0,0,0: 0.333
+    0,-1,-1: 0.111
+    -1,-1,-1: 0.111
+  action_median:
+    delta_u_px: -0.22
+    delta_v_px: 10.27
+    delta_z: 0.00854
+    lateral_px: 12.34
+  duration_median_s: 4.2
+  prototype:
+    f_q10: 0.3027
+    f_q50: 0.237
+    f_q90: -0.0886
+    c_q10: 0.0745
+    c_q50: 0.058
+    c_q90: -0.0158
+    v_min: 0.3143
     scont_q50: 0.0
-    scont_q90: 0.3268
-    scont_max: 0.3268
-    duration: -0.0187
-    delta_u: -0.0545
-    delta_v: 0.3681
-    delta_z: 0.0147
-- id: 9
-  cluster: C10
-  size: 6
-  name: stable_hold#5
+    scont_q90: -0.0405
+    scont_max: -0.0405
+    duration: 0.4654
+    delta_u: -0.0043
+    delta_v: 0.0737
+    delta_z: 0.0904
+- id: 8
+  cluster: C9
+  size: 25
+  name: stable_hold#4
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -373,115 +326,145 @@ strategies:
   direction_share:
     0,0,0: 1.0
   action_median:
-    delta_u_px: -25.28
-    delta_v_px: 13.13
-    delta_z: -0.00118
-    lateral_px: 33.56
-  duration_median_s: 1.495
+    delta_u_px: 0.02
+    delta_v_px: -0.0
+    delta_z: 0.00019
+    lateral_px: 0.21
+  duration_median_s: 1.33
   prototype:
-    speed_mean: 0.2222
-    speed_peak: 0.0892
-    speed_var: 0.0411
-    acc_mean: 0.2627
-    acc_peak: 0.1089
-    tip_visible_frac: 0.1422
-    sdef_mean: -0.0623
-    sdef_peak: -0.0667
-    sdef_var: -0.0728
-    sdef_energy: -0.0712
-    duration: -0.0024
-    delta_u: -0.5469
-    delta_v: 0.2762
-    delta_z: -0.0231
+    speed_mean: 0.2335
+    speed_peak: 0.0783
+    speed_var: 0.0018
+    acc_mean: 0.1714
+    acc_peak: 0.1521
+    tip_visible_frac: 0.0
+    sdef_mean: 0.367
+    sdef_peak: 0.2273
+    sdef_var: 0.023
+    sdef_energy: 0.3054
+    duration: -0.0266
+    delta_u: 0.0001
+    delta_v: 0.0155
+    delta_z: 0.0008
+- id: 9
+  cluster: C10
+  size: 7
+  name: horizontal_tracking
+  base_name: horizontal_tracking
+  dominant_type: depth
+  type_share:
+    depth: 0.571
+    interaction: 0.429
+  direction:
+  - -1
+  - 0
+  - 0
+  direction_share:
+    0,0,0: 0.429
+    -1,1,1: 0.286
+    -1,0,1: 0.143
+    -1,0,-1: 0.143
+  action_median:
+    delta_u_px: 61.28
+    delta_v_px: -19.43
+    delta_z: -0.00016
+    lateral_px: 66.0
+  duration_median_s: 3.13
+  prototype:
+    speed_mean: 0.1074
+    speed_peak: 0.1404
+    speed_var: 0.0845
+    acc_mean: 0.0062
+    acc_peak: 0.0511
+    tip_visible_frac: 0.0
+    sdef_mean: 0.3468
+    sdef_peak: 0.4097
+    sdef_var: 0.4271
+    sdef_energy: 0.3041
+    depth_dir: -0.3143
+    depth_abs_dlogz: 0.3811
+    depth_rate_mean: -0.2724
+    duration: 0.1616
+    delta_u: 0.3121
+    delta_v: -0.0958
+    delta_z: -0.002
 - id: 10
   cluster: C11
-  size: 33
-  name: stable_hold#6
-  base_name: stable_hold
-  dominant_type: interaction
+  size: 21
+  name: depth_approach#3
+  base_name: depth_approach
+  dominant_type: depth
   type_share:
-    interaction: 1.0
+    depth: 1.0
   direction:
   - 0
   - 0
-  - 0
+  - 1
   direction_share:
-    0,0,0: 0.97
-    0,1,0: 0.03
+    0,0,1: 1.0
   action_median:
-    delta_u_px: 0.07
-    delta_v_px: -0.09
-    delta_z: 0.00017
-    lateral_px: 0.42
-  duration_median_s: 1.34
+    delta_u_px: 6.13
+    delta_v_px: 1.62
+    delta_z: -0.02882
+    lateral_px: 10.02
+  duration_median_s: 2.73
   prototype:
-    speed_mean: 0.1552
-    speed_peak: 0.146
-    speed_var: 0.0321
-    acc_mean: 0.0931
-    acc_peak: 0.1222
-    tip_visible_frac: 0.0002
-    sdef_mean: 0.3344
-    sdef_peak: 0.3169
-    sdef_var: 0.1739
-    sdef_energy: 0.2829
-    duration: -0.011
-    delta_u: -0.0033
-    delta_v: -0.0316
-    delta_z: -0.0
+    speed_mean: -0.0016
+    speed_peak: 0.0009
+    speed_var: 0.0027
+    acc_mean: -0.0119
+    acc_peak: 0.052
+    tip_visible_frac: 0.0
+    depth_dir: -0.696
+    depth_abs_dlogz: 0.0292
+    depth_rate_mean: -0.3517
+    duration: 0.2348
+    delta_u: 0.0503
+    delta_v: 0.042
+    delta_z: -0.2875
 - id: 11
   cluster: C12
-  size: 14
-  name: visibility_mild_retreat
-  base_name: visibility_mild_retreat
-  dominant_type: visibility
+  size: 11
+  name: global_workspace_transition#2
+  base_name: global_workspace_transition
+  dominant_type: depth
   type_share:
-    visibility: 0.643
-    depth: 0.286
-    interaction: 0.071
+    depth: 0.909
+    interaction: 0.091
   direction:
-  - 0
-  - 0
+  - -1
+  - -1
   - -1
   direction_share:
-    0,0,-1: 0.571
-    -1,0,-1: 0.286
-    -1,0,0: 0.071
-    0,0,0: 0.071
+    1,-1,-1: 0.182
+    -1,0,0: 0.182
+    0,-1,-1: 0.182
+    0,0,0: 0.182
+    -1,-1,0: 0.091
   action_median:
-    delta_u_px: 3.23
-    delta_v_px: 0.32
-    delta_z: 0.0136
-    lateral_px: 10.06
-  duration_median_s: 3.135
+    delta_u_px: 11.43
+    delta_v_px: 29.7
+    delta_z: 0.01834
+    lateral_px: 54.25
+  duration_median_s: 1.73
   prototype:
-    speed_mean: 0.2377
-    speed_peak: 0.1671
-    speed_var: 0.0344
-    acc_mean: 0.0171
-    acc_peak: -0.0369
-    tip_visible_frac: 0.0
-    sdef_mean: -0.4672
-    sdef_peak: -0.1559
-    sdef_var: -0.0567
-    sdef_energy: -0.5795
-    depth_dir: 0.4047
-    depth_abs_dlogz: -0.0484
-    depth_rate_mean: 0.2253
-    f_q10: 0.3348
-    f_q50: 0.2683
-    f_q90: -0.1472
-    c_q10: 0.0454
-    c_q50: 0.078
-    c_q90: -0.0701
-    v_min: 0.2864
-    scont_q50: 0.0
-    scont_q90: 0.0
-    scont_max: -0.0429
-    duration: 0.2483
-    delta_u: 0.0315
-    delta_v: 0.0153
-    delta_z: 0.1564
+    speed_mean: 0.1821
+    speed_peak: 0.1605
+    speed_var: 0.0211
+    acc_mean: -0.0335
+    acc_peak: 0.0672
+    tip_visible_frac: -0.0022
+    sdef_mean: -0.1314
+    sdef_peak: -0.0441
+    sdef_var: -0.0014
+    sdef_energy: -0.1719
+    depth_dir: 0.0208
+    depth_abs_dlogz: -0.0569
+    depth_rate_mean: 0.058
+    duration: 0.0069
+    delta_u: 0.0528
+    delta_v: 0.2695
+    delta_z: 0.2499
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -489,7 +472,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: 81a3398c275a8574f02d0fb2e6ac938b46864524
+  code_version: 191ac6c72eb35a9e32aec88a7ea7ced66aa7e3ec
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -563,5 +546,5 @@ provenance:
       frame_size:
       - 0
       - 0
-  events: 186
-  kb_hash: 9d31de2ca5a12ebe
+  events: 194
+  kb_hash: c16915e500933ac8
