@@ -1,4 +1,4 @@
-"""The visibility rule around a cleaning withdrawal, through the parser, on synthetic signals."""
+"""The visibility rules around a cleaning withdrawal and on a close-up, through the parser, on synthetic signals."""
 from __future__ import annotations
 
 import numpy as np
@@ -43,3 +43,30 @@ def test_the_view_settling_after_a_cleaning_withdrawal_is_not_smoke():
 
     assert len(vis(0.0)) == 1 and 15.0 <= vis(0.0)[0][0] <= 16.0, vis(0.0)
     assert vis(4.0) == []
+
+
+def test_a_close_up_the_parallax_fit_sees_is_not_smoke_but_smoke_that_blinds_the_fit_is():
+    """A dull view for 3 s (20-23 s).  Where the parallax fit holds through it and puts the tissue
+    at a third of its usual distance, it is the scope's light over-lighting a close-up; where the
+    fit fails through it (smoke veils the texture), it is smoke."""
+    sig = _signals(60.0)
+    t = sig.t
+    dull = (t > 20.0) & (t < 23.0)
+    sig.focus = np.where(dull, 0.4, 1.0)
+    sig.contrast = np.where(dull, 0.4, 1.0)
+    sig.saturation = np.where(dull, 0.4, 0.6)
+
+    def vis(rho: np.ndarray, close_rel: float = 0.6) -> list[tuple[float, float]]:
+        sig.par_rho = rho
+        p = EventParams.from_dict({"visibility": {"close_rel": close_rel}})
+        return [(e.t_s, e.t_e) for e in detect_events(sig, p) if e.type == "visibility"]
+
+    usual = 1.0 / 0.07                                 # 70 mm
+    close_up = np.where(dull, 3.0 * usual, usual)
+    blinded = np.where(dull, np.nan, usual)
+    assert vis(close_up) == []
+    assert len(vis(close_up, close_rel=0.0)) == 1      # the rule off: taken for smoke
+    found = vis(blinded)
+    assert len(found) == 1 and 19.5 <= found[0][0] <= 21.0, found
+    # near, but not much nearer than usual: still smoke
+    assert len(vis(np.where(dull, 1.3 * usual, usual))) == 1

@@ -148,16 +148,21 @@ class VisibilityParams:
     ref_window_s: float = 60.0          # F_ref, C_ref: percentile over a centred window this wide
     ref_percentile: float = 90.0        # of F and C (the clear-view reference)
     enter: float = 0.70                 # score (V, or V with the haze term) below: degraded
-    exit: float = 0.75                  # hysteresis: degraded until the score rises above this
+    exit: float = 0.78                  # hysteresis: degraded until the score rises above this
     t_min_s: float = 0.6                # T_min (paper)
     bridge_s: float = 0.4
     smooth_s: float = 0.2               # moving median of V before thresholds
     severe: float = 0.40                # subtype "severe" when min V below this, else "mild"
     exclude_contaminated: bool = True   # frames with a contamination event are not smoke
     haze_weight: float = 0.7            # score = V^(1-w) (Sat / Sat_ref)^w; 0: F and C only (paper)
-    after_cleaning_s: float = 4.0       # frames up to this long after a cleaning withdrawal (past its fade)
+    after_cleaning_s: float = 6.0       # frames up to this long after a cleaning withdrawal (past its fade)
                                         # or a contamination event are not smoke: the re-inserted scope's
                                         # view settles (approach, exposure) before the work resumes
+    close_rel: float = 0.6              # a close-up is not smoke: an event on >= close_share of whose frames
+    close_share: float = 0.5            # the parallax fit holds and puts the tissue nearer than close_rel x its
+                                        # median distance (centred ref_window_s) is dropped (0: off): the
+                                        # scope's light over-lights near tissue (pale, flat, desaturated, as
+                                        # smoke), while smoke veils the texture the parallax fit needs
 
 
 @dataclass

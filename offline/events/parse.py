@@ -35,7 +35,7 @@ from .kinematic_depth import camera_motion
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
 from .signals import SignalExtractor, Signals, savgol
-from .visibility import detect_visibility, rolling_reference, visibility_series
+from .visibility import close_view, detect_visibility, rolling_reference, visibility_series
 
 __all__ = ["EventParseError", "ParseResult", "parse_bag", "parse_video", "detect_events",
            "find_bags", "iter_bag_frames", "result_to_json", "write_result", "load_events"]
@@ -221,7 +221,11 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     if p.visibility.exclude_contaminated and cont:
         for a, b, _ in cont:
             excl |= (t >= a - 1e-9) & (t <= b + settle + 1e-9)
-    vis = detect_visibility(t, v, p.visibility, excl)
+    # (across "cuts" too: the metric parallax needs joint states, so these are one continuous
+    # recording, whose cuts are the light's jumps on a close approach, not edits)
+    close = close_view(t, sig.par_rho, p.visibility.ref_window_s, p.visibility.close_rel, use) \
+        if sig.par_rho.size == t.size else None
+    vis = detect_visibility(t, v, p.visibility, excl, close)
     seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
                       max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)

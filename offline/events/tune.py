@@ -40,6 +40,8 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "exclude_contaminated": [True, False],
         "haze_weight": [0.0, 0.3, 0.5, 0.7],   # <= 0.7: F and C stay in the score
         "after_cleaning_s": [0.0, 2.0, 4.0, 6.0],
+        "close_rel": [0.0, 0.5, 0.6, 0.7],
+        "close_share": [0.3, 0.5, 0.8],
         "severe": [0.4],
     },
     "depth": {

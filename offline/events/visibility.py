@@ -11,7 +11,10 @@ V = sqrt((F / F_ref)(C / C_ref)): under a uniform haze both ratios shrink by the
 factor, so "V < tau" is the paper's "F < tau_F and C < tau_C" with equal relative
 thresholds, and less noisy.  V is smoothed by a moving median (``smooth_s``); an
 event is an interval with V < ``enter`` (hysteresis: until V > ``exit``), bridged
-over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  Subtype "severe" when min V <
+over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  A close-up is not smoke: the scope's
+light over-lights tissue near the lens (the view turns pale, flat and desaturated, smoke's
+signature), so an event on most of whose frames the parallax fit holds (smoke veils the
+texture it needs) and puts the tissue much nearer than usual is dropped (``close_rel``).  Subtype "severe" when min V <
 ``severe``, else "mild".
 """
 from __future__ import annotations
@@ -25,7 +28,7 @@ from lapcam_nodes.core import view_quality as vq
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import VisibilityParams
 
-__all__ = ["rolling_reference", "visibility_series", "detect_visibility", "visibility_score"]
+__all__ = ["rolling_reference", "visibility_series", "detect_visibility", "visibility_score", "close_view"]
 
 
 def saturation(img: np.ndarray, dark_level: float = 20.0) -> float:
@@ -112,9 +115,24 @@ def visibility_series(t: np.ndarray, focus: np.ndarray, contrast: np.ndarray,
     return np.where((v > 0) & (h > 0), v ** (1.0 - w) * h ** w, 0.0)
 
 
+def close_view(t: np.ndarray, par_rho: np.ndarray, window_s: float, close_rel: float,
+               use: np.ndarray | None = None) -> np.ndarray:
+    """Frames whose parallax fit holds and puts the tissue nearer than close_rel x its median
+    distance over a centred window (par_rho: the fit's inverse depth, NaN or <= 0 where it failed)."""
+    rho = np.asarray(par_rho, float)
+    ok = np.isfinite(rho) & (rho > 0)
+    if close_rel <= 0 or not ok.any():
+        return np.zeros(rho.shape, bool)
+    z = np.where(ok, 1.0 / np.where(ok, rho, 1.0), 0.0)
+    z_med = rolling_reference(t, z, window_s, 50.0, ok if use is None else ok & np.asarray(use, bool))
+    return ok & (z < close_rel * z_med)
+
+
 def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None = None,
-                      exclude: np.ndarray | None = None) -> list[tuple[float, float, str]]:
-    """[(t_s, t_e, "mild" | "severe")] from the visibility series V(t)."""
+                      exclude: np.ndarray | None = None, close: np.ndarray | None = None
+                      ) -> list[tuple[float, float, str]]:
+    """[(t_s, t_e, "mild" | "severe")] from the visibility series V(t); ``close`` (per frame, from
+    `close_view`): an event with >= ``p.close_share`` of its frames close is a close-up, dropped."""
     p = p or VisibilityParams()
     t = np.asarray(t, float)
     v = np.asarray(v, float)
@@ -129,6 +147,8 @@ def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None =
     rs = keep_min_duration(bridge(runs(m), t, p.bridge_s), t, p.t_min_s)
     out = []
     for r in rs:
+        if close is not None and p.close_rel > 0 and np.mean(np.asarray(close, bool)[r[0]:r[1]]) >= p.close_share:
+            continue
         a, b = run_times(r, t)
         vmin = float(np.min(vs[r[0]:r[1]]))
         out.append((a, b, "severe" if vmin < p.severe else "mild"))
