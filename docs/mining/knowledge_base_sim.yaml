@@ -472,7 +472,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: 191ac6c72eb35a9e32aec88a7ea7ced66aa7e3ec
+  code_version: d6074759e96f6d5db7a2f946c68a66f3b2c6daa7
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
