@@ -70,3 +70,25 @@ def test_a_close_up_the_parallax_fit_sees_is_not_smoke_but_smoke_that_blinds_the
     assert len(found) == 1 and 19.5 <= found[0][0] <= 21.0, found
     # near, but not much nearer than usual: still smoke
     assert len(vis(np.where(dull, 1.3 * usual, usual))) == 1
+
+
+def test_the_instruments_grey_metal_does_not_count_as_a_veil():
+    """Saturation and dark channel are the tissue's: two grey instruments over a third of the
+    view leave them where the tissue has them (smoke lowers the one and raises the other)."""
+    from offline.events.signals import tissue_colour
+
+    rng = np.random.default_rng(0)
+    cells = np.empty((48, 64, 3), np.float32)
+    cells[...] = (170.0, 70.0, 60.0)                      # reddish tissue
+    cells += rng.normal(0.0, 3.0, cells.shape).astype(np.float32)
+    clear = tissue_colour(cells, 20.0)
+    tool = np.zeros((48, 64), bool)
+    tool[:, :10] = tool[:, -11:] = True                    # two shafts from the sides
+    with_tools = cells.copy()
+    with_tools[tool] = 150.0                               # grey metal: no chroma, a high minimum
+    sat_all, dark_all = tissue_colour(with_tools, 20.0)
+    sat, dark = tissue_colour(with_tools, 20.0, tool.ravel())
+    assert sat_all < 0.85 * clear[0] and dark_all > 1.3 * clear[1]   # counted, the metal reads as haze
+    assert abs(sat - clear[0]) < 0.01 and abs(dark - clear[1]) < 2.0
+    # a view all instrument: the lit cells, not nothing
+    assert tissue_colour(with_tools, 20.0, np.ones(48 * 64, bool)) == (sat_all, dark_all)

@@ -68,7 +68,7 @@ from lapcam_nodes.core.view_quality import FrameAnalysis, ViewQualityMonitor
 from .camera_motion import fit_similarity, model_flow
 from .params import SignalParams
 
-__all__ = ["Signals", "SignalExtractor", "extract_signals", "savgol", "lowpass"]
+__all__ = ["Signals", "SignalExtractor", "extract_signals", "savgol", "lowpass", "tissue_colour"]
 
 _PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
             "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -115,7 +115,7 @@ class Signals:
     # photometric context (not view-quality scores: used to tell a dark, withdrawn scope
     # from smoke, and as haze descriptors)
     brightness: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean grey 0..255
-    saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max
+    saturation: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean (max-min)/max (tissue)
     dark_channel: np.ndarray = field(default_factory=lambda: np.zeros(0)) # mean 3x3-min of min(R,G,B)
     n_tips: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # instrument tips S_def looked at
     par_rho: np.ndarray = field(default_factory=lambda: np.zeros(0))      # parallax inverse depth at the
@@ -214,6 +214,24 @@ def _even_subset(n: int, m: int) -> np.ndarray:
             _SUBSETS.clear()
         ix = _SUBSETS[key] = np.linspace(0, n - 1, m).astype(int)
     return ix
+
+
+def tissue_colour(cell_rgb: np.ndarray, dark_level: float, tool: np.ndarray | None = None) -> tuple[float, float]:
+    """(saturation, dark channel) of the lit tissue: mean chroma (max - min) / max and the mean
+    3x3-eroded min(R, G, B) over the lit cells of the monitor's colour grid, leaving out the cells
+    of the instruments (``tool``: a mask of the grid's cells, raveled or not) while any tissue is
+    left: their grey metal is not haze, and two instruments in view would read as a veil."""
+    smx, smn = npstats.channel_max(cell_rgb), npstats.channel_min(cell_rgb)
+    lit = smx > dark_level
+    if tool is not None and np.size(tool) == lit.size:
+        tissue = lit & ~np.asarray(tool, bool).reshape(lit.shape)
+        if tissue.any():
+            lit = tissue
+    if not lit.any():
+        return 0.0, 0.0
+    sat = float(((smx - smn) / (smx + 1.0))[lit].mean())
+    dch = float(cv2.erode(smn, np.ones((3, 3), np.uint8))[lit].mean())
+    return sat, dch
 
 
 def _ellipse(k: int) -> np.ndarray:
@@ -457,14 +475,8 @@ class SignalExtractor:
         cut = False
         s_raw = near = ref = float("nan")
         # the monitor's mean colour per map cell
-        smx, smn = npstats.channel_max(a.cell_rgb), npstats.channel_min(a.cell_rgb)
-        lit = smx > p.fov_dark_level
+        sat, dch = tissue_colour(a.cell_rgb, p.fov_dark_level, maps["tool"])
         bright = _mean_u8(grey)
-        if lit.any():
-            sat = float(((smx - smn) / (smx + 1.0))[lit].mean())
-            dch = float(cv2.erode(smn, np.ones((3, 3), np.uint8))[lit].mean())
-        else:
-            sat = dch = 0.0
         prev = self._prev
         pose = self._camera_pose(t)
         par_rho, par_px, par_dz = float("nan"), 0.0, float("nan")
