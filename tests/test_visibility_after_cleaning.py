@@ -48,7 +48,8 @@ def test_the_view_settling_after_a_cleaning_withdrawal_is_not_smoke():
 def test_a_close_up_the_parallax_fit_sees_is_not_smoke_but_smoke_that_blinds_the_fit_is():
     """A dull view for 3 s (20-23 s).  Where the parallax fit holds through it and puts the tissue
     at a third of its usual distance, it is the scope's light over-lighting a close-up; where the
-    fit fails through it (smoke veils the texture), it is smoke."""
+    fit holds on (almost) every frame, the view is clear enough for it; where the fit fails
+    through it, or on every other frame (smoke veils the texture), it is smoke."""
     sig = _signals(60.0)
     t = sig.t
     dull = (t > 20.0) & (t < 23.0)
@@ -56,20 +57,26 @@ def test_a_close_up_the_parallax_fit_sees_is_not_smoke_but_smoke_that_blinds_the
     sig.contrast = np.where(dull, 0.4, 1.0)
     sig.saturation = np.where(dull, 0.4, 0.6)
 
-    def vis(rho: np.ndarray, close_rel: float = 0.6) -> list[tuple[float, float]]:
+    def vis(rho: np.ndarray, close_rel: float = 0.6, fit_share: float = 0.9) -> list[tuple[float, float]]:
         sig.par_rho = rho
-        p = EventParams.from_dict({"visibility": {"close_rel": close_rel}})
+        p = EventParams.from_dict({"visibility": {"close_rel": close_rel, "fit_share": fit_share}})
         return [(e.t_s, e.t_e) for e in detect_events(sig, p) if e.type == "visibility"]
 
     usual = 1.0 / 0.07                                 # 70 mm
     close_up = np.where(dull, 3.0 * usual, usual)
     blinded = np.where(dull, np.nan, usual)
     assert vis(close_up) == []
-    assert len(vis(close_up, close_rel=0.0)) == 1      # the rule off: taken for smoke
+    assert vis(close_up, fit_share=0.0) == []          # the close-up rule alone
+    assert len(vis(close_up, close_rel=0.0, fit_share=0.0)) == 1      # both rules off: taken for smoke
     found = vis(blinded)
     assert len(found) == 1 and 19.5 <= found[0][0] <= 21.0, found
-    # near, but not much nearer than usual: still smoke
-    assert len(vis(np.where(dull, 1.3 * usual, usual))) == 1
+    # near, but not much nearer than usual, the fit holding on every frame: not a close-up ...
+    near = np.where(dull, 1.3 * usual, usual)
+    assert len(vis(near, fit_share=0.0)) == 1
+    assert vis(near) == []                             # ... but a view the fit sees through: not smoke
+    # the fit failing on half of the dull frames (a veil that blinds it now and then): smoke
+    half = np.where(dull & (np.arange(t.size) % 2 == 0), np.nan, usual)
+    assert len(vis(half)) == 1
 
 
 def test_the_instruments_grey_metal_does_not_count_as_a_veil():

@@ -163,6 +163,8 @@ class VisibilityParams:
                                         # median distance (centred ref_window_s) is dropped (0: off): the
                                         # scope's light over-lights near tissue (pale, flat, desaturated, as
                                         # smoke), while smoke veils the texture the parallax fit needs
+    fit_share: float = 0.9              # nor an event on >= this share of whose frames the parallax fit holds at
+                                        # any distance (0: off): smoke veils the texture the fit needs
 
 
 @dataclass

@@ -223,9 +223,11 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
             excl |= (t >= a - 1e-9) & (t <= b + settle + 1e-9)
     # (across "cuts" too: the metric parallax needs joint states, so these are one continuous
     # recording, whose cuts are the light's jumps on a close approach, not edits)
-    close = close_view(t, sig.par_rho, p.visibility.ref_window_s, p.visibility.close_rel, use) \
-        if sig.par_rho.size == t.size else None
-    vis = detect_visibility(t, v, p.visibility, excl, close)
+    close = fit = None
+    if sig.par_rho.size == t.size:
+        close = close_view(t, sig.par_rho, p.visibility.ref_window_s, p.visibility.close_rel, use)
+        fit = np.isfinite(sig.par_rho) & (sig.par_rho > 0)
+    vis = detect_visibility(t, v, p.visibility, excl, close, fit)
     seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),
                       max(3, int(round(p.signals.sg_window_s * sig.fps))), p.signals.sg_order)

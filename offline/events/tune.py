@@ -42,6 +42,7 @@ GRID: dict[str, dict[str, list[Any]]] = {
         "after_cleaning_s": [0.0, 2.0, 4.0, 6.0],
         "close_rel": [0.0, 0.5, 0.6, 0.7],
         "close_share": [0.3, 0.5, 0.8],
+        "fit_share": [0.0, 0.6, 0.7, 0.8, 0.9],
         "severe": [0.4],
     },
     "depth": {

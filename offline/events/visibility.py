@@ -14,7 +14,8 @@ event is an interval with V < ``enter`` (hysteresis: until V > ``exit``), bridge
 over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  A close-up is not smoke: the scope's
 light over-lights tissue near the lens (the view turns pale, flat and desaturated, smoke's
 signature), so an event on most of whose frames the parallax fit holds (smoke veils the
-texture it needs) and puts the tissue much nearer than usual is dropped (``close_rel``).  Subtype "severe" when min V <
+texture it needs) and puts the tissue much nearer than usual is dropped (``close_rel``), and so is
+one on most of whose frames the fit holds at any distance (``fit_share``).  Subtype "severe" when min V <
 ``severe``, else "mild".
 """
 from __future__ import annotations
@@ -129,10 +130,11 @@ def close_view(t: np.ndarray, par_rho: np.ndarray, window_s: float, close_rel: f
 
 
 def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None = None,
-                      exclude: np.ndarray | None = None, close: np.ndarray | None = None
-                      ) -> list[tuple[float, float, str]]:
+                      exclude: np.ndarray | None = None, close: np.ndarray | None = None,
+                      fit: np.ndarray | None = None) -> list[tuple[float, float, str]]:
     """[(t_s, t_e, "mild" | "severe")] from the visibility series V(t); ``close`` (per frame, from
-    `close_view`): an event with >= ``p.close_share`` of its frames close is a close-up, dropped."""
+    `close_view`): an event with >= ``p.close_share`` of its frames close is a close-up, dropped;
+    ``fit`` (per frame: the parallax fit held): one with >= ``p.fit_share`` of them is not smoke."""
     p = p or VisibilityParams()
     t = np.asarray(t, float)
     v = np.asarray(v, float)
@@ -148,6 +150,8 @@ def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None =
     out = []
     for r in rs:
         if close is not None and p.close_rel > 0 and np.mean(np.asarray(close, bool)[r[0]:r[1]]) >= p.close_share:
+            continue
+        if fit is not None and p.fit_share > 0 and np.mean(np.asarray(fit, bool)[r[0]:r[1]]) >= p.fit_share:
             continue
         a, b = run_times(r, t)
         vmin = float(np.min(vs[r[0]:r[1]]))
