@@ -3,55 +3,123 @@ n_clusters: 12
 strategies:
 - id: 0
   cluster: C1
-  size: 11
+  size: 9
+  name: depth_withdrawal
+  base_name: depth_withdrawal
+  dominant_type: depth
+  type_share:
+    depth: 0.667
+    interaction: 0.333
+  direction:
+  - 0
+  - 0
+  - -1
+  direction_share:
+    0,0,-1: 0.778
+    0,-1,-1: 0.111
+    0,0,0: 0.111
+  action_median:
+    delta_u_px: -4.14
+    delta_v_px: -0.58
+    delta_z: 0.01017
+    lateral_px: 14.35
+  duration_median_s: 1.4
+  prototype:
+    speed_mean: 0.0032
+    speed_peak: -0.0614
+    speed_var: -0.004
+    acc_mean: 0.0747
+    acc_peak: -0.0667
+    tip_visible_frac: -0.0037
+    sdef_mean: -0.0669
+    sdef_peak: 0.003
+    sdef_var: -0.0962
+    sdef_energy: -0.0522
+    depth_dir: 0.038
+    depth_abs_dlogz: -0.0487
+    depth_rate_mean: 0.1075
+    duration: 0.0265
+    delta_u: -0.0903
+    delta_v: 0.0413
+    delta_z: 0.1372
+- id: 1
+  cluster: C2
+  size: 9
   name: global_workspace_transition
   base_name: global_workspace_transition
   dominant_type: depth
   type_share:
-    depth: 0.636
-    contamination: 0.364
+    depth: 1.0
   direction:
-  - 1
+  - -1
+  - -1
+  - -1
+  direction_share:
+    1,-1,-1: 0.222
+    -1,0,0: 0.222
+    0,-1,-1: 0.111
+    -1,-1,0: 0.111
+    -1,-1,-1: 0.111
+  action_median:
+    delta_u_px: 41.66
+    delta_v_px: 28.03
+    delta_z: 0.01834
+    lateral_px: 54.91
+  duration_median_s: 1.73
+  prototype:
+    speed_mean: 0.182
+    speed_peak: 0.1603
+    speed_var: 0.0212
+    acc_mean: -0.0335
+    acc_peak: 0.0792
+    tip_visible_frac: -0.0022
+    depth_dir: 0.0191
+    depth_abs_dlogz: -0.0655
+    depth_rate_mean: 0.0608
+    duration: 0.0055
+    delta_u: 0.5028
+    delta_v: 0.2354
+    delta_z: 0.2494
+- id: 2
+  cluster: C3
+  size: 24
+  name: depth_withdrawal#2
+  base_name: depth_withdrawal
+  dominant_type: depth
+  type_share:
+    depth: 1.0
+  direction:
+  - 0
   - 0
   - -1
   direction_share:
-    0,0,-1: 0.364
-    1,0,0: 0.273
-    1,-1,-1: 0.182
-    1,0,-1: 0.182
+    0,0,-1: 0.875
+    0,-1,-1: 0.042
+    0,1,-1: 0.042
+    -1,0,-1: 0.042
   action_median:
-    delta_u_px: -35.47
-    delta_v_px: -12.78
-    delta_z: 0.04876
-    lateral_px: 36.54
-  duration_median_s: 4.74
+    delta_u_px: -0.76
+    delta_v_px: -2.54
+    delta_z: 0.01916
+    lateral_px: 13.04
+  duration_median_s: 2.105
   prototype:
-    speed_mean: -0.0436
-    speed_peak: -0.0093
-    speed_var: -0.0152
-    acc_mean: -0.0819
-    acc_peak: -0.0791
-    tip_visible_frac: -0.1107
-    depth_dir: 0.01
-    depth_abs_dlogz: 0.0867
-    depth_rate_mean: 0.0446
-    f_q10: -0.0948
-    f_q50: -0.1075
-    f_q90: 0.2242
-    c_q10: -0.1773
-    c_q50: -0.187
-    c_q90: 0.2161
-    v_min: -0.1283
-    scont_q50: 0.0
-    scont_q90: 0.3002
-    scont_max: 0.3002
-    duration: 0.3573
-    delta_u: -0.181
-    delta_v: -0.1264
-    delta_z: 0.2495
-- id: 1
-  cluster: C2
-  size: 15
+    speed_mean: -0.1546
+    speed_peak: -0.0332
+    speed_var: 0.0126
+    acc_mean: -0.1022
+    acc_peak: -0.0796
+    tip_visible_frac: 0.0
+    depth_dir: 0.0393
+    depth_abs_dlogz: 0.0109
+    depth_rate_mean: 0.1406
+    duration: 0.0756
+    delta_u: -0.0408
+    delta_v: -0.0429
+    delta_z: 0.339
+- id: 3
+  cluster: C4
+  size: 12
   name: depth_approach
   base_name: depth_approach
   dominant_type: interaction
@@ -62,68 +130,32 @@ strategies:
   - 0
   - 1
   direction_share:
-    0,0,1: 0.8
-    0,0,0: 0.133
-    0,-1,1: 0.067
+    0,0,1: 0.75
+    0,0,0: 0.25
   action_median:
-    delta_u_px: 1.75
-    delta_v_px: 0.33
-    delta_z: -0.01016
-    lateral_px: 5.08
-  duration_median_s: 1.53
+    delta_u_px: 1.8
+    delta_v_px: 0.14
+    delta_z: -0.00937
+    lateral_px: 2.44
+  duration_median_s: 1.37
   prototype:
-    speed_mean: 0.0044
-    speed_peak: -0.058
-    speed_var: -0.0046
-    acc_mean: 0.0208
-    acc_peak: -0.007
-    tip_visible_frac: 0.0
-    sdef_mean: -0.0669
-    sdef_peak: -0.0363
-    sdef_var: -0.0132
-    sdef_energy: -0.0554
-    duration: 0.0
-    delta_u: 0.0076
-    delta_v: 0.0263
-    delta_z: -0.1801
-- id: 2
-  cluster: C3
-  size: 23
-  name: depth_withdrawal
-  base_name: depth_withdrawal
-  dominant_type: depth
-  type_share:
-    depth: 1.0
-  direction:
-  - 0
-  - 0
-  - -1
-  direction_share:
-    0,0,-1: 0.957
-    0,1,-1: 0.043
-  action_median:
-    delta_u_px: -0.87
-    delta_v_px: -1.37
-    delta_z: 0.015
-    lateral_px: 8.2
-  duration_median_s: 1.54
-  prototype:
-    speed_mean: -0.1978
-    speed_peak: -0.0711
-    speed_var: -0.0
-    acc_mean: -0.119
-    acc_peak: -0.0867
-    tip_visible_frac: 0.0
-    depth_dir: 0.037
-    depth_abs_dlogz: -0.0321
-    depth_rate_mean: 0.1348
-    duration: 0.0155
-    delta_u: -0.0423
-    delta_v: -0.0247
-    delta_z: 0.2916
-- id: 3
-  cluster: C4
-  size: 8
+    speed_mean: -0.147
+    speed_peak: -0.1282
+    speed_var: -0.05
+    acc_mean: -0.1823
+    acc_peak: -0.1407
+    tip_visible_frac: 0.0066
+    sdef_mean: -0.1304
+    sdef_peak: -0.0427
+    sdef_var: -0.0287
+    sdef_energy: -0.3166
+    duration: -0.08
+    delta_u: 0.0342
+    delta_v: 0.0381
+    delta_z: -0.2205
+- id: 4
+  cluster: C5
+  size: 28
   name: depth_approach#2
   base_name: depth_approach
   dominant_type: depth
@@ -134,71 +166,121 @@ strategies:
   - 0
   - 1
   direction_share:
-    0,1,1: 0.5
-    0,0,1: 0.25
-    1,0,1: 0.25
+    0,0,1: 0.821
+    0,1,1: 0.143
+    1,0,1: 0.036
   action_median:
-    delta_u_px: -4.04
-    delta_v_px: -29.88
+    delta_u_px: 5.72
+    delta_v_px: -0.86
     delta_z: -0.02395
-    lateral_px: 47.32
-  duration_median_s: 3.07
+    lateral_px: 12.73
+  duration_median_s: 2.765
   prototype:
-    speed_mean: 0.187
-    speed_peak: 0.1083
-    speed_var: 0.0463
+    speed_mean: -0.0002
+    speed_peak: 0.0538
+    speed_var: 0.0123
     acc_mean: 0.0465
-    acc_peak: 0.0702
-    tip_visible_frac: 0.0107
-    depth_dir: -0.6825
-    depth_abs_dlogz: -0.0255
-    depth_rate_mean: -0.3112
-    duration: 0.1871
-    delta_u: -0.0147
-    delta_v: -0.2656
-    delta_z: -0.1996
-- id: 4
-  cluster: C5
-  size: 15
+    acc_peak: 0.0637
+    tip_visible_frac: 0.0031
+    depth_dir: -0.6904
+    depth_abs_dlogz: 0.0181
+    depth_rate_mean: -0.3325
+    duration: 0.188
+    delta_u: 0.0501
+    delta_v: -0.0051
+    delta_z: -0.2109
+- id: 5
+  cluster: C6
+  size: 9
   name: stable_hold
   base_name: stable_hold
   dominant_type: interaction
   type_share:
-    interaction: 1.0
+    interaction: 0.889
+    depth: 0.111
   direction:
   - 0
   - 0
   - 0
   direction_share:
-    0,0,0: 0.6
-    0,0,-1: 0.133
-    0,1,0: 0.133
-    0,1,-1: 0.067
-    0,1,1: 0.067
+    0,0,0: 0.778
+    1,0,1: 0.111
+    0,0,1: 0.111
   action_median:
-    delta_u_px: -0.65
-    delta_v_px: -30.98
-    delta_z: -0.00107
-    lateral_px: 34.33
-  duration_median_s: 1.47
+    delta_u_px: -1.11
+    delta_v_px: 17.57
+    delta_z: 0.00014
+    lateral_px: 29.1
+  duration_median_s: 1.46
   prototype:
-    speed_mean: 0.3478
-    speed_peak: 0.1524
-    speed_var: 0.097
-    acc_mean: 0.1163
-    acc_peak: 0.0314
-    tip_visible_frac: 0.0084
-    sdef_mean: 0.2279
-    sdef_peak: 0.379
-    sdef_var: 0.2543
-    sdef_energy: 0.1754
-    duration: -0.0029
-    delta_u: -0.0182
-    delta_v: -0.2783
-    delta_z: -0.0078
-- id: 5
-  cluster: C6
-  size: 27
+    speed_mean: 0.1941
+    speed_peak: 0.0739
+    speed_var: 0.0355
+    acc_mean: 0.0072
+    acc_peak: -0.0728
+    tip_visible_frac: 0.0187
+    sdef_mean: -0.1224
+    sdef_peak: -0.0397
+    sdef_var: -0.0013
+    sdef_energy: -0.122
+    depth_dir: -0.7177
+    depth_abs_dlogz: -0.0074
+    depth_rate_mean: -0.3089
+    duration: -0.0166
+    delta_u: -0.0672
+    delta_v: 0.1529
+    delta_z: -0.0167
+- id: 6
+  cluster: C7
+  size: 10
+  name: global_workspace_transition#2
+  base_name: global_workspace_transition
+  dominant_type: depth
+  type_share:
+    depth: 0.6
+    contamination: 0.4
+  direction:
+  - 1
+  - 0
+  - -1
+  direction_share:
+    1,0,0: 0.3
+    0,0,-1: 0.3
+    1,-1,-1: 0.2
+    1,0,-1: 0.2
+  action_median:
+    delta_u_px: -35.55
+    delta_v_px: -11.43
+    delta_z: 0.04623
+    lateral_px: 41.44
+  duration_median_s: 4.37
+  prototype:
+    speed_mean: -0.0153
+    speed_peak: -0.0294
+    speed_var: -0.0256
+    acc_mean: -0.0767
+    acc_peak: -0.0598
+    tip_visible_frac: -0.1856
+    depth_dir: -0.3243
+    depth_abs_dlogz: 0.0176
+    depth_rate_mean: -0.0907
+    f_q10: -0.0849
+    f_q50: -0.098
+    f_q90: 0.2044
+    c_q10: -0.1844
+    c_q50: -0.1931
+    c_q90: 0.1585
+    v_min: -0.1221
+    scont_q50: 0.0
+    scont_q90: 0.3287
+    scont_max: 0.3287
+    duration: 0.3086
+    delta_u: -0.1789
+    delta_v: -0.0856
+    delta_z: 0.2332
+- id: 7
+  cluster: C8
+  size: 24
   name: stable_hold#2
   base_name: stable_hold
   dominant_type: interaction
@@ -211,110 +293,111 @@ strategies:
   direction_share:
     0,0,0: 1.0
   action_median:
-    delta_u_px: -0.07
-    delta_v_px: -0.01
-    delta_z: 4.0e-05
-    lateral_px: 0.33
-  duration_median_s: 1.14
+    delta_u_px: -0.01
+    delta_v_px: -0.02
+    delta_z: 8.0e-05
+    lateral_px: 0.3
+  duration_median_s: 1.13
   prototype:
-    speed_mean: -0.3902
-    speed_peak: -0.389
-    speed_var: -0.1548
-    acc_mean: -0.1479
-    acc_peak: -0.2319
-    tip_visible_frac: 0.0544
-    sdef_mean: -0.1297
-    sdef_peak: -0.0889
-    sdef_var: -0.019
-    sdef_energy: -0.3532
-    duration: -0.2242
-    delta_u: -0.0034
-    delta_v: 0.0733
-    delta_z: -0.0024
-- id: 6
-  cluster: C7
-  size: 22
+    speed_mean: -0.4238
+    speed_peak: -0.4
+    speed_var: -0.1623
+    acc_mean: -0.1566
+    acc_peak: -0.2254
+    tip_visible_frac: 0.0478
+    sdef_mean: -0.1897
+    sdef_peak: -0.1124
+    sdef_var: -0.0499
+    sdef_energy: -0.3053
+    duration: -0.2271
+    delta_u: 0.0001
+    delta_v: -0.035
+    delta_z: 0.0001
+- id: 8
+  cluster: C9
+  size: 20
   name: stable_hold#3
   base_name: stable_hold
   dominant_type: interaction
   type_share:
-    interaction: 0.818
-    depth: 0.182
+    interaction: 1.0
   direction:
   - 0
   - 0
   - 0
   direction_share:
-    0,0,0: 0.545
-    0,0,-1: 0.273
-    0,0,1: 0.136
-    0,-1,-1: 0.045
+    0,0,0: 0.55
+    0,0,1: 0.25
+    0,0,-1: 0.15
+    0,-1,1: 0.05
   action_median:
-    delta_u_px: 0.16
+    delta_u_px: 0.27
     delta_v_px: 0.53
-    delta_z: -0.00033
+    delta_z: -0.00129
     lateral_px: 1.45
   duration_median_s: 1.8
   prototype:
-    speed_mean: -0.0741
-    speed_peak: -0.0578
-    speed_var: -0.0046
-    acc_mean: 0.0845
-    acc_peak: 0.2413
-    tip_visible_frac: -0.0069
-    sdef_mean: -0.1267
-    sdef_peak: -0.053
-    sdef_var: -0.0097
-    sdef_energy: -0.0973
-    depth_dir: 0.0231
-    depth_abs_dlogz: 0.0387
-    depth_rate_mean: 0.1473
-    duration: 0.0176
-    delta_u: -0.0079
-    delta_v: 0.0517
-    delta_z: 0.0004
-- id: 7
-  cluster: C8
-  size: 9
-  name: visibility_mild_retreat
-  base_name: visibility_mild_retreat
-  dominant_type: visibility
+    speed_mean: -0.0305
+    speed_peak: -0.0467
+    speed_var: -0.0095
+    acc_mean: 0.4191
+    acc_peak: 0.2621
+    tip_visible_frac: -0.0052
+    sdef_mean: -0.0897
+    sdef_peak: -0.0383
+    sdef_var: -0.0089
+    sdef_energy: -0.052
+    duration: 0.0164
+    delta_u: -0.0001
+    delta_v: 0.0547
+    delta_z: -0.0334
+- id: 9
+  cluster: C10
+  size: 15
+  name: stable_hold#4
+  base_name: stable_hold
+  dominant_type: interaction
   type_share:
-    visibility: 1.0
+    interaction: 0.8
+    depth: 0.2
   direction:
   - 0
   - 0
-  - -1
+  - 0
   direction_share:
-    0,0,-1: 0.444
-    0,0,0: 0.333
-    0,-1,-1: 0.111
-    -1,-1,-1: 0.111
+    0,0,0: 0.533
+    -1,1,1: 0.133
+    0,1,0: 0.133
+    -1,0,1: 0.067
+    0,1,-1: 0.067
   action_median:
-    delta_u_px: -0.22
-    delta_v_px: 10.27
-    delta_z: 0.00854
-    lateral_px: 12.34
-  duration_median_s: 4.2
+    delta_u_px: 0.97
+    delta_v_px: -33.93
+    delta_z: -0.00158
+    lateral_px: 43.74
+  duration_median_s: 1.67
   prototype:
-    f_q10: 0.3027
-    f_q50: 0.237
-    f_q90: -0.0886
-    c_q10: 0.0745
-    c_q50: 0.058
-    c_q90: -0.0158
-    v_min: 0.3143
-    scont_q50: 0.0
-    scont_q90: -0.0405
-    scont_max: -0.0405
-    duration: 0.4654
-    delta_u: -0.0043
-    delta_v: 0.0737
-    delta_z: 0.0904
-- id: 8
-  cluster: C9
+    speed_mean: 0.3591
+    speed_peak: 0.1765
+    speed_var: 0.2346
+    acc_mean: 0.1163
+    acc_peak: 0.0574
+    tip_visible_frac: 0.0071
+    sdef_mean: 0.253
+    sdef_peak: 0.3885
+    sdef_var: 0.2959
+    sdef_energy: 0.2836
+    depth_dir: -0.3173
+    depth_abs_dlogz: 0.3819
+    depth_rate_mean: -0.3005
+    duration: 0.0014
+    delta_u: 0.0082
+    delta_v: -0.2572
+    delta_z: -0.015
+- id: 10
+  cluster: C11
   size: 25
-  name: stable_hold#4
+  name: stable_hold#5
   base_name: stable_hold
   dominant_type: interaction
   type_share:
@@ -333,138 +416,57 @@ strategies:
   duration_median_s: 1.33
   prototype:
     speed_mean: 0.2335
-    speed_peak: 0.0783
+    speed_peak: 0.0883
     speed_var: 0.0018
-    acc_mean: 0.1714
-    acc_peak: 0.1521
+    acc_mean: 0.1564
+    acc_peak: 0.1499
     tip_visible_frac: 0.0
-    sdef_mean: 0.367
-    sdef_peak: 0.2273
-    sdef_var: 0.023
-    sdef_energy: 0.3054
-    duration: -0.0266
-    delta_u: 0.0001
-    delta_v: 0.0155
-    delta_z: 0.0008
-- id: 9
-  cluster: C10
-  size: 7
-  name: horizontal_tracking
-  base_name: horizontal_tracking
-  dominant_type: depth
-  type_share:
-    depth: 0.571
-    interaction: 0.429
-  direction:
-  - -1
-  - 0
-  - 0
-  direction_share:
-    0,0,0: 0.429
-    -1,1,1: 0.286
-    -1,0,1: 0.143
-    -1,0,-1: 0.143
-  action_median:
-    delta_u_px: 61.28
-    delta_v_px: -19.43
-    delta_z: -0.00016
-    lateral_px: 66.0
-  duration_median_s: 3.13
-  prototype:
-    speed_mean: 0.1074
-    speed_peak: 0.1404
-    speed_var: 0.0845
-    acc_mean: 0.0062
-    acc_peak: 0.0511
-    tip_visible_frac: 0.0
-    sdef_mean: 0.3468
-    sdef_peak: 0.4097
-    sdef_var: 0.4271
-    sdef_energy: 0.3041
-    depth_dir: -0.3143
-    depth_abs_dlogz: 0.3811
-    depth_rate_mean: -0.2724
-    duration: 0.1616
-    delta_u: 0.3121
-    delta_v: -0.0958
-    delta_z: -0.002
-- id: 10
-  cluster: C11
-  size: 21
-  name: depth_approach#3
-  base_name: depth_approach
-  dominant_type: depth
-  type_share:
-    depth: 1.0
-  direction:
-  - 0
-  - 0
-  - 1
-  direction_share:
-    0,0,1: 1.0
-  action_median:
-    delta_u_px: 6.13
-    delta_v_px: 1.62
-    delta_z: -0.02882
-    lateral_px: 10.02
-  duration_median_s: 2.73
-  prototype:
-    speed_mean: -0.0016
-    speed_peak: 0.0009
-    speed_var: 0.0027
-    acc_mean: -0.0119
-    acc_peak: 0.052
-    tip_visible_frac: 0.0
-    depth_dir: -0.696
-    depth_abs_dlogz: 0.0292
-    depth_rate_mean: -0.3517
-    duration: 0.2348
-    delta_u: 0.0503
-    delta_v: 0.042
-    delta_z: -0.2875
+    sdef_mean: 0.3578
+    sdef_peak: 0.2331
+    sdef_var: 0.0408
+    sdef_energy: 0.3018
+    duration: -0.0252
+    delta_u: -0.0002
+    delta_v: -0.0026
+    delta_z: 0.0017
 - id: 11
   cluster: C12
-  size: 11
-  name: global_workspace_transition#2
-  base_name: global_workspace_transition
-  dominant_type: depth
+  size: 8
+  name: visibility_mild_retreat
+  base_name: visibility_mild_retreat
+  dominant_type: visibility
   type_share:
-    depth: 0.909
-    interaction: 0.091
+    visibility: 1.0
   direction:
-  - -1
-  - -1
+  - 0
+  - 0
   - -1
   direction_share:
-    1,-1,-1: 0.182
-    -1,0,0: 0.182
-    0,-1,-1: 0.182
-    0,0,0: 0.182
-    -1,-1,0: 0.091
+    0,0,-1: 0.625
+    0,-1,-1: 0.125
+    -1,-1,-1: 0.125
+    0,0,0: 0.125
   action_median:
-    delta_u_px: 11.43
-    delta_v_px: 29.7
-    delta_z: 0.01834
-    lateral_px: 54.25
-  duration_median_s: 1.73
+    delta_u_px: -0.1
+    delta_v_px: 6.26
+    delta_z: 0.00988
+    lateral_px: 9.48
+  duration_median_s: 4.73
   prototype:
-    speed_mean: 0.1821
-    speed_peak: 0.1605
-    speed_var: 0.0211
-    acc_mean: -0.0335
-    acc_peak: 0.0672
-    tip_visible_frac: -0.0022
-    sdef_mean: -0.1314
-    sdef_peak: -0.0441
-    sdef_var: -0.0014
-    sdef_energy: -0.1719
-    depth_dir: 0.0208
-    depth_abs_dlogz: -0.0569
-    depth_rate_mean: 0.058
-    duration: 0.0069
-    delta_u: 0.0528
-    delta_v: 0.2695
-    delta_z: 0.2499
+    f_q10: 0.2574
+    f_q50: 0.2237
+    f_q90: -0.0945
+    c_q10: 0.141
+    c_q50: 0.1331
+    c_q90: -0.1874
+    v_min: 0.2187
+    scont_q50: 0.0
+    scont_q90: -0.0
+    scont_max: -0.0
+    duration: 0.6075
+    delta_u: 0.0083
+    delta_v: 0.1489
+    delta_z: 0.107
 direction_convention: 'camera command: +u view right, +v view down, +z advance; d = -sign(Delta) outside the deadbands'
 deadbands:
   du_px: 15.0
@@ -472,7 +474,7 @@ deadbands:
   dz_m: 0.004
   dz_rel: 0.04
 provenance:
-  code_version: d6074759e96f6d5db7a2f946c68a66f3b2c6daa7
+  code_version: e777ef155ef758cc4d89e221ba3904ea001678eb
   events_files:
   - /tmp/lapcam_procedures/tune
   procedures:
@@ -546,5 +548,5 @@ provenance:
       frame_size:
       - 0
       - 0
-  events: 194
-  kb_hash: c16915e500933ac8
+  events: 193
+  kb_hash: b4305b1f443e855f
