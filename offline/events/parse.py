@@ -35,7 +35,7 @@ from .kinematic_depth import camera_motion
 from .params import EventParams
 from .representation import FEATURE_NAMES, Event, event_features
 from .signals import SignalExtractor, Signals, savgol
-from .visibility import close_view, detect_visibility, rolling_reference, visibility_series
+from .visibility import close_view, detect_visibility, parallax_held, rolling_reference, visibility_series
 
 __all__ = ["EventParseError", "ParseResult", "parse_bag", "parse_video", "detect_events",
            "find_bags", "iter_bag_frames", "result_to_json", "write_result", "load_events"]
@@ -226,7 +226,7 @@ def detect_events(sig: Signals, params: EventParams | None = None) -> list[Event
     close = fit = None
     if sig.par_rho.size == t.size:
         close = close_view(t, sig.par_rho, p.visibility.ref_window_s, p.visibility.close_rel, use)
-        fit = np.isfinite(sig.par_rho) & (sig.par_rho > 0)
+        fit = parallax_held(sig.par_rho)
     vis = detect_visibility(t, v, p.visibility, excl, close, fit)
     seen = sig.tip_visible | (sig.n_tips > 0) if sig.n_tips.size == t.size else sig.tip_visible
     nonrigid = savgol(1.0 - np.where(sig.motion_ok, sig.inlier_frac, 0.0),

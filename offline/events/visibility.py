@@ -11,12 +11,12 @@ V = sqrt((F / F_ref)(C / C_ref)): under a uniform haze both ratios shrink by the
 factor, so "V < tau" is the paper's "F < tau_F and C < tau_C" with equal relative
 thresholds, and less noisy.  V is smoothed by a moving median (``smooth_s``); an
 event is an interval with V < ``enter`` (hysteresis: until V > ``exit``), bridged
-over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  A close-up is not smoke: the scope's
-light over-lights tissue near the lens (the view turns pale, flat and desaturated, smoke's
-signature), so an event on most of whose frames the parallax fit holds (smoke veils the
-texture it needs) and puts the tissue much nearer than usual is dropped (``close_rel``), and so is
-one on most of whose frames the fit holds at any distance (``fit_share``).  Subtype "severe" when min V <
-``severe``, else "mild".
+over ``bridge_s``, lasting >= T_min = 0.6 s (paper).  Subtype "severe" when min V <
+``severe``, else "mild".  Smoke veils the texture the parallax fit needs, so an event on
+nearly all of whose frames the fit holds is not smoke (``fit_share``), nor one on most of
+whose frames it holds and puts the tissue much nearer than usual (``close_rel``): the
+scope's light over-lights tissue near the lens, and the view turns pale, flat and
+desaturated, as under smoke.
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ from lapcam_nodes.core import view_quality as vq
 from .intervals import bridge, hysteresis, keep_min_duration, run_times, runs
 from .params import VisibilityParams
 
-__all__ = ["rolling_reference", "visibility_series", "detect_visibility", "visibility_score", "close_view"]
+__all__ = ["rolling_reference", "visibility_series", "detect_visibility", "visibility_score", "close_view",
+           "parallax_held"]
 
 
 def saturation(img: np.ndarray, dark_level: float = 20.0) -> float:
@@ -116,12 +117,18 @@ def visibility_series(t: np.ndarray, focus: np.ndarray, contrast: np.ndarray,
     return np.where((v > 0) & (h > 0), v ** (1.0 - w) * h ** w, 0.0)
 
 
+def parallax_held(par_rho: np.ndarray) -> np.ndarray:
+    """Frames on which the parallax fit held (par_rho: its inverse depth, NaN or <= 0 where it failed)."""
+    rho = np.asarray(par_rho, float)
+    return np.isfinite(rho) & (rho > 0)
+
+
 def close_view(t: np.ndarray, par_rho: np.ndarray, window_s: float, close_rel: float,
                use: np.ndarray | None = None) -> np.ndarray:
     """Frames whose parallax fit holds and puts the tissue nearer than close_rel x its median
-    distance over a centred window (par_rho: the fit's inverse depth, NaN or <= 0 where it failed)."""
+    distance over a centred window."""
     rho = np.asarray(par_rho, float)
-    ok = np.isfinite(rho) & (rho > 0)
+    ok = parallax_held(rho)
     if close_rel <= 0 or not ok.any():
         return np.zeros(rho.shape, bool)
     z = np.where(ok, 1.0 / np.where(ok, rho, 1.0), 0.0)
