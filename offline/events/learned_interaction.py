@@ -30,6 +30,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .intervals import runs
+
 __all__ = ["FEATURE_NAMES", "ROLES", "BUNDLED_MODEL", "InteractionDetector", "signal_features",
            "decode_intervals", "load_detector"]
 
@@ -67,11 +69,6 @@ def signal_features(sig) -> np.ndarray:
     return np.clip(np.nan_to_num(np.stack(f, 0)), -10.0, 10.0).astype(np.float32)
 
 
-def _runs(m: np.ndarray) -> list[tuple[int, int]]:
-    d = np.diff(np.r_[0, m.astype(np.int8), 0])
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
-
-
 def decode_intervals(t: np.ndarray, prob: np.ndarray, threshold: float = 0.5, boundary_peak: float = 0.3,
                      t_min_s: float = 0.6, min_split_frames: int = 4) -> list[tuple[float, float, str]]:
     """[(t_s, t_e, role)] from per-frame probabilities (N_OUT x frames, at the times t)."""
@@ -79,7 +76,7 @@ def decode_intervals(t: np.ndarray, prob: np.ndarray, threshold: float = 0.5, bo
     out = []
     for r, role in enumerate(ROLES):
         b = np.minimum(prob[2 + 2 * r], prob[3 + 2 * r])      # an end and a start at once
-        for i0, i1 in _runs(prob[r] > threshold):
+        for i0, i1 in runs(prob[r] > threshold):
             cuts = [i0]
             for j in range(i0 + 1, i1 - 1):
                 if b[j] > boundary_peak and b[j] >= b[j - 1] and b[j] >= b[j + 1] and j - cuts[-1] >= min_split_frames:

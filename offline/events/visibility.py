@@ -154,11 +154,13 @@ def detect_visibility(t: np.ndarray, v: np.ndarray, p: VisibilityParams | None =
     if exclude is not None:
         m &= ~np.asarray(exclude, bool)
     rs = keep_min_duration(bridge(runs(m), t, p.bridge_s), t, p.t_min_s)
+    close = np.asarray(close, bool) if close is not None and p.close_rel > 0 else None
+    fit = np.asarray(fit, bool) if fit is not None and p.fit_share > 0 else None
     out = []
     for r in rs:
-        if close is not None and p.close_rel > 0 and np.mean(np.asarray(close, bool)[r[0]:r[1]]) >= p.close_share:
+        if close is not None and close[r[0]:r[1]].mean() >= p.close_share:
             continue
-        if fit is not None and p.fit_share > 0 and np.mean(np.asarray(fit, bool)[r[0]:r[1]]) >= p.fit_share:
+        if fit is not None and fit[r[0]:r[1]].mean() >= p.fit_share:
             continue
         a, b = run_times(r, t)
         vmin = float(np.min(vs[r[0]:r[1]]))
