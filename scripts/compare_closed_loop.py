@@ -4,7 +4,7 @@ predictor + IBVS-RCM controller), the reactive IBVS baseline, and a human camera
 model (sim/assistant_model.py), on the same scenarios (same seed: same anatomy, instrument
 paths, smoke), with the paper's metrics (offline/metrics.py).
 
-    python scripts/compare_closed_loop.py --model lapcam_nodes/models/direction_cnn.pt \
+    python scripts/compare_closed_loop.py --model lapcam_nodes/models/direction_model.pt \
         --seeds 100,101 --duration 90          # writes benchmarks/closed_loop_compare.txt + .json + figure
 
 Arms (all through the product's ControllerCore and QP safety filter, 100 Hz, camera 15 fps):
@@ -128,7 +128,7 @@ def figure(runs: list[dict], path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", default="lapcam_nodes/models/direction_cnn.pt")
+    ap.add_argument("--model", default="lapcam_nodes/models/direction_model.pt")
     ap.add_argument("--quantize", default="none")
     ap.add_argument("--min-axis-prob", type=float, default=None, help="default: the node's (config/predictor.yaml)")
     ap.add_argument("--arms", default=",".join(ARMS), help="NAME[@min_axis_prob],...")

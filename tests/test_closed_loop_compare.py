@@ -12,7 +12,7 @@ import pytest
 from sim.assistant_model import run_arm
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = str(ROOT / "lapcam_nodes" / "models" / "direction_cnn.pt")
+MODEL = str(ROOT / "lapcam_nodes" / "models" / "direction_model.pt")
 
 
 def _script():

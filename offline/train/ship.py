@@ -1,6 +1,6 @@
 """Ship a trained model: copy a run's model file into lapcam_nodes/models/ with its model card.
 
-    python -m offline.train.ship --run out/train/cnn --name direction_cnn [--quantize int8] \
+    python -m offline.train.ship --run out/train/cnn --name direction_model [--quantize int8] \
         [--compare out/train/qwen ...]
 
 The card (lapcam_nodes/models/direction_model.json) is what the node's default points at
@@ -73,7 +73,7 @@ def ship(run: Path, name: str, quantize: str = "none", compare: list[Path] | Non
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", type=Path, required=True)
-    ap.add_argument("--name", default="direction_cnn")
+    ap.add_argument("--name", default="direction_model")
     ap.add_argument("--quantize", default="none", choices=("none", "int8"))
     ap.add_argument("--compare", type=Path, action="append", default=[])
     ap.add_argument("--command", default="", help="the reproducing command, when not the recorded one")

@@ -22,12 +22,12 @@ UNIFORM = (1.0 / 3, 1.0 / 3, 1.0 / 3)
 class PredictorSettings:
     """config/predictor.yaml keys (the node declares them with these defaults)."""
 
-    model_path: str = "lapcam_nodes/models/direction_cnn.pt"
+    model_path: str = "lapcam_nodes/models/direction_model.pt"
     knowledge_base: str = ""          # strategy KB the model must match ("" = do not check)
     quantize: str = "none"            # none | int8
     threads: int = 1                  # torch intra-op threads (leave cores to the controller)
-    min_axis_prob: float = 0.8        # an axis whose top class is below this is held (0 = plain argmax);
-    #                                   0.8: best mean accuracy on the validation split (docs/predictor.md)
+    min_axis_prob: float = 0.7        # an axis whose top class is below this is held (0 = plain argmax);
+    #                                   0.7: best mean accuracy on the validation split (docs/predictor.md)
     black_level: float = 8.0          # mean grey below this: black frame
     saturated_share: float = 0.9      # share of pixels >= 250 above this: saturated frame
     min_size: tuple[int, int] = (32, 32)
