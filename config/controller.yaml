@@ -33,6 +33,11 @@
     min_tool_confidence: 0.3     # below it the tool counts as not visible
     z_d: 0.08                    # m, feature depth in J_int when the tracker gives none
     feature_deadband_px: 8.0     # baseline: no lateral motion while |f - principal point| is inside it
+    predictor_keep_in: 0.6       # baseline: a predictor direction drives only while the tracked tool is within
+                                 # this share of the half-image from the principal point (the larger of
+                                 # |du|/(w/2), |dv|/(h/2)); beyond it the reactive centring brings the tool back
+                                 # first (a wrong predicted pan cannot push it out of view); >= 1: anywhere.
+                                 # Voice commands are not limited
     s_u: 40.0                    # px shift of f_d per lateral direction step (Appendix B)
     s_v: 40.0
     s_z_mm: 5.0                  # mm of insertion change per depth step

@@ -167,6 +167,25 @@ def test_arbitration_carries_the_roll_axis():
     assert arb(Inputs(tool=tool(), predictor=direction("predictor", du=0))).source == "baseline"
 
 
+def test_baseline_mode_predictor_waits_while_the_tool_is_near_the_edge():
+    # PP (330, 250) in a 640 x 480 image; keep_in 0.6: 192 px sideways, 144 px up or down
+    pred = direction("predictor", du=1)
+    inside = arb(Inputs(tool=tool(u=330.0 + 180.0, v=250.0), predictor=pred))
+    assert inside.source == "predictor"
+    out = arb(Inputs(tool=tool(u=330.0 + 200.0, v=250.0), predictor=pred))
+    assert out.source == "baseline"
+    np.testing.assert_array_equal(out.f_d, PP)              # the baseline centres it first
+    assert arb(Inputs(tool=tool(u=330.0, v=250.0 - 150.0), predictor=pred)).source == "baseline"
+    # the surgeon's voice is not limited, nor is predictor mode (no baseline to hand over to)
+    assert arb(Inputs(tool=tool(u=330.0 + 200.0), voice=direction("voice", du=1))).source == "voice"
+    assert arb(Inputs(tool=tool(u=330.0 + 200.0), predictor=pred), p=ControllerParams(mode="predictor")).source == "predictor"
+    # >= 1: the predictor drives anywhere in the image
+    anywhere = ControllerParams(predictor_keep_in=1.0)
+    assert arb(Inputs(tool=tool(u=330.0 + 300.0), predictor=pred), p=anywhere).source == "predictor"
+    # without a usable tool the predictor still drives (nothing to centre)
+    assert arb(Inputs(tool=tool(u=330.0 + 200.0, visible=False), predictor=pred)).source == "predictor"
+
+
 # ------------------------------------------------------------------ the steps of the core
 def make(**kw):
     c = controller_from_params(ControllerParams(**kw), ROBOT, CameraModel())

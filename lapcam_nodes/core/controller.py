@@ -76,6 +76,8 @@ class ControllerParams:
     min_tool_confidence: float = 0.3
     z_d: float = 0.08                  # m, depth used in J_int when the tracker gives none
     feature_deadband_px: float = 8.0   # baseline: no lateral motion inside this radius
+    predictor_keep_in: float = 0.6     # baseline: a predictor direction drives only while the tool is
+                                       # inside this share of the half-image (>= 1: anywhere)
     s_u: float = 40.0                  # px per direction step
     s_v: float = 40.0
     s_z_mm: float = 5.0                # mm of insertion per depth step
@@ -286,6 +288,17 @@ def framing_tips(instruments: tuple[ToolSample, ...], t: float, p: ControllerPar
     return seen + [(s.u, s.v) for s in instruments if not s.visible and _age_ok(t, s.received, p.tool_timeout)]
 
 
+def outside_keep_in(f: np.ndarray, principal_point: np.ndarray, image_size: tuple[int, int],
+                    keep_in: float) -> bool:
+    """Whether the feature is beyond ``keep_in`` of the half-image from the principal point (the
+    larger of the two axes' shares). In mode baseline a predictor direction waits there: a
+    predictor that moves the view the wrong way would otherwise push the tool out of it, while
+    the reactive centring that would bring it back is outranked."""
+    w, h = image_size
+    share = max(abs(f[0] - principal_point[0]) / (0.5 * w), abs(f[1] - principal_point[1]) / (0.5 * h))
+    return share > keep_in
+
+
 def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerParams,
               principal_point: np.ndarray, scope_length: float, lambda_baseline: float,
               image_size: tuple[int, int]) -> Target | Hold:
@@ -304,7 +317,9 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     "baseline" a fresh predictor direction drives only when it asks for motion; a predicted
     zero leaves the view to the baseline, and the strategy it names chooses the baseline's
     framing (``framing.by_strategy``; the strategy in force is that of the fresh predictor
-    command, whatever its direction)."""
+    command, whatever its direction); so does a tracked tool outside ``predictor_keep_in`` of
+    the half-image (`outside_keep_in`): the baseline brings it back before the predictor may
+    move the view again (a voice command is the surgeon's and is not limited)."""
     tool_ok = tool_usable(inp.tool, t, p)
     tool = inp.tool
     f = np.array([tool.u, tool.v]) if tool_ok else principal_point
@@ -330,7 +345,8 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
         strategy = inp.predictor.strategy
         # baseline mode: a predicted zero direction leaves the view to the reactive baseline,
         # framed as its strategy says; in predictor mode it holds the view still
-        if p.mode != "baseline" or not inp.predictor.is_zero:
+        if p.mode != "baseline" or not (inp.predictor.is_zero or (
+                tool_ok and outside_keep_in(f, principal_point, image_size, p.predictor_keep_in))):
             cmd = inp.predictor
     if cmd is not None:
         f_d = np.array([f[0] - p.s_u * cmd.du, f[1] - p.s_v * cmd.dv])
