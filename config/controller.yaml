@@ -38,6 +38,10 @@
                                  # |du|/(w/2), |dv|/(h/2)); beyond it the reactive centring brings the tool back
                                  # first (a wrong predicted pan cannot push it out of view); >= 1: anywhere.
                                  # Voice commands are not limited
+    lost_withdraw_s: 1.0         # baseline: the tracker (fresh) has reported the tool unseen this long and the scope
+                                 # is deeper than the working depth (lambda_desired; a direction command's chosen
+                                 # depth is forgotten): withdraw to it, laterally still, so the view widens until
+                                 # the tool is back. Withdrawal only; a stale tracker still holds. 0: hold instead
     s_u: 40.0                    # px shift of f_d per lateral direction step (Appendix B)
     s_v: 40.0
     s_z_mm: 5.0                  # mm of insertion change per depth step

@@ -186,6 +186,53 @@ def test_baseline_mode_predictor_waits_while_the_tool_is_near_the_edge():
     assert arb(Inputs(tool=tool(u=330.0 + 200.0, visible=False), predictor=pred)).source == "predictor"
 
 
+def test_baseline_withdraws_to_the_working_depth_when_the_tool_stays_lost():
+    # arb's working depth is 0.5; lam 0.45 is deeper (lam grows as the scope withdraws)
+    lost = Inputs(tool=tool(visible=False), tool_seen=-0.5)              # unseen for 1.5 s
+    out = arb(lost, lam=0.45)
+    assert isinstance(out, Target) and out.source == "baseline" and out.lam_d == 0.5 and out.forget_chosen
+    np.testing.assert_array_equal(out.f_d, out.f)                         # laterally still
+    lost.lam_chosen = 0.42                                                # a chosen depth is given up too
+    assert arb(lost, lam=0.45).lam_d == 0.5
+    # hold: not long enough unseen, at or beyond the working depth, a stale tracker, or switched off
+    assert arb(Inputs(tool=tool(visible=False), tool_seen=0.5), lam=0.45).reason == "tool not visible"
+    assert arb(lost, lam=0.5).reason == "tool not visible"
+    assert arb(lost, lam=0.55).reason == "tool not visible"               # never advances
+    assert arb(Inputs(tool=tool(t=0.0, visible=False), tool_seen=-0.5), lam=0.45).reason == "tool not visible"
+    assert arb(Inputs(), lam=0.45).reason == "tool not visible"
+    assert arb(lost, lam=0.45, p=ControllerParams(lost_withdraw_s=0.0)).reason == "tool not visible"
+    assert arb(lost, lam=0.45, p=ControllerParams(mode="predictor")).reason == "no fresh direction command"
+
+
+def test_core_withdraws_after_a_lost_tool_and_forgets_the_chosen_depth():
+    c = make()
+    q, t = Q0.copy(), 0.0
+
+    def cycle(visible=True):
+        nonlocal q, t
+        c.set_joint_state(t, ROBOT["joint_names"], q)
+        c.set_camera_info(t, CameraModel().K.ravel(), 640, 480)
+        c.set_tool(t, visible, 330.0 if visible else math.nan, 250.0 if visible else math.nan, 0.9)
+        out = c.step(t)
+        q, t = q + 0.01 * out.qdot, t + 0.01
+        return out
+
+    for _ in range(20):
+        cycle()
+    c.set_direction(t, 0, 0, 1, "voice", ttl=0.3)                       # "closer"
+    for _ in range(100):
+        cycle()
+    deep = c.inp.lam_chosen
+    assert deep is not None and deep < c.lam_d_baseline - 1e-3
+    outs = [cycle(visible=False) for _ in range(99)]                      # < lost_withdraw_s (1 s)
+    assert all(o.mode != MODE_TRACKING for o in outs) and outs[-1].reason == "tool not visible"
+    for _ in range(200):
+        out = cycle(visible=False)
+    assert out.source == "baseline" and out.lam_d == pytest.approx(c.lam_d_baseline)
+    assert c.inp.lam_chosen is None and out.lam > deep + 1e-3             # withdrawn, the chosen depth gone
+    assert out.rcm_error_mm < 0.5
+
+
 # ------------------------------------------------------------------ the steps of the core
 def make(**kw):
     c = controller_from_params(ControllerParams(**kw), ROBOT, CameraModel())

@@ -78,6 +78,8 @@ class ControllerParams:
     feature_deadband_px: float = 8.0   # baseline: no lateral motion inside this radius
     predictor_keep_in: float = 0.6     # baseline: a predictor direction drives only while the tool is
                                        # inside this share of the half-image (>= 1: anywhere)
+    lost_withdraw_s: float = 1.0       # baseline: tool reported unseen this long, scope deeper than the
+                                       # working depth: withdraw to it (0: hold instead)
     s_u: float = 40.0                  # px per direction step
     s_v: float = 40.0
     s_z_mm: float = 5.0                # mm of insertion per depth step
@@ -195,6 +197,7 @@ class Inputs:
     cleaning_received: float | None = None   # node time of that state (None: not tracked)
     lam_hold: float | None = None            # depth held by a stream of directions (see arbitrate)
     lam_chosen: float | None = None          # where the last direction command left the depth: the baseline holds it
+    tool_seen: float = -math.inf             # when the tool was last usable (visible, confident)
 
 
 @dataclass
@@ -214,6 +217,7 @@ class Target:
     droll: int | None = None           # the law's roll row (a command with a roll axis)
     x_ref: np.ndarray | None = None
     framing: str = ""                  # the baseline's framing mode this cycle (FramingParams.mode_for)
+    forget_chosen: bool = False        # the depth a direction command chose is given up (lost tool)
 
 
 @dataclass
@@ -319,7 +323,11 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     framing (``framing.by_strategy``; the strategy in force is that of the fresh predictor
     command, whatever its direction); so does a tracked tool outside ``predictor_keep_in`` of
     the half-image (`outside_keep_in`): the baseline brings it back before the predictor may
-    move the view again (a voice command is the surgeon's and is not limited)."""
+    move the view again (a voice command is the surgeon's and is not limited). A tool that the
+    tracker (fresh) has reported unseen for ``lost_withdraw_s`` while the scope is deeper than
+    the configured working depth makes the baseline withdraw to that depth, laterally still,
+    and forget the chosen depth: a close view that lost the tool widens until the tool is back
+    (withdrawing only; otherwise, and on a stale tracker, it holds)."""
     tool_ok = tool_usable(inp.tool, t, p)
     tool = inp.tool
     f = np.array([tool.u, tool.v]) if tool_ok else principal_point
@@ -360,6 +368,7 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     if p.mode == "baseline":
         framing = p.framing.mode_for(strategy)
         tips = framing_tips(inp.instruments, t, p) if framing != "primary" else []
+        lambda_working = lambda_baseline
         if inp.lam_chosen is not None:
             lambda_baseline = inp.lam_chosen
         lam_d = lambda_baseline
@@ -369,6 +378,11 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
             f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred,
                                       framing)
         elif not tool_ok:
+            if (p.lost_withdraw_s > 0 and tool is not None and not tool.visible
+                    and _age_ok(t, tool.received, p.tool_timeout) and t - inp.tool_seen >= p.lost_withdraw_s
+                    and lambda_working > lam + 1e-6):       # lam grows as the scope withdraws
+                return Target("baseline", MODE_TRACKING, principal_point, principal_point, z_d, lambda_working,
+                              framing="lost: withdraw", forget_chosen=True)
             return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
         else:                                           # the primary tool (every mode without instruments)
             centred = math.hypot(f[0] - principal_point[0], f[1] - principal_point[1]) < p.feature_deadband_px
@@ -472,6 +486,7 @@ class ControllerCore:
             if inp.cleaning_received is not None:
                 inp.cleaning_received = -math.inf
             inp.lam_hold = inp.lam_chosen = None
+            inp.tool_seen = -math.inf
             self._accepted = dict.fromkeys(self._accepted, -math.inf)
             self.t_last = t
         else:
@@ -547,6 +562,8 @@ class ControllerCore:
                 return self._reject(f"tool observation rejected: depth {depth} m out of range")
         self.inp.tool = ToolSample(bool(visible), float(u), float(v), float(confidence), float(depth),
                                    _taken(t, stamp))
+        if visible and confidence >= self.p.min_tool_confidence:
+            self.inp.tool_seen = self.inp.tool.received
         return True
 
     def set_instruments(self, t: float, tools, stamp: float | None = None) -> bool:
@@ -676,6 +693,8 @@ class ControllerCore:
         self.inp.lam_hold = target.lam_hold
         if target.hold_depth:                    # a direction command (or its ramp): its depth outlasts it
             self.inp.lam_chosen = target.lam_hold
+        elif target.forget_chosen:
+            self.inp.lam_chosen = None
         law, res = self._law_and_filter(target)
         hold = self.veto(target, law, res.x) if res.ok else None
         if hold is not None and target.source == "baseline" and target.lam_d != self._lam:
