@@ -36,7 +36,7 @@
     predictor_keep_in: 0.6       # baseline: a predictor direction drives only while the tracked tool is within
                                  # this share of the half-image from the principal point (the larger of
                                  # |du|/(w/2), |dv|/(h/2)); beyond it the reactive centring brings the tool back
-                                 # first (a wrong predicted pan cannot push it out of view); >= 1: anywhere.
+                                 # first (a wrong predicted pan does not push it further out); >= 1: anywhere.
                                  # Voice commands are not limited
     lost_withdraw_s: 1.0         # baseline: the tracker (fresh) has reported the tool unseen this long and the scope
                                  # is deeper than the working depth (lambda_desired; a direction command's chosen
