@@ -368,20 +368,16 @@ def arbitrate(t: float, lam: float, q: np.ndarray, inp: Inputs, p: ControllerPar
     if p.mode == "baseline":
         framing = p.framing.mode_for(strategy)
         tips = framing_tips(inp.instruments, t, p) if framing != "primary" else []
-        lambda_working = lambda_baseline
-        if inp.lam_chosen is not None:
-            lambda_baseline = inp.lam_chosen
-        lam_d = lambda_baseline
+        lam_d = lambda_baseline if inp.lam_chosen is None else inp.lam_chosen
         if tips:
             cu, cv = tips[0] if len(tips) == 1 else ((tips[0][0] + tips[1][0]) / 2.0, (tips[0][1] + tips[1][1]) / 2.0)
             centred = math.hypot(cu - principal_point[0], cv - principal_point[1]) < p.feature_deadband_px
-            f, lam_d = framing_target(tips, image_size, lam, lambda_baseline, scope_length, p.framing, centred,
-                                      framing)
+            f, lam_d = framing_target(tips, image_size, lam, lam_d, scope_length, p.framing, centred, framing)
         elif not tool_ok:
             if (p.lost_withdraw_s > 0 and tool is not None and not tool.visible
                     and _age_ok(t, tool.received, p.tool_timeout) and t - inp.tool_seen >= p.lost_withdraw_s
-                    and lambda_working > lam + 1e-6):       # lam grows as the scope withdraws
-                return Target("baseline", MODE_TRACKING, principal_point, principal_point, z_d, lambda_working,
+                    and lambda_baseline > lam + 1e-6):      # lam grows as the scope withdraws
+                return Target("baseline", MODE_TRACKING, principal_point, principal_point, z_d, lambda_baseline,
                               framing="lost: withdraw", forget_chosen=True)
             return Hold(MODE_HOLD, "tool stale" if tool is not None and tool.visible else "tool not visible")
         else:                                           # the primary tool (every mode without instruments)
